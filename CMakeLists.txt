@@ -1,0 +1,59 @@
+cmake_minimum_required(VERSION 3.25)
+project(vedet VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+endif()
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+option(VEDET_BUILD_TOOLS "Build the command-line tools" ON)
+option(VEDET_BUILD_TESTS "Build the tests" ON)
+option(VEDET_BUILD_BENCH "Build vedet-bench (Google Benchmark)" ON)
+option(VEDET_WERROR "Treat warnings as errors" OFF)
+
+include(GNUInstallDirs)
+include(cmake/vedet_helpers.cmake)
+
+# ---- processor: which ISA variants can be compiled here ----
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+  set(VEDET_ARCH_X86 ON)
+elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "^(aarch64|arm64|ARM64)$")
+  set(VEDET_ARCH_ARM64 ON)
+endif()
+
+# ---- dependencies (Debian 12 packages) ----
+find_package(Threads REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(libzip REQUIRED)
+
+if(VEDET_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+endif()
+
+add_subdirectory(runtime)
+add_subdirectory(converter)
+if(VEDET_BUILD_TOOLS)
+  add_subdirectory(tools)
+endif()
+if(VEDET_BUILD_TESTS)
+  add_subdirectory(tests)
+endif()
+
+# ---- install and package config ----
+include(CMakePackageConfigHelpers)
+install(EXPORT vedetTargets NAMESPACE vedet:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/vedet)
+configure_package_config_file(cmake/vedetConfig.cmake.in
+  ${CMAKE_BINARY_DIR}/vedetConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/vedet)
+write_basic_package_version_file(${CMAKE_BINARY_DIR}/vedetConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_BINARY_DIR}/vedetConfig.cmake ${CMAKE_BINARY_DIR}/vedetConfigVersion.cmake
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/vedet)
+install(DIRECTORY runtime/include/ runtime/float/include/ converter/include/
+  DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})

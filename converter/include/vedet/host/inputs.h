@@ -1,0 +1,50 @@
+// Readers and writers of the files users hand to the tools: model configuration, rig, motion,
+// features (.npy), detections JSON. Every failure throws vedet::Error("<file>: <problem>").
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "vedet/config.h"
+#include "vedet/detection.h"
+#include "vedet/error.h"
+#include "vedet/float/weights.h"
+#include "vedet/host/tensor_map.h"
+#include "vedet/rig.h"
+
+namespace vedet {
+
+ModelConfig load_config(const std::string& path);
+Rig load_rig(const std::string& path);
+
+// Past frame of a 2-frame model: each past camera's extrinsic in the current lidar frame, and
+// t_current - t_past per camera.
+struct Motion {
+  std::vector<Mat4> past_cam2lidar;
+  std::vector<double> dt;
+  double mean_dt() const;
+};
+Motion load_motion(const std::string& path, const Rig& rig);
+
+struct NpyArray {
+  std::vector<int64_t> shape;
+  std::vector<float> data;
+};
+// float32 little-endian, C order (the only layout accepted; anything else is refused by name).
+NpyArray load_npy(const std::string& path);
+void save_npy(const std::string& path, const float* data, const std::vector<int64_t>& shape);
+
+// Checks a features array against [cameras, C, H, W].
+void check_features(const std::string& path, const NpyArray& a, int cameras, int channels, int h,
+                    int w);
+
+// Maps a checkpoint's state dict (official key layout, prefix pts_bbox_head.) onto the float
+// path's weights; a missing key or a shape that disagrees with the configuration is refused
+// with the key, the expected and the found shape.
+fp::FloatWeights decoder_weights(const TensorMap& tensors, const ModelConfig& cfg,
+                                 const std::string& path);
+
+void write_detections_json(const std::string& path, const std::string& precision,
+                           const ModelConfig& cfg, const std::vector<Detection>& dets);
+
+}  // namespace vedet

@@ -1,0 +1,44 @@
+// The model configuration: every dimension and constant of a VEDet decoder.
+// Plain data; the JSON reader lives in the host library (converter/io).
+#pragma once
+#include <array>
+#include <string>
+#include <vector>
+
+namespace vedet {
+
+struct ModelConfig {
+  std::string name;
+  int embed_dims = 0;    // C
+  int num_layers = 0;    // L
+  int num_heads = 0;
+  int ffn_dims = 0;
+  int num_query = 0;     // M
+  std::vector<std::string> classes;
+  int fourier_bands = 0;
+  double max_frequency = 0;
+  std::vector<int> pe_hidden_dims;   // hidden widths of both positional-encoding MLPs
+  std::vector<int> reg_hidden_dims;  // hidden widths of the box-regression MLP
+  std::array<double, 6> pc_range{};           // x, y, z min, then x, y, z max (metres)
+  std::array<double, 6> post_center_range{};  // decode filter on box centres
+  int max_num = 0;       // detections kept
+  int frames = 1;        // 1, or 2 (current + one past frame)
+  double time_range = 3.0;
+  int feature_stride = 16;
+
+  // Length of the geometry vector g = [centre(3), quat(4), ray(3)]: fixed by its definition.
+  static constexpr int kGeomDims = 10;
+  // Channels of g that are constant per camera (centre and quat) vs per token (ray).
+  static constexpr int kCameraGeomDims = 7;
+  // Box code: cx, cy, w, l, cz, h, sin, cos, vx, vy.
+  static constexpr int kCodeSize = 10;
+
+  int num_classes() const { return static_cast<int>(classes.size()); }
+  int head_dim() const { return embed_dims / num_heads; }
+  int fourier_dims() const { return 2 * kGeomDims * fourier_bands; }
+};
+
+// Empty when the configuration is consistent; otherwise what is wrong with it.
+std::string validate_config(const ModelConfig& cfg);
+
+}  // namespace vedet

@@ -1,0 +1,40 @@
+#include <string>
+
+#include "vedet/config.h"
+
+namespace vedet {
+
+std::string validate_config(const ModelConfig& c) {
+  auto positive = [](int v) { return v > 0; };
+  if (!positive(c.embed_dims)) return "embed_dims must be positive";
+  if (!positive(c.num_layers)) return "num_layers must be positive";
+  if (!positive(c.num_heads)) return "num_heads must be positive";
+  if (c.embed_dims % c.num_heads != 0) return "embed_dims must be a multiple of num_heads";
+  if (!positive(c.ffn_dims)) return "ffn_dims must be positive";
+  if (!positive(c.num_query)) return "num_query must be positive";
+  if (c.classes.empty()) return "classes must not be empty";
+  if (c.fourier_bands < 2) return "fourier_bands must be at least 2";
+  if (!(c.max_frequency > 0)) return "max_frequency must be positive";
+  if (c.pe_hidden_dims.empty()) return "pe_hidden_dims must list at least one width";
+  for (int d : c.pe_hidden_dims)
+    if (!positive(d)) return "pe_hidden_dims must be positive";
+  for (int d : c.reg_hidden_dims)
+    if (!positive(d)) return "reg_hidden_dims must be positive";
+  for (int i = 0; i < 3; ++i) {
+    if (!(c.pc_range[i] < c.pc_range[i + 3])) return "pc_range min must be below max";
+    if (!(c.post_center_range[i] <= c.post_center_range[i + 3]))
+      return "post_center_range min must not exceed max";
+  }
+  if (!positive(c.max_num)) return "max_num must be positive";
+  if (c.frames != 1 && c.frames != 2) return "frames must be 1 or 2";
+  if (!(c.time_range > 0)) return "time_range must be positive";
+  if (!positive(c.feature_stride)) return "feature_stride must be positive";
+  // Guard the products that size buffers against overflow of int.
+  const long long tokens_bound = 1LL << 30;
+  if (static_cast<long long>(c.num_query) * c.num_classes() > tokens_bound ||
+      static_cast<long long>(c.fourier_dims()) * c.pe_hidden_dims[0] > tokens_bound)
+    return "dimensions too large";
+  return {};
+}
+
+}  // namespace vedet

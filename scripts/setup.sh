@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Installs every Debian package vedet-rt needs to build, test and cross-build.
+# Idempotent: does nothing (and prints nothing) when everything is present.
+set -euo pipefail
+
+PKGS=(
+  # build
+  build-essential cmake ninja-build pkg-config git
+  # libraries (found with find_package)
+  libeigen3-dev libopencv-dev flatbuffers-compiler libflatbuffers-dev
+  libgtest-dev libgmock-dev libbenchmark-dev nlohmann-json3-dev
+  libzip-dev zipcmp zipmerge ziptool
+  # fuzzing (libFuzzer comes with clang)
+  clang
+  # PyTorch reference (run with /usr/bin/python3)
+  python3 python3-torch python3-numpy libopenblas0-openmp
+  # ARM cross build and emulation
+  g++-aarch64-linux-gnu qemu-user
+)
+
+missing=()
+for p in "${PKGS[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+[ ${#missing[@]} -eq 0 ] && exit 0
+
+SUDO=""
+[ "$(id -u)" -ne 0 ] && SUDO="sudo"
+echo "setup: installing ${missing[*]}" >&2
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -qq >/dev/null
+$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# The test command: installs what is missing, builds, runs every test (host), then cross-builds
+# for aarch64 and runs the unit tests under qemu.
+#   scripts/test.sh            everything
+#   VEDET_SKIP_ARM=1 scripts/test.sh   host only
+set -euo pipefail
+cd "$(dirname "$0")/.."
+start=$(date +%s)
+bash scripts/setup.sh
+bash scripts/build.sh
+echo "== host tests"
+(cd build && ctest --output-on-failure --timeout 1500 -j 2)
+if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
+  echo "== aarch64 cross build and tests under qemu"
+  bash scripts/setup_arm64.sh
+  cmake -S . -B build-aarch64 -G Ninja -DCMAKE_BUILD_TYPE=Release -DVEDET_WERROR=ON \
+    -DCMAKE_TOOLCHAIN_FILE=targets/aarch64-linux-gnu.cmake -DVEDET_BUILD_BENCH=OFF >/dev/null
+  cmake --build build-aarch64 --parallel "$(nproc)"
+  (cd build-aarch64 && ctest --output-on-failure --timeout 1500 -j 2 -L arm)
+fi
+echo "== all tests passed in $(( $(date +%s) - start )) s"

@@ -1,0 +1,80 @@
+// Shared command-line handling of the tools: --flag value parsing, one-line errors, exit codes
+// (1: a file or its content is wrong; 2: bad usage).
+#pragma once
+#include <cstdio>
+#include <cstdlib>
+#include <map>
+#include <set>
+#include <string>
+#include <vector>
+
+namespace vedet {
+namespace cli {
+
+struct UsageError {
+  std::string what;
+};
+
+class Args {
+ public:
+  // flags: names taking one value; multi: names taking one or more values; switches: no value.
+  Args(int argc, char** argv, const std::set<std::string>& flags,
+       const std::set<std::string>& multi = {}, const std::set<std::string>& switches = {}) {
+    for (int i = 1; i < argc; ++i) {
+      const std::string a = argv[i];
+      if (a == "-h" || a == "--help") {
+        help_ = true;
+        continue;
+      }
+      if (a.rfind("--", 0) != 0) throw UsageError{"unexpected argument '" + a + "'"};
+      const std::string name = a.substr(2);
+      if (switches.count(name)) {
+        values_[name].push_back("1");
+      } else if (flags.count(name)) {
+        if (i + 1 >= argc) throw UsageError{"--" + name + " needs a value"};
+        if (values_.count(name)) throw UsageError{"--" + name + " given twice"};
+        values_[name].push_back(argv[++i]);
+      } else if (multi.count(name)) {
+        bool any = false;
+        while (i + 1 < argc && std::string(argv[i + 1]).rfind("--", 0) != 0) {
+          values_[name].push_back(argv[++i]);
+          any = true;
+        }
+        if (!any) throw UsageError{"--" + name + " needs at least one value"};
+      } else {
+        throw UsageError{"unknown flag '" + a + "'"};
+      }
+    }
+  }
+  bool help() const { return help_; }
+  bool has(const std::string& n) const { return values_.count(n) != 0; }
+  std::string get(const std::string& n, const std::string& fallback = "") const {
+    auto it = values_.find(n);
+    return it == values_.end() ? fallback : it->second.front();
+  }
+  std::string need(const std::string& n) const {
+    if (!has(n)) throw UsageError{"--" + n + " is required"};
+    return get(n);
+  }
+  const std::vector<std::string>& all(const std::string& n) const {
+    static const std::vector<std::string> none;
+    auto it = values_.find(n);
+    return it == values_.end() ? none : it->second;
+  }
+  int get_int(const std::string& n, int fallback) const {
+    if (!has(n)) return fallback;
+    const std::string v = get(n);
+    char* end = nullptr;
+    const long x = std::strtol(v.c_str(), &end, 10);
+    if (v.empty() || *end != '\0' || x < 0 || x > 4096)
+      throw UsageError{"--" + n + " must be a small non-negative integer, got '" + v + "'"};
+    return static_cast<int>(x);
+  }
+
+ private:
+  std::map<std::string, std::vector<std::string>> values_;
+  bool help_ = false;
+};
+
+}  // namespace cli
+}  // namespace vedet
