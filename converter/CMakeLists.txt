@@ -9,9 +9,7 @@ add_library(vedet_host
   io/decoder_weights.cc
   io/detections_json.cc
   io/float_job.cc)
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/checkpoint/CMakeLists.txt)
-  add_subdirectory(checkpoint)
-endif()
+add_subdirectory(checkpoint)
 target_include_directories(vedet_host PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)

@@ -1,6 +1,4 @@
 include(GoogleTest)
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/checkpoint/CMakeLists.txt)
-  add_subdirectory(checkpoint)
-endif()
+add_subdirectory(checkpoint)
 add_subdirectory(unit)
 add_subdirectory(e2e)

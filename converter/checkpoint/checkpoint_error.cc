@@ -40,13 +40,9 @@ std::string one_line(const std::string& text) {
   std::string out;
   out.reserve(text.size());
   for (char c : text) {
-    const auto u = static_cast<unsigned char>(c);
-    // Keep UTF-8 and printable ASCII as is; only control characters break a line.
-    if (u < 0x20 || u == 0x7f) {
-      append_escaped(out, u);
-    } else {
-      out += c;
-    }
+    // Library messages may echo raw file bytes (nlohmann's "last read: ..."); escape all
+    // but printable ASCII so the message is one clean line.
+    append_escaped(out, static_cast<unsigned char>(c));
   }
   return out;
 }

@@ -20,7 +20,7 @@ class FormatError : public std::runtime_error {
 // control and non-ASCII bytes are escaped and long text is cut.
 std::string quoted(const std::string& text);
 
-// The message with every control character escaped, so it stays on one line.
+// The message with every byte but printable ASCII escaped, so it stays on one clean line.
 std::string one_line(const std::string& text);
 
 // a * b and a + b for non-negative sizes; false when the result would not fit in int64.

@@ -444,7 +444,7 @@ Ref Machine::run() {
       }
       case 'b':  // BUILD: sets an object's state (e.g. a state dict's _metadata); not needed
         pop();
-        top();
+        top();  // the object built must still be there
         break;
       case 'Q': {  // BINPERSID
         const Ref pid = pop();

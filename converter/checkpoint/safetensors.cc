@@ -162,10 +162,12 @@ TensorMap read_safetensors_file(const std::string& path) {
   std::vector<uint8_t> bytes;
   for (const Entry& entry : entries) {
     bytes.resize(static_cast<size_t>(entry.end - entry.begin));  // bounded by the file's size
-    file.seekg(static_cast<std::streamoff>(data_start + entry.begin));
-    file.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
-    if (!file || static_cast<size_t>(file.gcount()) != bytes.size()) {
-      throw FormatError("cannot read the data of tensor " + quoted(entry.name));
+    if (!bytes.empty()) {
+      file.seekg(static_cast<std::streamoff>(data_start + entry.begin));
+      file.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+      if (!file || static_cast<size_t>(file.gcount()) != bytes.size()) {
+        throw FormatError("cannot read the data of tensor " + quoted(entry.name));
+      }
     }
     HostTensor& tensor = result[entry.name];
     tensor.shape = entry.shape;

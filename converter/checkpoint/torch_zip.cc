@@ -1,6 +1,5 @@
 // torch.save's zip format: <prefix>/data.pkl is a pickle whose tensors point, through
 // persistent ids, at raw little-endian storage records <prefix>/data/<key>.
-#include <algorithm>
 #include <map>
 #include <optional>
 #include <utility>
@@ -42,8 +41,6 @@ DType storage_dtype(const std::string& type_name) {
   const auto found = kTypes.find(type_name);
   return found == kTypes.end() ? DType::Unsupported : found->second;
 }
-
-std::string dims_str(const std::vector<int64_t>& dims) { return shape_str(dims); }
 
 // Gives meaning to the GLOBALs and persistent ids that make up tensors. Tensors are only
 // described here; their data is read later, and only for the state dict's tensors.
@@ -141,16 +138,16 @@ class TorchHooks : public PickleHooks {
     t.sizes = int_tuple(objects, a[2], "size");
     t.strides = int_tuple(objects, a[3], "stride");
     const StorageInfo& storage = storages[t.storage];
-    const std::string shape = dims_str(t.sizes);
+    const std::string shape = shape_str(t.sizes);
 
     if (t.offset < 0) throw FormatError("negative storage offset " + std::to_string(t.offset));
     if (t.sizes.size() != t.strides.size()) {
-      throw FormatError("tensor size " + shape + " and stride " + dims_str(t.strides) + " differ in length");
+      throw FormatError("tensor size " + shape + " and stride " + shape_str(t.strides) + " differ in length");
     }
     bool empty = false;
     for (size_t d = 0; d < t.sizes.size(); ++d) {
       if (t.sizes[d] < 0) throw FormatError("negative size in tensor shape " + shape);
-      if (t.strides[d] < 0) throw FormatError("negative stride in tensor stride " + dims_str(t.strides));
+      if (t.strides[d] < 0) throw FormatError("negative stride in tensor stride " + shape_str(t.strides));
       if (t.sizes[d] == 0) empty = true;
     }
     t.numel = empty ? 0 : 1;
@@ -161,12 +158,12 @@ class TorchHooks : public PickleHooks {
         int64_t step;
         if (!mul_fits(t.numel, t.sizes[d], &t.numel) || !mul_fits(t.sizes[d] - 1, t.strides[d], &step) ||
             !add_fits(last, step, &last)) {
-          throw FormatError("tensor of shape " + shape + " and stride " + dims_str(t.strides) +
+          throw FormatError("tensor of shape " + shape + " and stride " + shape_str(t.strides) +
                             " overflows its element count");
         }
       }
       if (last >= storage.numel) {
-        throw FormatError("tensor of shape " + shape + ", stride " + dims_str(t.strides) + " and offset " +
+        throw FormatError("tensor of shape " + shape + ", stride " + shape_str(t.strides) + " and offset " +
                           std::to_string(t.offset) + " reaches element " + std::to_string(last) +
                           ", beyond its storage " + quoted(storage.key) + " of " +
                           std::to_string(storage.numel) + " elements");

@@ -1,1 +1,39 @@
-# e2e tests
+# End-to-end tests against the PyTorch reference (tests/reference), run with Debian's Python.
+find_program(VEDET_TORCH_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(NOT VEDET_TORCH_PYTHON OR CMAKE_CROSSCOMPILING)
+  message(STATUS "e2e tests: skipped (no /usr/bin/python3 or cross-compiling)")
+  return()
+endif()
+
+set(E2E ${CMAKE_CURRENT_SOURCE_DIR})
+set(MODELS ${PROJECT_SOURCE_DIR}/models)
+set(WORK ${CMAKE_BINARY_DIR}/e2e)
+
+# parity_test(NAME CONFIG RIG SEED DTYPE FORMAT [extra make_case flags...])
+function(parity_test name config rig seed dtype format)
+  add_test(NAME parity.${name}
+    COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/parity.py --vedet-run $<TARGET_FILE:vedet-run>
+      --work ${WORK}/${name} --config ${config} --rig ${rig} --seed ${seed}
+      --dtype ${dtype} --format ${format} --extra ${ARGN})
+  set_tests_properties(parity.${name} PROPERTIES LABELS "e2e;parity")
+endfunction()
+
+set(TINY ${MODELS}/vedet_tiny_test.json)
+set(SMALL_RIG ${MODELS}/rigs/nuscenes-scene0061-small.json)
+parity_test(tiny_fp32 ${TINY} ${SMALL_RIG} 1 fp32 pth)
+parity_test(tiny_fp16 ${TINY} ${SMALL_RIG} 2 fp16 pth)
+parity_test(tiny_bf16_safetensors ${TINY} ${SMALL_RIG} 3 bf16 safetensors)
+parity_test(tiny_fp32_safetensors ${TINY} ${SMALL_RIG} 4 fp32 safetensors)
+parity_test(tiny_random_rig_independent_heads ${TINY} random 5 fp32 pth
+  independent-heads motion-form past_quat dt-form scalar)
+parity_test(tiny_past_matrix ${TINY} ${SMALL_RIG} 6 fp16 pth motion-form past_matrix)
+parity_test(r50_fp16 ${MODELS}/vedet_r50_1056x384.json
+  ${MODELS}/rigs/nuscenes-scene0061-1056x384.json 7 fp16 pth)
+parity_test(v299_2frame_fp32 ${MODELS}/vedet_v299_1600x640_2frame.json
+  ${MODELS}/rigs/nuscenes-scene0061.json 8 fp32 pth)
+set_tests_properties(parity.v299_2frame_fp32 parity.r50_fp16 PROPERTIES RUN_SERIAL ON)
+
+add_test(NAME bad_inputs.vedet_run
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/bad_inputs.py --vedet-run $<TARGET_FILE:vedet-run>
+    --work ${WORK}/bad_inputs)
+set_tests_properties(bad_inputs.vedet_run PROPERTIES LABELS "e2e")

@@ -5,7 +5,7 @@
 
 #include <cmath>
 
-#include "random_weights.h"
+#include "vedet/host/random_weights.h"
 #include "vedet/float/decoder.h"
 #include "vedet/error.h"
 #include "vedet/geometry.h"
@@ -63,9 +63,9 @@ Rig two_camera_rig() {
 }
 
 TEST(PositionalEncoding, TokenAndQueryEncodingsMatchTheFormula) {
-  const ModelConfig cfg = testing::tiny_config(1);
+  const ModelConfig cfg = random_model::tiny_config(1);
   const Rig rig = two_camera_rig();
-  fp::FloatWeights w = testing::random_weights(cfg, 11);
+  fp::FloatWeights w = random_model::random_weights(cfg, 11);
   const fp::FloatWeights wcopy = w;
   fp::FloatDecoder dec(cfg, rig, std::move(w), {1, "auto"});
   const ImageLayout l = image_layout(rig, cfg.feature_stride);
@@ -108,7 +108,7 @@ TEST(PositionalEncoding, TokenAndQueryEncodingsMatchTheFormula) {
 }
 
 TEST(FloatDecoder, ResultDoesNotDependOnThreadsOrKernels) {
-  const ModelConfig cfg = testing::tiny_config(2);
+  const ModelConfig cfg = random_model::tiny_config(2);
   const Rig rig = two_camera_rig();
   const ImageLayout l = image_layout(rig, cfg.feature_stride);
   const size_t n = static_cast<size_t>(2) * cfg.embed_dims * l.feat_h * l.feat_w;
@@ -128,12 +128,12 @@ TEST(FloatDecoder, ResultDoesNotDependOnThreadsOrKernels) {
   in.mean_dt = 0.5;
   fp::FrameOutput ref;
   {
-    fp::FloatDecoder dec(cfg, rig, testing::random_weights(cfg, 3), {1, "generic"});
+    fp::FloatDecoder dec(cfg, rig, random_model::random_weights(cfg, 3), {1, "generic"});
     dec.run(in, ref);
   }
   std::vector<float> auto_one_thread;
   for (int threads : {1, 2, 3}) {
-    fp::FloatDecoder dec(cfg, rig, testing::random_weights(cfg, 3), {threads, "auto"});
+    fp::FloatDecoder dec(cfg, rig, random_model::random_weights(cfg, 3), {threads, "auto"});
     fp::FrameOutput out;
     dec.run(in, out);
     ASSERT_EQ(out.layer_out.size(), ref.layer_out.size());
@@ -151,9 +151,9 @@ TEST(FloatDecoder, ResultDoesNotDependOnThreadsOrKernels) {
 }
 
 TEST(FloatDecoder, RefusesNonFiniteFeaturesAndMissingPastFrame) {
-  const ModelConfig cfg = testing::tiny_config(2);
+  const ModelConfig cfg = random_model::tiny_config(2);
   const Rig rig = two_camera_rig();
-  fp::FloatDecoder dec(cfg, rig, testing::random_weights(cfg, 3), {1, "auto"});
+  fp::FloatDecoder dec(cfg, rig, random_model::random_weights(cfg, 3), {1, "auto"});
   const ImageLayout l = image_layout(rig, cfg.feature_stride);
   std::vector<float> f(static_cast<size_t>(2) * cfg.embed_dims * l.feat_h * l.feat_w, 0.f);
   fp::FrameInput in;

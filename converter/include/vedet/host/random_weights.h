@@ -1,12 +1,14 @@
-// Random float weights of a given configuration, for tests that need a whole decoder.
+// Random float weights of a given configuration: for tests and benchmarks that need a whole
+// decoder but not a trained one.
 #pragma once
+#include <cmath>
 #include <random>
 
 #include "vedet/config.h"
 #include "vedet/float/weights.h"
 
 namespace vedet {
-namespace testing {
+namespace random_model {
 
 inline fp::LinearW random_linear(std::mt19937& g, int out, int in) {
   std::normal_distribution<float> d(0.f, 1.f / std::sqrt(static_cast<float>(in)));
@@ -89,5 +91,5 @@ inline ModelConfig tiny_config(int frames) {
   return c;
 }
 
-}  // namespace testing
+}  // namespace random_model
 }  // namespace vedet
