@@ -25,8 +25,8 @@ parity_test(tiny_fp16 ${TINY} ${SMALL_RIG} 2 fp16 pth)
 parity_test(tiny_bf16_safetensors ${TINY} ${SMALL_RIG} 3 bf16 safetensors)
 parity_test(tiny_fp32_safetensors ${TINY} ${SMALL_RIG} 4 fp32 safetensors)
 parity_test(tiny_random_rig_independent_heads ${TINY} random 5 fp32 pth
-  independent-heads motion-form past_quat dt-form scalar)
-parity_test(tiny_past_matrix ${TINY} ${SMALL_RIG} 6 fp16 pth motion-form past_matrix)
+  independent-heads motion-form=past_quat dt-form=scalar)
+parity_test(tiny_past_matrix ${TINY} ${SMALL_RIG} 6 fp16 pth motion-form=past_matrix)
 parity_test(r50_fp16 ${MODELS}/vedet_r50_1056x384.json
   ${MODELS}/rigs/nuscenes-scene0061-1056x384.json 7 fp16 pth)
 parity_test(v299_2frame_fp32 ${MODELS}/vedet_v299_1600x640_2frame.json
@@ -37,3 +37,6 @@ add_test(NAME bad_inputs.vedet_run
   COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/bad_inputs.py --vedet-run $<TARGET_FILE:vedet-run>
     --work ${WORK}/bad_inputs)
 set_tests_properties(bad_inputs.vedet_run PROPERTIES LABELS "e2e")
+
+add_test(NAME reference.selftest COMMAND ${VEDET_TORCH_PYTHON} ${PROJECT_SOURCE_DIR}/tests/reference/selftest.py)
+set_tests_properties(reference.selftest PROPERTIES LABELS "e2e")

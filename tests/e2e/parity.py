@@ -27,7 +27,7 @@ def main():
     ap.add_argument("--dtype", default="fp32")
     ap.add_argument("--format", default="pth")
     ap.add_argument("--threads", type=int, default=0)
-    ap.add_argument("--extra", nargs="*", default=[], help="more make_case.py flags")
+    ap.add_argument("--extra", nargs="*", default=[], help="more make_case.py flags, without the leading dashes (name or name=value)")
     a = ap.parse_args()
 
     make = [sys.executable, os.path.join(REF, "make_case.py"), "--config", a.config, "--rig", a.rig,
