@@ -2,3 +2,10 @@ include(GoogleTest)
 add_subdirectory(checkpoint)
 add_subdirectory(unit)
 add_subdirectory(e2e)
+
+if(NOT CMAKE_CROSSCOMPILING)
+  add_test(NAME install.find_package
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install/run.sh ${CMAKE_BINARY_DIR}
+      ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/install_test)
+  set_tests_properties(install.find_package PROPERTIES LABELS "install")
+endif()

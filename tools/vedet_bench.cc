@@ -79,6 +79,7 @@ void BM_FloatDecoderFrame(benchmark::State& st) {
     sum.projections += t.projections;
     sum.attention += t.attention;
     sum.ffn += t.ffn;
+    sum.norms += t.norms;
     sum.heads += t.heads;
     sum.other += t.other;
   }
@@ -87,6 +88,7 @@ void BM_FloatDecoderFrame(benchmark::State& st) {
   st.counters["proj_ms"] = 1e3 * sum.projections / n;
   st.counters["attn_ms"] = 1e3 * sum.attention / n;
   st.counters["ffn_ms"] = 1e3 * sum.ffn / n;
+  st.counters["norms_ms"] = 1e3 * sum.norms / n;
   st.counters["heads_ms"] = 1e3 * sum.heads / n;
   st.counters["other_ms"] = 1e3 * sum.other / n;
   st.counters["tokens"] = dec.tokens();

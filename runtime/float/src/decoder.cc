@@ -375,49 +375,54 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
   const float scale = 1.f / std::sqrt(static_cast<float>(hd));
   const float vel_div = frames == 2 ? static_cast<float>(in.mean_dt / cfg.time_range) : 1.f;
 
+  // Charges the time since the last lap to one stage.
+  auto lap = [&t0](double& stage) {
+    const auto now = Clock::now();
+    stage += std::chrono::duration<double>(now - t0).count();
+    t0 = now;
+  };
   for (int l = 0; l < L; ++l) {
     const DecoderLayerW& d = w.layers[l];
-    // 1. self-attention
     t0 = Clock::now();
+    // 1. self-attention
     for (size_t i = 0; i < mc; ++i) qin[i] = x[i] + query_pos[i];
+    lap(times.norms);
     par_linear(qin.data(), M, C, d.self_attn.in_proj, 0, C, q.data(), C, Act::kNone);
     par_linear(qin.data(), M, C, d.self_attn.in_proj, C, C, ks.data(), C, Act::kNone);
     par_linear(x.data(), M, C, d.self_attn.in_proj, 2 * C, C, vs.data(), C, Act::kNone);
     for (float& v : q) v *= scale;
-    times.projections += seconds_since(t0);
-    t0 = Clock::now();
+    lap(times.projections);
     attention(q.data(), ks.data(), vs.data(), M, att.data());
-    times.attention += seconds_since(t0);
-    t0 = Clock::now();
+    lap(times.attention);
     par_linear(att.data(), M, C, d.self_attn.out_proj, 0, C, tmp.data(), C, Act::kNone);
+    lap(times.projections);
     k->add_layernorm(x.data(), tmp.data(), M, C, d.norm_self.gamma.data(), d.norm_self.beta.data());
 
     // 2. cross-attention over all (unpadded) tokens
     for (size_t i = 0; i < mc; ++i) qin[i] = x[i] + query_pos[i];
+    lap(times.norms);
     par_linear(qin.data(), M, C, d.cross_attn.in_proj, 0, C, q.data(), C, Act::kNone);
     for (float& v : q) v *= scale;
     par_linear(XP.data(), vt, C, d.cross_attn.in_proj, C, C, Kt.data(), C, Act::kNone);
     par_linear(X.data(), vt, C, d.cross_attn.in_proj, 2 * C, C, Vt.data(), C, Act::kNone);
-    times.projections += seconds_since(t0);
-    t0 = Clock::now();
+    lap(times.projections);
     attention(q.data(), Kt.data(), Vt.data(), vt, att.data());
-    times.attention += seconds_since(t0);
-    t0 = Clock::now();
+    lap(times.attention);
     par_linear(att.data(), M, C, d.cross_attn.out_proj, 0, C, tmp.data(), C, Act::kNone);
+    lap(times.projections);
     k->add_layernorm(x.data(), tmp.data(), M, C, d.norm_cross.gamma.data(),
                      d.norm_cross.beta.data());
-    times.projections += seconds_since(t0);
+    lap(times.norms);
 
     // 3. FFN
-    t0 = Clock::now();
     par_linear(x.data(), M, C, d.ffn1, 0, cfg.ffn_dims, ffn_h.data(), cfg.ffn_dims, Act::kRelu);
     par_linear(ffn_h.data(), M, cfg.ffn_dims, d.ffn2, 0, C, tmp.data(), C, Act::kNone);
+    lap(times.ffn);
     k->add_layernorm(x.data(), tmp.data(), M, C, d.norm_ffn.gamma.data(), d.norm_ffn.beta.data());
-    times.ffn += seconds_since(t0);
+    lap(times.norms);
 
     // 4. post norm and heads (computed in the decoder's own aligned buffers, then copied out,
     //    so results never depend on where the caller's vectors happen to live)
-    t0 = Clock::now();
     std::copy(x.begin(), x.end(), ol.begin());
     k->add_layernorm(ol.data(), nullptr, M, C, w.post_norm.gamma.data(), w.post_norm.beta.data());
     par_linear(ol.data(), M, C, d.cls, 0, ncls, cls_buf.data(), ncls, Act::kNone);
@@ -440,7 +445,7 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
               out.head_cls.begin() + static_cast<size_t>(l) * M * ncls);
     std::copy(box_buf.begin(), box_buf.end(),
               out.head_box.begin() + static_cast<size_t>(l) * M * code);
-    times.heads += seconds_since(t0);
+    lap(times.heads);
   }
 
   t0 = Clock::now();

@@ -35,9 +35,13 @@ struct FrameOutput {
 
 // Time spent per stage in the last run (seconds), for vedet-bench.
 struct StageTimes {
-  double positional_encoding = 0, projections = 0, attention = 0, ffn = 0, heads = 0, other = 0;
+  // positional_encoding: the past frame's tokens (the current frame's and the queries' are
+  // constants of the rig and checkpoint, computed at construction); norms: residual and
+  // positional adds and LayerNorms; other: token gathering and the final decode.
+  double positional_encoding = 0, projections = 0, attention = 0, ffn = 0, norms = 0, heads = 0,
+         other = 0;
   double total() const {
-    return positional_encoding + projections + attention + ffn + heads + other;
+    return positional_encoding + projections + attention + ffn + norms + heads + other;
   }
 };
 
