@@ -14,4 +14,8 @@ target_link_libraries(vedet_core PUBLIC Threads::Threads)
 vedet_warnings(vedet_core)
 install(TARGETS vedet_core EXPORT vedetTargets)
 
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/plan/sources.cmake)
+  include(src/plan/sources.cmake)
+endif()
+
 add_subdirectory(float)

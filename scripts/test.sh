@@ -16,6 +16,6 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
   cmake -S . -B build-aarch64 -G Ninja -DCMAKE_BUILD_TYPE=Release -DVEDET_WERROR=ON \
     -DCMAKE_TOOLCHAIN_FILE=targets/aarch64-linux-gnu.cmake -DVEDET_BUILD_BENCH=OFF >/dev/null
   cmake --build build-aarch64 --parallel "$(nproc)"
-  (cd build-aarch64 && ctest --output-on-failure --timeout 1500 -j 2 -L arm)
+  (cd build-aarch64 && ctest --output-on-failure --timeout 1500 -j 2)
 fi
 echo "== all tests passed in $(( $(date +%s) - start )) s"
