@@ -135,6 +135,32 @@ BENCHMARK(BM_FloatLinear)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
+// One head of streaming cross-attention of the selected float kernels (one thread):
+// rows queries x tokens keys, head dim hd; GFLOPS counts both products (4 * rows * tokens * hd).
+void BM_FloatAttentionHead(benchmark::State& st) {
+  const int rows = static_cast<int>(st.range(0)), tokens = static_cast<int>(st.range(1)),
+            hd = static_cast<int>(st.range(2));
+  const vedet::fp::FloatKernels* k = vedet::fp::select_float_kernels("auto");
+  std::mt19937 g(3);
+  std::normal_distribution<float> d;
+  std::vector<float> q(static_cast<size_t>(rows) * hd), kv(static_cast<size_t>(tokens) * hd),
+      out(static_cast<size_t>(rows) * hd),
+      scratch(static_cast<size_t>(rows) * (vedet::fp::kAttentionBlock + hd + 2));
+  for (float& v : q) v = 0.2f * d(g);
+  for (float& v : kv) v = d(g);
+  auto once = [&] {
+    k->attention(q.data(), hd, rows, kv.data(), kv.data(), hd, tokens, hd, out.data(), hd,
+                 scratch.data());
+  };
+  once();
+  for (auto _ : st) once();
+  st.counters["GFLOPS"] = benchmark::Counter(4.0 * rows * tokens * hd * st.iterations(),
+                                             benchmark::Counter::kIsRate, benchmark::Counter::kIs1000);
+  st.SetLabel(k->name);
+}
+BENCHMARK(BM_FloatAttentionHead)->Args({128, 48000, 32})->Args({900, 900, 32})
+    ->Unit(benchmark::kMillisecond)->UseRealTime();
+
 }  // namespace
 
 int main(int argc, char** argv) {

@@ -54,7 +54,9 @@ struct FloatDecoder::Impl {
 
   // Working buffers, allocated once.
   using Buf = AlignedVector<float>;
-  Buf X, XP, Kt, Vt;  // [valid tokens x C]
+  Buf X, XP;        // [valid tokens x C]
+  Buf Kt, Vt;        // head-major [heads][valid tokens][hd]
+  Buf proj_tmp;      // [valid tokens x C], a projection before its head-major repack
   Buf x, qin, q, ks, vs, att, tmp, ffn_h, reg_a, reg_b, ol, cls_buf, box_buf;
   std::vector<Buf> worker_enc, worker_h1, worker_h2, worker_att;
   std::vector<int> order;
@@ -73,7 +75,9 @@ struct FloatDecoder::Impl {
                 int ldo);
   void par_linear(const float* xin, int rows, int ldx, const LinearW& lw, int w_row0, int out,
                   float* y, int ldy, Act act);
-  void attention(const float* qq, const float* kk, const float* vv, int tokens, float* out);
+  void attention(const float* qq, const float* kk, const float* vv, int tokens, int ldk,
+                 size_t head_stride, float* out);
+  void project_head_major(const float* xin, int rows, const LinearW& lw, int w_row0, float* y);
   void run(const FrameInput& in, FrameOutput& out);
 };
 
@@ -177,6 +181,7 @@ void FloatDecoder::Impl::setup() {
   XP.assign(tv, 0.f);
   Kt.assign(tv, 0.f);
   Vt.assign(tv, 0.f);
+  proj_tmp.assign(tv, 0.f);
   const size_t mc = static_cast<size_t>(M) * C;
   for (auto* b : {&x, &qin, &q, &ks, &vs, &att, &tmp}) b->assign(mc, 0.f);
   ffn_h.assign(static_cast<size_t>(M) * cfg.ffn_dims, 0.f);
@@ -304,17 +309,36 @@ void FloatDecoder::Impl::par_linear(const float* xin, int rows, int ldx, const L
   });
 }
 
-// Multi-head attention core: qq [M x C] (scaled), kk / vv [tokens x C] -> out [M x C].
+// Multi-head attention core: qq [M x C] (scaled, token-major); kk / vv with element (t, h, i)
+// at kk[h * head_stride + t * ldk + i] -> out [M x C].
 void FloatDecoder::Impl::attention(const float* qq, const float* kk, const float* vv, int tokens,
-                                   float* out) {
+                                   int ldk, size_t head_stride, float* out) {
+  // Equal query blocks of at most kQueryBlock rows: every block streams all keys once, so a
+  // short last block would cost a whole pass for a few rows.
   const int qblocks = ceil_div(M, kQueryBlock);
+  const int qrows = ceil_div(M, qblocks);
   pool.parallel_for(heads * qblocks, [&](int t, int worker) {
     const int h = t / qblocks;
-    const int r0 = (t % qblocks) * kQueryBlock;
-    const int rows = std::min(kQueryBlock, M - r0);
-    k->attention(qq + static_cast<size_t>(r0) * C + h * hd, C, rows, kk + h * hd, vv + h * hd, C,
-                 tokens, hd, out + static_cast<size_t>(r0) * C + h * hd, C,
-                 worker_att[worker].data());
+    const int r0 = (t % qblocks) * qrows;
+    const int rows = std::min(qrows, M - r0);
+    k->attention(qq + static_cast<size_t>(r0) * C + h * hd, C, rows, kk + h * head_stride,
+                 vv + h * head_stride, ldk, tokens, hd,
+                 out + static_cast<size_t>(r0) * C + h * hd, C, worker_att[worker].data());
+  });
+}
+
+// Token projection rows x C (one GEMM, all heads) repacked head-major [heads][rows][hd], so
+// that every streamed key tile of a head is one dense block.
+void FloatDecoder::Impl::project_head_major(const float* xin, int rows, const LinearW& lw,
+                                            int w_row0, float* y) {
+  par_linear(xin, rows, C, lw, w_row0, C, proj_tmp.data(), C, Act::kNone);
+  pool.parallel_for(ceil_div(rows, kRowBlock), [&](int t, int) {
+    const int r0 = t * kRowBlock;
+    const int n = std::min(kRowBlock, rows - r0);
+    for (int h = 0; h < heads; ++h)
+      for (int r = r0; r < r0 + n; ++r)
+        std::copy_n(&proj_tmp[static_cast<size_t>(r) * C + h * hd], hd,
+                    y + (static_cast<size_t>(h) * rows + r) * hd);
   });
 }
 
@@ -392,7 +416,7 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
     par_linear(x.data(), M, C, d.self_attn.in_proj, 2 * C, C, vs.data(), C, Act::kNone);
     for (float& v : q) v *= scale;
     lap(times.projections);
-    attention(q.data(), ks.data(), vs.data(), M, att.data());
+    attention(q.data(), ks.data(), vs.data(), M, C, hd, att.data());
     lap(times.attention);
     par_linear(att.data(), M, C, d.self_attn.out_proj, 0, C, tmp.data(), C, Act::kNone);
     lap(times.projections);
@@ -403,10 +427,10 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
     lap(times.norms);
     par_linear(qin.data(), M, C, d.cross_attn.in_proj, 0, C, q.data(), C, Act::kNone);
     for (float& v : q) v *= scale;
-    par_linear(XP.data(), vt, C, d.cross_attn.in_proj, C, C, Kt.data(), C, Act::kNone);
-    par_linear(X.data(), vt, C, d.cross_attn.in_proj, 2 * C, C, Vt.data(), C, Act::kNone);
+    project_head_major(XP.data(), vt, d.cross_attn.in_proj, C, Kt.data());
+    project_head_major(X.data(), vt, d.cross_attn.in_proj, 2 * C, Vt.data());
     lap(times.projections);
-    attention(q.data(), Kt.data(), Vt.data(), vt, att.data());
+    attention(q.data(), Kt.data(), Vt.data(), vt, hd, static_cast<size_t>(vt) * hd, att.data());
     lap(times.attention);
     par_linear(att.data(), M, C, d.cross_attn.out_proj, 0, C, tmp.data(), C, Act::kNone);
     lap(times.projections);
