@@ -9,7 +9,7 @@ RIG=${2:-models/rigs/nuscenes-scene0061.json}
 bash scripts/build.sh
 mkdir -p build/perf
 build/bin/vedet-bench --config "$CFG" --rig "$RIG" \
-  --benchmark_filter='BM_FloatDecoderFrame|BM_FloatTokenEncoding|BM_FloatLinear' \
+  --benchmark_filter='BM_FloatDecoderFrame|BM_FloatTokenEncoding|BM_FloatLinear|BM_FloatAttentionHead' \
   --benchmark_repetitions=3 --benchmark_report_aggregates_only=true \
   --benchmark_out=build/perf/float.json --benchmark_out_format=json
 # OpenBLAS as configured on this machine picks a slow kernel: unset its two variables for

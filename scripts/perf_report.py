@@ -70,15 +70,35 @@ def main():
     cells = []
     for t in (1, 2):
         b, _, tm = rows[t]
+        f = sum(b[ok] for _, ok, _ in stages) + b["other_ms"]
+        g = tm["sum_of_stages"]
+        cells += [f"{f:.0f}", f"{g:.0f}", f"{g / f:.2f}x"]
+    p("| sum of the stages | " + " | ".join(cells) + " |")
+    cells = []
+    for t in (1, 2):
+        b, _, tm = rows[t]
         f, g = b["real_time"], tm["end_to_end"]
         cells += [f"**{f:.0f}**", f"**{g:.0f}**", f"**{g / f:.2f}x**"]
-    p("| **whole decoder** | " + " | ".join(cells) + " |")
+    p("| **whole decoder (end to end)** | " + " | ".join(cells) + " |")
     cells = []
     for t in (1, 2):
         b, enc, tm = rows[t]
         f, g = b["real_time"] + enc, tm["end_to_end"]
         cells += [f"{f:.0f}", f"{g:.0f}", f"{g / f:.2f}x"]
     p("| float path, both frames encoded | " + " | ".join(cells) + " |")
+    p("")
+    p("PyTorch's per-stage times come from a decomposed forward on the module's own weights "
+      "(F.linear for the projections, torch.matmul + softmax for the attention, checked "
+      "against the module output); its sum is larger than the module's own end-to-end "
+      "forward, whose fused multi-head attention is faster than the decomposition. The "
+      "end-to-end row compares like with like (one frame decoded from features, all stages). "
+      "The float path's stages are timed inside its own run; the sum includes token gathering "
+      "and the final decode.")
+    p("")
+    e1 = rows[1][2]["end_to_end"] / rows[1][0]["real_time"]
+    e2 = rows[2][2]["end_to_end"] / rows[2][0]["real_time"]
+    p(f"End to end, the float path is {e1:.2f}x as fast as PyTorch fp32 with one thread and "
+      f"{e2:.2f}x with two.")
     p("")
     s1, s2 = rows[1][0]["real_time"], rows[2][0]["real_time"]
     p(f"Two threads against one: float path {s1 / s2:.2f}x, PyTorch "
@@ -92,6 +112,12 @@ def main():
         if name.startswith("BM_FloatLinear/"):
             r, i, o = name.split("/")[1:4]
             p(f"| {r} x {i} -> {o} | {b['GFLOPS'] / 1e9:.0f} | {b.get('label', '')} |")
+    p("")
+    for name, b in sorted(med.items()):
+        if name.startswith("BM_FloatAttentionHead/"):
+            r, t, h = name.split("/")[1:4]
+            p(f"| attention, one head: {r} queries x {t} keys, dim {h} (both products) | "
+              f"{b['GFLOPS'] / 1e9:.0f} | {b.get('label', '')} |")
     p("")
     p("## Token positional encoding of one frame")
     p("")
