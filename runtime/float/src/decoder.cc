@@ -17,7 +17,7 @@ namespace {
 
 constexpr int kRowBlock = 64;    // rows per task of a row-split GEMM (fixed: results do not
                                  // depend on the thread count)
-constexpr int kQueryBlock = 128;  // query rows per attention task
+constexpr int kQueryBlock = 256;  // query rows per attention task
 
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) {
