@@ -17,5 +17,14 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
     -DCMAKE_TOOLCHAIN_FILE=targets/aarch64-linux-gnu.cmake -DVEDET_BUILD_BENCH=OFF >/dev/null
   cmake --build build-aarch64 --parallel "$(nproc)"
   (cd build-aarch64 && ctest --output-on-failure --timeout 1500 -j 2)
+  # The same binary on three emulated cores: the run-time detection must see exactly what each
+  # core has (qemu's default core is "max": dotprod and i8mm).
+  for spec in "max:neon dotprod i8mm" "cortex-a76:neon dotprod" "cortex-a53:neon"; do
+    cpu=${spec%%:*}
+    QEMU_CPU=$cpu VEDET_EXPECT_CPU=${spec#*:} qemu-aarch64 -L /usr/aarch64-linux-gnu \
+      -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib build-aarch64/bin/vedet_unit_tests \
+      --gtest_filter='CpuFeatures.*:Geometry*:Decode*:FloatKernels.*:PositionalEncoding.*' \
+      --gtest_brief=1
+  done
 fi
 echo "== all tests passed in $(( $(date +%s) - start )) s"
