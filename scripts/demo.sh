@@ -10,7 +10,7 @@ CFG=models/vedet_v299_1600x640_2frame.json
 RIG=models/rigs/nuscenes-scene0061.json
 OUT=build/demo
 if [ ! -f "$OUT/checkpoint.pth" ]; then
-  echo "== generating the sample checkpoint and features into $OUT"
+  echo "== generating the sample checkpoint (random weights, deterministic) and features into $OUT"
   /usr/bin/python3 tests/reference/make_case.py --config "$CFG" --rig "$RIG" --out "$OUT" \
     --seed 2026 --no-golden
 fi
