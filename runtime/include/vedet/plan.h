@@ -4,6 +4,7 @@
 // A buffer occupies its footprint [offset, offset + align_up(size, alignment)): kernels may read
 // and write the padding after the last element (whole-vector tails), so the padding is reserved
 // too. Two buffers whose lifetimes [first_op, last_op] intersect must have disjoint footprints.
+// Offsets are relative to the arena base, which the runtime aligns to the largest alignment.
 //
 // plan_arena() is host-side (converter): it allocates and throws vedet::Error on bad requests.
 // verify_arena_plan() and check_buffer_request() are for the runtime, which re-checks the plan
@@ -43,7 +44,9 @@ constexpr uint64_t align_up(uint64_t value, uint32_t alignment) {
   return (value + mask) & ~mask;
 }
 
-// Places the buffers (greedy by size, a few orderings, the smallest arena kept). Deterministic.
+// Places the buffers: first fit (lowest free offset) in five orderings (by size as in TFLite
+// Micro, by breadth of the busiest op, by size x lifetime, by lifetime, by first use), keeping the
+// smallest arena. Deterministic; O(n^2) time for n buffers.
 // Throws vedet::Error naming the first bad request (see check_buffer_request), when there are
 // more than kMaxArenaBuffers, or when the arena would not fit in uint64.
 ArenaPlan plan_arena(const std::vector<BufferRequest>& requests);

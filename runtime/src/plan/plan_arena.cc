@@ -1,5 +1,6 @@
-// Offline arena planner (host side, converter): TensorFlow Lite Micro's greedy placement, run
-// over a few orderings of the buffers, keeping the smallest arena.
+// Offline arena planner (host side, converter): TensorFlow Lite Micro's first-fit placement
+// (each buffer at the lowest offset free over its lifetime), run over a few orderings of the
+// buffers, keeping the smallest arena. O(n^2) per ordering.
 #include <algorithm>
 #include <string>
 
@@ -130,8 +131,9 @@ void find_peaks(std::vector<Item>& items, const std::vector<OpBreadth>& breadth)
   }
 }
 
-// The orderings tried. Greedy by size alone is TFLite Micro's; the others win on schedules where
-// a long-lived mid-sized buffer should be placed before short-lived big scratch.
+// The orderings tried, each a strict total order (the request index breaks every tie). Greedy by
+// size alone is TFLite Micro's; each of the others wins on some schedules, e.g. where a
+// long-lived buffer should take the bottom of the arena before a bigger short-lived scratch.
 bool by_size(const Item& a, const Item& b) {
   if (a.footprint != b.footprint) return a.footprint > b.footprint;
   if (a.first_op != b.first_op) return a.first_op < b.first_op;

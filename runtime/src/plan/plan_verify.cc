@@ -34,7 +34,8 @@ const char* verify_arena_plan(const BufferRequest* bufs, const uint64_t* offsets
   // Each buffer on its own first, so that the pairwise pass below can form offset + footprint.
   for (size_t i = 0; i < n; ++i) {
     if (const char* bad = check_buffer_request(bufs[i])) return bad;
-    if (offsets[i] % bufs[i].alignment != 0) return "buffer offset is not a multiple of its alignment";
+    if (offsets[i] % bufs[i].alignment != 0)
+      return "buffer offset is not a multiple of its alignment";
     const uint64_t bytes = footprint(bufs[i]);
     if (offsets[i] > UINT64_MAX - bytes) return "buffer offset + size overflows uint64";
     if (offsets[i] + bytes > arena_size) return "buffer extends past the end of the arena";
