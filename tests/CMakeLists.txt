@@ -1,5 +1,6 @@
 include(GoogleTest)
 add_subdirectory(checkpoint)
+add_subdirectory(planner)
 add_subdirectory(unit)
 add_subdirectory(e2e)
 
