@@ -91,8 +91,9 @@ def main():
       "(F.linear for the projections, torch.matmul + softmax for the attention, checked "
       "against the module output); its sum is larger than the module's own end-to-end "
       "forward, whose fused multi-head attention is faster than the decomposition. The "
-      "end-to-end row compares like with like (one frame decoded from features, all stages). "
-      "The float path's stages are timed inside its own run; the sum includes token gathering "
+      "end-to-end row times one frame decoded from features by each side (the float path "
+      "encoding the past frame's tokens, PyTorch both frames'; the row after it adds the "
+      "second frame's encoding to the float path). The float path's stages are timed inside its own run; the sum includes token gathering "
       "and the final decode.")
     p("")
     e1 = rows[1][2]["end_to_end"] / rows[1][0]["real_time"]
@@ -100,19 +101,32 @@ def main():
     p(f"End to end, the float path is {e1:.2f}x as fast as PyTorch fp32 with one thread and "
       f"{e2:.2f}x with two.")
     p("")
+    faster = [n for n, ok, tk in stages if rows[1][2][tk] > rows[1][0][ok]]
+    slower = [n for n, ok, tk in stages if rows[1][2][tk] <= rows[1][0][ok]]
+    p("Per stage with one thread, the float path is faster at: " + ", ".join(faster) +
+      "; PyTorch (OpenBLAS sgemm) is faster at: " + (", ".join(slower) or "nothing") +
+      ". The float path's lead comes from the positional encoding (the first layer split per "
+      "camera and per token: 384 instead of 1280 inputs per token) and the streamed "
+      "attention (no queries x tokens score matrix in memory); Eigen's GEMM is a little "
+      "behind OpenBLAS on the plain projections.")
+    p("")
     s1, s2 = rows[1][0]["real_time"], rows[2][0]["real_time"]
     p(f"Two threads against one: float path {s1 / s2:.2f}x, PyTorch "
       f"{rows[1][2]['end_to_end'] / rows[2][2]['end_to_end']:.2f}x.")
     p("")
-    p("## fp32 GEMM throughput of the selected float kernels (one thread)")
+    p("## fp32 throughput of the selected float kernels (one thread)")
     p("")
-    p("| rows x in -> out | GFLOP/s | kernels |")
+    p("The fp32 FMA peak of this kind of machine (AMD Zen 5, AVX-512) is quoted as about 230 "
+      "GFLOP/s per core (not measured by this script). The "
+      "attention kernel (Eigen products on 256-key tiles, online softmax) is the float path's "
+      "least efficient part; it dominates the frame.")
+    p("")
+    p("| operation | GFLOP/s | kernels |")
     p("|---|---|---|")
     for name, b in sorted(med.items()):
         if name.startswith("BM_FloatLinear/"):
             r, i, o = name.split("/")[1:4]
             p(f"| {r} x {i} -> {o} | {b['GFLOPS'] / 1e9:.0f} | {b.get('label', '')} |")
-    p("")
     for name, b in sorted(med.items()):
         if name.startswith("BM_FloatAttentionHead/"):
             r, t, h = name.split("/")[1:4]
