@@ -17,6 +17,18 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
     -DCMAKE_TOOLCHAIN_FILE=targets/aarch64-linux-gnu.cmake -DVEDET_BUILD_BENCH=OFF >/dev/null
   cmake --build build-aarch64 --parallel "$(nproc)"
   (cd build-aarch64 && ctest --output-on-failure --timeout 1500 -j 2)
+  # The aarch64 float path against the PyTorch reference under qemu: the small 2-frame case
+  # and the R50 configuration at full size (9,504 tokens).
+  qrun=build-aarch64/vedet-run-qemu
+  printf '#!/bin/sh\nexec qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib %s "$@"\n' \
+    "$PWD/build-aarch64/bin/vedet-run" > "$qrun"
+  chmod +x "$qrun"
+  /usr/bin/python3 tests/e2e/parity.py --vedet-run "$qrun" --work build-aarch64/e2e/tiny \
+    --config models/vedet_tiny_test.json --rig models/rigs/nuscenes-scene0061-small.json \
+    --seed 1 --dtype fp16
+  /usr/bin/python3 tests/e2e/parity.py --vedet-run "$qrun" --work build-aarch64/e2e/r50 \
+    --config models/vedet_r50_1056x384.json --rig models/rigs/nuscenes-scene0061-1056x384.json \
+    --seed 7 --dtype fp16
   # The same binary on three emulated cores: the run-time detection must see exactly what each
   # core has (qemu's default core is "max": dotprod and i8mm).
   for spec in "max:neon dotprod i8mm" "cortex-a76:neon dotprod" "cortex-a53:neon"; do

@@ -29,9 +29,15 @@ parity_test(tiny_random_rig_independent_heads ${TINY} random 5 fp32 pth
 parity_test(tiny_past_matrix ${TINY} ${SMALL_RIG} 6 fp16 pth motion-form=past_matrix)
 parity_test(r50_fp16 ${MODELS}/vedet_r50_1056x384.json
   ${MODELS}/rigs/nuscenes-scene0061-1056x384.json 7 fp16 pth)
+parity_test(r50_fp32_safetensors ${MODELS}/vedet_r50_1056x384.json
+  ${MODELS}/rigs/nuscenes-scene0061-1056x384.json 9 fp32 safetensors)
 parity_test(v299_2frame_fp32 ${MODELS}/vedet_v299_1600x640_2frame.json
   ${MODELS}/rigs/nuscenes-scene0061.json 8 fp32 pth)
-set_tests_properties(parity.v299_2frame_fp32 parity.r50_fp16 PROPERTIES RUN_SERIAL ON)
+parity_test(v299_2frame_fp16 ${MODELS}/vedet_v299_1600x640_2frame.json
+  ${MODELS}/rigs/nuscenes-scene0061.json 10 fp16 pth)
+# The full-size cases need ~5 GB each in the reference: one at a time.
+set_tests_properties(parity.v299_2frame_fp32 parity.v299_2frame_fp16 parity.r50_fp16
+  parity.r50_fp32_safetensors PROPERTIES RUN_SERIAL ON)
 
 add_test(NAME bad_inputs.vedet_run
   COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/bad_inputs.py --vedet-run $<TARGET_FILE:vedet-run>
