@@ -17,5 +17,5 @@ fi
 echo "== float path"
 build/bin/vedet-run --checkpoint "$OUT/checkpoint.pth" --config "$CFG" --rig "$RIG" \
   --features "$OUT/features.npy" --prev-features "$OUT/prev_features.npy" \
-  --motion "$OUT/motion.json" --out "$OUT/dets_float.json"
-echo "== detections written to $OUT/dets_float.json"
+  --motion "$OUT/motion.json" --out "$OUT/dets_float.json" --bev "$OUT/bev_float.png"
+echo "== detections written to $OUT/dets_float.json, bird's-eye view to $OUT/bev_float.png"

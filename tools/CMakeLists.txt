@@ -1,5 +1,19 @@
+# Pictures (OpenCV) are a host-side convenience: required on the host, optional when
+# cross-compiling (no arm64 OpenCV is needed to build for a board).
+if(CMAKE_CROSSCOMPILING)
+  find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs)
+else()
+  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+endif()
+
 add_executable(vedet-run vedet_run.cc)
 target_link_libraries(vedet-run PRIVATE vedet_host)
+if(OpenCV_FOUND)
+  target_sources(vedet-run PRIVATE bev_picture.cc)
+  target_link_libraries(vedet-run PRIVATE opencv_core opencv_imgproc opencv_imgcodecs)
+  target_include_directories(vedet-run SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+  target_compile_definitions(vedet-run PRIVATE VEDET_HAVE_OPENCV=1)
+endif()
 vedet_warnings(vedet-run)
 install(TARGETS vedet-run)
 

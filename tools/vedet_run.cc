@@ -1,8 +1,12 @@
 // vedet-run: decode one frame. Float path from a checkpoint (--checkpoint --config --rig).
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 
 #include "cli.h"
+#ifdef VEDET_HAVE_OPENCV
+#include "bev_picture.h"
+#endif
 #include "vedet/host/float_job.h"
 
 namespace {
@@ -10,13 +14,14 @@ namespace {
 const char kUsage[] =
     "usage: vedet-run --checkpoint FILE --config FILE --rig FILE --features FILE\n"
     "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
-    "                 [--threads N] [--float-kernels auto|generic|avx2|avx512]\n";
+    "                 [--threads N] [--float-kernels auto|generic|avx2|avx512]\n"
+    "                 [--bev PICTURE.png [--min-score S]]\n";
 
 int run(int argc, char** argv) {
   using vedet::cli::Args;
   const Args a(argc, argv,
                {"checkpoint", "config", "rig", "features", "prev-features", "motion", "out",
-                "dump", "threads", "float-kernels", "model", "backend"});
+                "dump", "threads", "float-kernels", "model", "backend", "bev", "min-score"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
     return 0;
@@ -37,6 +42,18 @@ int run(int argc, char** argv) {
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   vedet::write_detections_json(out_path, "float", job.cfg, out.detections);
   if (a.has("dump")) vedet::write_dumps(a.get("dump"), job.cfg, job.decoder->tokens(), out);
+  if (a.has("bev")) {
+#ifdef VEDET_HAVE_OPENCV
+    const std::string score_arg = a.get("min-score", "0.3");
+    char* end = nullptr;
+    const float min_score = std::strtof(score_arg.c_str(), &end);
+    if (score_arg.empty() || *end != '\0') throw vedet::cli::UsageError{"--min-score must be a number"};
+    vedet::write_bev_png(a.get("bev"), job.cfg, {{&out.detections, "float path", 2, false}},
+                         min_score);
+#else
+    throw vedet::cli::UsageError{"--bev needs a build with OpenCV"};
+#endif
+  }
   std::fprintf(stderr, "vedet-run: float path (%s kernels, %d threads): %zu detections in %.1f ms\n",
                job.decoder->kernels_name(), job.decoder->threads(), out.detections.size(), ms);
   const size_t show = out.detections.size() < 10 ? out.detections.size() : 10;

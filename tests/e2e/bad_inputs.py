@@ -55,6 +55,13 @@ def main():
 
     exe = a.vedet_run
     check("valid inputs", args(), 0, [], w, exe)
+    png = os.path.join(w, "bev.png")
+    check("bird's-eye picture", args() + ["--bev", png, "--min-score", "0.1"], 0, [], w, exe)
+    if not open(png, "rb").read(8) == b"\x89PNG\r\n\x1a\n":
+        failures.append("bird's-eye picture is not a PNG")
+    bad_png = os.path.join(w, "no_such_dir", "bev.png")
+    check("picture in a missing folder", args() + ["--bev", bad_png], 1, [bad_png], w, exe)
+    check("bad --min-score", args() + ["--bev", png, "--min-score", "high"], 2, ["--min-score"], w, exe)
 
     data = open(ck, "rb").read()
     for frac in (0.1, 0.5, 0.97):
