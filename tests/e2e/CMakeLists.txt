@@ -27,6 +27,8 @@ parity_test(tiny_fp32_safetensors ${TINY} ${SMALL_RIG} 4 fp32 safetensors)
 parity_test(tiny_random_rig_independent_heads ${TINY} random 5 fp32 pth
   independent-heads motion-form=past_quat dt-form=scalar)
 parity_test(tiny_past_matrix ${TINY} ${SMALL_RIG} 6 fp16 pth motion-form=past_matrix)
+# Two-hidden-layer PE MLPs, one-layer box MLP, 4 classes, single frame: nothing is fixed in code.
+parity_test(tiny_deep_mlp_1frame ${E2E}/configs/tiny_deep_mlp_1frame.json ${SMALL_RIG} 11 fp32 pth)
 parity_test(r50_fp16 ${MODELS}/vedet_r50_1056x384.json
   ${MODELS}/rigs/nuscenes-scene0061-1056x384.json 7 fp16 pth)
 parity_test(r50_fp32_safetensors ${MODELS}/vedet_r50_1056x384.json
