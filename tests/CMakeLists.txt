@@ -1,6 +1,8 @@
 include(GoogleTest)
 add_subdirectory(checkpoint)
+add_subdirectory(quant)
 add_subdirectory(planner)
+add_subdirectory(kernels)
 add_subdirectory(unit)
 add_subdirectory(e2e)
 

@@ -1,0 +1,56 @@
+// int8 GEMM kernels of the int8 runtime. The scalar kernels in kernels/scalar/ define the
+// result (rounding included); every SIMD kernel must equal them bit for bit.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+
+#include "vedet/quant/requant.h"
+
+namespace vedet {
+namespace kernels {
+
+// Canonical weight packing, written by the converter and read in place by every backend:
+// output channels in blocks of kPackN, the reduction dimension in groups of kPackK bytes,
+//   packed[((nb * kgroups + kg) * kPackN + lane) * kPackK + j] = W[nb * kPackN + lane][kg * kPackK + j]
+// with zeros where n or k run out. One 64-byte row of the block is one AVX-512 VNNI operand
+// (16 lanes x 4 bytes) and four NEON sdot operands (4 lanes x 4 bytes each).
+constexpr int kPackN = 16;
+constexpr int kPackK = 4;
+
+inline int packed_k(int k) { return (k + kPackK - 1) / kPackK * kPackK; }
+inline int packed_n(int n) { return (n + kPackN - 1) / kPackN * kPackN; }
+inline size_t packed_weight_bytes(int n, int k) {
+  return static_cast<size_t>(packed_n(n)) * static_cast<size_t>(packed_k(k));
+}
+
+// Host side: packs W [n x k] row-major into the canonical layout (packed_weight_bytes bytes).
+void pack_weights_s8(const int8_t* w, int n, int k, int8_t* packed);
+
+// W[o][i] read back from the canonical layout.
+inline int8_t packed_weight_at(const int8_t* packed, int k, int o, int i) {
+  const int kgroups = packed_k(k) / kPackK;
+  const int nb = o / kPackN, lane = o % kPackN, kg = i / kPackK, j = i % kPackK;
+  return packed[((static_cast<size_t>(nb) * kgroups + kg) * kPackN + lane) * kPackK + j];
+}
+
+// Requantisation fused into the GEMM's store: per output channel o,
+//   out = clamp(requantize(acc + bias[o], multiplier[o]) + out_zero_point, out_min, out_max)
+// where acc = sum_i a[i] * W[o][i] over the raw int8 values; the activation zero point is
+// folded into bias by the converter (bias[o] = b_q[o] - a_zero_point * sum_i W[o][i]).
+struct RequantParams {
+  const int32_t* bias = nullptr;                       // [n]
+  const quant::QuantMultiplier* multiplier = nullptr;  // [n]: s_a * s_w[o] / s_out
+  int32_t out_zero_point = 0;
+  int32_t out_min = -128, out_max = 127;               // e.g. out_min = zero point: fused ReLU
+};
+
+// c[m x n] (row stride ldc) = requant(a[m x k] (row stride lda) x W^T): the reference.
+void gemm_s8s8_requant_scalar(const int8_t* a, int m, int k, int lda, const int8_t* packed_w,
+                              int n, const RequantParams& p, int8_t* c, int ldc);
+
+// c[m x n] int32 accumulators (row stride ldc) = a x W^T, no requantisation.
+void gemm_s8s8_s32_scalar(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
+                          int32_t* c, int ldc);
+
+}  // namespace kernels
+}  // namespace vedet

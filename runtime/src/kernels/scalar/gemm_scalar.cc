@@ -1,0 +1,52 @@
+// Reference int8 GEMMs: plain loops over the canonical packing. These define the result.
+#include "../gemm.h"
+
+namespace vedet {
+namespace kernels {
+
+namespace {
+
+// acc for output channel block nb, lane: sum over k of a[i] * W[o][i].
+inline int32_t dot_packed(const int8_t* a, int k, const int8_t* block, int lane) {
+  int32_t acc = 0;
+  const int kgroups = packed_k(k) / kPackK;
+  for (int kg = 0; kg < kgroups; ++kg) {
+    const int8_t* wv = block + (static_cast<size_t>(kg) * kPackN + lane) * kPackK;
+    for (int j = 0; j < kPackK; ++j) {
+      const int i = kg * kPackK + j;
+      if (i < k) acc += static_cast<int32_t>(a[i]) * static_cast<int32_t>(wv[j]);
+    }
+  }
+  return acc;
+}
+
+}  // namespace
+
+void gemm_s8s8_s32_scalar(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
+                          int32_t* c, int ldc) {
+  const size_t block_bytes = static_cast<size_t>(kPackN) * packed_k(k);
+  for (int r = 0; r < m; ++r) {
+    const int8_t* ar = a + static_cast<size_t>(r) * lda;
+    for (int o = 0; o < n; ++o)
+      c[static_cast<size_t>(r) * ldc + o] =
+          dot_packed(ar, k, packed_w + (o / kPackN) * block_bytes, o % kPackN);
+  }
+}
+
+void gemm_s8s8_requant_scalar(const int8_t* a, int m, int k, int lda, const int8_t* packed_w,
+                              int n, const RequantParams& p, int8_t* c, int ldc) {
+  const size_t block_bytes = static_cast<size_t>(kPackN) * packed_k(k);
+  for (int r = 0; r < m; ++r) {
+    const int8_t* ar = a + static_cast<size_t>(r) * lda;
+    for (int o = 0; o < n; ++o) {
+      const int32_t acc = dot_packed(ar, k, packed_w + (o / kPackN) * block_bytes, o % kPackN);
+      // acc + bias cannot overflow int32 for k <= 2^16 (|acc| <= 2^14 k) and |bias| < 2^30,
+      // which the converter guarantees.
+      c[static_cast<size_t>(r) * ldc + o] = static_cast<int8_t>(quant::requantize_clamped(
+          acc + p.bias[o], p.multiplier[o], p.out_zero_point, p.out_min, p.out_max));
+    }
+  }
+}
+
+}  // namespace kernels
+}  // namespace vedet
