@@ -17,3 +17,4 @@ target_link_libraries(vedet_host PUBLIC vedet_float
   PRIVATE nlohmann_json::nlohmann_json libzip::zip)
 vedet_warnings(vedet_host)
 install(TARGETS vedet_host EXPORT vedetTargets)
+include(eval/sources.cmake)

@@ -5,6 +5,7 @@ add_subdirectory(planner)
 add_subdirectory(kernels)
 add_subdirectory(unit)
 add_subdirectory(e2e)
+add_subdirectory(eval)
 
 if(NOT CMAKE_CROSSCOMPILING)
   add_test(NAME install.find_package

@@ -17,6 +17,11 @@ endif()
 vedet_warnings(vedet-run)
 install(TARGETS vedet-run)
 
+add_executable(vedet-eval vedet_eval.cc)
+target_link_libraries(vedet-eval PRIVATE vedet_host)
+vedet_warnings(vedet-eval)
+install(TARGETS vedet-eval)
+
 if(VEDET_BUILD_BENCH)
   find_package(benchmark REQUIRED)
   add_executable(vedet-bench vedet_bench.cc)

@@ -1,0 +1,38 @@
+// vedet-eval: nuScenes detection metrics (mAP, TP errors, NDS) of predictions against ground
+// truth. The metric is the library's (vedet/host/eval.h); docs/evaluation.md.
+#include <cstdio>
+#include <exception>
+
+#include "cli.h"
+#include "vedet/host/eval.h"
+
+namespace {
+
+const char kUsage[] = "usage: vedet-eval --pred PRED.json --gt GT.json [--json OUT.json]\n";
+
+int run(int argc, char** argv) {
+  const vedet::cli::Args a(argc, argv, {"pred", "gt", "json"});
+  if (a.help()) {
+    std::fputs(kUsage, stdout);
+    return 0;
+  }
+  const std::string pred = a.need("pred"), gt = a.need("gt");
+  const vedet::eval::EvalResult r = vedet::eval::evaluate_files(gt, pred);
+  if (a.has("json")) vedet::eval::write_result_json(a.get("json"), r);
+  std::fputs(vedet::eval::result_table(r).c_str(), stdout);
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const vedet::cli::UsageError& e) {
+    std::fprintf(stderr, "vedet-eval: %s\n%s", e.what.c_str(), kUsage);
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "vedet-eval: error: %s\n", e.what());
+    return 1;
+  }
+}
