@@ -1,6 +1,5 @@
 # Arena planner tests: plan_arena (hand, random and decoder-like schedules), verify_arena_plan
 # (rejections, no heap use) and the no-exceptions build of the runtime half.
-set(planner_labels "unit;arm;planner")
 
 add_executable(vedet_planner_tests
   test_plan_arena.cc
@@ -8,28 +7,13 @@ add_executable(vedet_planner_tests
   transformer_schedule.cc)
 target_link_libraries(vedet_planner_tests PRIVATE vedet_core GTest::gtest_main)
 vedet_warnings(vedet_planner_tests)
-gtest_discover_tests(vedet_planner_tests DISCOVERY_TIMEOUT 300
-  PROPERTIES LABELS "${planner_labels}")
+vedet_discover_gtests(vedet_planner_tests LABELS unit arm planner)
 
 # Its own binary: it replaces the global operator new/delete to count allocations.
 add_executable(vedet_planner_no_heap_tests test_verify_no_heap.cc)
 target_link_libraries(vedet_planner_no_heap_tests PRIVATE vedet_core GTest::gtest_main)
 vedet_warnings(vedet_planner_no_heap_tests)
-gtest_discover_tests(vedet_planner_no_heap_tests DISCOVERY_TIMEOUT 300
-  PROPERTIES LABELS "${planner_labels}")
-
-# gtest_discover_tests flattens a list-valued property (CMake issue 17812): the tests above get
-# only the first label. Set the full list again from a ctest include file, which runs after the
-# discovered tests are defined and sees their names in <target>_TESTS.
-file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/planner_labels.cmake "
-foreach(list IN ITEMS vedet_planner_tests_TESTS vedet_planner_no_heap_tests_TESTS)
-  if(\${list})
-    set_tests_properties(\${\${list}} PROPERTIES LABELS \"${planner_labels}\")
-  endif()
-endforeach()
-")
-set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES
-  ${CMAKE_CURRENT_BINARY_DIR}/planner_labels.cmake)
+vedet_discover_gtests(vedet_planner_no_heap_tests LABELS unit arm planner)
 
 # The runtime half of the planner compiled on its own the way a board build would: without
 # exceptions and RTTI. The object must then reference no allocator, no throw and no typeinfo.
@@ -42,6 +26,6 @@ vedet_warnings(vedet_plan_verify_nothrow)
 add_test(NAME planner.verify_object_has_no_heap_or_throw
   COMMAND ${CMAKE_COMMAND} -DNM=${CMAKE_NM}
     "-DOBJECTS=$<TARGET_OBJECTS:vedet_plan_verify_nothrow>"
-    -P ${CMAKE_CURRENT_SOURCE_DIR}/check_undefined_symbols.cmake)
+    -P ${PROJECT_SOURCE_DIR}/cmake/check_undefined_symbols.cmake)
 set_tests_properties(planner.verify_object_has_no_heap_or_throw PROPERTIES
-  LABELS "${planner_labels}")
+  LABELS "unit;arm;planner")

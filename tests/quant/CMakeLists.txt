@@ -1,6 +1,5 @@
 # quant tests: exhaustive / randomized checks of the normative integer math (quant/) against
 # independent double-precision or exact-integer references. Run: ctest -L quant
-set(quant_labels "unit;arm;quant")
 
 add_executable(vedet_quant_tests
   test_requant.cc
@@ -13,37 +12,22 @@ add_executable(vedet_quant_tests
   test_tables.cc)
 target_link_libraries(vedet_quant_tests PRIVATE vedet_quant GTest::gtest_main)
 vedet_warnings(vedet_quant_tests)
-gtest_discover_tests(vedet_quant_tests DISCOVERY_TIMEOUT 120
-  PROPERTIES LABELS "${quant_labels}")
+vedet_discover_gtests(vedet_quant_tests LABELS unit arm quant)
 
 # Its own binary: it replaces the global operator new/delete to count allocations.
 add_executable(vedet_quant_no_alloc_tests test_no_alloc.cc)
 target_link_libraries(vedet_quant_no_alloc_tests PRIVATE vedet_quant GTest::gtest_main)
 vedet_warnings(vedet_quant_no_alloc_tests)
-gtest_discover_tests(vedet_quant_no_alloc_tests DISCOVERY_TIMEOUT 120
-  PROPERTIES LABELS "${quant_labels}")
-
-# gtest_discover_tests flattens a list-valued property (CMake issue 17812): the tests above
-# would get only the first label. Set the full list again from a ctest include file, which runs
-# after the discovered tests are defined and sees their names in <target>_TESTS.
-file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/quant_labels.cmake "
-foreach(list IN ITEMS vedet_quant_tests_TESTS vedet_quant_no_alloc_tests_TESTS)
-  if(\${list})
-    set_tests_properties(\${\${list}} PROPERTIES LABELS \"${quant_labels}\")
-  endif()
-endforeach()
-")
-set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES
-  ${CMAKE_CURRENT_BINARY_DIR}/quant_labels.cmake)
+vedet_discover_gtests(vedet_quant_no_alloc_tests LABELS unit arm quant)
 
 # The run-time objects (compiled -fno-exceptions -fno-rtti [-mgeneral-regs-only] by
 # quant/CMakeLists.txt) reference no allocator, throw, typeinfo or libm function.
 add_test(NAME quant.runtime_objects_no_heap_throw_rtti_libm
   COMMAND ${CMAKE_COMMAND} -DNM=${CMAKE_NM}
     "-DOBJECTS=$<TARGET_OBJECTS:vedet_quant_integer_only_check>"
-    -P ${CMAKE_CURRENT_SOURCE_DIR}/check_runtime_symbols.cmake)
+    -DFORBID_LIBM=ON -P ${PROJECT_SOURCE_DIR}/cmake/check_undefined_symbols.cmake)
 set_tests_properties(quant.runtime_objects_no_heap_throw_rtti_libm PROPERTIES
-  LABELS "${quant_labels}")
+  LABELS "unit;arm;quant")
 
 # Exhaustive sweeps (about 95 s natively, far longer under qemu): always built, run by hand
 # (bin/vedet_quant_exhaustive) or registered with -DVEDET_QUANT_EXHAUSTIVE_TESTS=ON under the

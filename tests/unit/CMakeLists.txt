@@ -3,4 +3,4 @@ add_executable(vedet_unit_tests test_geometry.cc test_decode.cc test_thread_pool
 target_link_libraries(vedet_unit_tests PRIVATE vedet_host vedet_float GTest::gtest_main)
 target_include_directories(vedet_unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/runtime/float/src)
 vedet_warnings(vedet_unit_tests)
-gtest_discover_tests(vedet_unit_tests DISCOVERY_TIMEOUT 300 PROPERTIES LABELS unit)
+vedet_discover_gtests(vedet_unit_tests LABELS unit arm)

@@ -1,12 +1,15 @@
-# cmake -DNM=<nm> -DOBJECTS=<objects> -P check_runtime_symbols.cmake
-# Fails if the run-time objects of vedet_quant reference the heap, exception throwing, RTTI or
-# the floating-point math library (they are compiled -fno-exceptions -fno-rtti and, where
-# supported, -mgeneral-regs-only: this checks the result at the symbol level).
+# cmake -DNM=<nm> -DOBJECTS=<objects> [-DFORBID_LIBM=ON] -P check_undefined_symbols.cmake
+# Fails if the objects reference the heap, exception throwing or RTTI (and, with FORBID_LIBM,
+# the floating-point math library): run-time code compiled -fno-exceptions -fno-rtti is
+# checked at the symbol level.
 cmake_minimum_required(VERSION 3.25)
 set(forbidden
   malloc calloc realloc free aligned_alloc posix_memalign
-  __cxa_allocate_exception __cxa_throw __cxa_rethrow __gxx_personality_v0
-  exp exp2 log log2 pow sqrt erf frexp ldexp floor exp2f expf logf sqrtf floorf)
+  __cxa_allocate_exception __cxa_throw __cxa_rethrow __gxx_personality_v0)
+if(FORBID_LIBM)
+  list(APPEND forbidden
+    exp exp2 log log2 pow sqrt erf frexp ldexp floor exp2f expf logf sqrtf floorf)
+endif()
 # operator new/delete in every form, typeinfo and typeinfo names.
 set(forbidden_patterns "^_Znw" "^_Zna" "^_Zdl" "^_Zda" "^_ZTI" "^_ZTS")
 if(NOT OBJECTS)
@@ -33,5 +36,5 @@ foreach(object IN LISTS OBJECTS)
       endif()
     endforeach()
   endforeach()
-  message(STATUS "${object}: no heap, throw, RTTI or libm references")
+  message(STATUS "${object}: no heap, throw or RTTI references")
 endforeach()
