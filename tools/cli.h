@@ -3,6 +3,7 @@
 #pragma once
 #include <cstdio>
 #include <cstdlib>
+#include <exception>
 #include <map>
 #include <set>
 #include <string>
@@ -75,6 +76,21 @@ class Args {
   std::map<std::string, std::vector<std::string>> values_;
   bool help_ = false;
 };
+
+// Runs a tool's body and turns what it throws into the exit codes: usage errors print the
+// message and the usage text (exit 2), everything else one error line (exit 1).
+template <class Body>
+int run_tool(const char* tool, const char* usage, Body&& body) {
+  try {
+    return body();
+  } catch (const UsageError& e) {
+    std::fprintf(stderr, "%s: %s\n%s", tool, e.what.c_str(), usage);
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "%s: error: %s\n", tool, e.what());
+    return 1;
+  }
+}
 
 }  // namespace cli
 }  // namespace vedet

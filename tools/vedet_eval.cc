@@ -26,13 +26,5 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const vedet::cli::UsageError& e) {
-    std::fprintf(stderr, "vedet-eval: %s\n%s", e.what.c_str(), kUsage);
-    return 2;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "vedet-eval: error: %s\n", e.what());
-    return 1;
-  }
+  return vedet::cli::run_tool("vedet-eval", kUsage, [&] { return run(argc, argv); });
 }

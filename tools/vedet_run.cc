@@ -69,13 +69,5 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const vedet::cli::UsageError& e) {
-    std::fprintf(stderr, "vedet-run: %s\n%s", e.what.c_str(), kUsage);
-    return 2;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "vedet-run: error: %s\n", e.what());
-    return 1;
-  }
+  return vedet::cli::run_tool("vedet-run", kUsage, [&] { return run(argc, argv); });
 }
