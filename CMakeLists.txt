@@ -36,6 +36,7 @@ if(VEDET_BUILD_TESTS)
   find_package(GTest REQUIRED)
 endif()
 
+add_subdirectory(converter/schema)
 add_subdirectory(quant)
 add_subdirectory(runtime)
 add_subdirectory(converter)

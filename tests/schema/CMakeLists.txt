@@ -1,0 +1,4 @@
+add_executable(vedet_schema_tests test_schema.cc)
+target_link_libraries(vedet_schema_tests PRIVATE vedet_schema GTest::gtest_main)
+vedet_warnings(vedet_schema_tests)
+vedet_discover_gtests(vedet_schema_tests LABELS unit arm schema)
