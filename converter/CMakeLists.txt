@@ -8,13 +8,18 @@ add_library(vedet_host
   io/tensor_map.cc
   io/decoder_weights.cc
   io/detections_json.cc
-  io/float_job.cc)
+  io/float_job.cc
+  io/int8_job.cc
+  convert/convert.cc
+  convert/model_writer.cc)
 add_subdirectory(checkpoint)
 target_include_directories(vedet_host PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_link_libraries(vedet_host PUBLIC vedet_float
+target_link_libraries(vedet_host PUBLIC vedet_float vedet_int8
   PRIVATE nlohmann_json::nlohmann_json libzip::zip)
+# The converter writes weights in the kernels' packing (runtime/src/kernels/gemm.h).
+target_include_directories(vedet_host PRIVATE ${PROJECT_SOURCE_DIR}/runtime/src)
 vedet_warnings(vedet_host)
 install(TARGETS vedet_host EXPORT vedetTargets)
 include(eval/sources.cmake)

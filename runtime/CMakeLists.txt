@@ -8,7 +8,10 @@ add_library(vedet_core
   src/common/cpu_features.cc
   src/common/thread_pool.cc
   src/kernels/pack.cc
-  src/kernels/scalar/gemm_scalar.cc)
+  src/kernels/scalar/gemm_scalar.cc
+  src/kernels/scalar/attention_scalar.cc
+  src/kernels/scalar/elementwise_scalar.cc
+  src/int8/layout.cc)
 target_include_directories(vedet_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
@@ -19,5 +22,26 @@ install(TARGETS vedet_core EXPORT vedetTargets)
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/plan/sources.cmake)
   include(src/plan/sources.cmake)
 endif()
+
+# vedet_int8: the int8 runtime (model view, session). Built without exceptions and RTTI: it
+# reports every failure as a value and can be linked into code built that way.
+add_library(vedet_int8
+  src/int8/model.cc
+  src/int8/session.cc)
+target_link_libraries(vedet_int8 PUBLIC vedet_core vedet_schema)
+target_compile_options(vedet_int8 PRIVATE -fno-exceptions -fno-rtti)
+vedet_warnings(vedet_int8)
+install(TARGETS vedet_int8 EXPORT vedetTargets)
+
+# Compile check: everything a board runs (vedet_core without the host-side planner, and the
+# int8 runtime) builds with -fno-exceptions -fno-rtti.
+get_target_property(vedet_core_sources vedet_core SOURCES)
+list(FILTER vedet_core_sources EXCLUDE REGEX "plan_arena\\.cc$")
+add_library(vedet_runtime_noexcept_check OBJECT ${vedet_core_sources} src/int8/model.cc
+  src/int8/session.cc)
+target_link_libraries(vedet_runtime_noexcept_check PRIVATE vedet_quant vedet_schema Threads::Threads)
+target_include_directories(vedet_runtime_noexcept_check PRIVATE include)
+target_compile_options(vedet_runtime_noexcept_check PRIVATE -fno-exceptions -fno-rtti)
+vedet_warnings(vedet_runtime_noexcept_check)
 
 add_subdirectory(float)

@@ -17,6 +17,11 @@ endif()
 vedet_warnings(vedet-run)
 install(TARGETS vedet-run)
 
+add_executable(vedet-convert vedet_convert.cc)
+target_link_libraries(vedet-convert PRIVATE vedet_host)
+vedet_warnings(vedet-convert)
+install(TARGETS vedet-convert)
+
 add_executable(vedet-eval vedet_eval.cc)
 target_link_libraries(vedet-eval PRIVATE vedet_host)
 vedet_warnings(vedet-eval)

@@ -1,4 +1,5 @@
-// vedet-run: decode one frame. Float path from a checkpoint (--checkpoint --config --rig).
+// vedet-run: decode one frame. Float path from a checkpoint (--checkpoint --config --rig), or
+// the int8 path from a converted model (--model).
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -8,14 +9,19 @@
 #include "bev_picture.h"
 #endif
 #include "vedet/host/float_job.h"
+#include "vedet/host/int8_job.h"
 
 namespace {
 
 const char kUsage[] =
-    "usage: vedet-run --checkpoint FILE --config FILE --rig FILE --features FILE\n"
+    "usage: vedet-run --model MODEL.vdet --features FILE\n"
+    "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
+    "                 [--threads N] [--backend auto|scalar] [--bev PICTURE.png [--min-score S]]\n"
+    "   or: vedet-run --checkpoint FILE --config FILE --rig FILE --features FILE\n"
     "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
     "                 [--threads N] [--float-kernels auto|generic|avx2|avx512]\n"
-    "                 [--bev PICTURE.png [--min-score S]]\n";
+    "                 [--bev PICTURE.png [--min-score S]]\n"
+    "--model runs the int8 path; --checkpoint the float path.\n";
 
 int run(int argc, char** argv) {
   using vedet::cli::Args;
@@ -26,41 +32,71 @@ int run(int argc, char** argv) {
     std::fputs(kUsage, stdout);
     return 0;
   }
-  if (a.has("model"))
-    throw vedet::cli::UsageError{"--model (int8) is not available in this build yet"};
-  vedet::FloatJobFiles files{a.need("checkpoint"), a.need("config"),       a.need("rig"),
-                             a.need("features"),   a.get("prev-features"), a.get("motion")};
+  const bool int8 = a.has("model");
+  if (int8) {
+    for (const char* f : {"checkpoint", "config", "rig", "float-kernels"})
+      if (a.has(f))
+        throw vedet::cli::UsageError{std::string("--") + f + " belongs to the float path; the "
+                                     "int8 model holds its configuration and rig"};
+    const std::string backend = a.get("backend", "auto");
+    if (backend != "auto" && backend != "scalar")
+      throw vedet::cli::UsageError{"--backend " + backend + ": this build has the scalar "
+                                   "kernels only (auto, scalar)"};
+  } else if (a.has("backend")) {
+    throw vedet::cli::UsageError{"--backend selects int8 kernels; it needs --model"};
+  }
   const std::string out_path = a.need("out");
-  vedet::fp::FloatOptions opt;
-  opt.threads = a.get_int("threads", 0);
-  opt.kernels = a.get("float-kernels", "auto");
-  vedet::FloatJob job = vedet::load_float_job(files, opt);
   vedet::fp::FrameOutput out;
-  const auto t0 = std::chrono::steady_clock::now();
-  job.decoder->run(job.input(), out);
-  const double ms =
-      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-  vedet::write_detections_json(out_path, "float", job.cfg, out.detections);
-  if (a.has("dump")) vedet::write_dumps(a.get("dump"), job.cfg, job.decoder->tokens(), out);
+  vedet::ModelConfig cfg;
+  std::string what;
+  int tokens = 0;
+  double ms = 0;
+  if (int8) {
+    vedet::Int8JobFiles files{a.need("model"), a.need("features"), a.get("prev-features"),
+                              a.get("motion")};
+    vedet::Int8Job job = vedet::load_int8_job(files, a.get_int("threads", 0));
+    cfg = job.model->config();
+    const auto t0 = std::chrono::steady_clock::now();
+    vedet::run_int8_job(job, a.has("dump"), out);
+    ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    tokens = cfg.frames * job.model->cameras() * job.model->dims().cells;
+    what = "int8 path (scalar kernels, " + std::to_string(job.session->threads()) + " threads)";
+  } else {
+    vedet::FloatJobFiles files{a.need("checkpoint"), a.need("config"),       a.need("rig"),
+                               a.need("features"),   a.get("prev-features"), a.get("motion")};
+    vedet::fp::FloatOptions opt;
+    opt.threads = a.get_int("threads", 0);
+    opt.kernels = a.get("float-kernels", "auto");
+    vedet::FloatJob job = vedet::load_float_job(files, opt);
+    const auto t0 = std::chrono::steady_clock::now();
+    job.decoder->run(job.input(), out);
+    ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    cfg = job.cfg;
+    tokens = job.decoder->tokens();
+    what = std::string("float path (") + job.decoder->kernels_name() + " kernels, " +
+           std::to_string(job.decoder->threads()) + " threads)";
+  }
+  vedet::write_detections_json(out_path, int8 ? "int8" : "float", cfg, out.detections);
+  if (a.has("dump")) vedet::write_dumps(a.get("dump"), cfg, tokens, out);
   if (a.has("bev")) {
 #ifdef VEDET_HAVE_OPENCV
     const std::string score_arg = a.get("min-score", "0.3");
     char* end = nullptr;
     const float min_score = std::strtof(score_arg.c_str(), &end);
     if (score_arg.empty() || *end != '\0') throw vedet::cli::UsageError{"--min-score must be a number"};
-    vedet::write_bev_png(a.get("bev"), job.cfg, {{&out.detections, "float path", 2, false}},
+    vedet::write_bev_png(a.get("bev"), cfg, {{&out.detections, int8 ? "int8 path" : "float path", 2, false}},
                          min_score);
 #else
     throw vedet::cli::UsageError{"--bev needs a build with OpenCV"};
 #endif
   }
-  std::fprintf(stderr, "vedet-run: float path (%s kernels, %d threads): %zu detections in %.1f ms\n",
-               job.decoder->kernels_name(), job.decoder->threads(), out.detections.size(), ms);
+  std::fprintf(stderr, "vedet-run: %s: %zu detections in %.1f ms\n", what.c_str(),
+               out.detections.size(), ms);
   const size_t show = out.detections.size() < 10 ? out.detections.size() : 10;
   for (size_t i = 0; i < show; ++i) {
     const vedet::Detection& d = out.detections[i];
     std::printf("%-22s score %.3f  centre (%7.2f, %7.2f, %5.2f)  size (%5.2f, %5.2f, %5.2f)  yaw %6.3f\n",
-                job.cfg.classes[d.label].c_str(), d.score, d.center[0], d.center[1], d.center[2],
+                cfg.classes[d.label].c_str(), d.score, d.center[0], d.center[1], d.center[2],
                 d.size[0], d.size[1], d.size[2], d.yaw);
   }
   return 0;

@@ -6,6 +6,7 @@ usage:
       --out DIR --seed N [--dtype fp32|fp16|bf16] [--format pth|safetensors] \
       [--independent-heads] [--no-golden] [--input-size H W] \
       [--motion-form cur_from_past|past_matrix|past_quat] [--dt-form list|scalar] [--fp64-check]
+      [--calib-frames N]
 
 writes into DIR:
   checkpoint.pth | checkpoint.safetensors   mmcv-style checkpoint, official key layout
@@ -14,6 +15,10 @@ writes into DIR:
   rig.json                                  with --rig random
   golden/key_pos.npy query_pos.npy layer_out.npy head_cls.npy head_box.npy dets.json
   case.json                                 what was made, from what, and tensor statistics
+  calib/features_I.npy (prev_features_I.npy, motion_I.json)
+                                            --calib-frames: N more frames for int8 calibration,
+                                            from their own random stream (distinct from the
+                                            test frame, same distribution)
 
 The golden outputs are computed by vedet_ref.py from the checkpoint as written (so fp16/bf16
 weights are the rounded ones, upcast to float32).
@@ -378,6 +383,7 @@ def main(argv=None):
                    help="also evaluate the model in float64 and record in case.json how far the float32 "
                         "golden is from it (the noise floor any float32 implementation shares)")
     p.add_argument("--threads", type=int, default=os.cpu_count())
+    p.add_argument("--calib-frames", type=int, default=0)
     a = p.parse_args(argv)
 
     t0 = time.time()
@@ -410,6 +416,19 @@ def main(argv=None):
             json.dump(motion, f, indent=1)
         files["prev_features"], files["motion"] = "prev_features.npy", "motion.json"
     inputs = ref.decoder_inputs(cfg, rig, features, prev_features, motion)
+
+    if a.calib_frames:
+        cdir = os.path.join(a.out, "calib")
+        os.makedirs(cdir, exist_ok=True)
+        crng = np.random.default_rng([a.seed, 0xCA11B])
+        for i in range(a.calib_frames):
+            np.save(os.path.join(cdir, f"features_{i}.npy"), crng.standard_normal(shape, dtype=np.float32))
+            if cfg["frames"] == 2:
+                np.save(os.path.join(cdir, f"prev_features_{i}.npy"),
+                        crng.standard_normal(shape, dtype=np.float32))
+                with open(os.path.join(cdir, f"motion_{i}.json"), "w") as f:
+                    json.dump(random_motion(crng, rig, a.motion_form, a.dt_form), f, indent=1)
+        files["calib"] = {"frames": a.calib_frames, "dir": "calib"}
 
     model = ref.VEDet(cfg, independent_heads=a.independent_heads).eval()
     randomize_(model.pts_bbox_head)

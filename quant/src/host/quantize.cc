@@ -1,6 +1,7 @@
 // Host-side construction of multipliers and quantisation of real values (floating point).
 #include <cmath>
 #include <cstdlib>
+#include <initializer_list>
 
 #include "vedet/quant/requant.h"
 
@@ -51,6 +52,29 @@ QuantMultiplier quantize_multiplier(double scale) {
 
 double multiplier_to_double(QuantMultiplier m) {
   return std::ldexp(double(m.multiplier()), -m.right_shift());
+}
+
+bool try_quantize_dual_multiplier(double sa, double sb, DualMultiplier* out) {
+  for (double s : {sa, sb})
+    if (!(s >= 0.0) || std::isinf(s)) return false;
+  const double big = sa > sb ? sa : sb;
+  if (big < 0x1p-32) {
+    *out = DualMultiplier();
+    return true;
+  }
+  QuantMultiplier m;
+  if (!try_quantize_multiplier(big, &m)) return false;
+  const int n = m.right_shift();
+  const int64_t ma = round_half_up(std::ldexp(sa, n));
+  const int64_t mb = round_half_up(std::ldexp(sb, n));
+  if (ma >= (int64_t(1) << 31) || mb >= (int64_t(1) << 31)) return false;
+  DualMultiplier d;
+  d.ma = int32_t(ma);
+  d.mb = int32_t(mb);
+  d.n = n;
+  if (!DualMultiplier::is_valid(d.ma, d.mb, d.n)) return false;
+  *out = d;
+  return true;
 }
 
 }  // namespace vedet::quant

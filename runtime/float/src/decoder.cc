@@ -61,6 +61,23 @@ struct FloatDecoder::Impl {
   std::vector<Buf> worker_enc, worker_h1, worker_h2, worker_att;
   std::vector<int> order;
   StageTimes times;
+  TensorObserver* observer = nullptr;
+  std::vector<unsigned char> cell_mask;  // 1 = padding
+  Buf obs_tmp;                           // residual sums while observing
+
+  void observe(const std::string& name, const float* data, size_t n) {
+    if (observer) observer->observe(name, data, n);
+  }
+  // Rows of a token block that are not padding cells, one observation per row.
+  void observe_rows(const std::string& name, const float* data, int cell0, int rows, int ld) {
+    for (int i = 0; i < rows; ++i)
+      if (!cell_mask[cell0 + i]) observer->observe(name, data + static_cast<size_t>(i) * ld, ld);
+  }
+  void observe_residual(const std::string& name, const float* a, const float* b, size_t n) {
+    if (!observer) return;
+    for (size_t i = 0; i < n; ++i) obs_tmp[i] = a[i] + b[i];
+    observer->observe(name, obs_tmp.data(), n);
+  }
 
   Impl(const ModelConfig& c, const Rig& r, FloatWeights weights, const FloatOptions& opt)
       : cfg(c), rig(r), w(std::move(weights)), pool(opt.threads) {}
@@ -70,9 +87,9 @@ struct FloatDecoder::Impl {
   void check_weights();
   void setup();
   void camera_pe_bias(const Mat4& e, std::vector<double>& bias) const;
-  void encode_tokens(const std::vector<Mat4>& e, float* out);
+  void encode_tokens(const std::vector<Mat4>& e, float* out, bool observed = false);
   void mlp_rest(const std::vector<LinearW>& mlp, float* h, int rows, float* scratch, float* out,
-                int ldo);
+                int ldo, int observe_cell0 = -1);
   void par_linear(const float* xin, int rows, int ldx, const LinearW& lw, int w_row0, int out,
                   float* y, int ldy, Act act);
   void attention(const float* qq, const float* kk, const float* vv, int tokens, int ldk,
@@ -143,6 +160,7 @@ void FloatDecoder::Impl::setup() {
   check_weights();
 
   const std::vector<unsigned char> mask = padding_mask(layout);
+  cell_mask = mask;
   for (int i = 0; i < hw; ++i)
     if (!mask[i]) valid_cells.push_back(i);
   valid_per_cam = static_cast<int>(valid_cells.size());
@@ -190,6 +208,7 @@ void FloatDecoder::Impl::setup() {
   reg_a.assign(static_cast<size_t>(M) * reg_max, 0.f);
   reg_b.assign(static_cast<size_t>(M) * reg_max, 0.f);
   ol.assign(mc, 0.f);
+  if (observer) obs_tmp.assign(mc, 0.f);
   cls_buf.assign(static_cast<size_t>(M) * cfg.num_classes(), 0.f);
   box_buf.assign(static_cast<size_t>(M) * ModelConfig::kCodeSize, 0.f);
   order.assign(static_cast<size_t>(M) * cfg.num_classes(), 0);
@@ -243,8 +262,9 @@ void FloatDecoder::Impl::camera_pe_bias(const Mat4& e, std::vector<double>& bias
 }
 
 // Layers 1.. of a PE MLP: h [rows x hidden0] (already through GELU) -> out [rows x C].
+// observe_cell0 >= 0: the rows are cells observe_cell0.. of a camera, observed (calibration).
 void FloatDecoder::Impl::mlp_rest(const std::vector<LinearW>& mlp, float* h, int rows,
-                                  float* scratch, float* out, int ldo) {
+                                  float* scratch, float* out, int ldo, int observe_cell0) {
   float* cur = h;
   float* nxt = scratch;
   for (size_t i = 1; i < mlp.size(); ++i) {
@@ -252,6 +272,14 @@ void FloatDecoder::Impl::mlp_rest(const std::vector<LinearW>& mlp, float* h, int
     const bool last = i + 1 == mlp.size();
     if (last) {
       k->linear(cur, rows, lw.in, lw.in, lw.w.data(), lw.b.data(), lw.out, out, ldo, Act::kNone);
+    } else if (observe_cell0 >= 0) {
+      k->linear(cur, rows, lw.in, lw.in, lw.w.data(), lw.b.data(), lw.out, nxt, lw.out,
+                Act::kNone);
+      observe_rows("pe.pre" + std::to_string(i), nxt, observe_cell0, rows, lw.out);
+      for (size_t j = 0; j < static_cast<size_t>(rows) * lw.out; ++j)
+        nxt[j] = static_cast<float>(0.5 * nxt[j] * (1.0 + std::erf(nxt[j] / std::sqrt(2.0))));
+      observe_rows("pe.h" + std::to_string(i), nxt, observe_cell0, rows, lw.out);
+      std::swap(cur, nxt);
     } else {
       k->linear(cur, rows, lw.in, lw.in, lw.w.data(), lw.b.data(), lw.out, nxt, lw.out,
                 Act::kGelu);
@@ -260,7 +288,8 @@ void FloatDecoder::Impl::mlp_rest(const std::vector<LinearW>& mlp, float* h, int
   }
 }
 
-void FloatDecoder::Impl::encode_tokens(const std::vector<Mat4>& e, float* out) {
+void FloatDecoder::Impl::encode_tokens(const std::vector<Mat4>& e, float* out, bool observed) {
+  observed = observed && observer != nullptr;
   const int g = ModelConfig::kGeomDims, gc = ModelConfig::kCameraGeomDims;
   const LinearW& w1 = w.input_pe[0];
   std::vector<std::vector<float>> bias(cams);
@@ -290,10 +319,19 @@ void FloatDecoder::Impl::encode_tokens(const std::vector<Mat4>& e, float* out) {
         }
     }
     float* h1 = worker_h1[worker].data();
-    k->linear(enc, rows, ray_cols, ray_cols, pe_w1_ray.data(), bias[cam].data(), w1.out, h1,
-              w1.out, Act::kGelu);
+    if (observed) {
+      k->linear(enc, rows, ray_cols, ray_cols, pe_w1_ray.data(), bias[cam].data(), w1.out, h1,
+                w1.out, Act::kNone);
+      observe_rows("pe.pre0", h1, r0, rows, w1.out);
+      for (size_t j = 0; j < static_cast<size_t>(rows) * w1.out; ++j)
+        h1[j] = static_cast<float>(0.5 * h1[j] * (1.0 + std::erf(h1[j] / std::sqrt(2.0))));
+      observe_rows("pe.h0", h1, r0, rows, w1.out);
+    } else {
+      k->linear(enc, rows, ray_cols, ray_cols, pe_w1_ray.data(), bias[cam].data(), w1.out, h1,
+                w1.out, Act::kGelu);
+    }
     mlp_rest(w.input_pe, h1, rows, worker_h2[worker].data(),
-             out + (static_cast<size_t>(cam) * hw + r0) * C, C);
+             out + (static_cast<size_t>(cam) * hw + r0) * C, C, observed ? r0 : -1);
   });
 }
 
@@ -364,7 +402,13 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
   }
 
   // Positional encoding of the past frame's tokens (the current frame's is a rig constant).
-  if (frames == 2) encode_tokens(in.past_cam2lidar, key_pos_past.data());
+  if (frames == 2) {
+    encode_tokens(in.past_cam2lidar, key_pos_past.data(), true);
+    if (observer)
+      for (int cam = 0; cam < cams; ++cam)
+        observe_rows("key_pos_past", key_pos_past.data() + static_cast<size_t>(cam) * hw * C, 0,
+                     hw, C);
+  }
   times.positional_encoding = seconds_since(t0);
   t0 = Clock::now();
 
@@ -388,6 +432,7 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
     }
   });
   std::fill(x.begin(), x.end(), 0.f);
+  observe("features", X.data(), static_cast<size_t>(vt) * C);
   times.other += seconds_since(t0);
 
   const size_t mc = static_cast<size_t>(M) * C;
@@ -407,6 +452,8 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
   };
   for (int l = 0; l < L; ++l) {
     const DecoderLayerW& d = w.layers[l];
+    const std::string p = "l" + std::to_string(l) + ".";
+    const size_t tvc = static_cast<size_t>(vt) * C;
     t0 = Clock::now();
     // 1. self-attention
     for (size_t i = 0; i < mc; ++i) qin[i] = x[i] + query_pos[i];
@@ -414,41 +461,60 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
     par_linear(qin.data(), M, C, d.self_attn.in_proj, 0, C, q.data(), C, Act::kNone);
     par_linear(qin.data(), M, C, d.self_attn.in_proj, C, C, ks.data(), C, Act::kNone);
     par_linear(x.data(), M, C, d.self_attn.in_proj, 2 * C, C, vs.data(), C, Act::kNone);
+    observe(p + "self.q", q.data(), mc);
+    observe(p + "self.k", ks.data(), mc);
+    observe(p + "self.v", vs.data(), mc);
     for (float& v : q) v *= scale;
     lap(times.projections);
     attention(q.data(), ks.data(), vs.data(), M, C, hd, att.data());
+    observe(p + "self.att", att.data(), mc);
     lap(times.attention);
     par_linear(att.data(), M, C, d.self_attn.out_proj, 0, C, tmp.data(), C, Act::kNone);
+    observe(p + "self.out", tmp.data(), mc);
+    observe_residual(p + "res0", x.data(), tmp.data(), mc);
     lap(times.projections);
     k->add_layernorm(x.data(), tmp.data(), M, C, d.norm_self.gamma.data(), d.norm_self.beta.data());
+    observe(p + "x0", x.data(), mc);
 
     // 2. cross-attention over all (unpadded) tokens
     for (size_t i = 0; i < mc; ++i) qin[i] = x[i] + query_pos[i];
     lap(times.norms);
     par_linear(qin.data(), M, C, d.cross_attn.in_proj, 0, C, q.data(), C, Act::kNone);
+    observe(p + "cross.q", q.data(), mc);
     for (float& v : q) v *= scale;
     project_head_major(XP.data(), vt, d.cross_attn.in_proj, C, Kt.data());
     project_head_major(X.data(), vt, d.cross_attn.in_proj, 2 * C, Vt.data());
+    observe(p + "cross.k", Kt.data(), tvc);
+    observe(p + "cross.v", Vt.data(), tvc);
     lap(times.projections);
     attention(q.data(), Kt.data(), Vt.data(), vt, hd, static_cast<size_t>(vt) * hd, att.data());
+    observe(p + "cross.att", att.data(), mc);
     lap(times.attention);
     par_linear(att.data(), M, C, d.cross_attn.out_proj, 0, C, tmp.data(), C, Act::kNone);
+    observe(p + "cross.out", tmp.data(), mc);
+    observe_residual(p + "res1", x.data(), tmp.data(), mc);
     lap(times.projections);
     k->add_layernorm(x.data(), tmp.data(), M, C, d.norm_cross.gamma.data(),
                      d.norm_cross.beta.data());
+    observe(p + "x1", x.data(), mc);
     lap(times.norms);
 
     // 3. FFN
     par_linear(x.data(), M, C, d.ffn1, 0, cfg.ffn_dims, ffn_h.data(), cfg.ffn_dims, Act::kRelu);
     par_linear(ffn_h.data(), M, cfg.ffn_dims, d.ffn2, 0, C, tmp.data(), C, Act::kNone);
+    observe(p + "ffn.h", ffn_h.data(), static_cast<size_t>(M) * cfg.ffn_dims);
+    observe(p + "ffn.out", tmp.data(), mc);
+    observe_residual(p + "res2", x.data(), tmp.data(), mc);
     lap(times.ffn);
     k->add_layernorm(x.data(), tmp.data(), M, C, d.norm_ffn.gamma.data(), d.norm_ffn.beta.data());
+    observe(p + "x2", x.data(), mc);
     lap(times.norms);
 
     // 4. post norm and heads (computed in the decoder's own aligned buffers, then copied out,
     //    so results never depend on where the caller's vectors happen to live)
     std::copy(x.begin(), x.end(), ol.begin());
     k->add_layernorm(ol.data(), nullptr, M, C, w.post_norm.gamma.data(), w.post_norm.beta.data());
+    observe(p + "o", ol.data(), mc);
     par_linear(ol.data(), M, C, d.cls, 0, ncls, cls_buf.data(), ncls, Act::kNone);
     const float* cur = ol.data();
     int cur_dim = C;
@@ -458,6 +524,7 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
       const bool last = i + 1 == d.reg.size();
       float* dst = last ? box_buf.data() : bufs[i % 2];
       par_linear(cur, M, cur_dim, lw, 0, lw.out, dst, lw.out, last ? Act::kNone : Act::kRelu);
+      if (!last) observe(p + "reg.h" + std::to_string(i), dst, static_cast<size_t>(M) * lw.out);
       cur = dst;
       cur_dim = lw.out;
     }
@@ -489,6 +556,7 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
 FloatDecoder::FloatDecoder(const ModelConfig& cfg, const Rig& rig, FloatWeights weights,
                            const FloatOptions& options)
     : impl_(new Impl(cfg, rig, std::move(weights), options)) {
+  impl_->observer = options.observer;
   impl_->k = select_float_kernels(options.kernels.c_str());
   if (!impl_->k)
     throw Error("float kernels '" + options.kernels + "' are unknown or not supported by this CPU");

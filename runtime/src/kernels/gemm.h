@@ -52,5 +52,23 @@ void gemm_s8s8_requant_scalar(const int8_t* a, int m, int k, int lda, const int8
 void gemm_s8s8_s32_scalar(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
                           int32_t* c, int ldc);
 
+// Two inputs through the same weights, summed before one rounding: per output channel o,
+//   out = clamp(requantize_dual(acc_a + bias[o], acc_b, multiplier[o]) + out_zero_point, lo, hi)
+// with acc_a = sum_i a[i] W[o][i], acc_b = sum_i b[i] W[o][i]. This is K = W (X + P) computed as
+// W X + W P with separate scales for the image features X and the positional encoding P (one
+// scale for the sum would leave the features a handful of levels where P's range is larger).
+// Both inputs are symmetric (zero point 0); bias is in acc_a's units.
+struct DualRequantParams {
+  const int32_t* bias = nullptr;                        // [n]
+  const quant::DualMultiplier* multiplier = nullptr;    // [n]: s_a s_w[o] / s_out, s_b s_w[o] / s_out
+  int32_t out_zero_point = 0;
+  int32_t out_min = -128, out_max = 127;
+};
+
+// c[m x n] = requant_dual(a[m x k] x W^T, b[m x k] x W^T); a, b with row strides lda, ldb.
+void gemm_dual_s8s8_requant_scalar(const int8_t* a, int lda, const int8_t* b, int ldb, int m,
+                                   int k, const int8_t* packed_w, int n,
+                                   const DualRequantParams& p, int8_t* c, int ldc);
+
 }  // namespace kernels
 }  // namespace vedet

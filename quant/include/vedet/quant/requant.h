@@ -185,6 +185,40 @@ inline int8_t requantize_i64_to_int8(int64_t acc, QuantMultiplier m, int32_t zer
 }
 
 // ---------------------------------------------------------------------------------------------
+// DualMultiplier: two scales sharing one shift, for sums of two differently scaled terms
+// ---------------------------------------------------------------------------------------------
+//
+// v = a * sa + b * sb is rounded ONCE as (a * Ma + b * Mb + 2^(n-1)) >> n, with Ma, Mb in
+// [0, 2^31) and the shift n in [1, 62] chosen so that the larger of Ma, Mb lies in [2^30, 2^31)
+// (the smaller keeps fewer significant bits: its relative error is <= 2^-31 of the larger scale).
+// Used where two int8 tensors of different scales meet: the residual adds, and K = W (X + P)
+// computed as W X + W P with separate scales for features and positional encoding.
+// Overflow-freedom: |a|, |b| < 2^30 gives |a Ma + b Mb| < 2^62 and the rounding term <= 2^61.
+struct DualMultiplier {
+  int32_t ma = 0, mb = 0;
+  int32_t n = 62;
+
+  static constexpr bool is_valid(int32_t ma, int32_t mb, int32_t n) {
+    return ma >= 0 && mb >= 0 && n >= 1 && n <= 62 &&
+           (ma >= (int32_t(1) << 30) || mb >= (int32_t(1) << 30) || (ma == 0 && mb == 0));
+  }
+};
+
+// floor((a Ma + b Mb) / 2^n + 1/2), exact. Preconditions: |a|, |b| < 2^30.
+inline int64_t requantize_dual_wide(int32_t a, int32_t b, DualMultiplier m) {
+  return (int64_t(a) * m.ma + int64_t(b) * m.mb + (int64_t(1) << (m.n - 1))) >> m.n;
+}
+
+inline int32_t requantize_dual_clamped(int32_t a, int32_t b, DualMultiplier m, int32_t zero_point,
+                                       int32_t lo, int32_t hi) {
+  return int32_t(clamp_i64(requantize_dual_wide(a, b, m) + zero_point, lo, hi));
+}
+
+// Host side: both scales with one shift; false when a scale is negative, not finite, or the
+// larger one is outside [2^-32, 2^30) (both below 2^-32: the zero multiplier).
+bool try_quantize_dual_multiplier(double sa, double sb, DualMultiplier* out);
+
+// ---------------------------------------------------------------------------------------------
 // Host-side quantisation of real numbers (same rule)
 // ---------------------------------------------------------------------------------------------
 

@@ -48,5 +48,22 @@ void gemm_s8s8_requant_scalar(const int8_t* a, int m, int k, int lda, const int8
   }
 }
 
+void gemm_dual_s8s8_requant_scalar(const int8_t* a, int lda, const int8_t* b, int ldb, int m,
+                                   int k, const int8_t* packed_w, int n,
+                                   const DualRequantParams& p, int8_t* c, int ldc) {
+  const size_t block_bytes = static_cast<size_t>(kPackN) * packed_k(k);
+  for (int r = 0; r < m; ++r) {
+    const int8_t* ar = a + static_cast<size_t>(r) * lda;
+    const int8_t* br = b + static_cast<size_t>(r) * ldb;
+    for (int o = 0; o < n; ++o) {
+      const int8_t* block = packed_w + (o / kPackN) * block_bytes;
+      const int32_t acc_a = dot_packed(ar, k, block, o % kPackN);
+      const int32_t acc_b = dot_packed(br, k, block, o % kPackN);
+      c[static_cast<size_t>(r) * ldc + o] = static_cast<int8_t>(quant::requantize_dual_clamped(
+          acc_a + p.bias[o], acc_b, p.multiplier[o], p.out_zero_point, p.out_min, p.out_max));
+    }
+  }
+}
+
 }  // namespace kernels
 }  // namespace vedet

@@ -45,9 +45,20 @@ struct StageTimes {
   }
 };
 
+// Calibration hook: sees every tensor that the int8 path quantises, by the name the converter
+// gives its activation (docs/model-format.md), e.g. "features", "pe.pre0", "l2.cross.k",
+// "l2.res1" (a residual sum before its LayerNorm). May be called concurrently from worker
+// threads (the past frame's positional-encoding MLP) with parts of one tensor.
+class TensorObserver {
+ public:
+  virtual ~TensorObserver() = default;
+  virtual void observe(const std::string& name, const float* data, size_t n) = 0;
+};
+
 struct FloatOptions {
   int threads = 0;              // 0: all cores
   std::string kernels = "auto"; // generic, avx2, avx512
+  TensorObserver* observer = nullptr;  // calibration only: costs time and memory
 };
 
 class FloatDecoder {

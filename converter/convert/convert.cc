@@ -1,0 +1,696 @@
+// The converter: calibrates on the float path, quantises every tensor of the int8 decoder,
+// plans the arena and writes the model file (docs/model-format.md, docs/quantization.md).
+#include "vedet/host/convert.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <sstream>
+
+#include "kernels/elementwise.h"
+#include "kernels/gemm.h"
+#include "model_writer.h"
+#include "vedet/float/decoder.h"
+#include "vedet/geometry.h"
+#include "vedet/host/checkpoint.h"
+#include "vedet/host/inputs.h"
+#include "vedet/int8/layout.h"
+#include "vedet/plan.h"
+#include "vedet/quant/calibration.h"
+#include "vedet/quant/gelu_lut.h"
+#include "vedet/quant/layernorm.h"
+#include "vedet/quant/requant.h"
+#include "vedet/quant/softmax.h"
+
+namespace vedet {
+
+namespace {
+
+namespace calib = quant::calib;
+using Clock = std::chrono::steady_clock;
+
+// ---- calibration ------------------------------------------------------------------------
+
+struct Method {
+  calib::Method kind = calib::Method::kPercentile;
+  double percent = 99.99;
+  std::string text;
+};
+
+Method parse_method(const std::string& s) {
+  Method m;
+  m.text = s;
+  if (s == "minmax") {
+    m.kind = calib::Method::kMinMax;
+  } else if (s == "mse") {
+    m.kind = calib::Method::kMse;
+  } else if (s == "entropy") {
+    m.kind = calib::Method::kEntropy;
+  } else if (s == "percentile" || s.rfind("percentile:", 0) == 0) {
+    m.kind = calib::Method::kPercentile;
+    if (s.size() > 11) {
+      char* end = nullptr;
+      m.percent = std::strtod(s.c_str() + 11, &end);
+      if (!end || *end || !(m.percent > 50 && m.percent <= 100))
+        throw Error("--calib-method: percentile must be in (50, 100], got '" + s.substr(11) + "'");
+    }
+    m.text = "percentile:" + std::to_string(m.percent).substr(0, 6);
+  } else {
+    throw Error("--calib-method: expected minmax, percentile[:P], mse or entropy, got '" + s + "'");
+  }
+  return m;
+}
+
+struct TensorStats {
+  std::unique_ptr<calib::Observer> method;
+  calib::MinMaxObserver minmax;
+  calib::Histogram hist{2048};
+};
+
+class CalibrationObserver : public fp::TensorObserver {
+ public:
+  explicit CalibrationObserver(const Method& m) : method_(m) {}
+  void observe(const std::string& name, const float* data, size_t n) override {
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = stats_.find(name);
+    if (it == stats_.end()) {
+      auto s = std::make_unique<TensorStats>();
+      s->method = calib::make_observer(method_.kind, method_.percent);
+      it = stats_.emplace(name, std::move(s)).first;
+    }
+    TensorStats& s = *it->second;
+    s.method->observe(data, static_cast<int64_t>(n));
+    s.minmax.observe(data, static_cast<int64_t>(n));
+    s.hist.add(data, static_cast<int64_t>(n));
+  }
+  const TensorStats& get(const std::string& name) const {
+    auto it = stats_.find(name);
+    if (it == stats_.end()) throw Error("calibration: no statistics for tensor " + name);
+    return *it->second;
+  }
+
+ private:
+  Method method_;
+  std::mutex mu_;
+  std::map<std::string, std::unique_ptr<TensorStats>> stats_;
+};
+
+// Fraction of the histogram's |x| above t (bin resolution).
+double fraction_above(const calib::Histogram& h, double t) {
+  if (h.total() == 0 || h.range() == 0) return 0;
+  const std::vector<double> c = h.magnitude_counts();
+  const double w = h.bin_width();
+  double above = 0;
+  for (size_t i = 0; i < c.size(); ++i)
+    if ((i + 0.5) * w > t) above += c[i];
+  return above / static_cast<double>(h.total());
+}
+
+// ---- activation quantisation ------------------------------------------------------------
+
+struct ActQ {
+  double scale = 1;
+  int32_t zp = 0;
+  int bits = 8;
+};
+
+enum class Kind { kSymmetric, kRelu, kGelu, kResidual16 };
+
+constexpr double kGeluMin = -0.16997120747;  // min of the erf GELU, slightly rounded down
+constexpr double kResidualHeadroom = 2.0;    // int16 residual sums: twice the calibrated range
+
+ActQ choose(const TensorStats& s, Kind kind, ActivationSummary* sum) {
+  ActQ q;
+  const double t = s.method->threshold();
+  const double mx = std::max(std::fabs(s.minmax.min()), std::fabs(s.minmax.max()));
+  sum->min = s.minmax.min();
+  sum->max = s.minmax.max();
+  switch (kind) {
+    case Kind::kSymmetric:
+      q.scale = t > 0 ? t / 127.0 : 1.0;
+      sum->saturation = t > 0 ? fraction_above(s.hist, 127.5 * q.scale) : 0;
+      break;
+    case Kind::kRelu:  // non-negative: [0, t] over all 256 levels
+      q.scale = t > 0 ? t / 255.0 : 1.0;
+      q.zp = -128;
+      sum->saturation = t > 0 ? fraction_above(s.hist, 255.5 * q.scale) : 0;
+      break;
+    case Kind::kGelu: {  // [gelu min, t]
+      const double hi = std::max(t, 1e-3);
+      q.scale = (hi - kGeluMin) / 255.0;
+      q.zp = static_cast<int32_t>(-128 - quant::round_half_up(kGeluMin / q.scale));
+      sum->saturation = fraction_above(s.hist, (127 - q.zp + 0.5) * q.scale);
+      break;
+    }
+    case Kind::kResidual16:
+      q.bits = 16;
+      q.scale = mx > 0 ? kResidualHeadroom * mx / 32767.0 : 1.0;
+      sum->saturation = 0;
+      break;
+  }
+  sum->bits = q.bits;
+  sum->scale = q.scale;
+  sum->zero_point = q.zp;
+  return q;
+}
+
+// Quantisation of a constant table from its own values (the calibration method applies).
+ActQ choose_table(const std::vector<float>& v, const Method& m, ActivationSummary* sum) {
+  TensorStats s;
+  s.method = calib::make_observer(m.kind, m.percent);
+  s.method->observe(v.data(), static_cast<int64_t>(v.size()));
+  s.minmax.observe(v.data(), static_cast<int64_t>(v.size()));
+  s.hist.add(v.data(), static_cast<int64_t>(v.size()));
+  return choose(s, Kind::kSymmetric, sum);
+}
+
+std::vector<int8_t> quantize_values(const std::vector<float>& v, const ActQ& q) {
+  std::vector<int8_t> out(v.size());
+  for (size_t i = 0; i < v.size(); ++i)
+    out[i] = static_cast<int8_t>(quant::quantize_value(v[i], q.scale, q.zp, -128, 127));
+  return out;
+}
+
+// ---- weights ------------------------------------------------------------------------------
+
+struct QuantLinear {
+  int n = 0, k = 0;
+  std::vector<int8_t> w;        // n x k row-major
+  std::vector<double> w_scale;  // per output channel
+  std::vector<float> bias;      // float bias (n)
+};
+
+// Symmetric per output channel, [-127, 127]. cols: the input columns to keep (all if empty).
+QuantLinear quantize_linear(const fp::LinearW& lw, int row0, int rows) {
+  QuantLinear q;
+  q.n = rows;
+  q.k = lw.in;
+  q.w.resize(static_cast<size_t>(rows) * lw.in);
+  q.w_scale.resize(rows);
+  q.bias.assign(lw.b.begin() + row0, lw.b.begin() + row0 + rows);
+  for (int o = 0; o < rows; ++o) {
+    const float* wr = &lw.w[static_cast<size_t>(row0 + o) * lw.in];
+    double mx = 0;
+    for (int i = 0; i < lw.in; ++i) mx = std::max(mx, static_cast<double>(std::fabs(wr[i])));
+    const double s = mx > 0 ? mx / 127.0 : 1.0;
+    q.w_scale[o] = s;
+    for (int i = 0; i < lw.in; ++i)
+      q.w[static_cast<size_t>(o) * lw.in + i] = static_cast<int8_t>(
+          quant::quantize_value(wr[i], s, 0, quant::kWeightMin, quant::kWeightMax));
+  }
+  return q;
+}
+
+// Columns cols of a quantised linear (same per-channel scales).
+QuantLinear select_columns(const QuantLinear& q, const std::vector<int>& cols) {
+  QuantLinear r;
+  r.n = q.n;
+  r.k = static_cast<int>(cols.size());
+  r.w_scale = q.w_scale;
+  r.bias = q.bias;
+  r.w.resize(static_cast<size_t>(r.n) * r.k);
+  for (int o = 0; o < r.n; ++o)
+    for (int i = 0; i < r.k; ++i)
+      r.w[static_cast<size_t>(o) * r.k + i] = q.w[static_cast<size_t>(o) * q.k + cols[i]];
+  return r;
+}
+
+int32_t checked_bias(double v, const std::string& name) {
+  const int64_t b = quant::round_half_up(v);
+  if (b <= -(int64_t(1) << 30) || b >= (int64_t(1) << 30))
+    throw Error("quantisation: the bias of " + name + " does not fit the int32 accumulator (" +
+                std::to_string(v) + " steps); the input scale is too small for this bias");
+  return static_cast<int32_t>(b);
+}
+
+quant::QuantMultiplier checked_multiplier(double s, const std::string& name) {
+  quant::QuantMultiplier m;
+  if (!quant::try_quantize_multiplier(s, &m))
+    throw Error("quantisation: requantisation scale " + std::to_string(s) + " of " + name +
+                " is out of range");
+  return m;
+}
+
+quant::DualMultiplier checked_dual(double sa, double sb, const std::string& name) {
+  quant::DualMultiplier m;
+  if (!quant::try_quantize_dual_multiplier(sa, sb, &m))
+    throw Error("quantisation: requantisation scales of " + name + " are out of range");
+  return m;
+}
+
+// ---- the writer's tensor list -------------------------------------------------------------
+
+class Tensors {
+ public:
+  explicit Tensors(ModelWriter& w) : w_(w) {}
+
+  void packed_weights(const std::string& name, const QuantLinear& q) {
+    std::vector<uint8_t> bytes(kernels::packed_weight_bytes(q.n, q.k));
+    kernels::pack_weights_s8(q.w.data(), q.n, q.k, reinterpret_cast<int8_t*>(bytes.data()));
+    w_.add_tensor(name, fb::DType::Int8, {q.n, q.k}, std::move(bytes));
+    weight_bytes += kernels::packed_weight_bytes(q.n, q.k);
+  }
+  template <class T>
+  void values(const std::string& name, fb::DType dt, std::vector<int64_t> shape,
+              const std::vector<T>& v, bool is_weight = false) {
+    std::vector<uint8_t> bytes(v.size() * sizeof(T));
+    if (!v.empty()) std::memcpy(bytes.data(), v.data(), bytes.size());
+    (is_weight ? weight_bytes : table_bytes) += bytes.size();
+    w_.add_tensor(name, dt, std::move(shape), std::move(bytes));
+  }
+
+  // Plain linear: int8 out = requant(W a + bias), input zero point folded into the bias.
+  void linear(const std::string& name, const QuantLinear& q, const ActQ& in, const ActQ& out,
+              bool relu) {
+    packed_weights(name + ".w", q);
+    std::vector<int32_t> bias(q.n), mult(2 * static_cast<size_t>(q.n));
+    for (int o = 0; o < q.n; ++o) {
+      int64_t wsum = 0;
+      for (int i = 0; i < q.k; ++i) wsum += q.w[static_cast<size_t>(o) * q.k + i];
+      const double acc_scale = in.scale * q.w_scale[o];
+      bias[o] = checked_bias(q.bias[o] / acc_scale - static_cast<double>(in.zp) * wsum, name);
+      const quant::QuantMultiplier m = checked_multiplier(acc_scale / out.scale, name);
+      mult[2 * o] = m.multiplier();
+      mult[2 * o + 1] = m.shift();
+    }
+    values(name + ".b", fb::DType::Int32, {q.n}, bias, true);
+    values(name + ".m", fb::DType::Int32, {q.n, 2}, mult, true);
+    const int32_t lo = relu ? std::max(out.zp, -128) : -128;
+    values(name + ".out", fb::DType::Int32, {3}, std::vector<int32_t>{out.zp, lo, 127}, true);
+  }
+
+  // Linear whose int32 accumulator leaves the integer domain (class logits, box code):
+  // value = (acc + b) * scale[o].
+  void linear_acc32(const std::string& name, const QuantLinear& q, const ActQ& in) {
+    packed_weights(name + ".w", q);
+    std::vector<int32_t> bias(q.n);
+    std::vector<float> scale(q.n);
+    for (int o = 0; o < q.n; ++o) {
+      int64_t wsum = 0;
+      for (int i = 0; i < q.k; ++i) wsum += q.w[static_cast<size_t>(o) * q.k + i];
+      const double acc_scale = in.scale * q.w_scale[o];
+      bias[o] = checked_bias(q.bias[o] / acc_scale - static_cast<double>(in.zp) * wsum, name);
+      scale[o] = static_cast<float>(acc_scale);
+    }
+    values(name + ".b", fb::DType::Int32, {q.n}, bias, true);
+    values(name + ".scale", fb::DType::Float32, {q.n}, scale, true);
+  }
+
+  // Dual linear W a + W b (symmetric inputs), bias in a's accumulator units. Multipliers are
+  // written for each scale of b given (the cross-attention key has one per frame).
+  void dual_linear(const std::string& name, const QuantLinear& q, const ActQ& a,
+                   const std::vector<std::pair<std::string, ActQ>>& bs, const ActQ& out) {
+    packed_weights(name + ".w", q);
+    std::vector<int32_t> bias(q.n);
+    for (int o = 0; o < q.n; ++o)
+      bias[o] = checked_bias(q.bias[o] / (a.scale * q.w_scale[o]), name);
+    values(name + ".b", fb::DType::Int32, {q.n}, bias, true);
+    for (const auto& [suffix, b] : bs) {
+      std::vector<int32_t> mult(3 * static_cast<size_t>(q.n));
+      for (int o = 0; o < q.n; ++o) {
+        const quant::DualMultiplier m = checked_dual(a.scale * q.w_scale[o] / out.scale,
+                                                     b.scale * q.w_scale[o] / out.scale, name);
+        mult[3 * o] = m.ma;
+        mult[3 * o + 1] = m.mb;
+        mult[3 * o + 2] = m.n;
+      }
+      values(name + ".m" + suffix, fb::DType::Int32, {q.n, 3}, mult, true);
+    }
+    values(name + ".out", fb::DType::Int32, {3}, std::vector<int32_t>{out.zp, -128, 127}, true);
+  }
+
+  void layernorm(const std::string& name, const fp::LayerNormW& ln, const ActQ& in,
+                 const ActQ& out) {
+    quant::LayerNormQuantized q;
+    if (!quant::prepare_layernorm(ln.gamma.data(), ln.beta.data(),
+                                  static_cast<int32_t>(ln.gamma.size()), in.scale, out.scale,
+                                  out.zp, in.bits, 1e-5, &q))
+      throw Error("quantisation: LayerNorm " + name + " parameters are out of range");
+    values(name + ".g", fb::DType::Int32, {q.channels}, q.gamma, true);
+    values(name + ".b", fb::DType::Int32, {q.channels}, q.beta, true);
+    values(name + ".eps", fb::DType::Int64, {1}, std::vector<int64_t>{q.eps_term}, true);
+    values(name + ".p", fb::DType::Int32, {3},
+           std::vector<int32_t>{q.input_bits, q.gamma_shift, q.out_zero_point}, true);
+  }
+
+  void add(const std::string& name, const ActQ& a, const ActQ& b, const ActQ& out) {
+    const quant::DualMultiplier m = checked_dual(a.scale / out.scale, b.scale / out.scale, name);
+    values(name, fb::DType::Int32, {6},
+           std::vector<int32_t>{m.ma, m.mb, m.n, a.zp, b.zp, out.zp}, true);
+  }
+
+  void softmax(const std::string& name, const ActQ& q, const ActQ& k, const ActQ& v,
+               const ActQ& out, int head_dim, int prob_one) {
+    quant::SoftmaxParams sp;
+    if (!quant::prepare_softmax(q.scale * k.scale / std::sqrt(static_cast<double>(head_dim)),
+                                prob_one, &sp))
+      throw Error("quantisation: the score scale of " + name + " is out of range");
+    quant::QuantMultiplier base;
+    if (!quant::prepare_softmax_output(v.scale, out.scale, &base))
+      throw Error("quantisation: the output scale of " + name + " is out of range");
+    values(name, fb::DType::Int32, {6},
+           std::vector<int32_t>{sp.to_exp2.multiplier(), sp.to_exp2.shift(), sp.prob_one,
+                                base.multiplier(), base.shift(), out.zp},
+           true);
+  }
+
+  void lut(const std::string& name, const ActQ& in, const ActQ& out) {
+    quant::Int8Lut l;
+    if (!quant::build_gelu_lut(in.scale, in.zp, out.scale, out.zp, &l))
+      throw Error("quantisation: GELU table " + name + " is out of range");
+    std::vector<int8_t> t(l.table, l.table + 256);
+    values(name, fb::DType::Int8, {256}, t, true);
+  }
+
+  uint64_t weight_bytes = 0, table_bytes = 0;
+
+ private:
+  ModelWriter& w_;
+};
+
+uint64_t fnv1a(uint64_t h, const void* data, size_t n) {
+  const unsigned char* p = static_cast<const unsigned char*>(data);
+  for (size_t i = 0; i < n; ++i) {
+    h ^= p[i];
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+
+double seconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+}  // namespace
+
+ConvertSummary convert_model(const ConvertOptions& opt) {
+  const auto t_start = Clock::now();
+  auto progress = [&](const std::string& s) {
+    if (opt.progress) opt.progress(s);
+  };
+  const Method method = parse_method(opt.method);
+  if (opt.calib.empty()) throw Error("--calib: at least one calibration frame is needed");
+  const ModelConfig cfg = load_config(opt.config);
+  const Rig rig = load_rig(opt.rig);
+  if (std::string e = validate_rig(rig, cfg.feature_stride); !e.empty()) throw Error(opt.rig, e);
+  const bool two = cfg.frames == 2;
+  if (two && (opt.calib_prev.size() != opt.calib.size() ||
+              opt.calib_motion.size() != opt.calib.size()))
+    throw Error(opt.config, "a 2-frame model needs one --calib-prev and one --calib-motion per "
+                            "--calib frame (got " + std::to_string(opt.calib.size()) + ", " +
+                            std::to_string(opt.calib_prev.size()) + ", " +
+                            std::to_string(opt.calib_motion.size()) + ")");
+  if (!two && (!opt.calib_prev.empty() || !opt.calib_motion.empty()))
+    throw Error(opt.config, "a single-frame model takes no --calib-prev or --calib-motion");
+
+  const ImageLayout layout = image_layout(rig, cfg.feature_stride);
+  const int cams = static_cast<int>(rig.cameras.size());
+  const std::vector<unsigned char> mask = padding_mask(layout);
+  std::vector<int32_t> valid;
+  for (int i = 0; i < layout.tokens_per_camera(); ++i)
+    if (!mask[i]) valid.push_back(i);
+  const int32_t nvalid = static_cast<int32_t>(valid.size());
+  const int8::DecoderDims d = int8::decoder_dims(cfg, cams, layout, nvalid);
+  const int C = d.C, M = d.M, L = d.L;
+
+  progress("reading " + opt.checkpoint);
+  const TensorMap tensors = read_checkpoint(opt.checkpoint);
+  const fp::FloatWeights w = decoder_weights(tensors, cfg, opt.checkpoint);
+
+  // ---- calibration on the float path ----
+  CalibrationObserver observer(method);
+  fp::FloatOptions fo;
+  fo.threads = opt.threads;
+  fo.observer = &observer;
+  fp::FloatDecoder dec(cfg, rig, w, fo);
+  fp::FrameOutput first;
+  uint64_t data_hash = 1469598103934665603ull;
+  const int nframes = static_cast<int>(opt.calib.size());
+  for (int f = 0; f < nframes; ++f) {
+    const auto t0 = Clock::now();
+    NpyArray feat = load_npy(opt.calib[f]);
+    check_features(opt.calib[f], feat, cams, C, layout.feat_h, layout.feat_w);
+    data_hash = fnv1a(data_hash, feat.data.data(), feat.data.size() * sizeof(float));
+    fp::FrameInput in;
+    in.features = feat.data.data();
+    NpyArray prev;
+    if (two) {
+      prev = load_npy(opt.calib_prev[f]);
+      check_features(opt.calib_prev[f], prev, cams, C, layout.feat_h, layout.feat_w);
+      data_hash = fnv1a(data_hash, prev.data.data(), prev.data.size() * sizeof(float));
+      const Motion motion = load_motion(opt.calib_motion[f], rig);
+      in.prev_features = prev.data.data();
+      in.past_cam2lidar = motion.past_cam2lidar;
+      in.mean_dt = motion.mean_dt();
+    }
+    fp::FrameOutput out;
+    try {
+      dec.run(in, out);
+    } catch (const Error& e) {
+      throw Error(opt.calib[f], e.what());
+    }
+    if (f == 0) first = std::move(out);
+    char line[160];
+    std::snprintf(line, sizeof line, "calibrating: frame %d/%d (%.1f s)", f + 1, nframes,
+                  seconds_since(t0));
+    progress(line);
+  }
+
+  // ---- activation scales ----
+  ConvertSummary summary;
+  summary.frames = nframes;
+  summary.method = method.text;
+  std::map<std::string, ActQ> act;
+  auto add_act = [&](const std::string& name, const ActQ& q, const ActivationSummary& s) {
+    act[name] = q;
+    ActivationSummary a = s;
+    a.name = name;
+    summary.activations.push_back(a);
+    if (q.bits == 16) summary.int16_tensors.push_back(name);
+  };
+  auto from_stats = [&](const std::string& name, Kind kind) {
+    ActivationSummary s;
+    const ActQ q = choose(observer.get(name), kind, &s);
+    add_act(name, q, s);
+    return q;
+  };
+
+  // Constant tables: the current frame's token encoding (unpadded tokens) and the queries'.
+  std::vector<float> kp_cur(static_cast<size_t>(d.tokens_per_frame()) * C);
+  for (int cam = 0; cam < cams; ++cam)
+    for (int i = 0; i < nvalid; ++i)
+      std::copy_n(&first.key_pos[(static_cast<size_t>(cam) * d.cells + valid[i]) * C], C,
+                  &kp_cur[(static_cast<size_t>(cam) * nvalid + i) * C]);
+  ActivationSummary ts;
+  const ActQ q_kpc = choose_table(kp_cur, method, &ts);
+  add_act("key_pos_cur", q_kpc, ts);
+  const ActQ q_qp = choose_table(first.query_pos, method, &ts);
+  add_act("query_pos", q_qp, ts);
+
+  const ActQ q_feat = from_stats("features", Kind::kSymmetric);
+  ActQ q_kpp;
+  std::vector<ActQ> q_pe_pre, q_pe_h;
+  if (two) {
+    for (size_t i = 0; i < cfg.pe_hidden_dims.size(); ++i) {
+      q_pe_pre.push_back(from_stats("pe.pre" + std::to_string(i), Kind::kSymmetric));
+      q_pe_h.push_back(from_stats("pe.h" + std::to_string(i), Kind::kGelu));
+    }
+    q_kpp = from_stats("key_pos_past", Kind::kSymmetric);
+  }
+
+  ModelWriter writer;
+  Tensors t(writer);
+
+  // ---- rig tables and the run-time positional encoding of the past frame ----
+  {
+    std::vector<int8_t> sin_table(kernels::kSinTableSize);
+    for (int i = 0; i < kernels::kSinTableSize; ++i)
+      sin_table[i] = static_cast<int8_t>(quant::round_half_up(
+          127.0 * std::sin(2.0 * M_PI * i / kernels::kSinTableSize)));
+    t.values("valid_cells", fb::DType::Int32, {nvalid}, valid);
+    t.values("key_pos_cur", fb::DType::Int8, {d.tokens_per_frame(), C},
+             quantize_values(kp_cur, q_kpc));
+    t.values("query_pos", fb::DType::Int8, {M, C}, quantize_values(first.query_pos, q_qp));
+    t.values("query_points", fb::DType::Float32, {M, 3}, w.query_points);
+    if (two) {
+      const ActQ q_fourier{1.0 / 127.0, 0, 8};
+      std::vector<int64_t> freq(d.bands);
+      for (int b = 0; b < d.bands; ++b)
+        freq[b] = quant::round_half_up(std::ldexp(
+            fourier_frequency(b, d.bands, cfg.max_frequency), kernels::kFourierFreqFracBits));
+      t.values("pe.freq", fb::DType::Int64, {d.bands}, freq);
+      t.values("pe.sin", fb::DType::Int8, {kernels::kSinTableSize}, sin_table);
+      // Unit viewing directions of every unpadded cell in camera coordinates, Q.30.
+      std::vector<int32_t> dirs(static_cast<size_t>(cams) * nvalid * 3);
+      const Mat3 identity{{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
+      for (int cam = 0; cam < cams; ++cam) {
+        const Mat3 kinv = mat3_inverse(intrinsics_as_used(rig.cameras[cam].intrinsic, layout));
+        for (int i = 0; i < nvalid; ++i) {
+          const Vec3 r = cell_ray(kinv, identity, layout, valid[i] / layout.feat_w,
+                                  valid[i] % layout.feat_w);
+          for (int j = 0; j < 3; ++j)
+            dirs[(static_cast<size_t>(cam) * nvalid + i) * 3 + j] = static_cast<int32_t>(
+                quant::round_half_up(std::ldexp(r[j], kernels::kGeomFracBits)));
+        }
+      }
+      t.values("pe.dirs", fb::DType::Int32, {cams, nvalid, 3}, dirs);
+
+      // First layer, split into the per-camera columns (centre, quaternion) and the per-token
+      // ray columns, with one per-channel scale over the whole row.
+      const QuantLinear w1 = quantize_linear(w.input_pe[0], 0, w.input_pe[0].out);
+      const int g = ModelConfig::kGeomDims, gc = ModelConfig::kCameraGeomDims;
+      std::vector<int> cam_cols, ray_cols;
+      for (int half = 0; half < 2; ++half) {
+        for (int j = 0; j < gc; ++j)
+          for (int b = 0; b < d.bands; ++b) cam_cols.push_back(half * g * d.bands + j * d.bands + b);
+      }
+      for (int half = 0; half < 2; ++half)
+        for (int j = gc; j < g; ++j)
+          for (int b = 0; b < d.bands; ++b) ray_cols.push_back(half * g * d.bands + j * d.bands + b);
+      t.packed_weights("pe.l0.cam.w", select_columns(w1, cam_cols));
+      const QuantLinear w1r = select_columns(w1, ray_cols);
+      t.linear("pe.l0", w1r, q_fourier, q_pe_pre[0], false);  // .w = the ray columns
+      t.lut("pe.gelu0", q_pe_pre[0], q_pe_h[0]);
+      for (size_t i = 1; i < w.input_pe.size(); ++i) {
+        const bool last = i + 1 == w.input_pe.size();
+        const QuantLinear qi = quantize_linear(w.input_pe[i], 0, w.input_pe[i].out);
+        t.linear("pe.l" + std::to_string(i), qi, q_pe_h[i - 1], last ? q_kpp : q_pe_pre[i],
+                 false);
+        if (!last) t.lut("pe.gelu" + std::to_string(i), q_pe_pre[i], q_pe_h[i]);
+      }
+    }
+  }
+
+  // ---- decoder layers ----
+  ActQ q_x{1.0, 0, 8};  // layer 0's query content is all zeros
+  const int prob_one = opt.softmax_prob_one;
+  for (int l = 0; l < L; ++l) {
+    const fp::DecoderLayerW& dl = w.layers[l];
+    auto n = [&](const char* what) { return int8::layer_tensor(l, what); };
+    // self-attention
+    const ActQ sq = from_stats(n("self.q"), Kind::kSymmetric);
+    const ActQ sk = from_stats(n("self.k"), Kind::kSymmetric);
+    const ActQ sv = from_stats(n("self.v"), Kind::kSymmetric);
+    const ActQ satt = from_stats(n("self.att"), Kind::kSymmetric);
+    const ActQ sout = from_stats(n("self.out"), Kind::kSymmetric);
+    const ActQ r0 = from_stats(n("res0"), Kind::kResidual16);
+    const ActQ x0 = from_stats(n("x0"), Kind::kSymmetric);
+    t.dual_linear(n("self.q"), quantize_linear(dl.self_attn.in_proj, 0, C), q_x, {{"", q_qp}}, sq);
+    t.dual_linear(n("self.k"), quantize_linear(dl.self_attn.in_proj, C, C), q_x, {{"", q_qp}}, sk);
+    t.linear(n("self.v"), quantize_linear(dl.self_attn.in_proj, 2 * C, C), q_x, sv, false);
+    t.softmax(n("self.softmax"), sq, sk, sv, satt, d.hd, prob_one);
+    t.linear(n("self.out"), quantize_linear(dl.self_attn.out_proj, 0, C), satt, sout, false);
+    t.add(n("add0"), q_x, sout, r0);
+    t.layernorm(n("norm0"), dl.norm_self, r0, x0);
+    // cross-attention
+    const ActQ cq = from_stats(n("cross.q"), Kind::kSymmetric);
+    const ActQ ck = from_stats(n("cross.k"), Kind::kSymmetric);
+    const ActQ cv = from_stats(n("cross.v"), Kind::kSymmetric);
+    const ActQ catt = from_stats(n("cross.att"), Kind::kSymmetric);
+    const ActQ cout = from_stats(n("cross.out"), Kind::kSymmetric);
+    const ActQ r1 = from_stats(n("res1"), Kind::kResidual16);
+    const ActQ x1 = from_stats(n("x1"), Kind::kSymmetric);
+    t.dual_linear(n("cross.q"), quantize_linear(dl.cross_attn.in_proj, 0, C), x0, {{"", q_qp}}, cq);
+    std::vector<std::pair<std::string, ActQ>> kpos = {{"", q_kpc}};
+    if (two) kpos.push_back({"_past", q_kpp});
+    t.dual_linear(n("cross.k"), quantize_linear(dl.cross_attn.in_proj, C, C), q_feat, kpos, ck);
+    t.linear(n("cross.v"), quantize_linear(dl.cross_attn.in_proj, 2 * C, C), q_feat, cv, false);
+    t.softmax(n("cross.softmax"), cq, ck, cv, catt, d.hd, prob_one);
+    t.linear(n("cross.out"), quantize_linear(dl.cross_attn.out_proj, 0, C), catt, cout, false);
+    t.add(n("add1"), x0, cout, r1);
+    t.layernorm(n("norm1"), dl.norm_cross, r1, x1);
+    // FFN
+    const ActQ fh = from_stats(n("ffn.h"), Kind::kRelu);
+    const ActQ fout = from_stats(n("ffn.out"), Kind::kSymmetric);
+    const ActQ r2 = from_stats(n("res2"), Kind::kResidual16);
+    const ActQ x2 = from_stats(n("x2"), Kind::kSymmetric);
+    t.linear(n("ffn1"), quantize_linear(dl.ffn1, 0, dl.ffn1.out), x1, fh, true);
+    t.linear(n("ffn2"), quantize_linear(dl.ffn2, 0, C), fh, fout, false);
+    t.add(n("add2"), x1, fout, r2);
+    t.layernorm(n("norm2"), dl.norm_ffn, r2, x2);
+    // post norm and heads
+    const ActQ o = from_stats(n("o"), Kind::kSymmetric);
+    t.layernorm(n("post_norm"), w.post_norm, x2, o);
+    t.linear_acc32(n("cls"), quantize_linear(dl.cls, 0, dl.cls.out), o);
+    ActQ rin = o;
+    for (size_t i = 0; i < dl.reg.size(); ++i) {
+      const std::string rn = n("reg") + std::to_string(i);
+      const QuantLinear qr = quantize_linear(dl.reg[i], 0, dl.reg[i].out);
+      if (i + 1 == dl.reg.size()) {
+        t.linear_acc32(rn, qr, rin);
+      } else {
+        const ActQ h = from_stats(n("reg.h") + std::to_string(i), Kind::kRelu);
+        t.linear(rn, qr, rin, h, true);
+        rin = h;
+      }
+    }
+    q_x = x2;
+    progress("quantised layer " + std::to_string(l + 1) + "/" + std::to_string(L));
+  }
+
+  // ---- memory plan ----
+  const std::vector<int8::BufferSpec> specs = int8::decoder_buffers(d);
+  std::vector<BufferRequest> req;
+  for (const auto& s : specs) req.push_back({s.size, s.alignment, s.first_op, s.last_op});
+  const ArenaPlan plan = plan_arena(req);
+  summary.arena_bytes = plan.arena_size;
+  summary.arena_lower_bound = plan.lower_bound;
+  summary.scratch_per_worker = int8::worker_scratch_bytes(d);
+  summary.weight_bytes = t.weight_bytes;
+  summary.table_bytes = t.table_bytes;
+
+  ModelWriter::Meta meta;
+  meta.cfg = cfg;
+  meta.rig = rig;
+  meta.layout = layout;
+  meta.buffers = specs;
+  meta.offsets = plan.offsets;
+  meta.arena_size = plan.arena_size;
+  meta.lower_bound = plan.lower_bound;
+  meta.scratch_size = summary.scratch_per_worker;
+  meta.calib_method = method.text;
+  meta.calib_frames = nframes;
+  meta.calib_hash = data_hash;
+  meta.int16_tensors = summary.int16_tensors;
+  meta.activations = summary.activations;
+  progress("writing " + opt.out);
+  summary.file_bytes = writer.write(opt.out, meta);
+  summary.seconds = seconds_since(t_start);
+  return summary;
+}
+
+std::string format_summary(const ConvertSummary& s) {
+  std::ostringstream o;
+  char line[256];
+  auto mb = [](uint64_t b) { return static_cast<double>(b) / (1024.0 * 1024.0); };
+  std::snprintf(line, sizeof line,
+                "model file %.2f MiB (weights %.2f MiB, tables %.2f MiB)\n"
+                "arena %.2f MiB for activations, planner lower bound %.2f MiB (ratio %.4f), "
+                "plus %.1f KiB scratch per worker thread\n"
+                "calibration: %s on %d frame%s, %.1f s in all\n",
+                mb(s.file_bytes), mb(s.weight_bytes), mb(s.table_bytes), mb(s.arena_bytes),
+                mb(s.arena_lower_bound),
+                s.arena_lower_bound ? static_cast<double>(s.arena_bytes) / s.arena_lower_bound : 1.0,
+                static_cast<double>(s.scratch_per_worker) / 1024.0, s.method.c_str(), s.frames,
+                s.frames == 1 ? "" : "s", s.seconds);
+  o << line;
+  o << "tensor                      bits  scale         zp    saturated  calib min .. max\n";
+  for (const ActivationSummary& a : s.activations) {
+    std::snprintf(line, sizeof line, "%-27s %4d  %-12.6g %5d  %8.4f%%  %.4g .. %.4g\n",
+                  a.name.c_str(), a.bits, a.scale, a.zero_point, 100.0 * a.saturation, a.min,
+                  a.max);
+    o << line;
+  }
+  o << "int16 tensors: ";
+  if (s.int16_tensors.empty()) o << "none";
+  for (size_t i = 0; i < s.int16_tensors.size(); ++i) o << (i ? ", " : "") << s.int16_tensors[i];
+  o << " (plus the int16 softmax probabilities of every attention)\n";
+  return o.str();
+}
+
+}  // namespace vedet

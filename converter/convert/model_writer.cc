@@ -1,0 +1,91 @@
+#include "model_writer.h"
+
+#include <cstdio>
+#include <set>
+
+#include "vedet/error.h"
+#include "vedet/int8/model.h"
+
+namespace vedet {
+
+void ModelWriter::add_tensor(const std::string& name, fb::DType dtype, std::vector<int64_t> shape,
+                             std::vector<uint8_t> bytes) {
+  tensors_.push_back({name, dtype, std::move(shape), std::move(bytes)});
+}
+
+uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
+  std::set<std::string> names;
+  for (const Pending& p : tensors_)
+    if (!names.insert(p.name).second) throw Error("converter: tensor " + p.name + " written twice");
+
+  flatbuffers::FlatBufferBuilder b(1 << 20);
+  std::vector<flatbuffers::Offset<fb::Tensor>> tensors;
+  for (const Pending& p : tensors_) {
+    b.ForceVectorAlignment(p.bytes.size(), sizeof(uint8_t), 64);
+    const auto data = b.CreateVector(p.bytes);
+    const auto shape = b.CreateVector(p.shape);
+    const auto name = b.CreateString(p.name);
+    tensors.push_back(fb::CreateTensor(b, name, p.dtype, shape, 0, data));
+  }
+  const auto tensor_vec = b.CreateVector(tensors);
+
+  const ModelConfig& c = m.cfg;
+  std::vector<flatbuffers::Offset<flatbuffers::String>> classes;
+  for (const std::string& s : c.classes) classes.push_back(b.CreateString(s));
+  const auto cfg = fb::CreateModelConfig(
+      b, b.CreateString(c.name), c.embed_dims, c.num_layers, c.num_heads, c.ffn_dims, c.num_query,
+      b.CreateVector(classes), c.fourier_bands, c.max_frequency, b.CreateVector(c.pe_hidden_dims),
+      b.CreateVector(c.reg_hidden_dims),
+      b.CreateVector(std::vector<double>(c.pc_range.begin(), c.pc_range.end())),
+      b.CreateVector(std::vector<double>(c.post_center_range.begin(), c.post_center_range.end())),
+      c.max_num, c.frames, c.time_range, c.feature_stride);
+
+  std::vector<flatbuffers::Offset<fb::Camera>> cams;
+  for (const RigCamera& cam : m.rig.cameras) {
+    const Mat3 k = intrinsics_as_used(cam.intrinsic, m.layout);
+    std::vector<double> kv, ev;
+    for (const auto& r : k) kv.insert(kv.end(), r.begin(), r.end());
+    for (const auto& r : cam.cam2lidar) ev.insert(ev.end(), r.begin(), r.end());
+    cams.push_back(fb::CreateCamera(b, b.CreateString(cam.name), b.CreateVector(kv),
+                                    b.CreateVector(ev)));
+  }
+  const ImageLayout& l = m.layout;
+  const uint64_t rig_hash = int8::rig_hash(m.rig, l);
+  const auto rig = fb::CreateRig(b, b.CreateString(m.rig.name), m.rig.original_h,
+                                 m.rig.original_w, l.input_h, l.input_w, l.pad_h, l.pad_w,
+                                 l.feat_h, l.feat_w, b.CreateVector(cams), rig_hash);
+
+  std::vector<flatbuffers::Offset<fb::ArenaBuffer>> bufs;
+  for (size_t i = 0; i < m.buffers.size(); ++i) {
+    const int8::BufferSpec& s = m.buffers[i];
+    bufs.push_back(fb::CreateArenaBuffer(b, b.CreateString(s.name), m.offsets[i], s.size,
+                                         s.alignment, s.first_op, s.last_op));
+  }
+  const auto plan = fb::CreateMemoryPlan(b, b.CreateVector(bufs), m.arena_size, m.lower_bound,
+                                         m.scratch_size);
+
+  std::vector<flatbuffers::Offset<flatbuffers::String>> i16;
+  for (const std::string& s : m.int16_tensors) i16.push_back(b.CreateString(s));
+  const auto calib = fb::CreateCalibration(b, b.CreateString(m.calib_method), m.calib_frames,
+                                           m.calib_hash, b.CreateVector(i16), false);
+
+  std::vector<flatbuffers::Offset<fb::Activation>> acts;
+  for (const ActivationSummary& a : m.activations)
+    acts.push_back(fb::CreateActivation(b, b.CreateString(a.name),
+                                        a.bits == 16 ? fb::DType::Int16 : fb::DType::Int8,
+                                        a.scale, a.zero_point, a.saturation, a.min, a.max));
+  const auto acts_vec = b.CreateVector(acts);
+
+  const auto model = fb::CreateModel(b, int8::kSchemaVersion, b.CreateString("vedet-convert"),
+                                     cfg, rig, tensor_vec, plan, calib, acts_vec);
+  fb::FinishModelBuffer(b, model);
+
+  FILE* f = std::fopen(path.c_str(), "wb");
+  if (!f) throw Error(path, "cannot open for writing");
+  const size_t n = b.GetSize();
+  const bool ok = std::fwrite(b.GetBufferPointer(), 1, n, f) == n;
+  if (std::fclose(f) != 0 || !ok) throw Error(path, "write failed");
+  return n;
+}
+
+}  // namespace vedet

@@ -1,0 +1,48 @@
+// vedet-convert: checkpoint + configuration + rig + calibration frames -> one int8 model file.
+#pragma once
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace vedet {
+
+struct ConvertOptions {
+  std::string checkpoint, config, rig, out;
+  std::vector<std::string> calib, calib_prev, calib_motion;  // one per calibration frame
+  std::string method = "percentile:99.99";  // minmax | percentile[:P] | mse | entropy
+  int threads = 0;                          // float path threads during calibration
+  int softmax_prob_one = 32767;             // e_j at the row maximum (quant/softmax.h)
+  std::function<void(const std::string&)> progress;  // one line per step (may be empty)
+};
+
+struct ActivationSummary {
+  std::string name;
+  int bits = 8;
+  double scale = 0;
+  int zero_point = 0;
+  double saturation = 0;  // fraction of calibration values outside the representable range
+  double min = 0, max = 0;
+};
+
+struct ConvertSummary {
+  uint64_t file_bytes = 0;
+  uint64_t weight_bytes = 0;       // int8 weights and int32 biases
+  uint64_t table_bytes = 0;        // rig and lookup tables
+  uint64_t arena_bytes = 0;        // activations (the memory plan)
+  uint64_t arena_lower_bound = 0;  // largest total of buffers alive at once
+  uint64_t scratch_per_worker = 0;
+  int frames = 0;
+  std::string method;
+  std::vector<ActivationSummary> activations;
+  std::vector<std::string> int16_tensors;
+  double seconds = 0;
+};
+
+// Throws vedet::Error naming the file and the problem.
+ConvertSummary convert_model(const ConvertOptions& options);
+
+// The summary as printed by vedet-convert.
+std::string format_summary(const ConvertSummary& s);
+
+}  // namespace vedet

@@ -1,0 +1,37 @@
+// Everything the int8 path needs for one frame, loaded from the user's files: the model file
+// (mapped and verified), a session, the features and the motion; and the run with its dumps.
+#pragma once
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "vedet/float/decoder.h"
+#include "vedet/host/inputs.h"
+#include "vedet/int8/model.h"
+#include "vedet/int8/session.h"
+
+namespace vedet {
+
+struct Int8JobFiles {
+  std::string model, features, prev_features, motion;
+};
+
+struct Int8Job {
+  Int8JobFiles files;
+  std::unique_ptr<int8::MappedFile> file;
+  std::unique_ptr<int8::Model> model;
+  std::unique_ptr<int8::Session> session;
+  Rig rig;  // the model's rig (cameras with their extrinsics), for the motion file
+  NpyArray features, prev_features;
+  Motion motion;
+};
+
+// Loads and checks every file (each failure names its file). threads 0 = all cores.
+Int8Job load_int8_job(const Int8JobFiles& files, int threads);
+
+// Runs one frame; with dumps, fills every dump tensor of interfaces.md (dequantised; the
+// key_pos rows of padded cells, which the int8 path never computes, are 0). Throws
+// vedet::Error naming the features file on bad input.
+void run_int8_job(Int8Job& job, bool dumps, fp::FrameOutput& out);
+
+}  // namespace vedet

@@ -1,0 +1,124 @@
+#include "vedet/host/int8_job.h"
+
+#include <cmath>
+
+namespace vedet {
+
+Int8Job load_int8_job(const Int8JobFiles& f, int threads) {
+  Int8Job job;
+  job.files = f;
+  std::string err;
+  job.file.reset(new int8::MappedFile);
+  if (!job.file->open(f.model, &err)) throw Error(f.model, err);
+  job.model.reset(new int8::Model);
+  if (!job.model->load(job.file->data(), job.file->size(), &err)) throw Error(f.model, err);
+  const int8::Model& m = *job.model;
+  const ModelConfig& cfg = m.config();
+  const ImageLayout& l = m.layout();
+  job.rig.name = m.rig_name();
+  for (int c = 0; c < m.cameras(); ++c) {
+    RigCamera cam;
+    cam.name = "camera " + std::to_string(c);
+    cam.cam2lidar = m.cam2lidar()[c];
+    job.rig.cameras.push_back(cam);
+  }
+  job.features = load_npy(f.features);
+  check_features(f.features, job.features, m.cameras(), cfg.embed_dims, l.feat_h, l.feat_w);
+  if (cfg.frames == 2) {
+    if (f.prev_features.empty() || f.motion.empty())
+      throw Error(f.model, "a 2-frame model needs --prev-features and --motion");
+    job.prev_features = load_npy(f.prev_features);
+    check_features(f.prev_features, job.prev_features, m.cameras(), cfg.embed_dims, l.feat_h,
+                   l.feat_w);
+    job.motion = load_motion(f.motion, job.rig);
+  } else if (!f.prev_features.empty() || !f.motion.empty()) {
+    throw Error(f.model, "a single-frame model takes no --prev-features or --motion");
+  }
+  job.session.reset(new int8::Session);
+  int8::SessionOptions so;
+  so.threads = threads;
+  if (!job.session->init(m, so, &err)) throw Error(f.model, err);
+  return job;
+}
+
+namespace {
+
+struct Collector {
+  const int8::Model* model;
+  fp::FrameOutput* out;
+};
+
+void collect_layer(void* ctx, const int8::LayerDump& d) {
+  Collector& c = *static_cast<Collector*>(ctx);
+  const ModelConfig& cfg = c.model->config();
+  const size_t M = cfg.num_query, C = cfg.embed_dims, K = cfg.num_classes();
+  const size_t code = ModelConfig::kCodeSize;
+  for (size_t i = 0; i < M * C; ++i)
+    c.out->layer_out[d.layer * M * C + i] = static_cast<float>(
+        d.layer_out_quant.scale * (d.layer_out[i] - d.layer_out_quant.zero_point));
+  std::copy(d.cls, d.cls + M * K, c.out->head_cls.begin() + d.layer * M * K);
+  std::copy(d.box, d.box + M * code, c.out->head_box.begin() + d.layer * M * code);
+}
+
+// Dequantised token table [tokens_per_frame x C] into rows (camera, cell) of dst.
+void scatter_tokens(const int8::Model& m, const int8_t* q, const int8::ActQuant& aq, float* dst) {
+  const int8::DecoderDims& d = m.dims();
+  for (int cam = 0; cam < d.cameras; ++cam)
+    for (int i = 0; i < d.valid_cells; ++i) {
+      const int8_t* src = q + (static_cast<size_t>(cam) * d.valid_cells + i) * d.C;
+      float* row = dst + (static_cast<size_t>(cam) * d.cells + m.valid_cells()[i]) * d.C;
+      for (int c = 0; c < d.C; ++c)
+        row[c] = static_cast<float>(aq.scale * (src[c] - aq.zero_point));
+    }
+}
+
+}  // namespace
+
+void run_int8_job(Int8Job& job, bool dumps, fp::FrameOutput& out) {
+  const int8::Model& m = *job.model;
+  const ModelConfig& cfg = m.config();
+  int8::FrameInput in;
+  in.features = job.features.data.data();
+  if (cfg.frames == 2) {
+    in.prev_features = job.prev_features.data.data();
+    in.past_cam2lidar = job.motion.past_cam2lidar.data();
+    in.past_cameras = static_cast<int>(job.motion.past_cam2lidar.size());
+    in.mean_dt = job.motion.mean_dt();
+  }
+  const size_t L = cfg.num_layers, M = cfg.num_query, C = cfg.embed_dims, K = cfg.num_classes();
+  Collector col{&m, &out};
+  int8::DumpSink sink{&col, collect_layer};
+  if (dumps) {
+    out.layer_out.assign(L * M * C, 0.f);
+    out.head_cls.assign(L * M * K, 0.f);
+    out.head_box.assign(L * M * ModelConfig::kCodeSize, 0.f);
+  }
+  out.detections.resize(cfg.max_num);
+  int n = 0;
+  if (const char* e = job.session->run(in, out.detections.data(), cfg.max_num, &n,
+                                       dumps ? &sink : nullptr)) {
+    // The session's messages start with the input they concern; name its file instead.
+    const std::string msg = e;
+    for (const auto& [prefix, file] :
+         {std::pair<std::string, std::string>{"features: ", job.files.features},
+          {"prev-features: ", job.files.prev_features}, {"motion: ", job.files.motion}})
+      if (msg.rfind(prefix, 0) == 0) throw Error(file, msg.substr(prefix.size()));
+    throw Error(job.files.model, msg);
+  }
+  out.detections.resize(n);
+  if (dumps) {
+    const int8::DecoderDims& d = m.dims();
+    const size_t frame_rows = static_cast<size_t>(d.cameras) * d.cells;
+    out.key_pos.assign(d.frames * frame_rows * C, 0.f);
+    scatter_tokens(m, m.key_pos_cur(), m.key_pos_cur_quant(), out.key_pos.data());
+    if (d.frames == 2)
+      scatter_tokens(m, job.session->key_pos_past(), m.key_pos_past_quant(),
+                     out.key_pos.data() + frame_rows * C);
+    out.query_pos.resize(M * C);
+    for (size_t i = 0; i < M * C; ++i)
+      out.query_pos[i] = static_cast<float>(m.query_pos_quant().scale *
+                                            (m.query_pos()[i] - m.query_pos_quant().zero_point));
+  }
+}
+
+}  // namespace vedet

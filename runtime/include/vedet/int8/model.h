@@ -1,0 +1,208 @@
+// A read-only view of an int8 model file (.vdet), used in place.
+//
+// load() treats the bytes as untrusted: the flatbuffers Verifier first, then semantic checks
+// (schema version, configuration and rig consistency, every tensor the decoder needs present
+// with the dtype and shape the configuration implies and data of exactly that size, every
+// requantisation, LayerNorm, softmax and add parameter inside the range the kernels are proven
+// for, the memory plan equal to the decoder's schedule and free of overlaps). A file that fails
+// is rejected with one line saying why; nothing in it is trusted before that.
+//
+// The bytes are not copied: they must stay valid and unchanged while the Model (and every
+// Session made from it) exists, and start at a 64-byte aligned address (mmap gives that; see
+// MappedFile). Weights are read in place, in the packing the kernels use.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "vedet/config.h"
+#include "vedet/int8/layout.h"
+#include "vedet/quant/gelu_lut.h"
+#include "vedet/quant/layernorm.h"
+#include "vedet/quant/requant.h"
+#include "vedet/quant/softmax.h"
+#include "vedet/rig.h"
+
+namespace vedet {
+
+namespace kernels {
+struct RequantParams;
+struct DualRequantParams;
+}  // namespace kernels
+
+namespace fb {
+struct Model;
+}
+
+namespace int8 {
+
+// Version of the file layout this runtime reads; files with a larger version are refused.
+constexpr uint32_t kSchemaVersion = 1;
+
+// FNV-1a 64 over the rig as the converter used it (sizes and every camera's intrinsics as used
+// and extrinsics); stored in the file and re-checked on load.
+uint64_t rig_hash(const Rig& rig, const ImageLayout& layout);
+
+// Activation quantisation: real = scale * (q - zero_point).
+struct ActQuant {
+  double scale = 1;
+  int32_t zero_point = 0;
+};
+
+// int8 out = requant(W a + bias).
+struct LinearOp {
+  const int8_t* w = nullptr;  // canonical packing
+  int n = 0, k = 0;
+  const int32_t* bias = nullptr;
+  std::vector<quant::QuantMultiplier> mult;
+  int32_t zero_point = 0, out_min = -128, out_max = 127;
+};
+
+// int8 out = requant_dual(W a + bias, W b): K = W X + W P with separate scales.
+struct DualLinearOp {
+  const int8_t* w = nullptr;
+  int n = 0, k = 0;
+  const int32_t* bias = nullptr;
+  std::vector<quant::DualMultiplier> mult;       // b = the table of the current frame / queries
+  std::vector<quant::DualMultiplier> mult_past;  // b = the past frame's encoding (cross.k only)
+  int32_t zero_point = 0, out_min = -128, out_max = 127;
+};
+
+// The int32 accumulator leaves the integer domain: value = (acc + bias) * scale[o].
+struct Acc32LinearOp {
+  const int8_t* w = nullptr;
+  int n = 0, k = 0;
+  const int32_t* bias = nullptr;
+  const float* scale = nullptr;
+};
+
+struct SoftmaxOp {
+  quant::SoftmaxParams softmax;
+  quant::QuantMultiplier out_base;
+  int32_t out_zero_point = 0;
+};
+
+struct AddOp {
+  quant::DualMultiplier mult;
+  int32_t a_zero_point = 0, b_zero_point = 0, out_zero_point = 0;
+};
+
+struct LayerOps {
+  DualLinearOp self_q, self_k;
+  LinearOp self_v, self_out;
+  SoftmaxOp self_softmax;
+  AddOp add0;
+  quant::LayerNormParams norm0;
+  DualLinearOp cross_q, cross_k;
+  LinearOp cross_v, cross_out;
+  SoftmaxOp cross_softmax;
+  AddOp add1;
+  quant::LayerNormParams norm1;
+  LinearOp ffn1, ffn2;
+  AddOp add2;
+  quant::LayerNormParams norm2, post_norm;
+  Acc32LinearOp cls;
+  std::vector<LinearOp> reg_hidden;
+  Acc32LinearOp reg_out;
+  ActQuant layer_out;  // o_l, for dumps
+};
+
+// The past frame's positional encoding, computed at run time (2-frame models).
+struct PastEncodingOps {
+  const int8_t* w1_camera = nullptr;  // [hidden0 x camera_fourier], packed
+  LinearOp l0;                         // ray columns; its bias is the per-camera term
+  std::vector<quant::Int8Lut> gelu;    // one per hidden layer
+  std::vector<LinearOp> rest;          // layers 1..
+  const int64_t* freq = nullptr;       // [bands], Q.24
+  const int8_t* sin_table = nullptr;   // [2^16]
+  const int32_t* dirs = nullptr;       // [cameras, valid cells, 3], Q.30 camera-frame rays
+};
+
+class Model {
+ public:
+  Model() = default;
+  Model(const Model&) = delete;
+  Model& operator=(const Model&) = delete;
+
+  // Verifies and indexes `size` bytes at `data`. False with *error = the reason (one line).
+  bool load(const void* data, size_t size, std::string* error);
+
+  const ModelConfig& config() const { return cfg_; }
+  const ImageLayout& layout() const { return layout_; }
+  const DecoderDims& dims() const { return dims_; }
+  int cameras() const { return dims_.cameras; }
+  const std::string& rig_name() const { return rig_name_; }
+  uint64_t rig_hash_value() const { return rig_hash_; }
+  const std::vector<Mat4>& cam2lidar() const { return cam2lidar_; }
+
+  // Memory plan.
+  uint64_t arena_size() const { return arena_size_; }
+  uint64_t arena_lower_bound() const { return lower_bound_; }
+  uint64_t scratch_per_worker() const { return scratch_size_; }
+  uint64_t buffer_offset(BufferId id) const { return offsets_[id]; }
+
+  // Activation quantisation by name (nullptr if absent).
+  const ActQuant* activation(const std::string& name) const;
+  const ActQuant& features_quant() const { return features_; }
+  const ActQuant& key_pos_cur_quant() const { return key_pos_cur_q_; }
+  const ActQuant& key_pos_past_quant() const { return key_pos_past_q_; }
+  const ActQuant& query_pos_quant() const { return query_pos_q_; }
+
+  // Prepared operators (pointers into the file's bytes).
+  const std::vector<LayerOps>& layers() const { return layers_; }
+  const PastEncodingOps& past_encoding() const { return pe_; }
+  const int8_t* key_pos_cur() const { return key_pos_cur_; }  // [tokens_per_frame x C]
+  const int8_t* query_pos() const { return query_pos_; }      // [M x C]
+  const float* query_points() const { return query_points_; }  // [M x 3]
+  const int32_t* valid_cells() const { return valid_cells_; }   // [valid cells]
+
+  std::string calibration_method() const { return calib_method_; }
+  int calibration_frames() const { return calib_frames_; }
+
+ private:
+  bool fail(std::string* error, const std::string& what);
+  struct TensorRef;
+  bool prepare(std::string* error);
+
+  const fb::Model* root_ = nullptr;
+  ModelConfig cfg_;
+  ImageLayout layout_;
+  DecoderDims dims_;
+  std::string rig_name_;
+  uint64_t rig_hash_ = 0;
+  std::vector<Mat4> cam2lidar_;
+  uint64_t arena_size_ = 0, lower_bound_ = 0, scratch_size_ = 0;
+  uint64_t offsets_[kNumBuffers] = {};
+  std::unordered_map<std::string, int> tensor_index_;
+  std::unordered_map<std::string, ActQuant> activations_;
+  ActQuant features_, key_pos_cur_q_, key_pos_past_q_, query_pos_q_;
+  std::vector<LayerOps> layers_;
+  PastEncodingOps pe_;
+  const int8_t* key_pos_cur_ = nullptr;
+  const int8_t* query_pos_ = nullptr;
+  const float* query_points_ = nullptr;
+  const int32_t* valid_cells_ = nullptr;
+  std::string calib_method_;
+  int calib_frames_ = 0;
+};
+
+// A model file mapped read-only (page aligned), for Model::load.
+class MappedFile {
+ public:
+  MappedFile() = default;
+  ~MappedFile();
+  MappedFile(const MappedFile&) = delete;
+  MappedFile& operator=(const MappedFile&) = delete;
+  bool open(const std::string& path, std::string* error);
+  const void* data() const { return data_; }
+  size_t size() const { return size_; }
+
+ private:
+  void* data_ = nullptr;
+  size_t size_ = 0;
+};
+
+}  // namespace int8
+}  // namespace vedet

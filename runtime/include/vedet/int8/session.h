@@ -1,0 +1,82 @@
+// Runs the int8 decoder of a Model on one frame at a time, from one arena.
+//
+// The arena holds every activation buffer at the offsets of the model's memory plan plus one
+// scratch block per worker thread: required_arena_bytes(model, threads) bytes, 64-byte aligned,
+// supplied by the caller or allocated once by init(). run() then allocates nothing, throws
+// nothing and computes in integers from the quantised features to the int32 head outputs;
+// floating point is used only to quantise the features (and the past cameras' poses) on entry
+// and to decode detections on exit.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "vedet/detection.h"
+#include "vedet/int8/model.h"
+#include "vedet/rig.h"
+
+namespace vedet {
+class ThreadPool;
+
+namespace int8 {
+
+struct SessionOptions {
+  int threads = 1;             // worker threads including the caller (<= 0: all cores)
+  void* arena = nullptr;       // caller's arena, 64-byte aligned; nullptr: allocated by init()
+  size_t arena_bytes = 0;      // its size: at least required_arena_bytes(model, threads)
+};
+
+struct FrameInput {
+  const float* features = nullptr;       // [cameras, C, H, W] float32
+  const float* prev_features = nullptr;  // 2-frame models: the past frame, same shape
+  const Mat4* past_cam2lidar = nullptr;  // 2-frame models: one per camera, current lidar frame
+  int past_cameras = 0;
+  double mean_dt = 0;                    // 2-frame models: mean of t_cur - t_past, seconds
+};
+
+// What a dump sees after each layer (only when run() is given a sink: then the heads run on
+// every layer, not just the last).
+struct LayerDump {
+  int layer = 0;
+  const int8_t* layer_out = nullptr;  // o_l, [M x C]
+  ActQuant layer_out_quant;
+  const float* cls = nullptr;         // [M x classes] logits
+  const float* box = nullptr;         // [M x 10] corrected box codes
+};
+
+struct DumpSink {
+  void* ctx = nullptr;
+  void (*on_layer)(void* ctx, const LayerDump& dump) = nullptr;
+};
+
+class Session {
+ public:
+  Session();
+  ~Session();
+  Session(const Session&) = delete;
+  Session& operator=(const Session&) = delete;
+
+  static uint64_t required_arena_bytes(const Model& model, int threads);
+
+  // False with *error set when the options do not fit the model (arena too small or
+  // misaligned). The model must outlive the session.
+  bool init(const Model& model, const SessionOptions& options, std::string* error);
+
+  // Decodes one frame into out[0 .. *count) (capacity >= config().max_num). Returns nullptr on
+  // success, else a static message (bad input: missing or non-finite features, missing past
+  // frame, a past camera outside the encodable range). No heap, no exceptions.
+  const char* run(const FrameInput& in, Detection* out, int capacity, int* count,
+                  const DumpSink* sink = nullptr);
+
+  int threads() const;
+  // After run(): the past frame's positional encoding [tokens_per_frame x C] (2-frame models).
+  const int8_t* key_pos_past() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace int8
+}  // namespace vedet

@@ -1,0 +1,98 @@
+#include "vedet/int8/layout.h"
+
+#include <algorithm>
+
+#include "../kernels/attention.h"
+
+namespace vedet {
+namespace int8 {
+
+int DecoderDims::max_reg_hidden() const {
+  int m = ModelConfig::kCodeSize;
+  for (int h : reg_hidden) m = std::max(m, h);
+  return m;
+}
+
+int DecoderDims::max_pe_hidden() const {
+  int m = C;
+  for (int h : pe_hidden) m = std::max(m, h);
+  return m;
+}
+
+DecoderDims decoder_dims(const ModelConfig& cfg, int cameras, const ImageLayout& layout,
+                         int valid_cells) {
+  DecoderDims d;
+  d.C = cfg.embed_dims;
+  d.M = cfg.num_query;
+  d.L = cfg.num_layers;
+  d.heads = cfg.num_heads;
+  d.hd = cfg.num_heads > 0 ? cfg.embed_dims / cfg.num_heads : 0;
+  d.ffn = cfg.ffn_dims;
+  d.classes = cfg.num_classes();
+  d.frames = cfg.frames;
+  d.cameras = cameras;
+  d.cells = layout.tokens_per_camera();
+  d.valid_cells = valid_cells;
+  d.bands = cfg.fourier_bands;
+  d.pe_hidden = cfg.pe_hidden_dims;
+  d.reg_hidden = cfg.reg_hidden_dims;
+  return d;
+}
+
+std::vector<BufferSpec> decoder_buffers(const DecoderDims& d) {
+  const uint64_t M = d.M, C = d.C, T = d.tokens(), T1 = d.tokens_per_frame();
+  const int last = 2 + 9 * d.L;  // the heads of the last layer and the decode
+  const bool two = d.frames == 2;
+  const uint64_t h0 = d.pe_hidden.empty() ? 0 : d.pe_hidden[0];
+  std::vector<BufferSpec> b(kNumBuffers);
+  auto set = [&](BufferId id, const char* name, uint64_t bytes, int first, int lst) {
+    b[id] = BufferSpec{name, bytes, 64, first, lst};
+  };
+  set(kBufFeatures, "features", T * C, 0, last);
+  set(kBufKeyPosPast, "key_pos_past", two ? T1 * C : 0, 1, last);
+  set(kBufCamBias, "camera_bias", two ? 4 * d.cameras * h0 : 0, 1, 1);
+  set(kBufQ, "q", M * C, 2, last);
+  set(kBufKSelf, "k_self", M * C, 2, last);
+  set(kBufVSelf, "v_self", M * C, 2, last);
+  set(kBufKCross, "k_cross", T * C, 2, last);
+  set(kBufVCross, "v_cross", T * C, 2, last);
+  set(kBufAttention, "attention", M * C, 2, last);
+  set(kBufSublayer, "sublayer", M * C, 2, last);
+  set(kBufResidual, "residual", 2 * M * C, 2, last);
+  set(kBufX, "x", M * C, 2, last);
+  set(kBufFfnHidden, "ffn_hidden", M * d.ffn, 2, last);
+  set(kBufLayerOut, "layer_out", M * C, 2, last);
+  set(kBufRegA, "reg_a", M * d.max_reg_hidden(), 2, last);
+  set(kBufRegB, "reg_b", M * d.max_reg_hidden(), 2, last);
+  set(kBufClsAcc, "cls_acc", 4 * M * d.classes, 2, last);
+  set(kBufBoxAcc, "box_acc", 4 * M * ModelConfig::kCodeSize, 2, last);
+  set(kBufClsFloat, "cls_float", 4 * M * d.classes, 2, last);
+  set(kBufBoxFloat, "box_float", 4 * M * ModelConfig::kCodeSize, 2, last);
+  set(kBufOrder, "order", 4 * M * d.classes, last, last);
+  return b;
+}
+
+namespace {
+uint64_t align64(uint64_t n) { return (n + 63) / 64 * 64; }
+}  // namespace
+
+uint64_t worker_scratch_bytes(const DecoderDims& d) {
+  const uint64_t att = align64(kernels::attention_scratch_bytes(kQueryRowBlock, d.hd));
+  uint64_t pe = 0;
+  if (d.frames == 2) {
+    const uint64_t rows = kTokenRowBlock;
+    // Fourier features of a row block, then two ping-pong hidden blocks.
+    pe = align64(rows * d.ray_fourier()) + 2 * align64(rows * d.max_pe_hidden()) +
+         align64(d.camera_fourier());
+  }
+  // Token projections of the cross-attention: a row block before its head-major scatter.
+  const uint64_t proj = align64(uint64_t(kTokenRowBlock) * d.C);
+  return std::max<uint64_t>(std::max(att, pe), proj);
+}
+
+std::string layer_tensor(int layer, const char* what) {
+  return "l" + std::to_string(layer) + "." + what;
+}
+
+}  // namespace int8
+}  // namespace vedet

@@ -1,0 +1,588 @@
+// Model::load: the untrusted-file checks and the preparation of every operator's parameters.
+#include "vedet/int8/model.h"
+
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstring>
+
+#include "../kernels/elementwise.h"
+#include "../kernels/gemm.h"
+#include "vedet/plan.h"
+#include "vedet/schema/vedet_generated.h"
+
+namespace vedet {
+namespace int8 {
+
+namespace {
+
+uint64_t fnv(uint64_t h, const void* p, size_t n) {
+  const unsigned char* c = static_cast<const unsigned char*>(p);
+  for (size_t i = 0; i < n; ++i) {
+    h ^= c[i];
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+template <class T>
+uint64_t fnv_value(uint64_t h, T v) {
+  return fnv(h, &v, sizeof v);
+}
+
+size_t dtype_size(fb::DType t) {
+  switch (t) {
+    case fb::DType::Int8:
+    case fb::DType::UInt8:
+      return 1;
+    case fb::DType::Int16:
+      return 2;
+    case fb::DType::Int32:
+    case fb::DType::Float32:
+      return 4;
+    case fb::DType::Int64:
+      return 8;
+  }
+  return 0;
+}
+
+const char* dtype_name(fb::DType t) {
+  switch (t) {
+    case fb::DType::Int8: return "int8";
+    case fb::DType::UInt8: return "uint8";
+    case fb::DType::Int16: return "int16";
+    case fb::DType::Int32: return "int32";
+    case fb::DType::Float32: return "float32";
+    case fb::DType::Int64: return "int64";
+  }
+  return "unknown";
+}
+
+std::string shape_text(const std::vector<int64_t>& s) {
+  std::string r = "[";
+  for (size_t i = 0; i < s.size(); ++i) r += (i ? ", " : "") + std::to_string(s[i]);
+  return r + "]";
+}
+
+constexpr int64_t kMaxDim = int64_t(1) << 24;   // any single dimension
+constexpr int32_t kMaxBias = int32_t(1) << 30;  // |bias| bound the GEMMs are proven for
+
+}  // namespace
+
+uint64_t rig_hash(const Rig& rig, const ImageLayout& l) {
+  uint64_t h = 1469598103934665603ull;
+  for (int v : {rig.original_h, rig.original_w, l.input_h, l.input_w, l.pad_h, l.pad_w, l.feat_h,
+                l.feat_w})
+    h = fnv_value(h, static_cast<int64_t>(v));
+  for (const RigCamera& c : rig.cameras) {
+    const Mat3 k = intrinsics_as_used(c.intrinsic, l);
+    for (const auto& r : k)
+      for (double v : r) h = fnv_value(h, v);
+    for (const auto& r : c.cam2lidar)
+      for (double v : r) h = fnv_value(h, v);
+  }
+  return h;
+}
+
+bool Model::fail(std::string* error, const std::string& what) {
+  if (error) *error = what;
+  root_ = nullptr;
+  return false;
+}
+
+const ActQuant* Model::activation(const std::string& name) const {
+  auto it = activations_.find(name);
+  return it == activations_.end() ? nullptr : &it->second;
+}
+
+bool Model::load(const void* data, size_t size, std::string* error) {
+  root_ = nullptr;
+  if (!data) return fail(error, "no model data");
+  if (reinterpret_cast<uintptr_t>(data) % 64 != 0)
+    return fail(error, "model bytes must start at a 64-byte aligned address (map the file, or "
+                       "copy it into an aligned buffer)");
+  if (size < 8) return fail(error, "file too small to be a model (" + std::to_string(size) + " bytes)");
+  if (size >= (size_t(1) << 31)) return fail(error, "file larger than 2 GiB is not a model");
+  const uint8_t* bytes = static_cast<const uint8_t*>(data);
+  if (!flatbuffers::BufferHasIdentifier(bytes, fb::ModelIdentifier()))
+    return fail(error, "not a vedet model (file identifier is not \"VDET\")");
+  flatbuffers::Verifier verifier(bytes, size);
+  if (!fb::VerifyModelBuffer(verifier))
+    return fail(error, "corrupt model file (flatbuffers verification failed)");
+  const fb::Model* m = fb::GetModel(bytes);
+  if (m->schema_version() == 0 || m->schema_version() > kSchemaVersion)
+    return fail(error, "model schema version " + std::to_string(m->schema_version()) +
+                           " is not supported (this runtime reads versions 1 to " +
+                           std::to_string(kSchemaVersion) + "); convert it again or update");
+  root_ = m;
+
+  // ---- configuration ----
+  const fb::ModelConfig* c = m->config();
+  if (!c) return fail(error, "model has no configuration");
+  ModelConfig cfg;
+  if (c->name()) cfg.name = c->name()->str();
+  cfg.embed_dims = c->embed_dims();
+  cfg.num_layers = c->num_layers();
+  cfg.num_heads = c->num_heads();
+  cfg.ffn_dims = c->ffn_dims();
+  cfg.num_query = c->num_query();
+  if (c->classes())
+    for (const auto* s : *c->classes()) cfg.classes.push_back(s ? s->str() : std::string());
+  cfg.fourier_bands = c->fourier_bands();
+  cfg.max_frequency = c->max_frequency();
+  if (c->pe_hidden_dims()) cfg.pe_hidden_dims.assign(c->pe_hidden_dims()->begin(), c->pe_hidden_dims()->end());
+  if (c->reg_hidden_dims()) cfg.reg_hidden_dims.assign(c->reg_hidden_dims()->begin(), c->reg_hidden_dims()->end());
+  if (!c->pc_range() || c->pc_range()->size() != 6 || !c->post_center_range() ||
+      c->post_center_range()->size() != 6)
+    return fail(error, "model configuration: pc_range and post_center_range need 6 values");
+  for (int i = 0; i < 6; ++i) {
+    cfg.pc_range[i] = c->pc_range()->Get(i);
+    cfg.post_center_range[i] = c->post_center_range()->Get(i);
+  }
+  cfg.max_num = c->max_num();
+  cfg.frames = c->frames();
+  cfg.time_range = c->time_range();
+  cfg.feature_stride = c->feature_stride();
+  if (std::string e = validate_config(cfg); !e.empty()) return fail(error, "model configuration: " + e);
+  if (cfg.embed_dims > 2048 || cfg.ffn_dims > 16384 || cfg.num_query > 65536 ||
+      cfg.num_layers > 64 || cfg.fourier_bands > 1024 || cfg.max_frequency >= 64 ||
+      cfg.num_classes() > 1024 || cfg.max_num > cfg.num_query * cfg.num_classes())
+    return fail(error, "model configuration: dimensions beyond what this runtime supports");
+  for (int h : cfg.pe_hidden_dims)
+    if (h > 16384) return fail(error, "model configuration: pe_hidden_dims too large");
+  for (int h : cfg.reg_hidden_dims)
+    if (h > 16384) return fail(error, "model configuration: reg_hidden_dims too large");
+  cfg_ = cfg;
+
+  // ---- rig ----
+  const fb::Rig* r = m->rig();
+  if (!r || !r->cameras() || r->cameras()->size() == 0 || r->cameras()->size() > 64)
+    return fail(error, "model has no rig (or an impossible number of cameras)");
+  ImageLayout l;
+  l.input_h = r->input_h();
+  l.input_w = r->input_w();
+  l.pad_h = r->pad_h();
+  l.pad_w = r->pad_w();
+  l.feat_h = r->feat_h();
+  l.feat_w = r->feat_w();
+  if (l.feat_h <= 0 || l.feat_w <= 0 || l.feat_h > 4096 || l.feat_w > 4096 ||
+      l.pad_h != l.feat_h * cfg.feature_stride || l.pad_w != l.feat_w * cfg.feature_stride ||
+      l.input_h <= 0 || l.input_w <= 0 || l.input_h > l.pad_h || l.input_w > l.pad_w)
+    return fail(error, "model rig: image and feature sizes are inconsistent");
+  layout_ = l;
+  Rig rig;
+  rig.original_h = r->original_h();
+  rig.original_w = r->original_w();
+  cam2lidar_.clear();
+  for (const fb::Camera* cam : *r->cameras()) {
+    if (!cam || !cam->intrinsic() || cam->intrinsic()->size() != 9 || !cam->cam2lidar() ||
+        cam->cam2lidar()->size() != 16)
+      return fail(error, "model rig: a camera lacks its 3x3 intrinsics or 4x4 extrinsics");
+    Mat4 e{};
+    for (int i = 0; i < 16; ++i) e[i / 4][i % 4] = cam->cam2lidar()->Get(i);
+    cam2lidar_.push_back(e);
+  }
+  rig_name_ = r->name() ? r->name()->str() : std::string();
+  {
+    // The hash covers the intrinsics as used, which is what the file stores.
+    uint64_t h = 1469598103934665603ull;
+    for (int v : {rig.original_h, rig.original_w, l.input_h, l.input_w, l.pad_h, l.pad_w, l.feat_h,
+                  l.feat_w})
+      h = fnv_value(h, static_cast<int64_t>(v));
+    for (const fb::Camera* cam : *r->cameras()) {
+      for (int i = 0; i < 9; ++i) h = fnv_value(h, cam->intrinsic()->Get(i));
+      for (int i = 0; i < 16; ++i) h = fnv_value(h, cam->cam2lidar()->Get(i));
+    }
+    if (h != r->hash())
+      return fail(error, "model rig: hash mismatch (the rig tables were changed after conversion)");
+    rig_hash_ = h;
+  }
+
+  // ---- tensors ----
+  tensor_index_.clear();
+  if (!m->tensors()) return fail(error, "model has no tensors");
+  for (flatbuffers::uoffset_t i = 0; i < m->tensors()->size(); ++i) {
+    const fb::Tensor* t = m->tensors()->Get(i);
+    if (!t || !t->name()) return fail(error, "tensor " + std::to_string(i) + " has no name");
+    if (!tensor_index_.emplace(t->name()->str(), static_cast<int>(i)).second)
+      return fail(error, "tensor " + t->name()->str() + " appears twice");
+  }
+
+  // ---- valid cells and dimensions ----
+  {
+    auto it = tensor_index_.find("valid_cells");
+    if (it == tensor_index_.end()) return fail(error, "model lacks tensor valid_cells");
+    const fb::Tensor* t = m->tensors()->Get(it->second);
+    if (!t->data() || !t->shape() || t->shape()->size() != 1 || t->dtype() != fb::DType::Int32 ||
+        t->data()->size() != static_cast<size_t>(t->shape()->Get(0)) * 4 ||
+        t->shape()->Get(0) < 1 || t->shape()->Get(0) > int64_t(l.feat_h) * l.feat_w)
+      return fail(error, "tensor valid_cells has a wrong shape or size");
+    valid_cells_ = reinterpret_cast<const int32_t*>(t->data()->data());
+    const int n = static_cast<int>(t->shape()->Get(0));
+    for (int i = 0; i < n; ++i)
+      if (valid_cells_[i] < 0 || valid_cells_[i] >= l.feat_h * l.feat_w ||
+          (i > 0 && valid_cells_[i] <= valid_cells_[i - 1]))
+        return fail(error, "tensor valid_cells: cell indices must increase inside the feature map");
+    dims_ = decoder_dims(cfg_, static_cast<int>(r->cameras()->size()), l, n);
+    if (int64_t(dims_.tokens()) * dims_.C > (int64_t(1) << 31))
+      return fail(error, "model: too many tokens for this runtime");
+  }
+
+  // ---- activations ----
+  activations_.clear();
+  if (m->activations())
+    for (const fb::Activation* a : *m->activations()) {
+      if (!a || !a->name()) return fail(error, "an activation entry has no name");
+      if (!(a->scale() > 0) || !std::isfinite(a->scale()) || a->zero_point() < -32768 ||
+          a->zero_point() > 32767)
+        return fail(error, "activation " + a->name()->str() + " has an invalid scale or zero point");
+      activations_[a->name()->str()] = ActQuant{a->scale(), a->zero_point()};
+    }
+
+  // ---- memory plan ----
+  const fb::MemoryPlan* plan = m->memory();
+  if (!plan || !plan->buffers()) return fail(error, "model has no memory plan");
+  const std::vector<BufferSpec> want = decoder_buffers(dims_);
+  if (plan->buffers()->size() != want.size())
+    return fail(error, "memory plan lists " + std::to_string(plan->buffers()->size()) +
+                           " buffers, the decoder has " + std::to_string(want.size()));
+  std::vector<BufferRequest> req;
+  std::vector<uint64_t> offs;
+  for (size_t i = 0; i < want.size(); ++i) {
+    const fb::ArenaBuffer* b = plan->buffers()->Get(static_cast<flatbuffers::uoffset_t>(i));
+    if (!b || !b->name() || b->name()->str() != want[i].name || b->size() != want[i].size ||
+        b->alignment() != want[i].alignment || b->first_op() != want[i].first_op ||
+        b->last_op() != want[i].last_op)
+      return fail(error, std::string("memory plan: buffer ") + want[i].name +
+                             " does not match the decoder's schedule");
+    req.push_back({b->size(), b->alignment(), b->first_op(), b->last_op()});
+    offs.push_back(b->offset());
+    offsets_[i] = b->offset();
+  }
+  if (plan->arena_size() > (uint64_t(1) << 40)) return fail(error, "memory plan: arena too large");
+  if (const char* e = verify_arena_plan(req.data(), offs.data(), req.size(), plan->arena_size()))
+    return fail(error, std::string("memory plan: ") + e);
+  if (plan->scratch_size() != worker_scratch_bytes(dims_))
+    return fail(error, "memory plan: per-worker scratch size does not match the decoder");
+  arena_size_ = plan->arena_size();
+  lower_bound_ = plan->lower_bound();
+  scratch_size_ = plan->scratch_size();
+
+  if (const fb::Calibration* cal = m->calibration()) {
+    calib_method_ = cal->method() ? cal->method()->str() : std::string();
+    calib_frames_ = cal->frames();
+  }
+  return prepare(error);
+}
+
+// ---- operator preparation ----------------------------------------------------------------
+
+struct Model::TensorRef {
+  const Model* model;
+  std::string* error;
+  bool ok = true;
+
+  // The tensor `name` with dtype `dt` and shape `shape` (data of exactly that size; int8
+  // weights "packed" in the canonical layout). Records the first failure.
+  const void* get(const std::string& name, fb::DType dt, const std::vector<int64_t>& shape,
+                  bool packed = false) {
+    if (!ok) return nullptr;
+    auto it = model->tensor_index_.find(name);
+    if (it == model->tensor_index_.end()) return bad("model lacks tensor " + name);
+    const fb::Tensor* t = model->root_->tensors()->Get(it->second);
+    if (t->dtype() != dt)
+      return bad("tensor " + name + " is " + dtype_name(t->dtype()) + ", expected " + dtype_name(dt));
+    std::vector<int64_t> s;
+    if (t->shape()) s.assign(t->shape()->begin(), t->shape()->end());
+    if (s != shape)
+      return bad("tensor " + name + " has shape " + shape_text(s) + ", expected " + shape_text(shape));
+    uint64_t bytes = dtype_size(dt);
+    for (int64_t d : shape) {
+      if (d < 0 || d > kMaxDim) return bad("tensor " + name + " has an impossible shape");
+      bytes *= static_cast<uint64_t>(d);
+    }
+    if (packed) bytes = kernels::packed_weight_bytes(int(shape[0]), int(shape[1]));
+    if (!t->data() || t->data()->size() != bytes)
+      return bad("tensor " + name + " holds " + std::to_string(t->data() ? t->data()->size() : 0) +
+                 " bytes, expected " + std::to_string(bytes));
+    if (reinterpret_cast<uintptr_t>(t->data()->data()) % 64 != 0)
+      return bad("tensor " + name + " data is not 64-byte aligned");
+    return t->data()->data();
+  }
+  std::nullptr_t bad(const std::string& what) {
+    if (ok) *error = what;
+    ok = false;
+    return nullptr;
+  }
+
+  void linear(const std::string& name, int n, int k, bool relu_allowed, LinearOp* op) {
+    op->n = n;
+    op->k = k;
+    op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, true));
+    op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
+    const int32_t* m = static_cast<const int32_t*>(get(name + ".m", fb::DType::Int32, {n, 2}));
+    const int32_t* out = static_cast<const int32_t*>(get(name + ".out", fb::DType::Int32, {3}));
+    if (!ok) return;
+    check_bias(name, op->bias, n);
+    op->mult.resize(n);
+    for (int o = 0; o < n && ok; ++o)
+      if (!quant::QuantMultiplier::from_parts(m[2 * o], m[2 * o + 1], &op->mult[o]))
+        bad("tensor " + name + ".m: invalid requantisation multiplier at channel " + std::to_string(o));
+    op->zero_point = out[0];
+    op->out_min = out[1];
+    op->out_max = out[2];
+    if (out[0] < -128 || out[0] > 127 || out[2] != 127 ||
+        !(out[1] == -128 || (relu_allowed && out[1] == std::max(out[0], -128))))
+      bad("tensor " + name + ".out: invalid output zero point or clamp");
+  }
+
+  void dual(const std::string& name, int n, int k, bool with_past, DualLinearOp* op) {
+    op->n = n;
+    op->k = k;
+    op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, true));
+    op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
+    const int32_t* out = static_cast<const int32_t*>(get(name + ".out", fb::DType::Int32, {3}));
+    dual_mult(name + ".m", n, &op->mult);
+    if (with_past) dual_mult(name + ".m_past", n, &op->mult_past);
+    if (!ok) return;
+    check_bias(name, op->bias, n);
+    op->zero_point = out[0];
+    op->out_min = out[1];
+    op->out_max = out[2];
+    if (out[0] < -128 || out[0] > 127 || out[1] != -128 || out[2] != 127)
+      bad("tensor " + name + ".out: invalid output zero point or clamp");
+  }
+  void dual_mult(const std::string& name, int n, std::vector<quant::DualMultiplier>* v) {
+    const int32_t* m = static_cast<const int32_t*>(get(name, fb::DType::Int32, {n, 3}));
+    if (!ok) return;
+    v->resize(n);
+    for (int o = 0; o < n && ok; ++o) {
+      if (!quant::DualMultiplier::is_valid(m[3 * o], m[3 * o + 1], m[3 * o + 2])) {
+        bad("tensor " + name + ": invalid dual multiplier at channel " + std::to_string(o));
+        return;
+      }
+      (*v)[o] = quant::DualMultiplier{m[3 * o], m[3 * o + 1], m[3 * o + 2]};
+    }
+  }
+
+  void acc32(const std::string& name, int n, int k, Acc32LinearOp* op) {
+    op->n = n;
+    op->k = k;
+    op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, true));
+    op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
+    op->scale = static_cast<const float*>(get(name + ".scale", fb::DType::Float32, {n}));
+    if (!ok) return;
+    check_bias(name, op->bias, n);
+    for (int o = 0; o < n; ++o)
+      if (!std::isfinite(op->scale[o])) {
+        bad("tensor " + name + ".scale: non-finite output scale");
+        return;
+      }
+  }
+
+  void check_bias(const std::string& name, const int32_t* b, int n) {
+    for (int o = 0; o < n; ++o)
+      if (b[o] <= -kMaxBias || b[o] >= kMaxBias) {
+        bad("tensor " + name + ".b: bias out of range at channel " + std::to_string(o));
+        return;
+      }
+  }
+
+  void layernorm(const std::string& name, int c, int input_bits, quant::LayerNormParams* p) {
+    const int32_t* g = static_cast<const int32_t*>(get(name + ".g", fb::DType::Int32, {c}));
+    const int32_t* b = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {c}));
+    const int64_t* e = static_cast<const int64_t*>(get(name + ".eps", fb::DType::Int64, {1}));
+    const int32_t* q = static_cast<const int32_t*>(get(name + ".p", fb::DType::Int32, {3}));
+    if (!ok) return;
+    if (q[0] != input_bits || q[1] < 0 || q[1] > quant::kLayerNormMaxGammaShift || e[0] < 0 ||
+        e[0] > (int64_t(1) << 61) || q[2] < -128 || q[2] > 127) {
+      bad("tensor " + name + ".p: invalid LayerNorm parameters");
+      return;
+    }
+    for (int i = 0; i < c; ++i)
+      if (g[i] < -(1 << 30) || g[i] > (1 << 30) || b[i] < -(1 << 30) || b[i] > (1 << 30)) {
+        bad("tensor " + name + ": LayerNorm gamma or beta out of range");
+        return;
+      }
+    p->channels = c;
+    p->input_bits = input_bits;
+    p->eps_term = e[0];
+    p->gamma_shift = q[1];
+    p->out_zero_point = q[2];
+    p->gamma = g;
+    p->beta = b;
+  }
+
+  void softmax(const std::string& name, SoftmaxOp* s) {
+    const int32_t* v = static_cast<const int32_t*>(get(name, fb::DType::Int32, {6}));
+    if (!ok) return;
+    quant::QuantMultiplier to_exp2, base;
+    if (!quant::QuantMultiplier::from_parts(v[0], v[1], &to_exp2) || to_exp2.is_zero() ||
+        v[2] < 1 || v[2] > 32767 || !quant::QuantMultiplier::from_parts(v[3], v[4], &base) ||
+        (!base.is_zero() && base.right_shift() < 2) || v[5] < -128 || v[5] > 127) {
+      bad("tensor " + name + ": invalid softmax parameters");
+      return;
+    }
+    // prepare_softmax's range 1 <= to_exp2 < 2^30: n in [2, 31].
+    if (to_exp2.right_shift() < 2 || to_exp2.right_shift() > 31) {
+      bad("tensor " + name + ": softmax score scale out of range");
+      return;
+    }
+    s->softmax.to_exp2 = to_exp2;
+    s->softmax.prob_one = v[2];
+    s->out_base = base;
+    s->out_zero_point = v[5];
+  }
+
+  void add(const std::string& name, AddOp* a) {
+    const int32_t* v = static_cast<const int32_t*>(get(name, fb::DType::Int32, {6}));
+    if (!ok) return;
+    if (!quant::DualMultiplier::is_valid(v[0], v[1], v[2]) || v[3] < -128 || v[3] > 127 ||
+        v[4] < -128 || v[4] > 127 || v[5] < -32768 || v[5] > 32767) {
+      bad("tensor " + name + ": invalid add parameters");
+      return;
+    }
+    a->mult = quant::DualMultiplier{v[0], v[1], v[2]};
+    a->a_zero_point = v[3];
+    a->b_zero_point = v[4];
+    a->out_zero_point = v[5];
+  }
+};
+
+bool Model::prepare(std::string* error) {
+  TensorRef t{this, error};
+  const DecoderDims& d = dims_;
+  const int C = d.C, M = d.M;
+  auto act = [&](const std::string& name, ActQuant* q) {
+    auto it = activations_.find(name);
+    if (it == activations_.end()) {
+      t.bad("model lacks the quantisation of activation " + name);
+      return;
+    }
+    *q = it->second;
+  };
+  act("features", &features_);
+  act("key_pos_cur", &key_pos_cur_q_);
+  act("query_pos", &query_pos_q_);
+  key_pos_cur_ = static_cast<const int8_t*>(
+      t.get("key_pos_cur", fb::DType::Int8, {d.tokens_per_frame(), C}));
+  query_pos_ = static_cast<const int8_t*>(t.get("query_pos", fb::DType::Int8, {M, C}));
+  query_points_ = static_cast<const float*>(t.get("query_points", fb::DType::Float32, {M, 3}));
+  if (t.ok)
+    for (int i = 0; i < 3 * M; ++i)
+      if (!std::isfinite(query_points_[i])) t.bad("tensor query_points: non-finite value");
+
+  pe_ = PastEncodingOps();
+  if (d.frames == 2) {
+    act("key_pos_past", &key_pos_past_q_);
+    const int h0 = d.pe_hidden[0];
+    pe_.freq = static_cast<const int64_t*>(t.get("pe.freq", fb::DType::Int64, {d.bands}));
+    pe_.sin_table = static_cast<const int8_t*>(
+        t.get("pe.sin", fb::DType::Int8, {kernels::kSinTableSize}));
+    pe_.dirs = static_cast<const int32_t*>(
+        t.get("pe.dirs", fb::DType::Int32, {d.cameras, d.valid_cells, 3}));
+    pe_.w1_camera = static_cast<const int8_t*>(
+        t.get("pe.l0.cam.w", fb::DType::Int8, {h0, d.camera_fourier()}, true));
+    t.linear("pe.l0", h0, d.ray_fourier(), false, &pe_.l0);
+    if (t.ok)
+      for (int b = 0; b < d.bands; ++b)
+        if (pe_.freq[b] <= 0 || pe_.freq[b] >= (int64_t(64) << kernels::kFourierFreqFracBits))
+          t.bad("tensor pe.freq: frequency out of range");
+    if (t.ok)
+      for (int64_t i = 0; i < int64_t(d.cameras) * d.valid_cells * 3; ++i)
+        if (pe_.dirs[i] < -(1 << 30) || pe_.dirs[i] > (1 << 30)) {
+          t.bad("tensor pe.dirs: a direction is not a unit vector in Q.30");
+          break;
+        }
+    const size_t nh = d.pe_hidden.size();
+    pe_.gelu.resize(nh);
+    for (size_t i = 0; i < nh; ++i) {
+      const void* lut = t.get("pe.gelu" + std::to_string(i), fb::DType::Int8, {256});
+      if (lut) std::memcpy(pe_.gelu[i].table, lut, 256);
+    }
+    pe_.rest.resize(nh);
+    for (size_t i = 1; i <= nh; ++i) {
+      const int out = i < nh ? d.pe_hidden[i] : C;
+      t.linear("pe.l" + std::to_string(i), out, d.pe_hidden[i - 1], false, &pe_.rest[i - 1]);
+    }
+  }
+
+  layers_.assign(d.L, LayerOps());
+  for (int l = 0; l < d.L && t.ok; ++l) {
+    LayerOps& o = layers_[l];
+    auto n = [&](const char* what) { return layer_tensor(l, what); };
+    t.dual(n("self.q"), C, C, false, &o.self_q);
+    t.dual(n("self.k"), C, C, false, &o.self_k);
+    t.linear(n("self.v"), C, C, false, &o.self_v);
+    t.softmax(n("self.softmax"), &o.self_softmax);
+    t.linear(n("self.out"), C, C, false, &o.self_out);
+    t.add(n("add0"), &o.add0);
+    t.layernorm(n("norm0"), C, 16, &o.norm0);
+    t.dual(n("cross.q"), C, C, false, &o.cross_q);
+    t.dual(n("cross.k"), C, C, d.frames == 2, &o.cross_k);
+    t.linear(n("cross.v"), C, C, false, &o.cross_v);
+    t.softmax(n("cross.softmax"), &o.cross_softmax);
+    t.linear(n("cross.out"), C, C, false, &o.cross_out);
+    t.add(n("add1"), &o.add1);
+    t.layernorm(n("norm1"), C, 16, &o.norm1);
+    t.linear(n("ffn1"), d.ffn, C, true, &o.ffn1);
+    t.linear(n("ffn2"), C, d.ffn, false, &o.ffn2);
+    t.add(n("add2"), &o.add2);
+    t.layernorm(n("norm2"), C, 16, &o.norm2);
+    t.layernorm(n("post_norm"), C, 8, &o.post_norm);
+    t.acc32(n("cls"), d.classes, C, &o.cls);
+    int in = C;
+    o.reg_hidden.resize(d.reg_hidden.size());
+    for (size_t i = 0; i < d.reg_hidden.size(); ++i) {
+      t.linear(n("reg") + std::to_string(i), d.reg_hidden[i], in, true, &o.reg_hidden[i]);
+      in = d.reg_hidden[i];
+    }
+    t.acc32(n("reg") + std::to_string(d.reg_hidden.size()), ModelConfig::kCodeSize, in, &o.reg_out);
+    act(n("o"), &o.layer_out);
+  }
+  if (!t.ok) {
+    root_ = nullptr;
+    return false;
+  }
+  return true;
+}
+
+// ---- MappedFile ---------------------------------------------------------------------------
+
+MappedFile::~MappedFile() {
+  if (data_) munmap(data_, size_);
+}
+
+bool MappedFile::open(const std::string& path, std::string* error) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) {
+    *error = "cannot open: " + std::string(std::strerror(errno));
+    return false;
+  }
+  struct stat st;
+  if (fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    ::close(fd);
+    *error = "not a regular file";
+    return false;
+  }
+  size_ = static_cast<size_t>(st.st_size);
+  if (size_ == 0) {
+    ::close(fd);
+    *error = "empty file";
+    return false;
+  }
+  void* p = mmap(nullptr, size_, PROT_READ, MAP_PRIVATE, fd, 0);
+  ::close(fd);
+  if (p == MAP_FAILED) {
+    size_ = 0;
+    *error = "cannot map: " + std::string(std::strerror(errno));
+    return false;
+  }
+  data_ = p;
+  return true;
+}
+
+}  // namespace int8
+}  // namespace vedet

@@ -1,0 +1,463 @@
+// The int8 decoder's frame loop (docs/architecture.md, docs/quantization.md).
+#include "vedet/int8/session.h"
+
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <new>
+
+#include "../kernels/attention.h"
+#include "../kernels/elementwise.h"
+#include "../kernels/gemm.h"
+#include "vedet/geometry.h"
+#include "vedet/thread_pool.h"
+
+namespace vedet {
+namespace int8 {
+
+namespace {
+
+uint64_t align64(uint64_t n) { return (n + 63) / 64 * 64; }
+int ceil_div(int a, int b) { return (a + b - 1) / b; }
+
+kernels::RequantParams requant_params(const LinearOp& op, const int32_t* bias = nullptr) {
+  kernels::RequantParams p;
+  p.bias = bias ? bias : op.bias;
+  p.multiplier = op.mult.data();
+  p.out_zero_point = op.zero_point;
+  p.out_min = op.out_min;
+  p.out_max = op.out_max;
+  return p;
+}
+
+kernels::DualRequantParams dual_params(const DualLinearOp& op, bool past) {
+  kernels::DualRequantParams p;
+  p.bias = op.bias;
+  p.multiplier = past ? op.mult_past.data() : op.mult.data();
+  p.out_zero_point = op.zero_point;
+  p.out_min = op.out_min;
+  p.out_max = op.out_max;
+  return p;
+}
+
+kernels::AttentionParams attention_params(const SoftmaxOp& s) {
+  kernels::AttentionParams p;
+  p.softmax = s.softmax;
+  p.out_base = s.out_base;
+  p.out_zero_point = s.out_zero_point;
+  return p;
+}
+
+kernels::AddParams add_params(const AddOp& a) {
+  kernels::AddParams p;
+  p.multiplier = a.mult;
+  p.a_zero_point = a.a_zero_point;
+  p.b_zero_point = a.b_zero_point;
+  p.out_zero_point = a.out_zero_point;
+  return p;
+}
+
+}  // namespace
+
+struct Session::Impl {
+  const Model* model = nullptr;
+  DecoderDims d;
+  std::unique_ptr<ThreadPool> pool;
+  void* owned_arena = nullptr;
+  uint8_t* arena = nullptr;
+  uint8_t* scratch = nullptr;  // workers' blocks
+  uint64_t scratch_stride = 0;
+
+  int8_t* feat = nullptr;
+  int8_t* kp_past = nullptr;
+  int32_t* cam_bias = nullptr;
+  int8_t *q = nullptr, *ks = nullptr, *vs = nullptr, *kc = nullptr, *vc = nullptr;
+  int8_t *att = nullptr, *sub = nullptr, *x = nullptr, *ffn_h = nullptr, *o = nullptr;
+  int8_t *reg_a = nullptr, *reg_b = nullptr;
+  int16_t* res = nullptr;
+  int32_t *cls_acc = nullptr, *box_acc = nullptr, *order = nullptr;
+  float *cls_f = nullptr, *box_f = nullptr;
+
+  ~Impl() { std::free(owned_arena); }
+
+  template <class T>
+  T* buf(BufferId id) const {
+    return reinterpret_cast<T*>(arena + model->buffer_offset(id));
+  }
+  uint8_t* worker_scratch(int w) const { return scratch + static_cast<uint64_t>(w) * scratch_stride; }
+
+  const char* quantize_features(const FrameInput& in);
+  const char* past_encoding(const FrameInput& in);
+  void rows_linear(const int8_t* a, int lda, int rows, const LinearOp& op, int8_t* c, int ldc);
+  void rows_dual(const int8_t* a, const int8_t* b, int rows, const DualLinearOp& op, bool past,
+                 int8_t* c);
+  void rows_acc32(const int8_t* a, int rows, const Acc32LinearOp& op, int32_t* acc, float* out);
+  void tokens_head_major(const int8_t* a, const int8_t* b, int frame, const LayerOps& ops,
+                         bool key);
+  void attention(const int8_t* kk, const int8_t* vv, int tokens, int ldkv, size_t head_stride,
+                 const SoftmaxOp& s);
+  void add_norm(const AddOp& a, const quant::LayerNormParams& ln);
+  void heads(const LayerOps& ops, float velocity_divisor);
+};
+
+Session::Session() : impl_(new Impl) {}
+Session::~Session() = default;
+
+uint64_t Session::required_arena_bytes(const Model& model, int threads) {
+  if (threads <= 0) threads = ThreadPool::hardware_threads();
+  return align64(model.arena_size()) + static_cast<uint64_t>(threads) * align64(model.scratch_per_worker());
+}
+
+bool Session::init(const Model& model, const SessionOptions& o, std::string* error) {
+  Impl& s = *impl_;
+  const int threads = o.threads <= 0 ? ThreadPool::hardware_threads() : o.threads;
+  const uint64_t need = required_arena_bytes(model, threads);
+  if (o.arena) {
+    if (reinterpret_cast<uintptr_t>(o.arena) % 64 != 0) {
+      *error = "arena must be 64-byte aligned";
+      return false;
+    }
+    if (o.arena_bytes < need) {
+      *error = "arena too small: " + std::to_string(o.arena_bytes) + " bytes given, the model needs " +
+               std::to_string(need) + " for " + std::to_string(threads) + " thread(s)";
+      return false;
+    }
+    s.arena = static_cast<uint8_t*>(o.arena);
+  } else {
+    s.owned_arena = std::aligned_alloc(64, align64(need));
+    if (!s.owned_arena) {
+      *error = "cannot allocate an arena of " + std::to_string(need) + " bytes";
+      return false;
+    }
+    s.arena = static_cast<uint8_t*>(s.owned_arena);
+  }
+  s.model = &model;
+  s.d = model.dims();
+  s.scratch = s.arena + align64(model.arena_size());
+  s.scratch_stride = align64(model.scratch_per_worker());
+  s.pool.reset(new ThreadPool(threads));
+  s.feat = s.buf<int8_t>(kBufFeatures);
+  s.kp_past = s.buf<int8_t>(kBufKeyPosPast);
+  s.cam_bias = s.buf<int32_t>(kBufCamBias);
+  s.q = s.buf<int8_t>(kBufQ);
+  s.ks = s.buf<int8_t>(kBufKSelf);
+  s.vs = s.buf<int8_t>(kBufVSelf);
+  s.kc = s.buf<int8_t>(kBufKCross);
+  s.vc = s.buf<int8_t>(kBufVCross);
+  s.att = s.buf<int8_t>(kBufAttention);
+  s.sub = s.buf<int8_t>(kBufSublayer);
+  s.res = s.buf<int16_t>(kBufResidual);
+  s.x = s.buf<int8_t>(kBufX);
+  s.ffn_h = s.buf<int8_t>(kBufFfnHidden);
+  s.o = s.buf<int8_t>(kBufLayerOut);
+  s.reg_a = s.buf<int8_t>(kBufRegA);
+  s.reg_b = s.buf<int8_t>(kBufRegB);
+  s.cls_acc = s.buf<int32_t>(kBufClsAcc);
+  s.box_acc = s.buf<int32_t>(kBufBoxAcc);
+  s.cls_f = s.buf<float>(kBufClsFloat);
+  s.box_f = s.buf<float>(kBufBoxFloat);
+  s.order = s.buf<int32_t>(kBufOrder);
+  return true;
+}
+
+int Session::threads() const { return impl_->pool ? impl_->pool->size() : 0; }
+const int8_t* Session::key_pos_past() const { return impl_->kp_past; }
+
+// Entry: features [cameras, C, H, W] float -> int8 token-major, padding cells dropped.
+const char* Session::Impl::quantize_features(const FrameInput& in) {
+  const ActQuant fq = model->features_quant();
+  const int C = d.C, nv = d.valid_cells, cells = d.cells;
+  const int32_t* valid = model->valid_cells();
+  int bad = -1;  // the frame with a non-finite value
+  pool->parallel_for(d.frames * d.cameras, [&](int fc, int) {
+    const int f = fc / d.cameras, cam = fc % d.cameras;
+    const float* src = (f == 0 ? in.features : in.prev_features) + static_cast<size_t>(cam) * C * cells;
+    int8_t* dst = feat + static_cast<size_t>(fc) * nv * C;
+    bool local_bad = false;
+    for (int c = 0; c < C; ++c) {
+      const float* plane = src + static_cast<size_t>(c) * cells;
+      for (int i = 0; i < nv; ++i) {
+        const float v = plane[valid[i]];
+        if (!std::isfinite(v)) local_bad = true;
+        dst[static_cast<size_t>(i) * C + c] =
+            static_cast<int8_t>(quant::quantize_value(v, fq.scale, fq.zero_point, -128, 127));
+      }
+    }
+    if (local_bad) __atomic_store_n(&bad, f, __ATOMIC_RELAXED);
+  });
+  if (bad == 0) return "features: non-finite value (NaN or Inf)";
+  if (bad == 1) return "prev-features: non-finite value (NaN or Inf)";
+  return nullptr;
+}
+
+// The past frame's positional encoding: per-camera first-layer term, then per token the
+// integer Fourier encoding of the rotated viewing direction through the int8 MLP.
+const char* Session::Impl::past_encoding(const FrameInput& in) {
+  const PastEncodingOps& pe = model->past_encoding();
+  const ModelConfig& cfg = model->config();
+  const int h0 = d.pe_hidden[0], kc_cam = d.camera_fourier(), kr = d.ray_fourier();
+  const int C = d.C, nv = d.valid_cells;
+  int32_t rot[64][9];  // Q.30, at most 64 cameras (checked by Model::load)
+  for (int cam = 0; cam < d.cameras; ++cam) {
+    const Mat4& e = in.past_cam2lidar[cam];
+    for (int i = 0; i < 4; ++i)
+      for (int j = 0; j < 4; ++j)
+        if (!std::isfinite(e[i][j])) return "motion: non-finite past extrinsic";
+    const std::array<double, 7> g = camera_geometry(e, cfg.pc_range);
+    int64_t gq[ModelConfig::kCameraGeomDims];
+    for (int j = 0; j < ModelConfig::kCameraGeomDims; ++j) {
+      if (!(std::fabs(g[j]) < 7.5)) return "motion: a past camera lies outside the encodable range";
+      gq[j] = quant::round_half_up(std::ldexp(g[j], kernels::kGeomFracBits));
+    }
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) {
+        const double r = e[i][j];
+        if (!(std::fabs(r) <= 1.0 + 1e-6)) return "motion: past extrinsic is not a rotation";
+        rot[cam][i * 3 + j] = static_cast<int32_t>(quant::round_half_up(
+            std::ldexp(r > 1 ? 1.0 : (r < -1 ? -1.0 : r), kernels::kGeomFracBits)));
+      }
+    int8_t* enc = reinterpret_cast<int8_t*>(worker_scratch(0));
+    kernels::fourier_s8_scalar(gq, ModelConfig::kCameraGeomDims, pe.freq, d.bands, pe.sin_table, enc);
+    int32_t* cb = cam_bias + static_cast<size_t>(cam) * h0;
+    kernels::gemm_s8s8_s32_scalar(enc, 1, kc_cam, kc_cam, pe.w1_camera, h0, cb, h0);
+    for (int j = 0; j < h0; ++j) cb[j] += pe.l0.bias[j];
+  }
+
+  const int blocks = ceil_div(nv, kTokenRowBlock);
+  const int maxh = d.max_pe_hidden();
+  pool->parallel_for(d.cameras * blocks, [&](int task, int worker) {
+    const int cam = task / blocks;
+    const int r0 = (task % blocks) * kTokenRowBlock;
+    const int rows = nv - r0 < kTokenRowBlock ? nv - r0 : kTokenRowBlock;
+    uint8_t* base = worker_scratch(worker);
+    int8_t* enc = reinterpret_cast<int8_t*>(base);
+    int8_t* ha = enc + align64(static_cast<uint64_t>(kTokenRowBlock) * kr);
+    int8_t* hb = ha + align64(static_cast<uint64_t>(kTokenRowBlock) * maxh);
+    const int32_t* R = rot[cam];
+    for (int i = 0; i < rows; ++i) {
+      const int32_t* dir = pe.dirs + (static_cast<size_t>(cam) * nv + r0 + i) * 3;
+      int64_t ray[3];
+      for (int j = 0; j < 3; ++j) {
+        const int64_t acc = int64_t(R[j * 3]) * dir[0] + int64_t(R[j * 3 + 1]) * dir[1] +
+                            int64_t(R[j * 3 + 2]) * dir[2];  // Q.60, |acc| < 2^62
+        ray[j] = quant::rounding_shift_right(acc, kernels::kGeomFracBits);
+      }
+      kernels::fourier_s8_scalar(ray, 3, pe.freq, d.bands, pe.sin_table,
+                                 enc + static_cast<size_t>(i) * kr);
+    }
+    kernels::gemm_s8s8_requant_scalar(enc, rows, kr, kr, pe.l0.w, h0,
+                                      requant_params(pe.l0, cam_bias + static_cast<size_t>(cam) * h0),
+                                      ha, h0);
+    quant::lut_apply(pe.gelu[0], ha, ha, static_cast<int64_t>(rows) * h0);
+    int8_t* cur = ha;
+    int8_t* nxt = hb;
+    int width = h0;
+    for (size_t li = 0; li < pe.rest.size(); ++li) {
+      const LinearOp& op = pe.rest[li];
+      const bool last = li + 1 == pe.rest.size();
+      int8_t* dst = last ? kp_past + (static_cast<size_t>(cam) * nv + r0) * C : nxt;
+      kernels::gemm_s8s8_requant_scalar(cur, rows, width, width, op.w, op.n, requant_params(op),
+                                        dst, op.n);
+      if (!last) {
+        quant::lut_apply(pe.gelu[li + 1], dst, dst, static_cast<int64_t>(rows) * op.n);
+        nxt = cur;
+        cur = dst;
+        width = op.n;
+      }
+    }
+  });
+  return nullptr;
+}
+
+void Session::Impl::rows_linear(const int8_t* a, int lda, int rows, const LinearOp& op, int8_t* c,
+                                int ldc) {
+  const kernels::RequantParams p = requant_params(op);
+  pool->parallel_for(ceil_div(rows, kQueryRowBlock), [&](int t, int) {
+    const int r0 = t * kQueryRowBlock;
+    const int n = rows - r0 < kQueryRowBlock ? rows - r0 : kQueryRowBlock;
+    kernels::gemm_s8s8_requant_scalar(a + static_cast<size_t>(r0) * lda, n, op.k, lda, op.w, op.n,
+                                      p, c + static_cast<size_t>(r0) * ldc, ldc);
+  });
+}
+
+void Session::Impl::rows_dual(const int8_t* a, const int8_t* b, int rows, const DualLinearOp& op,
+                              bool past, int8_t* c) {
+  const kernels::DualRequantParams p = dual_params(op, past);
+  pool->parallel_for(ceil_div(rows, kQueryRowBlock), [&](int t, int) {
+    const int r0 = t * kQueryRowBlock;
+    const int n = rows - r0 < kQueryRowBlock ? rows - r0 : kQueryRowBlock;
+    const size_t off = static_cast<size_t>(r0) * op.k;
+    kernels::gemm_dual_s8s8_requant_scalar(a + off, op.k, b + off, op.k, n, op.k, op.w, op.n, p,
+                                           c + static_cast<size_t>(r0) * op.n, op.n);
+  });
+}
+
+// Heads' last layers: int32 accumulators, dequantised on the way out.
+void Session::Impl::rows_acc32(const int8_t* a, int rows, const Acc32LinearOp& op, int32_t* acc,
+                               float* out) {
+  pool->parallel_for(ceil_div(rows, kQueryRowBlock), [&](int t, int) {
+    const int r0 = t * kQueryRowBlock;
+    const int n = rows - r0 < kQueryRowBlock ? rows - r0 : kQueryRowBlock;
+    int32_t* ar = acc + static_cast<size_t>(r0) * op.n;
+    kernels::gemm_s8s8_s32_scalar(a + static_cast<size_t>(r0) * op.k, n, op.k, op.k, op.w, op.n,
+                                  ar, op.n);
+    float* orow = out + static_cast<size_t>(r0) * op.n;
+    for (int i = 0; i < n; ++i)
+      for (int j = 0; j < op.n; ++j) {
+        const size_t idx = static_cast<size_t>(i) * op.n + j;
+        orow[idx] = static_cast<float>(int64_t(ar[idx]) + op.bias[j]) * op.scale[j];
+      }
+  });
+}
+
+// Cross-attention keys (key = true: W X + W P of this frame) or values (W X) of one frame's
+// tokens, stored head-major [heads][tokens][hd] so that a head's key tiles are dense.
+void Session::Impl::tokens_head_major(const int8_t* a, const int8_t* b, int frame,
+                                      const LayerOps& ops, bool key) {
+  const int T1 = d.tokens_per_frame(), T = d.tokens(), C = d.C, hd = d.hd;
+  const size_t t0 = static_cast<size_t>(frame) * T1;
+  int8_t* dst = key ? kc : vc;
+  const kernels::DualRequantParams dp = dual_params(ops.cross_k, frame == 1);
+  const kernels::RequantParams vp = requant_params(ops.cross_v);
+  pool->parallel_for(ceil_div(T1, kTokenRowBlock), [&](int t, int worker) {
+    const int r0 = t * kTokenRowBlock;
+    const int n = T1 - r0 < kTokenRowBlock ? T1 - r0 : kTokenRowBlock;
+    int8_t* tmp = reinterpret_cast<int8_t*>(worker_scratch(worker));
+    const int8_t* ar = a + (t0 + r0) * C;
+    if (key)
+      kernels::gemm_dual_s8s8_requant_scalar(ar, C, b + static_cast<size_t>(r0) * C, C, n, C,
+                                             ops.cross_k.w, C, dp, tmp, C);
+    else
+      kernels::gemm_s8s8_requant_scalar(ar, n, C, C, ops.cross_v.w, C, vp, tmp, C);
+    for (int h = 0; h < d.heads; ++h)
+      for (int i = 0; i < n; ++i)
+        std::memcpy(dst + (static_cast<size_t>(h) * T + t0 + r0 + i) * hd,
+                    tmp + static_cast<size_t>(i) * C + h * hd, hd);
+  });
+}
+
+// Attention of every head over `tokens` keys: element (t, h, i) of kk / vv at
+// kk[h * head_stride + t * ldkv + i]. Reads q, writes att.
+void Session::Impl::attention(const int8_t* kk, const int8_t* vv, int tokens, int ldkv,
+                              size_t head_stride, const SoftmaxOp& s) {
+  const kernels::AttentionParams p = attention_params(s);
+  const int qblocks = ceil_div(d.M, kQueryRowBlock);
+  const int C = d.C, hd = d.hd;
+  pool->parallel_for(d.heads * qblocks, [&](int t, int worker) {
+    const int h = t / qblocks;
+    const int r0 = (t % qblocks) * kQueryRowBlock;
+    const int rows = d.M - r0 < kQueryRowBlock ? d.M - r0 : kQueryRowBlock;
+    kernels::attention_s8_scalar(q + static_cast<size_t>(r0) * C + h * hd, C, rows,
+                                 kk + h * head_stride, ldkv, vv + h * head_stride, ldkv, tokens,
+                                 hd, p, att + static_cast<size_t>(r0) * C + h * hd, C,
+                                 worker_scratch(worker));
+  });
+}
+
+// x = LN(x + sub): the residual sum in int16, then the integer LayerNorm back to int8.
+void Session::Impl::add_norm(const AddOp& a, const quant::LayerNormParams& ln) {
+  const kernels::AddParams p = add_params(a);
+  const int C = d.C;
+  pool->parallel_for(ceil_div(d.M, kQueryRowBlock), [&](int t, int) {
+    const int r0 = t * kQueryRowBlock;
+    const int n = d.M - r0 < kQueryRowBlock ? d.M - r0 : kQueryRowBlock;
+    const size_t off = static_cast<size_t>(r0) * C;
+    kernels::add_s8s8_s16_scalar(x + off, sub + off, static_cast<size_t>(n) * C, p, res + off);
+    for (int i = 0; i < n; ++i)
+      quant::layernorm(res + off + static_cast<size_t>(i) * C, x + off + static_cast<size_t>(i) * C, ln);
+  });
+}
+
+void Session::Impl::heads(const LayerOps& ops, float velocity_divisor) {
+  const int C = d.C, M = d.M;
+  pool->parallel_for(ceil_div(M, kQueryRowBlock), [&](int t, int) {
+    const int r0 = t * kQueryRowBlock;
+    const int n = M - r0 < kQueryRowBlock ? M - r0 : kQueryRowBlock;
+    for (int i = r0; i < r0 + n; ++i)
+      quant::layernorm(x + static_cast<size_t>(i) * C, o + static_cast<size_t>(i) * C, ops.post_norm);
+  });
+  rows_acc32(o, M, ops.cls, cls_acc, cls_f);
+  const int8_t* cur = o;
+  int8_t* bufs[2] = {reg_a, reg_b};
+  for (size_t i = 0; i < ops.reg_hidden.size(); ++i) {
+    const LinearOp& op = ops.reg_hidden[i];
+    rows_linear(cur, op.k, M, op, bufs[i % 2], op.n);
+    cur = bufs[i % 2];
+  }
+  rows_acc32(cur, M, ops.reg_out, box_acc, box_f);
+  const ModelConfig& cfg = model->config();
+  const float* qp = model->query_points();
+  for (int m = 0; m < M; ++m)
+    correct_box_code(cfg, qp + 3 * m, velocity_divisor, box_f + static_cast<size_t>(m) * ModelConfig::kCodeSize);
+}
+
+const char* Session::run(const FrameInput& in, Detection* out, int capacity, int* count,
+                         const DumpSink* sink) {
+  Impl& s = *impl_;
+  if (!s.model) return "session not initialised";
+  if (count) *count = 0;
+  const DecoderDims& d = s.d;
+  const ModelConfig& cfg = s.model->config();
+  if (!in.features) return "features: missing";
+  if (!out || capacity < cfg.max_num || !count) return "detections: output capacity below max_num";
+  if (d.frames == 2) {
+    if (!in.prev_features) return "a 2-frame model needs the past frame's features";
+    if (!in.past_cam2lidar || in.past_cameras != d.cameras)
+      return "motion: expected one past extrinsic per camera";
+    if (!(in.mean_dt > 0) || !std::isfinite(in.mean_dt))
+      return "motion: mean dt must be a positive number of seconds";
+  }
+  if (const char* e = s.quantize_features(in)) return e;
+  if (d.frames == 2)
+    if (const char* e = s.past_encoding(in)) return e;
+
+  const int C = d.C, M = d.M, T = d.tokens(), T1 = d.tokens_per_frame();
+  const size_t mc = static_cast<size_t>(M) * C;
+  const int8_t* qpos = s.model->query_pos();
+  const float vel_div = d.frames == 2 ? static_cast<float>(in.mean_dt / cfg.time_range) : 1.f;
+  std::memset(s.x, 0, mc);
+  for (int l = 0; l < d.L; ++l) {
+    const LayerOps& ops = s.model->layers()[l];
+    // 1. self-attention: query = key = x + query_pos, value = x
+    s.rows_dual(s.x, qpos, M, ops.self_q, false, s.q);
+    s.rows_dual(s.x, qpos, M, ops.self_k, false, s.ks);
+    s.rows_linear(s.x, C, M, ops.self_v, s.vs, C);
+    s.attention(s.ks, s.vs, M, C, static_cast<size_t>(d.hd), ops.self_softmax);
+    s.rows_linear(s.att, C, M, ops.self_out, s.sub, C);
+    s.add_norm(ops.add0, ops.norm0);
+    // 2. cross-attention over the tokens of every frame
+    s.rows_dual(s.x, qpos, M, ops.cross_q, false, s.q);
+    for (int f = 0; f < d.frames; ++f) {
+      const int8_t* kp = f == 0 ? s.model->key_pos_cur() : s.kp_past;
+      s.tokens_head_major(s.feat, kp, f, ops, true);
+      s.tokens_head_major(s.feat, nullptr, f, ops, false);
+    }
+    (void)T1;
+    s.attention(s.kc, s.vc, T, d.hd, static_cast<size_t>(T) * d.hd, ops.cross_softmax);
+    s.rows_linear(s.att, C, M, ops.cross_out, s.sub, C);
+    s.add_norm(ops.add1, ops.norm1);
+    // 3. FFN
+    s.rows_linear(s.x, C, M, ops.ffn1, s.ffn_h, d.ffn);
+    s.rows_linear(s.ffn_h, d.ffn, M, ops.ffn2, s.sub, C);
+    s.add_norm(ops.add2, ops.norm2);
+    // 4. heads: every layer for dumps, else the last only
+    const bool last = l + 1 == d.L;
+    if (last || (sink && sink->on_layer)) {
+      s.heads(ops, vel_div);
+      if (sink && sink->on_layer) {
+        LayerDump dump;
+        dump.layer = l;
+        dump.layer_out = s.o;
+        dump.layer_out_quant = ops.layer_out;
+        dump.cls = s.cls_f;
+        dump.box = s.box_f;
+        sink->on_layer(sink->ctx, dump);
+      }
+    }
+  }
+  *count = decode_detections(cfg, s.cls_f, s.box_f, s.order, out);
+  return nullptr;
+}
+
+}  // namespace int8
+}  // namespace vedet

@@ -1,0 +1,41 @@
+// Fused int8 attention of one head over a block of query rows, streamed over key tiles
+// (quantization.md: the queries x tokens score matrix is never materialised).
+//
+// Per query row r, with s_j = sum_i q[r][i] k[j][i] (int32, real scale s_q s_k / sqrt(d)):
+//   pass 1: m = max_j s_j, tile by tile
+//   pass 2: e_j = quant::softmax_exp(s_j, m) (int16, P at the maximum), l = sum_j e_j,
+//           acc[i] = sum_j e_j v[j][i] (int32 per tile of <= kAttentionMaxKeyTile keys, summed
+//           into int64)
+//   out[r][i] = requantize_i64_to_int8(acc[i], softmax_output_multiplier(l, out_base), zp)
+// Every e_j depends only on (s_j, m), so the result does not depend on the tiling (two-pass
+// semantics of quant/softmax.h). Q, K, V are symmetric int8 (zero point 0).
+#pragma once
+#include <cstddef>
+#include <cstdint>
+
+#include "vedet/quant/softmax.h"
+
+namespace vedet {
+namespace kernels {
+
+// An int32 partial sum of e_j v_j holds 512 keys: 512 * 32767 * 128 < 2^31.
+constexpr int kAttentionMaxKeyTile = 512;
+constexpr int kAttentionKeyTile = 256;
+
+struct AttentionParams {
+  quant::SoftmaxParams softmax;     // scores -> e_j
+  quant::QuantMultiplier out_base;  // s_v / s_out (< 2^29, see prepare_softmax_output)
+  int32_t out_zero_point = 0;
+};
+
+// Scratch bytes attention_s8_scalar needs for `rows` query rows of head dimension hd.
+size_t attention_scratch_bytes(int rows, int hd);
+
+// q: rows x hd (row stride ldq); k, v: tokens x hd (row strides ldk, ldv); out: rows x hd (row
+// stride ldo). scratch: attention_scratch_bytes(rows, hd) bytes, 8-byte aligned.
+void attention_s8_scalar(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
+                         const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                         int8_t* out, int ldo, void* scratch);
+
+}  // namespace kernels
+}  // namespace vedet

@@ -1,0 +1,36 @@
+// Element-wise int8 kernels of the decoder: the residual add and the integer Fourier encoding.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+
+#include "vedet/quant/requant.h"
+
+namespace vedet {
+namespace kernels {
+
+// Residual add into int16 (the LayerNorm input): per element
+//   out = clamp(requantize_dual(a - za, b - zb, m) + zo, -32768, 32767)
+// One rounding of the exact sum of the two rescaled terms.
+struct AddParams {
+  quant::DualMultiplier multiplier;  // s_a / s_out, s_b / s_out
+  int32_t a_zero_point = 0, b_zero_point = 0, out_zero_point = 0;
+};
+void add_s8s8_s16_scalar(const int8_t* a, const int8_t* b, size_t n, const AddParams& p,
+                         int16_t* out);
+
+// Integer Fourier encoding (vedet-inference.md section 3): for d input values g_j (fixed point
+// Q.30 in int64, |g_j| < 8) and bands frequencies f_k (fixed point Q.24 in int64, f_k < 64),
+//   out[j * bands + k]            = sin_table[idx(g_j f_k)]          (sin(pi g_j f_k))
+//   out[d * bands + j * bands + k] = sin_table[idx(g_j f_k) + 2^14]  (cos)
+// where the phase g f / 2 in turns is taken to 2^-32 turn units, U = (g f + 2^22) >> 23 mod 2^32,
+// and idx(U) = ((U + 2^15) >> 16) mod 2^16. sin_table[i] = round(127 sin(2 pi i / 2^16)) comes
+// from the model file; the output has scale 1/127.
+constexpr int kSinTableBits = 16;
+constexpr int kSinTableSize = 1 << kSinTableBits;
+constexpr int kFourierFreqFracBits = 24;
+constexpr int kGeomFracBits = 30;
+void fourier_s8_scalar(const int64_t* g, int d, const int64_t* freq, int bands,
+                       const int8_t* sin_table, int8_t* out);
+
+}  // namespace kernels
+}  // namespace vedet

@@ -1,0 +1,76 @@
+// Reference fused attention: plain loops, one query row at a time. Defines the result.
+#include "../attention.h"
+
+namespace vedet {
+namespace kernels {
+
+namespace {
+struct Scratch {
+  int32_t* scores;  // [kAttentionKeyTile]
+  int32_t* part;    // [hd]: int32 partial sum of one tile
+  int64_t* acc;     // [hd]
+};
+
+size_t align8(size_t n) { return (n + 7) / 8 * 8; }
+
+Scratch carve(void* base, int hd) {
+  char* p = static_cast<char*>(base);
+  Scratch s;
+  s.acc = reinterpret_cast<int64_t*>(p);
+  p += align8(sizeof(int64_t) * hd);
+  s.scores = reinterpret_cast<int32_t*>(p);
+  p += align8(sizeof(int32_t) * kAttentionKeyTile);
+  s.part = reinterpret_cast<int32_t*>(p);
+  return s;
+}
+
+inline int32_t dot_s8(const int8_t* a, const int8_t* b, int n) {
+  int32_t acc = 0;
+  for (int i = 0; i < n; ++i) acc += int32_t(a[i]) * int32_t(b[i]);
+  return acc;
+}
+}  // namespace
+
+size_t attention_scratch_bytes(int /*rows*/, int hd) {
+  return align8(sizeof(int64_t) * hd) + align8(sizeof(int32_t) * kAttentionKeyTile) +
+         align8(sizeof(int32_t) * hd);
+}
+
+void attention_s8_scalar(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
+                         const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                         int8_t* out, int ldo, void* scratch) {
+  static_assert(kAttentionKeyTile <= kAttentionMaxKeyTile, "int32 partial sums of P*V");
+  Scratch s = carve(scratch, hd);
+  for (int r = 0; r < rows; ++r) {
+    const int8_t* qr = q + static_cast<size_t>(r) * ldq;
+    // Pass 1: the row maximum.
+    int32_t row_max = INT32_MIN;
+    for (int j = 0; j < tokens; ++j) {
+      const int32_t sc = dot_s8(qr, k + static_cast<size_t>(j) * ldk, hd);
+      if (sc > row_max) row_max = sc;
+    }
+    // Pass 2: e_j, their sum and sum_j e_j v_j, tile by tile.
+    int64_t sum = 0;
+    for (int i = 0; i < hd; ++i) s.acc[i] = 0;
+    for (int j0 = 0; j0 < tokens; j0 += kAttentionKeyTile) {
+      const int n = tokens - j0 < kAttentionKeyTile ? tokens - j0 : kAttentionKeyTile;
+      for (int j = 0; j < n; ++j)
+        s.scores[j] = dot_s8(qr, k + static_cast<size_t>(j0 + j) * ldk, hd);
+      for (int i = 0; i < hd; ++i) s.part[i] = 0;
+      for (int j = 0; j < n; ++j) {
+        const int32_t e = quant::softmax_exp(s.scores[j], row_max, p.softmax);
+        sum += e;
+        const int8_t* vj = v + static_cast<size_t>(j0 + j) * ldv;
+        for (int i = 0; i < hd; ++i) s.part[i] += e * int32_t(vj[i]);
+      }
+      for (int i = 0; i < hd; ++i) s.acc[i] += s.part[i];
+    }
+    const quant::QuantMultiplier m = quant::softmax_output_multiplier(sum, p.out_base);
+    int8_t* o = out + static_cast<size_t>(r) * ldo;
+    for (int i = 0; i < hd; ++i)
+      o[i] = quant::requantize_i64_to_int8(s.acc[i], m, p.out_zero_point);
+  }
+}
+
+}  // namespace kernels
+}  // namespace vedet

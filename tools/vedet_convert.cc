@@ -1,0 +1,53 @@
+// vedet-convert: checkpoint + configuration + rig + calibration frames -> int8 model file.
+#include <cstdio>
+
+#include "cli.h"
+#include "vedet/host/convert.h"
+
+namespace {
+
+const char kUsage[] =
+    "usage: vedet-convert --checkpoint FILE --config FILE --rig FILE --calib FEATURES.npy...\n"
+    "                     [--calib-prev FEATURES.npy... --calib-motion MOTION.json...]\n"
+    "                     [--calib-method minmax|percentile[:P]|mse|entropy]\n"
+    "                     [--softmax-prob-bits 8|16] [--threads N] [--quiet] --out MODEL.vdet\n"
+    "Calibrates on the float path (one frame per --calib file; 2-frame models take one past\n"
+    "frame and one motion file per calibration frame), quantises, plans the arena and writes\n"
+    "one model file. Default calibration: percentile:99.99.\n";
+
+int run(int argc, char** argv) {
+  using vedet::cli::Args;
+  const Args a(argc, argv,
+               {"checkpoint", "config", "rig", "out", "calib-method", "threads",
+                "softmax-prob-bits"},
+               {"calib", "calib-prev", "calib-motion"}, {"quiet"});
+  if (a.help()) {
+    std::fputs(kUsage, stdout);
+    return 0;
+  }
+  vedet::ConvertOptions o;
+  o.checkpoint = a.need("checkpoint");
+  o.config = a.need("config");
+  o.rig = a.need("rig");
+  o.out = a.need("out");
+  if (!a.has("calib")) throw vedet::cli::UsageError{"--calib is required"};
+  o.calib = a.all("calib");
+  o.calib_prev = a.all("calib-prev");
+  o.calib_motion = a.all("calib-motion");
+  o.method = a.get("calib-method", o.method);
+  o.threads = a.get_int("threads", 0);
+  const int bits = a.get_int("softmax-prob-bits", 16);
+  if (bits != 8 && bits != 16) throw vedet::cli::UsageError{"--softmax-prob-bits must be 8 or 16"};
+  o.softmax_prob_one = bits == 16 ? 32767 : 127;
+  if (!a.has("quiet"))
+    o.progress = [](const std::string& line) { std::fprintf(stderr, "vedet-convert: %s\n", line.c_str()); };
+  const vedet::ConvertSummary s = vedet::convert_model(o);
+  std::printf("vedet-convert: wrote %s\n%s", o.out.c_str(), vedet::format_summary(s).c_str());
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return vedet::cli::run_tool("vedet-convert", kUsage, [&] { return run(argc, argv); });
+}
