@@ -11,7 +11,8 @@ add_library(vedet_host
   io/float_job.cc
   io/int8_job.cc
   convert/convert.cc
-  convert/model_writer.cc)
+  convert/model_writer.cc
+  drift/drift.cc)
 add_subdirectory(checkpoint)
 target_include_directories(vedet_host PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>

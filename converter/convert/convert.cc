@@ -338,6 +338,13 @@ class Tensors {
            std::vector<int32_t>{q.input_bits, q.gamma_shift, q.out_zero_point}, true);
   }
 
+  // int16 residual stream -> int8 GEMM input.
+  void requant16(const std::string& name, const ActQ& in, const ActQ& out) {
+    const quant::QuantMultiplier m = checked_multiplier(in.scale / out.scale, name);
+    values(name, fb::DType::Int32, {3}, std::vector<int32_t>{m.multiplier(), m.shift(), out.zp},
+           true);
+  }
+
   void add(const std::string& name, const ActQ& a, const ActQ& b, const ActQ& out) {
     const quant::DualMultiplier m = checked_dual(a.scale / out.scale, b.scale / out.scale, name);
     values(name, fb::DType::Int32, {6},
@@ -473,11 +480,19 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     summary.activations.push_back(a);
     if (q.bits == 16) summary.int16_tensors.push_back(name);
   };
-  auto from_stats = [&](const std::string& name, Kind kind) {
+  auto from_stats_as = [&](const std::string& stats, const std::string& name, Kind kind) {
     ActivationSummary s;
-    const ActQ q = choose(observer.get(name), kind, &s);
+    const ActQ q = choose(observer.get(stats), kind, &s);
     add_act(name, q, s);
     return q;
+  };
+  auto from_stats = [&](const std::string& name, Kind kind) {
+    return from_stats_as(name, name, kind);
+  };
+  // The query content after a LayerNorm: int16 for the residual stream, int8 as GEMM input.
+  auto residual_pair = [&](const std::string& name, ActQ* q16, ActQ* q8) {
+    *q16 = from_stats_as(name, name, Kind::kResidual16);
+    *q8 = from_stats_as(name, name + ".q8", Kind::kSymmetric);
   };
 
   // Constant tables: the current frame's token encoding (unpadded tokens) and the queries'.
@@ -567,55 +582,62 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   }
 
   // ---- decoder layers ----
-  ActQ q_x{1.0, 0, 8};  // layer 0's query content is all zeros
+  // Layer 0's query content is all zeros (any scale).
+  ActQ q_x16{1.0, 0, 16}, q_x8{1.0, 0, 8};
   const int prob_one = opt.softmax_prob_one;
   for (int l = 0; l < L; ++l) {
     const fp::DecoderLayerW& dl = w.layers[l];
     auto n = [&](const char* what) { return int8::layer_tensor(l, what); };
-    // self-attention
+    // self-attention: query = key = x + query_pos, value = x
     const ActQ sq = from_stats(n("self.q"), Kind::kSymmetric);
     const ActQ sk = from_stats(n("self.k"), Kind::kSymmetric);
     const ActQ sv = from_stats(n("self.v"), Kind::kSymmetric);
     const ActQ satt = from_stats(n("self.att"), Kind::kSymmetric);
     const ActQ sout = from_stats(n("self.out"), Kind::kSymmetric);
     const ActQ r0 = from_stats(n("res0"), Kind::kResidual16);
-    const ActQ x0 = from_stats(n("x0"), Kind::kSymmetric);
-    t.dual_linear(n("self.q"), quantize_linear(dl.self_attn.in_proj, 0, C), q_x, {{"", q_qp}}, sq);
-    t.dual_linear(n("self.k"), quantize_linear(dl.self_attn.in_proj, C, C), q_x, {{"", q_qp}}, sk);
-    t.linear(n("self.v"), quantize_linear(dl.self_attn.in_proj, 2 * C, C), q_x, sv, false);
+    ActQ x0_16, x0_8;
+    residual_pair(n("x0"), &x0_16, &x0_8);
+    t.dual_linear(n("self.q"), quantize_linear(dl.self_attn.in_proj, 0, C), q_x8, {{"", q_qp}}, sq);
+    t.dual_linear(n("self.k"), quantize_linear(dl.self_attn.in_proj, C, C), q_x8, {{"", q_qp}}, sk);
+    t.linear(n("self.v"), quantize_linear(dl.self_attn.in_proj, 2 * C, C), q_x8, sv, false);
     t.softmax(n("self.softmax"), sq, sk, sv, satt, d.hd, prob_one);
     t.linear(n("self.out"), quantize_linear(dl.self_attn.out_proj, 0, C), satt, sout, false);
-    t.add(n("add0"), q_x, sout, r0);
-    t.layernorm(n("norm0"), dl.norm_self, r0, x0);
-    // cross-attention
+    t.add(n("add0"), q_x16, sout, r0);
+    t.layernorm(n("norm0"), dl.norm_self, r0, x0_16);
+    t.requant16(n("x0.rq"), x0_16, x0_8);
+    // cross-attention: query = x + query_pos, key = X + key_pos, value = X
     const ActQ cq = from_stats(n("cross.q"), Kind::kSymmetric);
     const ActQ ck = from_stats(n("cross.k"), Kind::kSymmetric);
     const ActQ cv = from_stats(n("cross.v"), Kind::kSymmetric);
     const ActQ catt = from_stats(n("cross.att"), Kind::kSymmetric);
     const ActQ cout = from_stats(n("cross.out"), Kind::kSymmetric);
     const ActQ r1 = from_stats(n("res1"), Kind::kResidual16);
-    const ActQ x1 = from_stats(n("x1"), Kind::kSymmetric);
-    t.dual_linear(n("cross.q"), quantize_linear(dl.cross_attn.in_proj, 0, C), x0, {{"", q_qp}}, cq);
+    ActQ x1_16, x1_8;
+    residual_pair(n("x1"), &x1_16, &x1_8);
+    t.dual_linear(n("cross.q"), quantize_linear(dl.cross_attn.in_proj, 0, C), x0_8, {{"", q_qp}}, cq);
     std::vector<std::pair<std::string, ActQ>> kpos = {{"", q_kpc}};
     if (two) kpos.push_back({"_past", q_kpp});
     t.dual_linear(n("cross.k"), quantize_linear(dl.cross_attn.in_proj, C, C), q_feat, kpos, ck);
     t.linear(n("cross.v"), quantize_linear(dl.cross_attn.in_proj, 2 * C, C), q_feat, cv, false);
     t.softmax(n("cross.softmax"), cq, ck, cv, catt, d.hd, prob_one);
     t.linear(n("cross.out"), quantize_linear(dl.cross_attn.out_proj, 0, C), catt, cout, false);
-    t.add(n("add1"), x0, cout, r1);
-    t.layernorm(n("norm1"), dl.norm_cross, r1, x1);
+    t.add(n("add1"), x0_16, cout, r1);
+    t.layernorm(n("norm1"), dl.norm_cross, r1, x1_16);
+    t.requant16(n("x1.rq"), x1_16, x1_8);
     // FFN
     const ActQ fh = from_stats(n("ffn.h"), Kind::kRelu);
     const ActQ fout = from_stats(n("ffn.out"), Kind::kSymmetric);
     const ActQ r2 = from_stats(n("res2"), Kind::kResidual16);
-    const ActQ x2 = from_stats(n("x2"), Kind::kSymmetric);
-    t.linear(n("ffn1"), quantize_linear(dl.ffn1, 0, dl.ffn1.out), x1, fh, true);
+    ActQ x2_16, x2_8;
+    residual_pair(n("x2"), &x2_16, &x2_8);
+    t.linear(n("ffn1"), quantize_linear(dl.ffn1, 0, dl.ffn1.out), x1_8, fh, true);
     t.linear(n("ffn2"), quantize_linear(dl.ffn2, 0, C), fh, fout, false);
-    t.add(n("add2"), x1, fout, r2);
-    t.layernorm(n("norm2"), dl.norm_ffn, r2, x2);
-    // post norm and heads
+    t.add(n("add2"), x1_16, fout, r2);
+    t.layernorm(n("norm2"), dl.norm_ffn, r2, x2_16);
+    t.requant16(n("x2.rq"), x2_16, x2_8);
+    // post norm (from the int16 stream) and heads
     const ActQ o = from_stats(n("o"), Kind::kSymmetric);
-    t.layernorm(n("post_norm"), w.post_norm, x2, o);
+    t.layernorm(n("post_norm"), w.post_norm, x2_16, o);
     t.linear_acc32(n("cls"), quantize_linear(dl.cls, 0, dl.cls.out), o);
     ActQ rin = o;
     for (size_t i = 0; i < dl.reg.size(); ++i) {
@@ -629,7 +651,8 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
         rin = h;
       }
     }
-    q_x = x2;
+    q_x16 = x2_16;
+    q_x8 = x2_8;
     progress("quantised layer " + std::to_string(l + 1) + "/" + std::to_string(L));
   }
 

@@ -60,6 +60,7 @@ std::vector<BufferSpec> decoder_buffers(const DecoderDims& d) {
   set(kBufSublayer, "sublayer", M * C, 2, last);
   set(kBufResidual, "residual", 2 * M * C, 2, last);
   set(kBufX, "x", M * C, 2, last);
+  set(kBufX16, "x16", 2 * M * C, 2, last);
   set(kBufFfnHidden, "ffn_hidden", M * d.ffn, 2, last);
   set(kBufLayerOut, "layer_out", M * C, 2, last);
   set(kBufRegA, "reg_a", M * d.max_reg_hidden(), 2, last);

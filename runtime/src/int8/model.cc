@@ -390,14 +390,25 @@ struct Model::TensorRef {
       }
   }
 
-  void layernorm(const std::string& name, int c, int input_bits, quant::LayerNormParams* p) {
+  void requant16(const std::string& name, Requant16Op* r) {
+    const int32_t* v = static_cast<const int32_t*>(get(name, fb::DType::Int32, {3}));
+    if (!ok) return;
+    if (!quant::QuantMultiplier::from_parts(v[0], v[1], &r->mult) || v[2] < -128 || v[2] > 127)
+      bad("tensor " + name + ": invalid requantisation parameters");
+    r->zero_point = v[2];
+  }
+
+  // out_bits: 8 or 16 (the output zero point's range).
+  void layernorm(const std::string& name, int c, int input_bits, int out_bits,
+                 quant::LayerNormParams* p) {
     const int32_t* g = static_cast<const int32_t*>(get(name + ".g", fb::DType::Int32, {c}));
     const int32_t* b = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {c}));
     const int64_t* e = static_cast<const int64_t*>(get(name + ".eps", fb::DType::Int64, {1}));
     const int32_t* q = static_cast<const int32_t*>(get(name + ".p", fb::DType::Int32, {3}));
     if (!ok) return;
     if (q[0] != input_bits || q[1] < 0 || q[1] > quant::kLayerNormMaxGammaShift || e[0] < 0 ||
-        e[0] > (int64_t(1) << 61) || q[2] < -128 || q[2] > 127) {
+        e[0] > (int64_t(1) << 61) || q[2] < (out_bits == 8 ? -128 : -32768) ||
+        q[2] > (out_bits == 8 ? 127 : 32767)) {
       bad("tensor " + name + ".p: invalid LayerNorm parameters");
       return;
     }
@@ -519,19 +530,22 @@ bool Model::prepare(std::string* error) {
     t.softmax(n("self.softmax"), &o.self_softmax);
     t.linear(n("self.out"), C, C, false, &o.self_out);
     t.add(n("add0"), &o.add0);
-    t.layernorm(n("norm0"), C, 16, &o.norm0);
+    t.layernorm(n("norm0"), C, 16, 16, &o.norm0);
+    t.requant16(n("x0.rq"), &o.x0_8);
     t.dual(n("cross.q"), C, C, false, &o.cross_q);
     t.dual(n("cross.k"), C, C, d.frames == 2, &o.cross_k);
     t.linear(n("cross.v"), C, C, false, &o.cross_v);
     t.softmax(n("cross.softmax"), &o.cross_softmax);
     t.linear(n("cross.out"), C, C, false, &o.cross_out);
     t.add(n("add1"), &o.add1);
-    t.layernorm(n("norm1"), C, 16, &o.norm1);
+    t.layernorm(n("norm1"), C, 16, 16, &o.norm1);
+    t.requant16(n("x1.rq"), &o.x1_8);
     t.linear(n("ffn1"), d.ffn, C, true, &o.ffn1);
     t.linear(n("ffn2"), C, d.ffn, false, &o.ffn2);
     t.add(n("add2"), &o.add2);
-    t.layernorm(n("norm2"), C, 16, &o.norm2);
-    t.layernorm(n("post_norm"), C, 8, &o.post_norm);
+    t.layernorm(n("norm2"), C, 16, 16, &o.norm2);
+    t.requant16(n("x2.rq"), &o.x2_8);
+    t.layernorm(n("post_norm"), C, 16, 8, &o.post_norm);
     t.acc32(n("cls"), d.classes, C, &o.cls);
     int in = C;
     o.reg_hidden.resize(d.reg_hidden.size());

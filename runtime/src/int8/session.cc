@@ -75,6 +75,7 @@ struct Session::Impl {
   int8_t *att = nullptr, *sub = nullptr, *x = nullptr, *ffn_h = nullptr, *o = nullptr;
   int8_t *reg_a = nullptr, *reg_b = nullptr;
   int16_t* res = nullptr;
+  int16_t* x16 = nullptr;
   int32_t *cls_acc = nullptr, *box_acc = nullptr, *order = nullptr;
   float *cls_f = nullptr, *box_f = nullptr;
 
@@ -96,7 +97,7 @@ struct Session::Impl {
                          bool key);
   void attention(const int8_t* kk, const int8_t* vv, int tokens, int ldkv, size_t head_stride,
                  const SoftmaxOp& s);
-  void add_norm(const AddOp& a, const quant::LayerNormParams& ln);
+  void add_norm(const AddOp& a, const quant::LayerNormParams& ln, const Requant16Op& to8);
   void heads(const LayerOps& ops, float velocity_divisor);
 };
 
@@ -148,6 +149,7 @@ bool Session::init(const Model& model, const SessionOptions& o, std::string* err
   s.sub = s.buf<int8_t>(kBufSublayer);
   s.res = s.buf<int16_t>(kBufResidual);
   s.x = s.buf<int8_t>(kBufX);
+  s.x16 = s.buf<int16_t>(kBufX16);
   s.ffn_h = s.buf<int8_t>(kBufFfnHidden);
   s.o = s.buf<int8_t>(kBufLayerOut);
   s.reg_a = s.buf<int8_t>(kBufRegA);
@@ -354,17 +356,21 @@ void Session::Impl::attention(const int8_t* kk, const int8_t* vv, int tokens, in
   });
 }
 
-// x = LN(x + sub): the residual sum in int16, then the integer LayerNorm back to int8.
-void Session::Impl::add_norm(const AddOp& a, const quant::LayerNormParams& ln) {
+// x = LN(x + sub): the residual sum in int16, the integer LayerNorm into the int16 stream,
+// and its int8 copy for the next GEMMs.
+void Session::Impl::add_norm(const AddOp& a, const quant::LayerNormParams& ln,
+                             const Requant16Op& to8) {
   const kernels::AddParams p = add_params(a);
   const int C = d.C;
   pool->parallel_for(ceil_div(d.M, kQueryRowBlock), [&](int t, int) {
     const int r0 = t * kQueryRowBlock;
     const int n = d.M - r0 < kQueryRowBlock ? d.M - r0 : kQueryRowBlock;
     const size_t off = static_cast<size_t>(r0) * C;
-    kernels::add_s8s8_s16_scalar(x + off, sub + off, static_cast<size_t>(n) * C, p, res + off);
+    const size_t len = static_cast<size_t>(n) * C;
+    kernels::add_s16s8_s16_scalar(x16 + off, sub + off, len, p, res + off);
     for (int i = 0; i < n; ++i)
-      quant::layernorm(res + off + static_cast<size_t>(i) * C, x + off + static_cast<size_t>(i) * C, ln);
+      quant::layernorm(res + off + static_cast<size_t>(i) * C, x16 + off + static_cast<size_t>(i) * C, ln);
+    kernels::requantize_s16_s8_scalar(x16 + off, len, to8.mult, to8.zero_point, x + off);
   });
 }
 
@@ -374,7 +380,7 @@ void Session::Impl::heads(const LayerOps& ops, float velocity_divisor) {
     const int r0 = t * kQueryRowBlock;
     const int n = M - r0 < kQueryRowBlock ? M - r0 : kQueryRowBlock;
     for (int i = r0; i < r0 + n; ++i)
-      quant::layernorm(x + static_cast<size_t>(i) * C, o + static_cast<size_t>(i) * C, ops.post_norm);
+      quant::layernorm(x16 + static_cast<size_t>(i) * C, o + static_cast<size_t>(i) * C, ops.post_norm);
   });
   rows_acc32(o, M, ops.cls, cls_acc, cls_f);
   const int8_t* cur = o;
@@ -407,43 +413,77 @@ const char* Session::run(const FrameInput& in, Detection* out, int capacity, int
     if (!(in.mean_dt > 0) || !std::isfinite(in.mean_dt))
       return "motion: mean dt must be a positive number of seconds";
   }
+  auto stage = [&](int layer, const char* name, const void* data, int bits, size_t n) {
+    if (sink && sink->on_stage) {
+      StageTensor st;
+      st.layer = layer;
+      st.stage = name;
+      st.data = data;
+      st.bits = bits;
+      st.count = n;
+      sink->on_stage(sink->ctx, st);
+    }
+  };
   if (const char* e = s.quantize_features(in)) return e;
-  if (d.frames == 2)
+  stage(-1, "features", s.feat, 8, static_cast<size_t>(d.tokens()) * d.C);
+  if (d.frames == 2) {
     if (const char* e = s.past_encoding(in)) return e;
+    stage(-1, "key_pos_past", s.kp_past, 8, static_cast<size_t>(d.tokens_per_frame()) * d.C);
+  }
 
   const int C = d.C, M = d.M, T = d.tokens(), T1 = d.tokens_per_frame();
   const size_t mc = static_cast<size_t>(M) * C;
   const int8_t* qpos = s.model->query_pos();
   const float vel_div = d.frames == 2 ? static_cast<float>(in.mean_dt / cfg.time_range) : 1.f;
   std::memset(s.x, 0, mc);
+  std::memset(s.x16, 0, 2 * mc);
   for (int l = 0; l < d.L; ++l) {
     const LayerOps& ops = s.model->layers()[l];
     // 1. self-attention: query = key = x + query_pos, value = x
     s.rows_dual(s.x, qpos, M, ops.self_q, false, s.q);
     s.rows_dual(s.x, qpos, M, ops.self_k, false, s.ks);
     s.rows_linear(s.x, C, M, ops.self_v, s.vs, C);
+    stage(l, "self.q", s.q, 8, mc);
+    stage(l, "self.k", s.ks, 8, mc);
+    stage(l, "self.v", s.vs, 8, mc);
     s.attention(s.ks, s.vs, M, C, static_cast<size_t>(d.hd), ops.self_softmax);
+    stage(l, "self.att", s.att, 8, mc);
     s.rows_linear(s.att, C, M, ops.self_out, s.sub, C);
-    s.add_norm(ops.add0, ops.norm0);
+    stage(l, "self.out", s.sub, 8, mc);
+    s.add_norm(ops.add0, ops.norm0, ops.x0_8);
+    stage(l, "res0", s.res, 16, mc);
+    stage(l, "x0", s.x16, 16, mc);
     // 2. cross-attention over the tokens of every frame
     s.rows_dual(s.x, qpos, M, ops.cross_q, false, s.q);
+    stage(l, "cross.q", s.q, 8, mc);
     for (int f = 0; f < d.frames; ++f) {
       const int8_t* kp = f == 0 ? s.model->key_pos_cur() : s.kp_past;
       s.tokens_head_major(s.feat, kp, f, ops, true);
       s.tokens_head_major(s.feat, nullptr, f, ops, false);
     }
     (void)T1;
+    stage(l, "cross.k", s.kc, 8, static_cast<size_t>(T) * C);
+    stage(l, "cross.v", s.vc, 8, static_cast<size_t>(T) * C);
     s.attention(s.kc, s.vc, T, d.hd, static_cast<size_t>(T) * d.hd, ops.cross_softmax);
+    stage(l, "cross.att", s.att, 8, mc);
     s.rows_linear(s.att, C, M, ops.cross_out, s.sub, C);
-    s.add_norm(ops.add1, ops.norm1);
+    stage(l, "cross.out", s.sub, 8, mc);
+    s.add_norm(ops.add1, ops.norm1, ops.x1_8);
+    stage(l, "res1", s.res, 16, mc);
+    stage(l, "x1", s.x16, 16, mc);
     // 3. FFN
     s.rows_linear(s.x, C, M, ops.ffn1, s.ffn_h, d.ffn);
+    stage(l, "ffn.h", s.ffn_h, 8, static_cast<size_t>(M) * d.ffn);
     s.rows_linear(s.ffn_h, d.ffn, M, ops.ffn2, s.sub, C);
-    s.add_norm(ops.add2, ops.norm2);
+    stage(l, "ffn.out", s.sub, 8, mc);
+    s.add_norm(ops.add2, ops.norm2, ops.x2_8);
+    stage(l, "res2", s.res, 16, mc);
+    stage(l, "x2", s.x16, 16, mc);
     // 4. heads: every layer for dumps, else the last only
     const bool last = l + 1 == d.L;
     if (last || (sink && sink->on_layer)) {
       s.heads(ops, vel_div);
+      stage(l, "o", s.o, 8, mc);
       if (sink && sink->on_layer) {
         LayerDump dump;
         dump.layer = l;

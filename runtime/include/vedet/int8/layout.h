@@ -54,7 +54,8 @@ enum BufferId {
   kBufAttention,   // int8 [M x C]
   kBufSublayer,    // int8 [M x C]: output projection / FFN output
   kBufResidual,    // int16 [M x C]: residual sum, the LayerNorm input
-  kBufX,           // int8 [M x C]: the query content
+  kBufX,           // int8 [M x C]: the query content as a GEMM input
+  kBufX16,         // int16 [M x C]: the query content, the residual stream
   kBufFfnHidden,   // int8 [M x ffn]
   kBufLayerOut,    // int8 [M x C]: o_l
   kBufRegA,        // int8 [M x max reg hidden]

@@ -84,6 +84,12 @@ struct SoftmaxOp {
   int32_t out_zero_point = 0;
 };
 
+// int16 residual stream -> int8 GEMM input.
+struct Requant16Op {
+  quant::QuantMultiplier mult;
+  int32_t zero_point = 0;
+};
+
 struct AddOp {
   quant::DualMultiplier mult;
   int32_t a_zero_point = 0, b_zero_point = 0, out_zero_point = 0;
@@ -94,15 +100,19 @@ struct LayerOps {
   LinearOp self_v, self_out;
   SoftmaxOp self_softmax;
   AddOp add0;
-  quant::LayerNormParams norm0;
+  quant::LayerNormParams norm0;  // int16 -> int16
+  Requant16Op x0_8;
   DualLinearOp cross_q, cross_k;
   LinearOp cross_v, cross_out;
   SoftmaxOp cross_softmax;
   AddOp add1;
   quant::LayerNormParams norm1;
+  Requant16Op x1_8;
   LinearOp ffn1, ffn2;
   AddOp add2;
-  quant::LayerNormParams norm2, post_norm;
+  quant::LayerNormParams norm2;
+  Requant16Op x2_8;
+  quant::LayerNormParams post_norm;  // int16 -> int8
   Acc32LinearOp cls;
   std::vector<LinearOp> reg_hidden;
   Acc32LinearOp reg_out;

@@ -45,9 +45,22 @@ struct LayerDump {
   const float* box = nullptr;         // [M x 10] corrected box codes
 };
 
+// Every intermediate activation as it is produced, for per-stage drift analysis: `stage` is
+// the activation's name without the layer prefix ("features", "key_pos_past", or per layer
+// "self.q", "cross.k" (head-major), "res1" (int16), "x1" (int16), ...); layer is -1 for the
+// frame's inputs. Its quantisation is Model::activation("l<layer>.<stage>") (or "<stage>").
+struct StageTensor {
+  int layer = -1;
+  const char* stage = nullptr;
+  const void* data = nullptr;
+  int bits = 8;  // 8: int8_t, 16: int16_t
+  size_t count = 0;
+};
+
 struct DumpSink {
   void* ctx = nullptr;
   void (*on_layer)(void* ctx, const LayerDump& dump) = nullptr;
+  void (*on_stage)(void* ctx, const StageTensor& t) = nullptr;  // optional
 };
 
 class Session {

@@ -1,0 +1,357 @@
+#include "vedet/host/drift.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <map>
+#include <mutex>
+#include <sstream>
+
+#include "vedet/host/float_job.h"
+#include "vedet/host/int8_job.h"
+
+namespace vedet {
+
+void DriftStats::add(double x, double y, double step) {
+  const double e = x - y;
+  sum_xx += x * x;
+  sum_yy += y * y;
+  sum_xy += x * y;
+  sum_ee += e * e;
+  max_abs = std::max(max_abs, std::fabs(e));
+  if (step > 0) max_steps = std::max(max_steps, std::fabs(e) / step);
+  ++count;
+}
+
+double DriftStats::cosine() const {
+  if (sum_xx == 0 && sum_yy == 0) return 1.0;
+  if (sum_xx == 0 || sum_yy == 0) return 0.0;
+  return sum_xy / std::sqrt(sum_xx * sum_yy);
+}
+
+double DriftStats::sqnr_db() const {
+  if (sum_ee == 0) return std::numeric_limits<double>::infinity();
+  if (sum_xx == 0) return -std::numeric_limits<double>::infinity();
+  return 10.0 * std::log10(sum_xx / sum_ee);
+}
+
+DetectionDrift match_detections(const std::vector<Detection>& ref, const std::vector<Detection>& q,
+                                double threshold, double max_distance) {
+  DetectionDrift r;
+  r.score_threshold = threshold;
+  r.match_distance = max_distance;
+  std::vector<const Detection*> a, b;
+  for (const Detection& d : ref)
+    if (d.score >= threshold) a.push_back(&d);
+  for (const Detection& d : q)
+    if (d.score >= threshold) b.push_back(&d);
+  std::stable_sort(a.begin(), a.end(), [](const Detection* x, const Detection* y) { return x->score > y->score; });
+  r.float_count = static_cast<int>(a.size());
+  r.int8_count = static_cast<int>(b.size());
+  std::vector<bool> used(b.size(), false);
+  double sum_dist = 0, sum_score = 0;
+  for (const Detection* d : a) {
+    int best = -1;
+    double best_dist = max_distance;
+    for (size_t j = 0; j < b.size(); ++j) {
+      if (used[j] || b[j]->label != d->label) continue;
+      const double dist = std::hypot(b[j]->center[0] - d->center[0], b[j]->center[1] - d->center[1]);
+      if (dist <= best_dist) {
+        best_dist = dist;
+        best = static_cast<int>(j);
+      }
+    }
+    if (best < 0) continue;
+    used[best] = true;
+    ++r.matched;
+    sum_dist += best_dist;
+    r.max_center_distance = std::max(r.max_center_distance, best_dist);
+    sum_score += std::fabs(b[best]->score - d->score);
+  }
+  if (r.matched) {
+    r.mean_center_distance = sum_dist / r.matched;
+    r.mean_score_difference = sum_score / r.matched;
+  }
+  return r;
+}
+
+namespace {
+
+struct StoredStage {
+  int bits = 8;
+  std::vector<int8_t> d8;
+  std::vector<int16_t> d16;
+};
+
+struct StageStore {
+  std::map<std::string, StoredStage> stages;
+};
+
+std::string stage_name(int layer, const char* stage) {
+  return layer < 0 ? std::string(stage) : "l" + std::to_string(layer) + "." + stage;
+}
+
+void store_stage(void* ctx, const int8::StageTensor& t) {
+  StoredStage& s = static_cast<StageStore*>(ctx)->stages[stage_name(t.layer, t.stage)];
+  s.bits = t.bits;
+  if (t.bits == 16) {
+    const int16_t* p = static_cast<const int16_t*>(t.data);
+    s.d16.assign(p, p + t.count);
+  } else {
+    const int8_t* p = static_cast<const int8_t*>(t.data);
+    s.d8.assign(p, p + t.count);
+  }
+}
+
+// Compares the float path's calibration points with the stored int8 stages, chunk by chunk.
+class StageComparer : public fp::TensorObserver {
+ public:
+  StageComparer(const StageStore& store, const int8::Model& model) : store_(store), model_(model) {}
+  void observe(const std::string& name, const float* data, size_t n) override {
+    if (name.rfind("pe.", 0) == 0) return;  // row blocks from worker threads, unordered
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = store_.stages.find(name);
+    if (it == store_.stages.end()) return;
+    const int8::ActQuant* q = model_.activation(name);
+    if (!q) return;
+    Entry& e = entries_[name];
+    const StoredStage& s = it->second;
+    const size_t total = s.bits == 16 ? s.d16.size() : s.d8.size();
+    for (size_t i = 0; i < n && e.offset < total; ++i, ++e.offset) {
+      const int v = s.bits == 16 ? s.d16[e.offset] : s.d8[e.offset];
+      e.stats.add(data[i], q->scale * (v - q->zero_point), q->scale);
+    }
+  }
+  std::vector<TensorDrift> results(int layers) const {
+    std::vector<TensorDrift> out;
+    auto push = [&](const std::string& full, const std::string& shown, int layer) {
+      auto it = entries_.find(full);
+      if (it == entries_.end()) return;
+      TensorDrift t;
+      t.name = shown;
+      t.layer = layer;
+      t.has_steps = true;
+      t.stats = it->second.stats;
+      out.push_back(t);
+    };
+    push("features", "features", -1);
+    push("key_pos_past", "key_pos_past", -1);
+    static const char* kStages[] = {"self.q",  "self.k",    "self.v",    "self.att", "self.out",
+                                    "res0",    "x0",        "cross.q",   "cross.k",  "cross.v",
+                                    "cross.att", "cross.out", "res1",    "x1",       "ffn.h",
+                                    "ffn.out", "res2",      "x2",        "o"};
+    for (const char* s : kStages)
+      for (int l = 0; l < layers; ++l) push(stage_name(l, s), s, l);
+    return out;
+  }
+
+ private:
+  struct Entry {
+    size_t offset = 0;
+    DriftStats stats;
+  };
+  const StageStore& store_;
+  const int8::Model& model_;
+  std::mutex mu_;
+  std::map<std::string, Entry> entries_;
+};
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+DriftResult compute_drift(const DriftFiles& f, int threads, double score_threshold,
+                          double match_distance) {
+  DriftResult r;
+  Int8Job ij = load_int8_job({f.model, f.features, f.prev_features, f.motion}, threads);
+  const int8::Model& m = *ij.model;
+  r.cfg = m.config();
+  const ModelConfig& cfg = r.cfg;
+
+  // The float path with the checkpoint, for the rig the model was converted for.
+  const ModelConfig fcfg = load_config(f.config);
+  if (fcfg.embed_dims != cfg.embed_dims || fcfg.num_layers != cfg.num_layers ||
+      fcfg.num_query != cfg.num_query || fcfg.frames != cfg.frames ||
+      fcfg.num_classes() != cfg.num_classes())
+    throw Error(f.config, "configuration differs from the one the model was converted with (" +
+                              cfg.name + ")");
+  const Rig frig = load_rig(f.rig);
+  if (std::string e = validate_rig(frig, fcfg.feature_stride); !e.empty()) throw Error(f.rig, e);
+  if (int8::rig_hash(frig, image_layout(frig, fcfg.feature_stride)) != m.rig_hash_value())
+    throw Error(f.rig, "the model was converted for another rig (" + m.rig_name() + ")");
+
+  // int8 first, keeping every stage.
+  StageStore store;
+  fp::FrameOutput qo;
+  {
+    const auto t0 = std::chrono::steady_clock::now();
+    run_int8_job(ij, true, qo);  // timing and dumps
+    r.int8_ms = ms_since(t0);
+  }
+  {
+    // A second run with the stage sink (the first is the plain timed run).
+    int8::FrameInput in;
+    in.features = ij.features.data.data();
+    if (cfg.frames == 2) {
+      in.prev_features = ij.prev_features.data.data();
+      in.past_cam2lidar = ij.motion.past_cam2lidar.data();
+      in.past_cameras = static_cast<int>(ij.motion.past_cam2lidar.size());
+      in.mean_dt = ij.motion.mean_dt();
+    }
+    int8::DumpSink sink;
+    sink.ctx = &store;
+    sink.on_stage = store_stage;
+    std::vector<Detection> dets(cfg.max_num);
+    int n = 0;
+    if (const char* e = ij.session->run(in, dets.data(), cfg.max_num, &n, &sink))
+      throw Error(f.features, e);
+  }
+
+  StageComparer comparer(store, m);
+  fp::FloatOptions fo;
+  fo.threads = threads;
+  fo.observer = &comparer;
+  FloatJob fj = load_float_job({f.checkpoint, f.config, f.rig, f.features, f.prev_features, f.motion}, fo);
+  fp::FrameOutput fo_out;
+  {
+    const auto t0 = std::chrono::steady_clock::now();
+    fj.decoder->run(fj.input(), fo_out);
+    r.float_ms = ms_since(t0);
+  }
+  r.stages = comparer.results(cfg.num_layers);
+
+  // Dump tensors.
+  const int8::DecoderDims& d = m.dims();
+  const size_t C = cfg.embed_dims, M = cfg.num_query, K = cfg.num_classes();
+  const size_t code = ModelConfig::kCodeSize;
+  {
+    TensorDrift kp;
+    kp.name = "key_pos";
+    kp.has_steps = true;
+    const size_t frame_rows = static_cast<size_t>(d.cameras) * d.cells;
+    for (int fr = 0; fr < d.frames; ++fr) {
+      const double step = fr == 0 ? m.key_pos_cur_quant().scale : m.key_pos_past_quant().scale;
+      for (int cam = 0; cam < d.cameras; ++cam)
+        for (int i = 0; i < d.valid_cells; ++i) {
+          const size_t row = fr * frame_rows + static_cast<size_t>(cam) * d.cells + m.valid_cells()[i];
+          for (size_t c = 0; c < C; ++c)
+            kp.stats.add(fo_out.key_pos[row * C + c], qo.key_pos[row * C + c], step);
+        }
+    }
+    r.outputs.push_back(kp);
+    TensorDrift qp;
+    qp.name = "query_pos";
+    qp.has_steps = true;
+    for (size_t i = 0; i < M * C; ++i)
+      qp.stats.add(fo_out.query_pos[i], qo.query_pos[i], m.query_pos_quant().scale);
+    r.outputs.push_back(qp);
+  }
+  for (int l = 0; l < cfg.num_layers; ++l) {
+    TensorDrift lo{"layer_out", l, true, {}};
+    const double step = m.layers()[l].layer_out.scale;
+    for (size_t i = 0; i < M * C; ++i)
+      lo.stats.add(fo_out.layer_out[l * M * C + i], qo.layer_out[l * M * C + i], step);
+    r.outputs.push_back(lo);
+  }
+  for (int l = 0; l < cfg.num_layers; ++l) {
+    TensorDrift hc{"head_cls", l, false, {}};
+    for (size_t i = 0; i < M * K; ++i)
+      hc.stats.add(fo_out.head_cls[l * M * K + i], qo.head_cls[l * M * K + i], 0);
+    r.outputs.push_back(hc);
+  }
+  for (int l = 0; l < cfg.num_layers; ++l) {
+    TensorDrift hb{"head_box", l, false, {}};
+    for (size_t i = 0; i < M * code; ++i)
+      hb.stats.add(fo_out.head_box[l * M * code + i], qo.head_box[l * M * code + i], 0);
+    r.outputs.push_back(hb);
+  }
+  r.float_detections = fo_out.detections;
+  r.int8_detections = qo.detections;
+  r.detections = match_detections(fo_out.detections, qo.detections, score_threshold, match_distance);
+  return r;
+}
+
+std::string format_drift(const DriftResult& r, bool md) {
+  std::ostringstream o;
+  char line[256];
+  auto fmt_db = [](double v) {
+    char b[32];
+    if (std::isinf(v)) std::snprintf(b, sizeof b, v > 0 ? "exact" : "-inf");
+    else std::snprintf(b, sizeof b, "%.1f", v);
+    return std::string(b);
+  };
+  if (md) {
+    o << "## Output tensors\n\n| tensor | layer | cosine | SQNR (dB) | max error | max error (steps) |\n"
+         "|---|---|---|---|---|---|\n";
+  } else {
+    o << "output tensors (dumps), int8 against float:\n"
+         "  tensor      layer  cosine      SQNR dB  max error   max error (steps)\n";
+  }
+  for (const TensorDrift& t : r.outputs) {
+    const std::string layer = t.layer < 0 ? "-" : std::to_string(t.layer);
+    const std::string steps = t.has_steps ? [&] {
+      char b[32];
+      std::snprintf(b, sizeof b, "%.2f", t.stats.max_steps);
+      return std::string(b);
+    }() : std::string("-");
+    if (md)
+      std::snprintf(line, sizeof line, "| %s | %s | %.6f | %s | %.4g | %s |\n", t.name.c_str(),
+                    layer.c_str(), t.stats.cosine(), fmt_db(t.stats.sqnr_db()).c_str(),
+                    t.stats.max_abs, steps.c_str());
+    else
+      std::snprintf(line, sizeof line, "  %-11s %5s  %.6f  %7s  %-10.4g  %s\n", t.name.c_str(),
+                    layer.c_str(), t.stats.cosine(), fmt_db(t.stats.sqnr_db()).c_str(),
+                    t.stats.max_abs, steps.c_str());
+    o << line;
+  }
+  // Stages: one row per stage, SQNR per layer.
+  const int L = r.cfg.num_layers;
+  o << (md ? "\n## Intermediate stages: SQNR (dB) per layer\n\n| stage |" : "\nstages, SQNR dB per layer (max error in steps of the stage's own quantisation):\n  stage      ");
+  for (int l = 0; l < L; ++l) {
+    std::snprintf(line, sizeof line, md ? " layer %d |" : "  layer %-5d", l);
+    o << line;
+  }
+  o << "\n";
+  if (md) {
+    o << "|---|";
+    for (int l = 0; l < L; ++l) o << "---|";
+    o << "\n";
+  }
+  std::vector<std::string> order;
+  for (const TensorDrift& t : r.stages)
+    if (std::find(order.begin(), order.end(), t.name) == order.end()) order.push_back(t.name);
+  for (const std::string& name : order) {
+    std::snprintf(line, sizeof line, md ? "| %s |" : "  %-11s", name.c_str());
+    o << line;
+    for (int l = -1; l < L; ++l)
+      for (const TensorDrift& t : r.stages)
+        if (t.name == name && t.layer == l) {
+          std::snprintf(line, sizeof line, md ? " %s (%.1f) |" : "  %5s (%4.1f)",
+                        fmt_db(t.stats.sqnr_db()).c_str(), t.stats.max_steps);
+          o << line;
+        }
+    o << "\n";
+  }
+  const DetectionDrift& d = r.detections;
+  std::snprintf(line, sizeof line,
+                "%sdetections with score >= %.2f: float %d, int8 %d, matched %d (%.1f%% of float; "
+                "same class, centre within %.2f m), unmatched float %d, unmatched int8 %d\n",
+                md ? "\n## Detections\n\n" : "\n", d.score_threshold, d.float_count, d.int8_count,
+                d.matched, 100.0 * d.matched_fraction(), d.match_distance,
+                d.float_count - d.matched, d.int8_count - d.matched);
+  o << line;
+  std::snprintf(line, sizeof line,
+                "%smatched pairs: mean centre difference %.3f m (max %.3f m), mean score difference %.4f\n",
+                md ? "\n" : "", d.mean_center_distance, d.max_center_distance, d.mean_score_difference);
+  o << line;
+  std::snprintf(line, sizeof line, "%stime: int8 %.1f ms, float %.1f ms (one frame each)\n",
+                md ? "\n" : "", r.int8_ms, r.float_ms);
+  o << line;
+  return o.str();
+}
+
+}  // namespace vedet

@@ -1,0 +1,96 @@
+// vedet-drift: the int8 model and the float path on the same inputs, compared per tensor, per
+// layer, per intermediate stage and per detection.
+#include <sys/stat.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+
+#include "cli.h"
+#include "vedet/error.h"
+#include "vedet/host/drift.h"
+#ifdef VEDET_HAVE_OPENCV
+#include "bev_picture.h"
+#include "drift_plot.h"
+#endif
+
+namespace {
+
+const char kUsage[] =
+    "usage: vedet-drift --model MODEL.vdet --checkpoint FILE --config FILE --rig FILE\n"
+    "                   --features FILE [--prev-features FILE --motion FILE] [--threads N]\n"
+    "                   [--report DIR] [--fail-below-sqnr DB] [--min-matched FRACTION]\n"
+    "Prints, per dumped tensor and decoder layer, cosine similarity, SQNR and the largest error\n"
+    "(in quantisation steps where the tensor has one), the same per intermediate stage, and the\n"
+    "detection agreement (score >= 0.3, same class, centre within 0.5 m). --report writes\n"
+    "report.md, sqnr.png and bev.png into DIR. Exit status 1 when a per-layer output tensor is\n"
+    "below --fail-below-sqnr dB or the matched fraction is below --min-matched.\n";
+
+double parse_number(const vedet::cli::Args& a, const std::string& flag, double fallback) {
+  if (!a.has(flag)) return fallback;
+  const std::string v = a.get(flag);
+  char* end = nullptr;
+  const double x = std::strtod(v.c_str(), &end);
+  if (v.empty() || *end != '\0' || !std::isfinite(x))
+    throw vedet::cli::UsageError{"--" + flag + " must be a number, got '" + v + "'"};
+  return x;
+}
+
+int run(int argc, char** argv) {
+  using vedet::cli::Args;
+  const Args a(argc, argv,
+               {"model", "checkpoint", "config", "rig", "features", "prev-features", "motion",
+                "threads", "report", "fail-below-sqnr", "min-matched"});
+  if (a.help()) {
+    std::fputs(kUsage, stdout);
+    return 0;
+  }
+  vedet::DriftFiles f{a.need("model"),    a.need("checkpoint"),   a.need("config"), a.need("rig"),
+                      a.need("features"), a.get("prev-features"), a.get("motion")};
+  const double fail_db = parse_number(a, "fail-below-sqnr", 0);
+  const double min_matched = parse_number(a, "min-matched", 0);
+  const vedet::DriftResult r = vedet::compute_drift(f, a.get_int("threads", 0));
+  std::fputs(vedet::format_drift(r, false).c_str(), stdout);
+  if (a.has("report")) {
+    const std::string dir = a.get("report");
+    if (mkdir(dir.c_str(), 0755) != 0 && errno != EEXIST)
+      throw vedet::Error(dir, "cannot create directory");
+    std::ofstream md(dir + "/report.md");
+    md << "# int8 drift: " << r.cfg.name << "\n\nModel `" << f.model << "`, features `"
+       << f.features << "`.\n\n" << vedet::format_drift(r, true)
+       << "\n![SQNR per layer](sqnr.png)\n\n![float and int8 detections](bev.png)\n";
+    if (!md) throw vedet::Error(dir + "/report.md", "write failed");
+#ifdef VEDET_HAVE_OPENCV
+    vedet::write_sqnr_png(dir + "/sqnr.png", r, fail_db);
+    vedet::write_bev_png(dir + "/bev.png", r.cfg,
+                         {{&r.float_detections, "float path", 3, false},
+                          {&r.int8_detections, "int8 path", 1, true}},
+                         static_cast<float>(r.detections.score_threshold));
+#else
+    std::fprintf(stderr, "vedet-drift: built without OpenCV: no PNGs in %s\n", dir.c_str());
+#endif
+  }
+  int status = 0;
+  if (fail_db > 0)
+    for (const vedet::TensorDrift& t : r.outputs)
+      if (t.stats.sqnr_db() < fail_db) {
+        std::fprintf(stderr, "vedet-drift: %s%s at %.1f dB is below %.1f dB\n", t.name.c_str(),
+                     t.layer >= 0 ? (" layer " + std::to_string(t.layer)).c_str() : "",
+                     t.stats.sqnr_db(), fail_db);
+        status = 1;
+      }
+  if (min_matched > 0 && r.detections.matched_fraction() < min_matched) {
+    std::fprintf(stderr, "vedet-drift: %.1f%% of the float detections matched, below %.1f%%\n",
+                 100 * r.detections.matched_fraction(), 100 * min_matched);
+    status = 1;
+  }
+  return status;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return vedet::cli::run_tool("vedet-drift", kUsage, [&] { return run(argc, argv); });
+}
