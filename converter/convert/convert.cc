@@ -87,6 +87,15 @@ class CalibrationObserver : public fp::TensorObserver {
     s.method->observe(data, static_cast<int64_t>(n));
     s.minmax.observe(data, static_cast<int64_t>(n));
     s.hist.add(data, static_cast<int64_t>(n));
+    // Layer 0's self-attention and cross-attention query do not depend on the frame (the
+    // query content starts as zeros): kept to be folded into constants.
+    if ((name == "l0.x0" || name == "l0.cross.q") && !constants_.count(name))
+      constants_[name].assign(data, data + n);
+  }
+  const std::vector<float>& constant(const std::string& name) const {
+    auto it = constants_.find(name);
+    if (it == constants_.end()) throw Error("calibration: no values for constant " + name);
+    return it->second;
   }
   const TensorStats& get(const std::string& name) const {
     auto it = stats_.find(name);
@@ -98,6 +107,7 @@ class CalibrationObserver : public fp::TensorObserver {
   Method method_;
   std::mutex mu_;
   std::map<std::string, std::unique_ptr<TensorStats>> stats_;
+  std::map<std::string, std::vector<float>> constants_;
 };
 
 // Fraction of the histogram's |x| above t (bin resolution).
@@ -280,13 +290,14 @@ class Tensors {
     }
     values(name + ".b", fb::DType::Int32, {q.n}, bias, true);
     values(name + ".m", fb::DType::Int32, {q.n, 2}, mult, true);
-    const int32_t lo = relu ? std::max(out.zp, -128) : -128;
-    values(name + ".out", fb::DType::Int32, {3}, std::vector<int32_t>{out.zp, lo, 127}, true);
+    const int32_t omin = out.bits == 16 ? -32768 : -128, omax = out.bits == 16 ? 32767 : 127;
+    const int32_t lo = relu ? std::max(out.zp, omin) : omin;
+    values(name + ".out", fb::DType::Int32, {3}, std::vector<int32_t>{out.zp, lo, omax}, true);
   }
 
   // Linear whose int32 accumulator leaves the integer domain (class logits, box code):
   // value = (acc + b) * scale[o].
-  void linear_acc32(const std::string& name, const QuantLinear& q, const ActQ& in) {
+  void linear_acc(const std::string& name, const QuantLinear& q, const ActQ& in) {
     packed_weights(name + ".w", q);
     std::vector<int32_t> bias(q.n);
     std::vector<float> scale(q.n);
@@ -336,13 +347,6 @@ class Tensors {
     values(name + ".eps", fb::DType::Int64, {1}, std::vector<int64_t>{q.eps_term}, true);
     values(name + ".p", fb::DType::Int32, {3},
            std::vector<int32_t>{q.input_bits, q.gamma_shift, q.out_zero_point}, true);
-  }
-
-  // int16 residual stream -> int8 GEMM input.
-  void requant16(const std::string& name, const ActQ& in, const ActQ& out) {
-    const quant::QuantMultiplier m = checked_multiplier(in.scale / out.scale, name);
-    values(name, fb::DType::Int32, {3}, std::vector<int32_t>{m.multiplier(), m.shift(), out.zp},
-           true);
   }
 
   void add(const std::string& name, const ActQ& a, const ActQ& b, const ActQ& out) {
@@ -489,11 +493,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   auto from_stats = [&](const std::string& name, Kind kind) {
     return from_stats_as(name, name, kind);
   };
-  // The query content after a LayerNorm: int16 for the residual stream, int8 as GEMM input.
-  auto residual_pair = [&](const std::string& name, ActQ* q16, ActQ* q8) {
-    *q16 = from_stats_as(name, name, Kind::kResidual16);
-    *q8 = from_stats_as(name, name + ".q8", Kind::kSymmetric);
-  };
+
 
   // Constant tables: the current frame's token encoding (unpadded tokens) and the queries'.
   std::vector<float> kp_cur(static_cast<size_t>(d.tokens_per_frame()) * C);
@@ -504,8 +504,19 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   ActivationSummary ts;
   const ActQ q_kpc = choose_table(kp_cur, method, &ts);
   add_act("key_pos_cur", q_kpc, ts);
-  const ActQ q_qp = choose_table(first.query_pos, method, &ts);
-  add_act("query_pos", q_qp, ts);
+  // The query side is int16: the table is quantised by its exact range.
+  ActQ q_qp;
+  {
+    double mx = 0;
+    for (float v : first.query_pos) mx = std::max(mx, static_cast<double>(std::fabs(v)));
+    q_qp = ActQ{mx > 0 ? mx / 32767.0 : 1.0, 0, 16};
+    ActivationSummary qs;
+    qs.bits = 16;
+    qs.scale = q_qp.scale;
+    qs.min = *std::min_element(first.query_pos.begin(), first.query_pos.end());
+    qs.max = *std::max_element(first.query_pos.begin(), first.query_pos.end());
+    add_act("query_pos", q_qp, qs);
+  }
 
   const ActQ q_feat = from_stats("features", Kind::kSymmetric);
   ActQ q_kpp;
@@ -530,7 +541,13 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     t.values("valid_cells", fb::DType::Int32, {nvalid}, valid);
     t.values("key_pos_cur", fb::DType::Int8, {d.tokens_per_frame(), C},
              quantize_values(kp_cur, q_kpc));
-    t.values("query_pos", fb::DType::Int8, {M, C}, quantize_values(first.query_pos, q_qp));
+    {
+      std::vector<int16_t> qp(first.query_pos.size());
+      for (size_t i = 0; i < qp.size(); ++i)
+        qp[i] = static_cast<int16_t>(
+            quant::quantize_value(first.query_pos[i], q_qp.scale, 0, -32768, 32767));
+      t.values("query_pos", fb::DType::Int16, {M, C}, qp);
+    }
     t.values("query_points", fb::DType::Float32, {M, 3}, w.query_points);
     if (two) {
       const ActQ q_fourier{1.0 / 127.0, 0, 8};
@@ -582,77 +599,88 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   }
 
   // ---- decoder layers ----
-  // Layer 0's query content is all zeros (any scale).
-  ActQ q_x16{1.0, 0, 16}, q_x8{1.0, 0, 8};
+  // The query side (the residual stream x, x + query_pos, o_l) is int16; layer 0's query
+  // content is all zeros (any scale).
+  ActQ q_x{1.0, 0, 16};
   const int prob_one = opt.softmax_prob_one;
   for (int l = 0; l < L; ++l) {
     const fp::DecoderLayerW& dl = w.layers[l];
     auto n = [&](const char* what) { return int8::layer_tensor(l, what); };
-    // self-attention: query = key = x + query_pos, value = x
-    const ActQ sq = from_stats(n("self.q"), Kind::kSymmetric);
-    const ActQ sk = from_stats(n("self.k"), Kind::kSymmetric);
-    const ActQ sv = from_stats(n("self.v"), Kind::kSymmetric);
-    const ActQ satt = from_stats(n("self.att"), Kind::kSymmetric);
-    const ActQ sout = from_stats(n("self.out"), Kind::kSymmetric);
-    const ActQ r0 = from_stats(n("res0"), Kind::kResidual16);
-    ActQ x0_16, x0_8;
-    residual_pair(n("x0"), &x0_16, &x0_8);
-    t.dual_linear(n("self.q"), quantize_linear(dl.self_attn.in_proj, 0, C), q_x8, {{"", q_qp}}, sq);
-    t.dual_linear(n("self.k"), quantize_linear(dl.self_attn.in_proj, C, C), q_x8, {{"", q_qp}}, sk);
-    t.linear(n("self.v"), quantize_linear(dl.self_attn.in_proj, 2 * C, C), q_x8, sv, false);
-    t.softmax(n("self.softmax"), sq, sk, sv, satt, d.hd, prob_one);
-    t.linear(n("self.out"), quantize_linear(dl.self_attn.out_proj, 0, C), satt, sout, false);
-    t.add(n("add0"), q_x16, sout, r0);
-    t.layernorm(n("norm0"), dl.norm_self, r0, x0_16);
-    t.requant16(n("x0.rq"), x0_16, x0_8);
-    // cross-attention: query = x + query_pos, key = X + key_pos, value = X
+    const ActQ x0 = from_stats(n("x0"), Kind::kResidual16);
     const ActQ cq = from_stats(n("cross.q"), Kind::kSymmetric);
+    if (l == 0) {
+      // Folded: with x = 0 every value of the self-attention is b_v, so x0 = LN(W_o b_v + b_o)
+      // is one row shared by all queries, and the cross-attention query W_q (x0 + query_pos)
+      // + b_q is a constant [M x C] of the checkpoint.
+      const std::vector<float>& x0v = observer.constant("l0.x0");
+      std::vector<int16_t> row(C);
+      for (int c = 0; c < C; ++c)
+        row[c] = static_cast<int16_t>(quant::quantize_value(x0v[c], x0.scale, 0, -32768, 32767));
+      t.values(n("x0.const"), fb::DType::Int16, {C}, row, true);
+      t.values(n("cross.q.const"), fb::DType::Int8, {M, C},
+               quantize_values(observer.constant("l0.cross.q"), cq), true);
+    } else {
+      // self-attention: query = key = x + query_pos, value = x
+      const ActQ sqin = from_stats(n("self.qin"), Kind::kResidual16);
+      const ActQ sq = from_stats(n("self.q"), Kind::kSymmetric);
+      const ActQ sk = from_stats(n("self.k"), Kind::kSymmetric);
+      const ActQ sv = from_stats(n("self.v"), Kind::kSymmetric);
+      const ActQ satt = from_stats(n("self.att"), Kind::kResidual16);
+      const ActQ sout = from_stats(n("self.out"), Kind::kResidual16);
+      const ActQ r0 = from_stats(n("res0"), Kind::kResidual16);
+      t.add(n("self.qin"), q_x, q_qp, sqin);
+      t.linear(n("self.q"), quantize_linear(dl.self_attn.in_proj, 0, C), sqin, sq, false);
+      t.linear(n("self.k"), quantize_linear(dl.self_attn.in_proj, C, C), sqin, sk, false);
+      t.linear(n("self.v"), quantize_linear(dl.self_attn.in_proj, 2 * C, C), q_x, sv, false);
+      t.softmax(n("self.softmax"), sq, sk, sv, satt, d.hd, prob_one);
+      t.linear(n("self.out"), quantize_linear(dl.self_attn.out_proj, 0, C), satt, sout, false);
+      t.add(n("add0"), q_x, sout, r0);
+      t.layernorm(n("norm0"), dl.norm_self, r0, x0);
+      const ActQ cqin = from_stats(n("cross.qin"), Kind::kResidual16);
+      t.add(n("cross.qin"), x0, q_qp, cqin);
+      t.linear(n("cross.q"), quantize_linear(dl.cross_attn.in_proj, 0, C), cqin, cq, false);
+    }
+    // cross-attention: key = X + key_pos, value = X
     const ActQ ck = from_stats(n("cross.k"), Kind::kSymmetric);
     const ActQ cv = from_stats(n("cross.v"), Kind::kSymmetric);
-    const ActQ catt = from_stats(n("cross.att"), Kind::kSymmetric);
-    const ActQ cout = from_stats(n("cross.out"), Kind::kSymmetric);
+    const ActQ catt = from_stats(n("cross.att"), Kind::kResidual16);
+    const ActQ cout = from_stats(n("cross.out"), Kind::kResidual16);
     const ActQ r1 = from_stats(n("res1"), Kind::kResidual16);
-    ActQ x1_16, x1_8;
-    residual_pair(n("x1"), &x1_16, &x1_8);
-    t.dual_linear(n("cross.q"), quantize_linear(dl.cross_attn.in_proj, 0, C), x0_8, {{"", q_qp}}, cq);
+    const ActQ x1 = from_stats(n("x1"), Kind::kResidual16);
     std::vector<std::pair<std::string, ActQ>> kpos = {{"", q_kpc}};
     if (two) kpos.push_back({"_past", q_kpp});
     t.dual_linear(n("cross.k"), quantize_linear(dl.cross_attn.in_proj, C, C), q_feat, kpos, ck);
     t.linear(n("cross.v"), quantize_linear(dl.cross_attn.in_proj, 2 * C, C), q_feat, cv, false);
     t.softmax(n("cross.softmax"), cq, ck, cv, catt, d.hd, prob_one);
     t.linear(n("cross.out"), quantize_linear(dl.cross_attn.out_proj, 0, C), catt, cout, false);
-    t.add(n("add1"), x0_16, cout, r1);
-    t.layernorm(n("norm1"), dl.norm_cross, r1, x1_16);
-    t.requant16(n("x1.rq"), x1_16, x1_8);
+    t.add(n("add1"), x0, cout, r1);
+    t.layernorm(n("norm1"), dl.norm_cross, r1, x1);
     // FFN
     const ActQ fh = from_stats(n("ffn.h"), Kind::kRelu);
-    const ActQ fout = from_stats(n("ffn.out"), Kind::kSymmetric);
+    const ActQ fout = from_stats(n("ffn.out"), Kind::kResidual16);
     const ActQ r2 = from_stats(n("res2"), Kind::kResidual16);
-    ActQ x2_16, x2_8;
-    residual_pair(n("x2"), &x2_16, &x2_8);
-    t.linear(n("ffn1"), quantize_linear(dl.ffn1, 0, dl.ffn1.out), x1_8, fh, true);
+    const ActQ x2 = from_stats(n("x2"), Kind::kResidual16);
+    t.linear(n("ffn1"), quantize_linear(dl.ffn1, 0, dl.ffn1.out), x1, fh, true);
     t.linear(n("ffn2"), quantize_linear(dl.ffn2, 0, C), fh, fout, false);
-    t.add(n("add2"), x1_16, fout, r2);
-    t.layernorm(n("norm2"), dl.norm_ffn, r2, x2_16);
-    t.requant16(n("x2.rq"), x2_16, x2_8);
-    // post norm (from the int16 stream) and heads
-    const ActQ o = from_stats(n("o"), Kind::kSymmetric);
-    t.layernorm(n("post_norm"), w.post_norm, x2_16, o);
-    t.linear_acc32(n("cls"), quantize_linear(dl.cls, 0, dl.cls.out), o);
+    t.add(n("add2"), x1, fout, r2);
+    t.layernorm(n("norm2"), dl.norm_ffn, r2, x2);
+    // post norm and heads
+    const ActQ o = from_stats(n("o"), Kind::kResidual16);
+    t.layernorm(n("post_norm"), w.post_norm, x2, o);
+    t.linear_acc(n("cls"), quantize_linear(dl.cls, 0, dl.cls.out), o);
     ActQ rin = o;
     for (size_t i = 0; i < dl.reg.size(); ++i) {
       const std::string rn = n("reg") + std::to_string(i);
       const QuantLinear qr = quantize_linear(dl.reg[i], 0, dl.reg[i].out);
       if (i + 1 == dl.reg.size()) {
-        t.linear_acc32(rn, qr, rin);
+        t.linear_acc(rn, qr, rin);
       } else {
         const ActQ h = from_stats(n("reg.h") + std::to_string(i), Kind::kRelu);
         t.linear(rn, qr, rin, h, true);
         rin = h;
       }
     }
-    q_x16 = x2_16;
-    q_x8 = x2_8;
+    q_x = x2;
     progress("quantised layer " + std::to_string(l + 1) + "/" + std::to_string(L));
   }
 

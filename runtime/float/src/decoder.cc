@@ -457,6 +457,7 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
     t0 = Clock::now();
     // 1. self-attention
     for (size_t i = 0; i < mc; ++i) qin[i] = x[i] + query_pos[i];
+    observe(p + "self.qin", qin.data(), mc);
     lap(times.norms);
     par_linear(qin.data(), M, C, d.self_attn.in_proj, 0, C, q.data(), C, Act::kNone);
     par_linear(qin.data(), M, C, d.self_attn.in_proj, C, C, ks.data(), C, Act::kNone);
@@ -478,6 +479,7 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
 
     // 2. cross-attention over all (unpadded) tokens
     for (size_t i = 0; i < mc; ++i) qin[i] = x[i] + query_pos[i];
+    observe(p + "cross.qin", qin.data(), mc);
     lap(times.norms);
     par_linear(qin.data(), M, C, d.cross_attn.in_proj, 0, C, q.data(), C, Act::kNone);
     observe(p + "cross.q", q.data(), mc);

@@ -317,9 +317,12 @@ struct Model::TensorRef {
     return nullptr;
   }
 
-  void linear(const std::string& name, int n, int k, bool relu_allowed, LinearOp* op) {
+  void linear(const std::string& name, int n, int k, bool relu_allowed, LinearOp* op,
+              int input_bits = 8, int output_bits = 8) {
     op->n = n;
     op->k = k;
+    op->input_bits = input_bits;
+    op->output_bits = output_bits;
     op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, true));
     op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
     const int32_t* m = static_cast<const int32_t*>(get(name + ".m", fb::DType::Int32, {n, 2}));
@@ -333,8 +336,9 @@ struct Model::TensorRef {
     op->zero_point = out[0];
     op->out_min = out[1];
     op->out_max = out[2];
-    if (out[0] < -128 || out[0] > 127 || out[2] != 127 ||
-        !(out[1] == -128 || (relu_allowed && out[1] == std::max(out[0], -128))))
+    const int32_t lo = output_bits == 16 ? -32768 : -128, hi = output_bits == 16 ? 32767 : 127;
+    if (out[0] < lo || out[0] > hi || out[2] != hi ||
+        !(out[1] == lo || (relu_allowed && out[1] == std::max(out[0], lo))))
       bad("tensor " + name + ".out: invalid output zero point or clamp");
   }
 
@@ -367,9 +371,10 @@ struct Model::TensorRef {
     }
   }
 
-  void acc32(const std::string& name, int n, int k, Acc32LinearOp* op) {
+  void acc(const std::string& name, int n, int k, int input_bits, AccLinearOp* op) {
     op->n = n;
     op->k = k;
+    op->input_bits = input_bits;
     op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, true));
     op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
     op->scale = static_cast<const float*>(get(name + ".scale", fb::DType::Float32, {n}));
@@ -388,14 +393,6 @@ struct Model::TensorRef {
         bad("tensor " + name + ".b: bias out of range at channel " + std::to_string(o));
         return;
       }
-  }
-
-  void requant16(const std::string& name, Requant16Op* r) {
-    const int32_t* v = static_cast<const int32_t*>(get(name, fb::DType::Int32, {3}));
-    if (!ok) return;
-    if (!quant::QuantMultiplier::from_parts(v[0], v[1], &r->mult) || v[2] < -128 || v[2] > 127)
-      bad("tensor " + name + ": invalid requantisation parameters");
-    r->zero_point = v[2];
   }
 
   // out_bits: 8 or 16 (the output zero point's range).
@@ -432,7 +429,7 @@ struct Model::TensorRef {
     quant::QuantMultiplier to_exp2, base;
     if (!quant::QuantMultiplier::from_parts(v[0], v[1], &to_exp2) || to_exp2.is_zero() ||
         v[2] < 1 || v[2] > 32767 || !quant::QuantMultiplier::from_parts(v[3], v[4], &base) ||
-        (!base.is_zero() && base.right_shift() < 2) || v[5] < -128 || v[5] > 127) {
+        (!base.is_zero() && base.right_shift() < 2) || v[5] < -32768 || v[5] > 32767) {
       bad("tensor " + name + ": invalid softmax parameters");
       return;
     }
@@ -450,8 +447,8 @@ struct Model::TensorRef {
   void add(const std::string& name, AddOp* a) {
     const int32_t* v = static_cast<const int32_t*>(get(name, fb::DType::Int32, {6}));
     if (!ok) return;
-    if (!quant::DualMultiplier::is_valid(v[0], v[1], v[2]) || v[3] < -128 || v[3] > 127 ||
-        v[4] < -128 || v[4] > 127 || v[5] < -32768 || v[5] > 32767) {
+    if (!quant::DualMultiplier::is_valid(v[0], v[1], v[2]) || v[3] < -32768 || v[3] > 32767 ||
+        v[4] < -32768 || v[4] > 32767 || v[5] < -32768 || v[5] > 32767) {
       bad("tensor " + name + ": invalid add parameters");
       return;
     }
@@ -479,7 +476,7 @@ bool Model::prepare(std::string* error) {
   act("query_pos", &query_pos_q_);
   key_pos_cur_ = static_cast<const int8_t*>(
       t.get("key_pos_cur", fb::DType::Int8, {d.tokens_per_frame(), C}));
-  query_pos_ = static_cast<const int8_t*>(t.get("query_pos", fb::DType::Int8, {M, C}));
+  query_pos_ = static_cast<const int16_t*>(t.get("query_pos", fb::DType::Int16, {M, C}));
   query_points_ = static_cast<const float*>(t.get("query_points", fb::DType::Float32, {M, 3}));
   if (t.ok)
     for (int i = 0; i < 3 * M; ++i)
@@ -524,36 +521,43 @@ bool Model::prepare(std::string* error) {
   for (int l = 0; l < d.L && t.ok; ++l) {
     LayerOps& o = layers_[l];
     auto n = [&](const char* what) { return layer_tensor(l, what); };
-    t.dual(n("self.q"), C, C, false, &o.self_q);
-    t.dual(n("self.k"), C, C, false, &o.self_k);
-    t.linear(n("self.v"), C, C, false, &o.self_v);
-    t.softmax(n("self.softmax"), &o.self_softmax);
-    t.linear(n("self.out"), C, C, false, &o.self_out);
-    t.add(n("add0"), &o.add0);
-    t.layernorm(n("norm0"), C, 16, 16, &o.norm0);
-    t.requant16(n("x0.rq"), &o.x0_8);
-    t.dual(n("cross.q"), C, C, false, &o.cross_q);
+    if (l == 0) {
+      o.x0_const = static_cast<const int16_t*>(t.get(n("x0.const"), fb::DType::Int16, {C}));
+      o.cross_q_const =
+          static_cast<const int8_t*>(t.get(n("cross.q.const"), fb::DType::Int8, {M, C}));
+    } else {
+      t.add(n("self.qin"), &o.self_qin);
+      t.linear(n("self.q"), C, C, false, &o.self_q, 16);
+      t.linear(n("self.k"), C, C, false, &o.self_k, 16);
+      t.linear(n("self.v"), C, C, false, &o.self_v, 16);
+      t.softmax(n("self.softmax"), &o.self_softmax);
+      t.linear(n("self.out"), C, C, false, &o.self_out, 16, 16);
+      t.add(n("add0"), &o.add0);
+      t.layernorm(n("norm0"), C, 16, 16, &o.norm0);
+      t.add(n("cross.qin"), &o.cross_qin);
+      t.linear(n("cross.q"), C, C, false, &o.cross_q, 16);
+    }
     t.dual(n("cross.k"), C, C, d.frames == 2, &o.cross_k);
     t.linear(n("cross.v"), C, C, false, &o.cross_v);
     t.softmax(n("cross.softmax"), &o.cross_softmax);
-    t.linear(n("cross.out"), C, C, false, &o.cross_out);
+    t.linear(n("cross.out"), C, C, false, &o.cross_out, 16, 16);
     t.add(n("add1"), &o.add1);
     t.layernorm(n("norm1"), C, 16, 16, &o.norm1);
-    t.requant16(n("x1.rq"), &o.x1_8);
-    t.linear(n("ffn1"), d.ffn, C, true, &o.ffn1);
-    t.linear(n("ffn2"), C, d.ffn, false, &o.ffn2);
+    t.linear(n("ffn1"), d.ffn, C, true, &o.ffn1, 16);
+    t.linear(n("ffn2"), C, d.ffn, false, &o.ffn2, 8, 16);
     t.add(n("add2"), &o.add2);
     t.layernorm(n("norm2"), C, 16, 16, &o.norm2);
-    t.requant16(n("x2.rq"), &o.x2_8);
-    t.layernorm(n("post_norm"), C, 16, 8, &o.post_norm);
-    t.acc32(n("cls"), d.classes, C, &o.cls);
+    t.layernorm(n("post_norm"), C, 16, 16, &o.post_norm);
+    t.acc(n("cls"), d.classes, C, 16, &o.cls);
     int in = C;
     o.reg_hidden.resize(d.reg_hidden.size());
     for (size_t i = 0; i < d.reg_hidden.size(); ++i) {
-      t.linear(n("reg") + std::to_string(i), d.reg_hidden[i], in, true, &o.reg_hidden[i]);
+      t.linear(n("reg") + std::to_string(i), d.reg_hidden[i], in, true, &o.reg_hidden[i],
+               i == 0 ? 16 : 8);
       in = d.reg_hidden[i];
     }
-    t.acc32(n("reg") + std::to_string(d.reg_hidden.size()), ModelConfig::kCodeSize, in, &o.reg_out);
+    t.acc(n("reg") + std::to_string(d.reg_hidden.size()), ModelConfig::kCodeSize, in,
+          d.reg_hidden.empty() ? 16 : 8, &o.reg_out);
     act(n("o"), &o.layer_out);
   }
   if (!t.ok) {

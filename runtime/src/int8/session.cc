@@ -72,11 +72,11 @@ struct Session::Impl {
   int8_t* kp_past = nullptr;
   int32_t* cam_bias = nullptr;
   int8_t *q = nullptr, *ks = nullptr, *vs = nullptr, *kc = nullptr, *vc = nullptr;
-  int8_t *att = nullptr, *sub = nullptr, *x = nullptr, *ffn_h = nullptr, *o = nullptr;
-  int8_t *reg_a = nullptr, *reg_b = nullptr;
-  int16_t* res = nullptr;
-  int16_t* x16 = nullptr;
-  int32_t *cls_acc = nullptr, *box_acc = nullptr, *order = nullptr;
+  int8_t *ffn_h = nullptr, *reg_a = nullptr, *reg_b = nullptr;
+  int16_t *att = nullptr, *sub = nullptr, *res = nullptr, *x16 = nullptr, *qin = nullptr,
+          *o = nullptr;
+  int64_t *cls_acc = nullptr, *box_acc = nullptr;
+  int32_t* order = nullptr;
   float *cls_f = nullptr, *box_f = nullptr;
 
   ~Impl() { std::free(owned_arena); }
@@ -89,15 +89,14 @@ struct Session::Impl {
 
   const char* quantize_features(const FrameInput& in);
   const char* past_encoding(const FrameInput& in);
-  void rows_linear(const int8_t* a, int lda, int rows, const LinearOp& op, int8_t* c, int ldc);
-  void rows_dual(const int8_t* a, const int8_t* b, int rows, const DualLinearOp& op, bool past,
-                 int8_t* c);
-  void rows_acc32(const int8_t* a, int rows, const Acc32LinearOp& op, int32_t* acc, float* out);
+  void rows_linear(const void* a, int lda, int rows, const LinearOp& op, void* c, int ldc);
+  void rows_add(const AddOp& a, const int16_t* x, const int16_t* y, int16_t* out);
+  void rows_acc(const void* a, int rows, const AccLinearOp& op, int64_t* acc, float* out);
   void tokens_head_major(const int8_t* a, const int8_t* b, int frame, const LayerOps& ops,
                          bool key);
   void attention(const int8_t* kk, const int8_t* vv, int tokens, int ldkv, size_t head_stride,
                  const SoftmaxOp& s);
-  void add_norm(const AddOp& a, const quant::LayerNormParams& ln, const Requant16Op& to8);
+  void add_norm(const AddOp& a, const quant::LayerNormParams& ln);
   void heads(const LayerOps& ops, float velocity_divisor);
 };
 
@@ -145,17 +144,17 @@ bool Session::init(const Model& model, const SessionOptions& o, std::string* err
   s.vs = s.buf<int8_t>(kBufVSelf);
   s.kc = s.buf<int8_t>(kBufKCross);
   s.vc = s.buf<int8_t>(kBufVCross);
-  s.att = s.buf<int8_t>(kBufAttention);
-  s.sub = s.buf<int8_t>(kBufSublayer);
+  s.att = s.buf<int16_t>(kBufAttention);
+  s.sub = s.buf<int16_t>(kBufSublayer);
   s.res = s.buf<int16_t>(kBufResidual);
-  s.x = s.buf<int8_t>(kBufX);
   s.x16 = s.buf<int16_t>(kBufX16);
+  s.qin = s.buf<int16_t>(kBufQueryIn);
   s.ffn_h = s.buf<int8_t>(kBufFfnHidden);
-  s.o = s.buf<int8_t>(kBufLayerOut);
+  s.o = s.buf<int16_t>(kBufLayerOut);
   s.reg_a = s.buf<int8_t>(kBufRegA);
   s.reg_b = s.buf<int8_t>(kBufRegB);
-  s.cls_acc = s.buf<int32_t>(kBufClsAcc);
-  s.box_acc = s.buf<int32_t>(kBufBoxAcc);
+  s.cls_acc = s.buf<int64_t>(kBufClsAcc);
+  s.box_acc = s.buf<int64_t>(kBufBoxAcc);
   s.cls_f = s.buf<float>(kBufClsFloat);
   s.box_f = s.buf<float>(kBufBoxFloat);
   s.order = s.buf<int32_t>(kBufOrder);
@@ -271,43 +270,64 @@ const char* Session::Impl::past_encoding(const FrameInput& in) {
   return nullptr;
 }
 
-void Session::Impl::rows_linear(const int8_t* a, int lda, int rows, const LinearOp& op, int8_t* c,
+void Session::Impl::rows_linear(const void* a, int lda, int rows, const LinearOp& op, void* c,
                                 int ldc) {
   const kernels::RequantParams p = requant_params(op);
   pool->parallel_for(ceil_div(rows, kQueryRowBlock), [&](int t, int) {
     const int r0 = t * kQueryRowBlock;
     const int n = rows - r0 < kQueryRowBlock ? rows - r0 : kQueryRowBlock;
-    kernels::gemm_s8s8_requant_scalar(a + static_cast<size_t>(r0) * lda, n, op.k, lda, op.w, op.n,
-                                      p, c + static_cast<size_t>(r0) * ldc, ldc);
+    const size_t ia = static_cast<size_t>(r0) * lda, ic = static_cast<size_t>(r0) * ldc;
+    const int16_t* a16 = static_cast<const int16_t*>(a) + ia;
+    const int8_t* a8 = static_cast<const int8_t*>(a) + ia;
+    int16_t* c16 = static_cast<int16_t*>(c) + ic;
+    int8_t* c8 = static_cast<int8_t*>(c) + ic;
+    if (op.input_bits == 16 && op.output_bits == 16)
+      kernels::gemm_s16s8_requant_s16_scalar(a16, n, op.k, lda, op.w, op.n, p, c16, ldc);
+    else if (op.input_bits == 16)
+      kernels::gemm_s16s8_requant_scalar(a16, n, op.k, lda, op.w, op.n, p, c8, ldc);
+    else if (op.output_bits == 16)
+      kernels::gemm_s8s8_requant_s16_scalar(a8, n, op.k, lda, op.w, op.n, p, c16, ldc);
+    else
+      kernels::gemm_s8s8_requant_scalar(a8, n, op.k, lda, op.w, op.n, p, c8, ldc);
   });
 }
 
-void Session::Impl::rows_dual(const int8_t* a, const int8_t* b, int rows, const DualLinearOp& op,
-                              bool past, int8_t* c) {
-  const kernels::DualRequantParams p = dual_params(op, past);
+// out = x + y on the query side (int16 + int16 -> int16).
+void Session::Impl::rows_add(const AddOp& a, const int16_t* xa, const int16_t* yb, int16_t* out) {
+  const kernels::AddParams p = add_params(a);
+  const int C = d.C;
+  pool->parallel_for(ceil_div(d.M, kQueryRowBlock), [&](int t, int) {
+    const int r0 = t * kQueryRowBlock;
+    const int n = d.M - r0 < kQueryRowBlock ? d.M - r0 : kQueryRowBlock;
+    const size_t off = static_cast<size_t>(r0) * C;
+    kernels::add_s16s16_s16_scalar(xa + off, yb + off, static_cast<size_t>(n) * C, p, out + off);
+  });
+}
+
+// Heads' last layers: exact accumulators, dequantised on the way out.
+void Session::Impl::rows_acc(const void* a, int rows, const AccLinearOp& op, int64_t* acc,
+                             float* out) {
   pool->parallel_for(ceil_div(rows, kQueryRowBlock), [&](int t, int) {
     const int r0 = t * kQueryRowBlock;
     const int n = rows - r0 < kQueryRowBlock ? rows - r0 : kQueryRowBlock;
+    int64_t* ar = acc + static_cast<size_t>(r0) * op.n;
     const size_t off = static_cast<size_t>(r0) * op.k;
-    kernels::gemm_dual_s8s8_requant_scalar(a + off, op.k, b + off, op.k, n, op.k, op.w, op.n, p,
-                                           c + static_cast<size_t>(r0) * op.n, op.n);
-  });
-}
-
-// Heads' last layers: int32 accumulators, dequantised on the way out.
-void Session::Impl::rows_acc32(const int8_t* a, int rows, const Acc32LinearOp& op, int32_t* acc,
-                               float* out) {
-  pool->parallel_for(ceil_div(rows, kQueryRowBlock), [&](int t, int) {
-    const int r0 = t * kQueryRowBlock;
-    const int n = rows - r0 < kQueryRowBlock ? rows - r0 : kQueryRowBlock;
-    int32_t* ar = acc + static_cast<size_t>(r0) * op.n;
-    kernels::gemm_s8s8_s32_scalar(a + static_cast<size_t>(r0) * op.k, n, op.k, op.k, op.w, op.n,
-                                  ar, op.n);
+    if (op.input_bits == 16) {
+      kernels::gemm_s16s8_s64_scalar(static_cast<const int16_t*>(a) + off, n, op.k, op.k, op.w,
+                                     op.n, ar, op.n);
+    } else {
+      // int8 inputs: int32 accumulators, widened in place (the row block's int32 values fit in
+      // the first half of its int64 slots and are read before being overwritten, back to front).
+      int32_t* a32 = reinterpret_cast<int32_t*>(ar);
+      kernels::gemm_s8s8_s32_scalar(static_cast<const int8_t*>(a) + off, n, op.k, op.k, op.w,
+                                    op.n, a32, op.n);
+      for (size_t i = static_cast<size_t>(n) * op.n; i-- > 0;) ar[i] = a32[i];
+    }
     float* orow = out + static_cast<size_t>(r0) * op.n;
     for (int i = 0; i < n; ++i)
       for (int j = 0; j < op.n; ++j) {
         const size_t idx = static_cast<size_t>(i) * op.n + j;
-        orow[idx] = static_cast<float>(int64_t(ar[idx]) + op.bias[j]) * op.scale[j];
+        orow[idx] = static_cast<float>(ar[idx] + op.bias[j]) * op.scale[j];
       }
   });
 }
@@ -356,10 +376,9 @@ void Session::Impl::attention(const int8_t* kk, const int8_t* vv, int tokens, in
   });
 }
 
-// x = LN(x + sub): the residual sum in int16, the integer LayerNorm into the int16 stream,
-// and its int8 copy for the next GEMMs.
-void Session::Impl::add_norm(const AddOp& a, const quant::LayerNormParams& ln,
-                             const Requant16Op& to8) {
+// x = LN(x + sub): the residual sum in int16, then the integer LayerNorm into the int16
+// residual stream.
+void Session::Impl::add_norm(const AddOp& a, const quant::LayerNormParams& ln) {
   const kernels::AddParams p = add_params(a);
   const int C = d.C;
   pool->parallel_for(ceil_div(d.M, kQueryRowBlock), [&](int t, int) {
@@ -367,10 +386,9 @@ void Session::Impl::add_norm(const AddOp& a, const quant::LayerNormParams& ln,
     const int n = d.M - r0 < kQueryRowBlock ? d.M - r0 : kQueryRowBlock;
     const size_t off = static_cast<size_t>(r0) * C;
     const size_t len = static_cast<size_t>(n) * C;
-    kernels::add_s16s8_s16_scalar(x16 + off, sub + off, len, p, res + off);
+    kernels::add_s16s16_s16_scalar(x16 + off, sub + off, len, p, res + off);
     for (int i = 0; i < n; ++i)
       quant::layernorm(res + off + static_cast<size_t>(i) * C, x16 + off + static_cast<size_t>(i) * C, ln);
-    kernels::requantize_s16_s8_scalar(x16 + off, len, to8.mult, to8.zero_point, x + off);
   });
 }
 
@@ -382,15 +400,15 @@ void Session::Impl::heads(const LayerOps& ops, float velocity_divisor) {
     for (int i = r0; i < r0 + n; ++i)
       quant::layernorm(x16 + static_cast<size_t>(i) * C, o + static_cast<size_t>(i) * C, ops.post_norm);
   });
-  rows_acc32(o, M, ops.cls, cls_acc, cls_f);
-  const int8_t* cur = o;
+  rows_acc(o, M, ops.cls, cls_acc, cls_f);
+  const void* cur = o;
   int8_t* bufs[2] = {reg_a, reg_b};
   for (size_t i = 0; i < ops.reg_hidden.size(); ++i) {
     const LinearOp& op = ops.reg_hidden[i];
     rows_linear(cur, op.k, M, op, bufs[i % 2], op.n);
     cur = bufs[i % 2];
   }
-  rows_acc32(cur, M, ops.reg_out, box_acc, box_f);
+  rows_acc(cur, M, ops.reg_out, box_acc, box_f);
   const ModelConfig& cfg = model->config();
   const float* qp = model->query_points();
   for (int m = 0; m < M; ++m)
@@ -431,59 +449,70 @@ const char* Session::run(const FrameInput& in, Detection* out, int capacity, int
     stage(-1, "key_pos_past", s.kp_past, 8, static_cast<size_t>(d.tokens_per_frame()) * d.C);
   }
 
-  const int C = d.C, M = d.M, T = d.tokens(), T1 = d.tokens_per_frame();
+  const int C = d.C, M = d.M, T = d.tokens();
   const size_t mc = static_cast<size_t>(M) * C;
-  const int8_t* qpos = s.model->query_pos();
+  const int16_t* qpos = s.model->query_pos();
   const float vel_div = d.frames == 2 ? static_cast<float>(in.mean_dt / cfg.time_range) : 1.f;
-  std::memset(s.x, 0, mc);
   std::memset(s.x16, 0, 2 * mc);
   for (int l = 0; l < d.L; ++l) {
     const LayerOps& ops = s.model->layers()[l];
-    // 1. self-attention: query = key = x + query_pos, value = x
-    s.rows_dual(s.x, qpos, M, ops.self_q, false, s.q);
-    s.rows_dual(s.x, qpos, M, ops.self_k, false, s.ks);
-    s.rows_linear(s.x, C, M, ops.self_v, s.vs, C);
-    stage(l, "self.q", s.q, 8, mc);
-    stage(l, "self.k", s.ks, 8, mc);
-    stage(l, "self.v", s.vs, 8, mc);
-    s.attention(s.ks, s.vs, M, C, static_cast<size_t>(d.hd), ops.self_softmax);
-    stage(l, "self.att", s.att, 8, mc);
-    s.rows_linear(s.att, C, M, ops.self_out, s.sub, C);
-    stage(l, "self.out", s.sub, 8, mc);
-    s.add_norm(ops.add0, ops.norm0, ops.x0_8);
-    stage(l, "res0", s.res, 16, mc);
-    stage(l, "x0", s.x16, 16, mc);
-    // 2. cross-attention over the tokens of every frame
-    s.rows_dual(s.x, qpos, M, ops.cross_q, false, s.q);
-    stage(l, "cross.q", s.q, 8, mc);
+    if (l == 0) {
+      // Constants of the checkpoint (the query content starts as zeros).
+      for (int m = 0; m < M; ++m)
+        std::memcpy(s.x16 + static_cast<size_t>(m) * C, ops.x0_const, sizeof(int16_t) * C);
+      std::memcpy(s.q, ops.cross_q_const, mc);
+      stage(l, "x0", s.x16, 16, mc);
+      stage(l, "cross.q", s.q, 8, mc);
+    } else {
+      // 1. self-attention: query = key = x + query_pos, value = x
+      s.rows_add(ops.self_qin, s.x16, qpos, s.qin);
+      stage(l, "self.qin", s.qin, 16, mc);
+      s.rows_linear(s.qin, C, M, ops.self_q, s.q, C);
+      s.rows_linear(s.qin, C, M, ops.self_k, s.ks, C);
+      s.rows_linear(s.x16, C, M, ops.self_v, s.vs, C);
+      stage(l, "self.q", s.q, 8, mc);
+      stage(l, "self.k", s.ks, 8, mc);
+      stage(l, "self.v", s.vs, 8, mc);
+      s.attention(s.ks, s.vs, M, C, static_cast<size_t>(d.hd), ops.self_softmax);
+      stage(l, "self.att", s.att, 16, mc);
+      s.rows_linear(s.att, C, M, ops.self_out, s.sub, C);
+      stage(l, "self.out", s.sub, 16, mc);
+      s.add_norm(ops.add0, ops.norm0);
+      stage(l, "res0", s.res, 16, mc);
+      stage(l, "x0", s.x16, 16, mc);
+      // 2. cross-attention over the tokens of every frame: query = x + query_pos
+      s.rows_add(ops.cross_qin, s.x16, qpos, s.qin);
+      stage(l, "cross.qin", s.qin, 16, mc);
+      s.rows_linear(s.qin, C, M, ops.cross_q, s.q, C);
+      stage(l, "cross.q", s.q, 8, mc);
+    }
     for (int f = 0; f < d.frames; ++f) {
       const int8_t* kp = f == 0 ? s.model->key_pos_cur() : s.kp_past;
       s.tokens_head_major(s.feat, kp, f, ops, true);
       s.tokens_head_major(s.feat, nullptr, f, ops, false);
     }
-    (void)T1;
     stage(l, "cross.k", s.kc, 8, static_cast<size_t>(T) * C);
     stage(l, "cross.v", s.vc, 8, static_cast<size_t>(T) * C);
     s.attention(s.kc, s.vc, T, d.hd, static_cast<size_t>(T) * d.hd, ops.cross_softmax);
-    stage(l, "cross.att", s.att, 8, mc);
+    stage(l, "cross.att", s.att, 16, mc);
     s.rows_linear(s.att, C, M, ops.cross_out, s.sub, C);
-    stage(l, "cross.out", s.sub, 8, mc);
-    s.add_norm(ops.add1, ops.norm1, ops.x1_8);
+    stage(l, "cross.out", s.sub, 16, mc);
+    s.add_norm(ops.add1, ops.norm1);
     stage(l, "res1", s.res, 16, mc);
     stage(l, "x1", s.x16, 16, mc);
     // 3. FFN
-    s.rows_linear(s.x, C, M, ops.ffn1, s.ffn_h, d.ffn);
+    s.rows_linear(s.x16, C, M, ops.ffn1, s.ffn_h, d.ffn);
     stage(l, "ffn.h", s.ffn_h, 8, static_cast<size_t>(M) * d.ffn);
     s.rows_linear(s.ffn_h, d.ffn, M, ops.ffn2, s.sub, C);
-    stage(l, "ffn.out", s.sub, 8, mc);
-    s.add_norm(ops.add2, ops.norm2, ops.x2_8);
+    stage(l, "ffn.out", s.sub, 16, mc);
+    s.add_norm(ops.add2, ops.norm2);
     stage(l, "res2", s.res, 16, mc);
     stage(l, "x2", s.x16, 16, mc);
     // 4. heads: every layer for dumps, else the last only
     const bool last = l + 1 == d.L;
     if (last || (sink && sink->on_layer)) {
       s.heads(ops, vel_div);
-      stage(l, "o", s.o, 8, mc);
+      stage(l, "o", s.o, 16, mc);
       if (sink && sink->on_layer) {
         LayerDump dump;
         dump.layer = l;

@@ -6,7 +6,8 @@
 //   pass 2: e_j = quant::softmax_exp(s_j, m) (int16, P at the maximum), l = sum_j e_j,
 //           acc[i] = sum_j e_j v[j][i] (int32 per tile of <= kAttentionMaxKeyTile keys, summed
 //           into int64)
-//   out[r][i] = requantize_i64_to_int8(acc[i], softmax_output_multiplier(l, out_base), zp)
+//   out[r][i] = clamp(requantize_i64(acc[i], softmax_output_multiplier(l, out_base)) + zp)
+// The output is int16 (the query side of the decoder is int16).
 // Every e_j depends only on (s_j, m), so the result does not depend on the tiling (two-pass
 // semantics of quant/softmax.h). Q, K, V are symmetric int8 (zero point 0).
 #pragma once
@@ -35,7 +36,7 @@ size_t attention_scratch_bytes(int rows, int hd);
 // stride ldo). scratch: attention_scratch_bytes(rows, hd) bytes, 8-byte aligned.
 void attention_s8_scalar(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
                          const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
-                         int8_t* out, int ldo, void* scratch);
+                         int16_t* out, int ldo, void* scratch);
 
 }  // namespace kernels
 }  // namespace vedet

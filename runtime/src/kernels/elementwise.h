@@ -18,6 +18,9 @@ struct AddParams {
 };
 void add_s16s8_s16_scalar(const int16_t* a, const int8_t* b, size_t n, const AddParams& p,
                           int16_t* out);
+// Both int16: the query input x + query_pos.
+void add_s16s16_s16_scalar(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
+                           int16_t* out);
 
 // int16 -> int8 requantisation (the residual stream as a GEMM input):
 //   out = clamp(requantize(in, m) + zero_point, -128, 127)

@@ -70,5 +70,23 @@ void gemm_dual_s8s8_requant_scalar(const int8_t* a, int lda, const int8_t* b, in
                                    int k, const int8_t* packed_w, int n,
                                    const DualRequantParams& p, int8_t* c, int ldc);
 
+// int16 activations x int8 weights (the query side: the int16 residual stream, query
+// encoding and attention outputs as inputs). Accumulated exactly in int64 and requantised with
+// requantize_i64:
+//   out = clamp(requantize_i64(acc + bias[o], multiplier[o]) + out_zero_point, lo, hi)
+void gemm_s16s8_requant_scalar(const int16_t* a, int m, int k, int lda, const int8_t* packed_w,
+                               int n, const RequantParams& p, int8_t* c, int ldc);
+// The same with int16 outputs (the sublayer outputs that feed the int16 residual adds).
+void gemm_s16s8_requant_s16_scalar(const int16_t* a, int m, int k, int lda,
+                                   const int8_t* packed_w, int n, const RequantParams& p,
+                                   int16_t* c, int ldc);
+// int8 x int8 with int16 outputs (requantize of the int32 accumulator).
+void gemm_s8s8_requant_s16_scalar(const int8_t* a, int m, int k, int lda, const int8_t* packed_w,
+                                  int n, const RequantParams& p, int16_t* c, int ldc);
+
+// int64 accumulators of int16 x int8, no requantisation (heads leaving the integer domain).
+void gemm_s16s8_s64_scalar(const int16_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
+                           int64_t* c, int ldc);
+
 }  // namespace kernels
 }  // namespace vedet

@@ -51,17 +51,17 @@ enum BufferId {
   kBufVSelf,       // int8 [M x C]
   kBufKCross,      // int8 [heads][tokens][hd]
   kBufVCross,      // int8 [heads][tokens][hd]
-  kBufAttention,   // int8 [M x C]
-  kBufSublayer,    // int8 [M x C]: output projection / FFN output
+  kBufAttention,   // int16 [M x C]
+  kBufSublayer,    // int16 [M x C]: output projection / FFN output
   kBufResidual,    // int16 [M x C]: residual sum, the LayerNorm input
-  kBufX,           // int8 [M x C]: the query content as a GEMM input
   kBufX16,         // int16 [M x C]: the query content, the residual stream
+  kBufQueryIn,     // int16 [M x C]: x + query_pos, the query (and self-attention key) input
   kBufFfnHidden,   // int8 [M x ffn]
-  kBufLayerOut,    // int8 [M x C]: o_l
+  kBufLayerOut,    // int16 [M x C]: o_l
   kBufRegA,        // int8 [M x max reg hidden]
   kBufRegB,        // int8 [M x max reg hidden]
-  kBufClsAcc,      // int32 [M x classes]
-  kBufBoxAcc,      // int32 [M x 10]
+  kBufClsAcc,      // int64 [M x classes]
+  kBufBoxAcc,      // int64 [M x 10]
   kBufClsFloat,    // float [M x classes]: dequantised logits (detections leave here)
   kBufBoxFloat,    // float [M x 10]
   kBufOrder,       // int32 [M x classes]: decode scratch

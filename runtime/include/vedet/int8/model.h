@@ -51,10 +51,12 @@ struct ActQuant {
   int32_t zero_point = 0;
 };
 
-// int8 out = requant(W a + bias).
+// out = requant(W a + bias); a and out are int8, or int16 on the query side (input_bits,
+// output_bits).
 struct LinearOp {
   const int8_t* w = nullptr;  // canonical packing
   int n = 0, k = 0;
+  int input_bits = 8, output_bits = 8;
   const int32_t* bias = nullptr;
   std::vector<quant::QuantMultiplier> mult;
   int32_t zero_point = 0, out_min = -128, out_max = 127;
@@ -70,10 +72,11 @@ struct DualLinearOp {
   int32_t zero_point = 0, out_min = -128, out_max = 127;
 };
 
-// The int32 accumulator leaves the integer domain: value = (acc + bias) * scale[o].
-struct Acc32LinearOp {
+// The accumulator leaves the integer domain: value = (acc + bias) * scale[o].
+struct AccLinearOp {
   const int8_t* w = nullptr;
   int n = 0, k = 0;
+  int input_bits = 8;
   const int32_t* bias = nullptr;
   const float* scale = nullptr;
 };
@@ -84,39 +87,41 @@ struct SoftmaxOp {
   int32_t out_zero_point = 0;
 };
 
-// int16 residual stream -> int8 GEMM input.
-struct Requant16Op {
-  quant::QuantMultiplier mult;
-  int32_t zero_point = 0;
-};
-
 struct AddOp {
   quant::DualMultiplier mult;
   int32_t a_zero_point = 0, b_zero_point = 0, out_zero_point = 0;
 };
 
+// One decoder layer. The query side (x, query_pos, x + query_pos, o_l) is int16, the token
+// side (features, positional encodings, K, V) and the attention outputs int8.
 struct LayerOps {
-  DualLinearOp self_q, self_k;
-  LinearOp self_v, self_out;
-  SoftmaxOp self_softmax;
-  AddOp add0;
-  quant::LayerNormParams norm0;  // int16 -> int16
-  Requant16Op x0_8;
-  DualLinearOp cross_q, cross_k;
-  LinearOp cross_v, cross_out;
+  // Layer 0 only: the frame-independent self-attention block and cross-attention query are
+  // constants (x0 one int16 row shared by all queries; the query [M x C] int8).
+  const int16_t* x0_const = nullptr;
+  const int8_t* cross_q_const = nullptr;
+  AddOp self_qin;                  // x + query_pos (int16 + int16 -> int16)
+  LinearOp self_q, self_k, self_v;  // int16 inputs
+  SoftmaxOp self_softmax;          // int16 output
+  LinearOp self_out;               // int16 in, int16 out
+  AddOp add0;                      // x + self.out (int16 + int16 -> int16)
+  quant::LayerNormParams norm0;    // int16 -> int16
+  AddOp cross_qin;
+  LinearOp cross_q;                // int16 input
+  DualLinearOp cross_k;            // W X + W P, int8 inputs
+  LinearOp cross_v;                // int8 input
+  LinearOp cross_out;              // int16 in, int16 out
   SoftmaxOp cross_softmax;
   AddOp add1;
   quant::LayerNormParams norm1;
-  Requant16Op x1_8;
-  LinearOp ffn1, ffn2;
+  LinearOp ffn1;                   // int16 input
+  LinearOp ffn2;                   // int8 input (ReLU output), int16 output
   AddOp add2;
   quant::LayerNormParams norm2;
-  Requant16Op x2_8;
-  quant::LayerNormParams post_norm;  // int16 -> int8
-  Acc32LinearOp cls;
-  std::vector<LinearOp> reg_hidden;
-  Acc32LinearOp reg_out;
-  ActQuant layer_out;  // o_l, for dumps
+  quant::LayerNormParams post_norm;  // int16 -> int16
+  AccLinearOp cls;                 // int16 input
+  std::vector<LinearOp> reg_hidden;  // the first with int16 input
+  AccLinearOp reg_out;
+  ActQuant layer_out;              // o_l, for dumps
 };
 
 // The past frame's positional encoding, computed at run time (2-frame models).
@@ -158,13 +163,13 @@ class Model {
   const ActQuant& features_quant() const { return features_; }
   const ActQuant& key_pos_cur_quant() const { return key_pos_cur_q_; }
   const ActQuant& key_pos_past_quant() const { return key_pos_past_q_; }
-  const ActQuant& query_pos_quant() const { return query_pos_q_; }
+  const ActQuant& query_pos_quant() const { return query_pos_q_; }  // int16
 
   // Prepared operators (pointers into the file's bytes).
   const std::vector<LayerOps>& layers() const { return layers_; }
   const PastEncodingOps& past_encoding() const { return pe_; }
   const int8_t* key_pos_cur() const { return key_pos_cur_; }  // [tokens_per_frame x C]
-  const int8_t* query_pos() const { return query_pos_; }      // [M x C]
+  const int16_t* query_pos() const { return query_pos_; }     // [M x C]
   const float* query_points() const { return query_points_; }  // [M x 3]
   const int32_t* valid_cells() const { return valid_cells_; }   // [valid cells]
 
@@ -191,7 +196,7 @@ class Model {
   std::vector<LayerOps> layers_;
   PastEncodingOps pe_;
   const int8_t* key_pos_cur_ = nullptr;
-  const int8_t* query_pos_ = nullptr;
+  const int16_t* query_pos_ = nullptr;
   const float* query_points_ = nullptr;
   const int32_t* valid_cells_ = nullptr;
   std::string calib_method_;

@@ -39,7 +39,7 @@ struct FrameInput {
 // every layer, not just the last).
 struct LayerDump {
   int layer = 0;
-  const int8_t* layer_out = nullptr;  // o_l, [M x C]
+  const int16_t* layer_out = nullptr;  // o_l, [M x C]
   ActQuant layer_out_quant;
   const float* cls = nullptr;         // [M x classes] logits
   const float* box = nullptr;         // [M x 10] corrected box codes

@@ -38,7 +38,7 @@ size_t attention_scratch_bytes(int /*rows*/, int hd) {
 
 void attention_s8_scalar(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
                          const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
-                         int8_t* out, int ldo, void* scratch) {
+                         int16_t* out, int ldo, void* scratch) {
   static_assert(kAttentionKeyTile <= kAttentionMaxKeyTile, "int32 partial sums of P*V");
   Scratch s = carve(scratch, hd);
   for (int r = 0; r < rows; ++r) {
@@ -66,9 +66,10 @@ void attention_s8_scalar(const int8_t* q, int ldq, int rows, const int8_t* k, in
       for (int i = 0; i < hd; ++i) s.acc[i] += s.part[i];
     }
     const quant::QuantMultiplier m = quant::softmax_output_multiplier(sum, p.out_base);
-    int8_t* o = out + static_cast<size_t>(r) * ldo;
+    int16_t* o = out + static_cast<size_t>(r) * ldo;
     for (int i = 0; i < hd; ++i)
-      o[i] = quant::requantize_i64_to_int8(s.acc[i], m, p.out_zero_point);
+      o[i] = static_cast<int16_t>(quant::clamp_i64(
+          int64_t(quant::requantize_i64(s.acc[i], m)) + p.out_zero_point, -32768, 32767));
   }
 }
 
