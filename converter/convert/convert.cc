@@ -129,7 +129,7 @@ struct ActQ {
   int bits = 8;
 };
 
-enum class Kind { kSymmetric, kRelu, kGelu, kResidual16 };
+enum class Kind { kSymmetric, kRelu, kGelu, kResidual16, kRelu16 };
 
 constexpr double kGeluMin = -0.16997120747;  // min of the erf GELU, slightly rounded down
 constexpr double kResidualHeadroom = 2.0;    // int16 residual sums: twice the calibrated range
@@ -157,6 +157,7 @@ ActQ choose(const TensorStats& s, Kind kind, ActivationSummary* sum) {
       sum->saturation = fraction_above(s.hist, (127 - q.zp + 0.5) * q.scale);
       break;
     }
+    case Kind::kRelu16:  // non-negative int16: [0, headroom * max], zero point 0
     case Kind::kResidual16:
       q.bits = 16;
       q.scale = mx > 0 ? kResidualHeadroom * mx / 32767.0 : 1.0;
@@ -356,7 +357,7 @@ class Tensors {
   }
 
   void softmax(const std::string& name, const ActQ& q, const ActQ& k, const ActQ& v,
-               const ActQ& out, int head_dim, int prob_one) {
+               const ActQ& out, int head_dim, int prob_one, int64_t keys) {
     quant::SoftmaxParams sp;
     if (!quant::prepare_softmax(q.scale * k.scale / std::sqrt(static_cast<double>(head_dim)),
                                 prob_one, &sp))
@@ -364,6 +365,9 @@ class Tensors {
     quant::QuantMultiplier base;
     if (!quant::prepare_softmax_output(v.scale, out.scale, &base))
       throw Error("quantisation: the output scale of " + name + " is out of range");
+    if (std::ldexp(quant::multiplier_to_double(base), 32) < static_cast<double>(keys) * prob_one)
+      throw Error("quantisation: the output scale of " + name + " is too coarse for " +
+                  std::to_string(keys) + " keys");
     values(name, fb::DType::Int32, {6},
            std::vector<int32_t>{sp.to_exp2.multiplier(), sp.to_exp2.shift(), sp.prob_one,
                                 base.multiplier(), base.shift(), out.zp},
@@ -632,7 +636,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       t.linear(n("self.q"), quantize_linear(dl.self_attn.in_proj, 0, C), sqin, sq, false);
       t.linear(n("self.k"), quantize_linear(dl.self_attn.in_proj, C, C), sqin, sk, false);
       t.linear(n("self.v"), quantize_linear(dl.self_attn.in_proj, 2 * C, C), q_x, sv, false);
-      t.softmax(n("self.softmax"), sq, sk, sv, satt, d.hd, prob_one);
+      t.softmax(n("self.softmax"), sq, sk, sv, satt, d.hd, prob_one, M);
       t.linear(n("self.out"), quantize_linear(dl.self_attn.out_proj, 0, C), satt, sout, false);
       t.add(n("add0"), q_x, sout, r0);
       t.layernorm(n("norm0"), dl.norm_self, r0, x0);
@@ -651,12 +655,12 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     if (two) kpos.push_back({"_past", q_kpp});
     t.dual_linear(n("cross.k"), quantize_linear(dl.cross_attn.in_proj, C, C), q_feat, kpos, ck);
     t.linear(n("cross.v"), quantize_linear(dl.cross_attn.in_proj, 2 * C, C), q_feat, cv, false);
-    t.softmax(n("cross.softmax"), cq, ck, cv, catt, d.hd, prob_one);
+    t.softmax(n("cross.softmax"), cq, ck, cv, catt, d.hd, prob_one, d.tokens());
     t.linear(n("cross.out"), quantize_linear(dl.cross_attn.out_proj, 0, C), catt, cout, false);
     t.add(n("add1"), x0, cout, r1);
     t.layernorm(n("norm1"), dl.norm_cross, r1, x1);
     // FFN
-    const ActQ fh = from_stats(n("ffn.h"), Kind::kRelu);
+    const ActQ fh = from_stats(n("ffn.h"), Kind::kRelu16);
     const ActQ fout = from_stats(n("ffn.out"), Kind::kResidual16);
     const ActQ r2 = from_stats(n("res2"), Kind::kResidual16);
     const ActQ x2 = from_stats(n("x2"), Kind::kResidual16);

@@ -61,7 +61,7 @@ std::vector<BufferSpec> decoder_buffers(const DecoderDims& d) {
   set(kBufResidual, "residual", 2 * M * C, 2, last);
   set(kBufX16, "x16", 2 * M * C, 2, last);
   set(kBufQueryIn, "query_in", 2 * M * C, 2, last);
-  set(kBufFfnHidden, "ffn_hidden", M * d.ffn, 2, last);
+  set(kBufFfnHidden, "ffn_hidden", 2 * M * d.ffn, 2, last);
   set(kBufLayerOut, "layer_out", 2 * M * C, 2, last);
   set(kBufRegA, "reg_a", M * d.max_reg_hidden(), 2, last);
   set(kBufRegB, "reg_b", M * d.max_reg_hidden(), 2, last);

@@ -423,7 +423,8 @@ struct Model::TensorRef {
     p->beta = b;
   }
 
-  void softmax(const std::string& name, SoftmaxOp* s) {
+  // keys: the longest row; base / (keys * prob_one) must stay representable (>= 2^-32).
+  void softmax(const std::string& name, int64_t keys, SoftmaxOp* s) {
     const int32_t* v = static_cast<const int32_t*>(get(name, fb::DType::Int32, {6}));
     if (!ok) return;
     quant::QuantMultiplier to_exp2, base;
@@ -436,6 +437,11 @@ struct Model::TensorRef {
     // prepare_softmax's range 1 <= to_exp2 < 2^30: n in [2, 31].
     if (to_exp2.right_shift() < 2 || to_exp2.right_shift() > 31) {
       bad("tensor " + name + ": softmax score scale out of range");
+      return;
+    }
+    if (!base.is_zero() &&
+        std::ldexp(quant::multiplier_to_double(base), 32) < static_cast<double>(keys) * v[2]) {
+      bad("tensor " + name + ": output scale too coarse for " + std::to_string(keys) + " keys");
       return;
     }
     s->softmax.to_exp2 = to_exp2;
@@ -530,7 +536,7 @@ bool Model::prepare(std::string* error) {
       t.linear(n("self.q"), C, C, false, &o.self_q, 16);
       t.linear(n("self.k"), C, C, false, &o.self_k, 16);
       t.linear(n("self.v"), C, C, false, &o.self_v, 16);
-      t.softmax(n("self.softmax"), &o.self_softmax);
+      t.softmax(n("self.softmax"), M, &o.self_softmax);
       t.linear(n("self.out"), C, C, false, &o.self_out, 16, 16);
       t.add(n("add0"), &o.add0);
       t.layernorm(n("norm0"), C, 16, 16, &o.norm0);
@@ -539,12 +545,12 @@ bool Model::prepare(std::string* error) {
     }
     t.dual(n("cross.k"), C, C, d.frames == 2, &o.cross_k);
     t.linear(n("cross.v"), C, C, false, &o.cross_v);
-    t.softmax(n("cross.softmax"), &o.cross_softmax);
+    t.softmax(n("cross.softmax"), d.tokens(), &o.cross_softmax);
     t.linear(n("cross.out"), C, C, false, &o.cross_out, 16, 16);
     t.add(n("add1"), &o.add1);
     t.layernorm(n("norm1"), C, 16, 16, &o.norm1);
-    t.linear(n("ffn1"), d.ffn, C, true, &o.ffn1, 16);
-    t.linear(n("ffn2"), C, d.ffn, false, &o.ffn2, 8, 16);
+    t.linear(n("ffn1"), d.ffn, C, true, &o.ffn1, 16, 16);
+    t.linear(n("ffn2"), C, d.ffn, false, &o.ffn2, 16, 16);
     t.add(n("add2"), &o.add2);
     t.layernorm(n("norm2"), C, 16, 16, &o.norm2);
     t.layernorm(n("post_norm"), C, 16, 16, &o.post_norm);

@@ -72,8 +72,8 @@ struct Session::Impl {
   int8_t* kp_past = nullptr;
   int32_t* cam_bias = nullptr;
   int8_t *q = nullptr, *ks = nullptr, *vs = nullptr, *kc = nullptr, *vc = nullptr;
-  int8_t *ffn_h = nullptr, *reg_a = nullptr, *reg_b = nullptr;
-  int16_t *att = nullptr, *sub = nullptr, *res = nullptr, *x16 = nullptr, *qin = nullptr,
+  int8_t *reg_a = nullptr, *reg_b = nullptr;
+  int16_t *ffn_h = nullptr, *att = nullptr, *sub = nullptr, *res = nullptr, *x16 = nullptr, *qin = nullptr,
           *o = nullptr;
   int64_t *cls_acc = nullptr, *box_acc = nullptr;
   int32_t* order = nullptr;
@@ -149,7 +149,7 @@ bool Session::init(const Model& model, const SessionOptions& o, std::string* err
   s.res = s.buf<int16_t>(kBufResidual);
   s.x16 = s.buf<int16_t>(kBufX16);
   s.qin = s.buf<int16_t>(kBufQueryIn);
-  s.ffn_h = s.buf<int8_t>(kBufFfnHidden);
+  s.ffn_h = s.buf<int16_t>(kBufFfnHidden);
   s.o = s.buf<int16_t>(kBufLayerOut);
   s.reg_a = s.buf<int8_t>(kBufRegA);
   s.reg_b = s.buf<int8_t>(kBufRegB);
@@ -502,7 +502,7 @@ const char* Session::run(const FrameInput& in, Detection* out, int capacity, int
     stage(l, "x1", s.x16, 16, mc);
     // 3. FFN
     s.rows_linear(s.x16, C, M, ops.ffn1, s.ffn_h, d.ffn);
-    stage(l, "ffn.h", s.ffn_h, 8, static_cast<size_t>(M) * d.ffn);
+    stage(l, "ffn.h", s.ffn_h, 16, static_cast<size_t>(M) * d.ffn);
     s.rows_linear(s.ffn_h, d.ffn, M, ops.ffn2, s.sub, C);
     stage(l, "ffn.out", s.sub, 16, mc);
     s.add_norm(ops.add2, ops.norm2);

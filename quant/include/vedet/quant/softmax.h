@@ -135,7 +135,10 @@ class StreamingSoftmax {
 // Integer only: 1/l from fixed_reciprocal, then M = round_half_up(M_base * m_recip / 2^(30|31))
 // (a rounding of the multiplier, not of the data: the data is rounded once, by requantize).
 // Relative error vs (s_v/s_out)/l: <= 2^-29. l <= 0 (empty row) gives the zero multiplier.
-// Precondition: base < 2^29 (checked by prepare_softmax_output).
+// Preconditions: base < 2^29 (checked by prepare_softmax_output), and base / l >= 2^-32 for
+// every row, i.e. base >= keys * prob_one * 2^-32 (checked by whoever knows the number of keys:
+// the converter and the model loader); below that the result is the zero multiplier although
+// the int64 accumulator could still round to a nonzero output.
 QuantMultiplier softmax_output_multiplier(int64_t sum, QuantMultiplier base);
 
 // Host side: base = quantize_multiplier(value_scale / out_scale); false unless it is < 2^29.

@@ -56,7 +56,7 @@ enum BufferId {
   kBufResidual,    // int16 [M x C]: residual sum, the LayerNorm input
   kBufX16,         // int16 [M x C]: the query content, the residual stream
   kBufQueryIn,     // int16 [M x C]: x + query_pos, the query (and self-attention key) input
-  kBufFfnHidden,   // int8 [M x ffn]
+  kBufFfnHidden,   // int16 [M x ffn]
   kBufLayerOut,    // int16 [M x C]: o_l
   kBufRegA,        // int8 [M x max reg hidden]
   kBufRegB,        // int8 [M x max reg hidden]

@@ -113,8 +113,8 @@ struct LayerOps {
   SoftmaxOp cross_softmax;
   AddOp add1;
   quant::LayerNormParams norm1;
-  LinearOp ffn1;                   // int16 input
-  LinearOp ffn2;                   // int8 input (ReLU output), int16 output
+  LinearOp ffn1;                   // int16 in, int16 out (ReLU)
+  LinearOp ffn2;                   // int16 in, int16 out
   AddOp add2;
   quant::LayerNormParams norm2;
   quant::LayerNormParams post_norm;  // int16 -> int16
