@@ -27,7 +27,8 @@ endif()
 # reports every failure as a value and can be linked into code built that way.
 add_library(vedet_int8
   src/int8/model.cc
-  src/int8/session.cc)
+  src/int8/session.cc
+  src/c_api/vedet_c.cc)
 target_link_libraries(vedet_int8 PUBLIC vedet_core vedet_schema)
 target_compile_options(vedet_int8 PRIVATE -fno-exceptions -fno-rtti)
 vedet_warnings(vedet_int8)
@@ -38,7 +39,7 @@ install(TARGETS vedet_int8 EXPORT vedetTargets)
 get_target_property(vedet_core_sources vedet_core SOURCES)
 list(FILTER vedet_core_sources EXCLUDE REGEX "plan_arena\\.cc$")
 add_library(vedet_runtime_noexcept_check OBJECT ${vedet_core_sources} src/int8/model.cc
-  src/int8/session.cc)
+  src/int8/session.cc src/c_api/vedet_c.cc)
 target_link_libraries(vedet_runtime_noexcept_check PRIVATE vedet_quant vedet_schema Threads::Threads)
 target_include_directories(vedet_runtime_noexcept_check PRIVATE include)
 target_compile_options(vedet_runtime_noexcept_check PRIVATE -fno-exceptions -fno-rtti)

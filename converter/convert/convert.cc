@@ -129,10 +129,11 @@ struct ActQ {
   int bits = 8;
 };
 
-enum class Kind { kSymmetric, kRelu, kGelu, kResidual16, kRelu16 };
+enum class Kind { kSymmetric, kRelu, kGelu, kResidual16, kRelu16, kQk13 };
 
 constexpr double kGeluMin = -0.16997120747;  // min of the erf GELU, slightly rounded down
 constexpr double kResidualHeadroom = 2.0;    // int16 residual sums: twice the calibrated range
+constexpr double kQk13Headroom = 1.1;        // 13-bit attention operands
 
 ActQ choose(const TensorStats& s, Kind kind, ActivationSummary* sum) {
   ActQ q;
@@ -157,6 +158,11 @@ ActQ choose(const TensorStats& s, Kind kind, ActivationSummary* sum) {
       sum->saturation = fraction_above(s.hist, (127 - q.zp + 0.5) * q.scale);
       break;
     }
+    case Kind::kQk13:  // 13-bit attention queries and keys in int16: +-4095
+      q.bits = 13;
+      q.scale = mx > 0 ? kQk13Headroom * mx / 4095.0 : 1.0;
+      sum->saturation = 0;
+      break;
     case Kind::kRelu16:  // non-negative int16: [0, headroom * max], zero point 0
     case Kind::kResidual16:
       q.bits = 16;
@@ -291,7 +297,8 @@ class Tensors {
     }
     values(name + ".b", fb::DType::Int32, {q.n}, bias, true);
     values(name + ".m", fb::DType::Int32, {q.n, 2}, mult, true);
-    const int32_t omin = out.bits == 16 ? -32768 : -128, omax = out.bits == 16 ? 32767 : 127;
+    const int32_t omin = out.bits == 16 ? -32768 : (out.bits == 13 ? -4095 : -128);
+    const int32_t omax = out.bits == 16 ? 32767 : (out.bits == 13 ? 4095 : 127);
     const int32_t lo = relu ? std::max(out.zp, omin) : omin;
     values(name + ".out", fb::DType::Int32, {3}, std::vector<int32_t>{out.zp, lo, omax}, true);
   }
@@ -333,7 +340,8 @@ class Tensors {
       }
       values(name + ".m" + suffix, fb::DType::Int32, {q.n, 3}, mult, true);
     }
-    values(name + ".out", fb::DType::Int32, {3}, std::vector<int32_t>{out.zp, -128, 127}, true);
+    const int32_t lo = out.bits == 13 ? -4095 : -128, hi = out.bits == 13 ? 4095 : 127;
+    values(name + ".out", fb::DType::Int32, {3}, std::vector<int32_t>{out.zp, lo, hi}, true);
   }
 
   void layernorm(const std::string& name, const fp::LayerNormW& ln, const ActQ& in,
@@ -430,7 +438,10 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   for (int i = 0; i < layout.tokens_per_camera(); ++i)
     if (!mask[i]) valid.push_back(i);
   const int32_t nvalid = static_cast<int32_t>(valid.size());
-  const int8::DecoderDims d = int8::decoder_dims(cfg, cams, layout, nvalid);
+  if (opt.qk_bits != 8 && opt.qk_bits != 13)
+    throw Error("--qk-bits: expected 8 or 13, got " + std::to_string(opt.qk_bits));
+  const int8::DecoderDims d = int8::decoder_dims(cfg, cams, layout, nvalid, opt.qk_bits);
+  const Kind qk_kind = opt.qk_bits == 8 ? Kind::kSymmetric : Kind::kQk13;
   const int C = d.C, M = d.M, L = d.L;
 
   progress("reading " + opt.checkpoint);
@@ -486,7 +497,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     ActivationSummary a = s;
     a.name = name;
     summary.activations.push_back(a);
-    if (q.bits == 16) summary.int16_tensors.push_back(name);
+    if (q.bits != 8) summary.int16_tensors.push_back(name);
   };
   auto from_stats_as = [&](const std::string& stats, const std::string& name, Kind kind) {
     ActivationSummary s;
@@ -611,7 +622,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     const fp::DecoderLayerW& dl = w.layers[l];
     auto n = [&](const char* what) { return int8::layer_tensor(l, what); };
     const ActQ x0 = from_stats(n("x0"), Kind::kResidual16);
-    const ActQ cq = from_stats(n("cross.q"), Kind::kSymmetric);
+    const ActQ cq = from_stats(n("cross.q"), qk_kind);
     if (l == 0) {
       // Folded: with x = 0 every value of the self-attention is b_v, so x0 = LN(W_o b_v + b_o)
       // is one row shared by all queries, and the cross-attention query W_q (x0 + query_pos)
@@ -621,13 +632,20 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       for (int c = 0; c < C; ++c)
         row[c] = static_cast<int16_t>(quant::quantize_value(x0v[c], x0.scale, 0, -32768, 32767));
       t.values(n("x0.const"), fb::DType::Int16, {C}, row, true);
-      t.values(n("cross.q.const"), fb::DType::Int8, {M, C},
-               quantize_values(observer.constant("l0.cross.q"), cq), true);
+      const std::vector<float>& q0 = observer.constant("l0.cross.q");
+      if (cq.bits == 13) {
+        std::vector<int16_t> v(q0.size());
+        for (size_t i = 0; i < v.size(); ++i)
+          v[i] = static_cast<int16_t>(quant::quantize_value(q0[i], cq.scale, 0, -4095, 4095));
+        t.values(n("cross.q.const"), fb::DType::Int16, {M, C}, v, true);
+      } else {
+        t.values(n("cross.q.const"), fb::DType::Int8, {M, C}, quantize_values(q0, cq), true);
+      }
     } else {
       // self-attention: query = key = x + query_pos, value = x
       const ActQ sqin = from_stats(n("self.qin"), Kind::kResidual16);
-      const ActQ sq = from_stats(n("self.q"), Kind::kSymmetric);
-      const ActQ sk = from_stats(n("self.k"), Kind::kSymmetric);
+      const ActQ sq = from_stats(n("self.q"), qk_kind);
+      const ActQ sk = from_stats(n("self.k"), qk_kind);
       const ActQ sv = from_stats(n("self.v"), Kind::kSymmetric);
       const ActQ satt = from_stats(n("self.att"), Kind::kResidual16);
       const ActQ sout = from_stats(n("self.out"), Kind::kResidual16);
@@ -645,7 +663,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       t.linear(n("cross.q"), quantize_linear(dl.cross_attn.in_proj, 0, C), cqin, cq, false);
     }
     // cross-attention: key = X + key_pos, value = X
-    const ActQ ck = from_stats(n("cross.k"), Kind::kSymmetric);
+    const ActQ ck = from_stats(n("cross.k"), qk_kind);
     const ActQ cv = from_stats(n("cross.v"), Kind::kSymmetric);
     const ActQ catt = from_stats(n("cross.att"), Kind::kResidual16);
     const ActQ cout = from_stats(n("cross.out"), Kind::kResidual16);
@@ -712,6 +730,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   meta.calib_frames = nframes;
   meta.calib_hash = data_hash;
   meta.int16_tensors = summary.int16_tensors;
+  meta.qk_bits = opt.qk_bits;
   meta.activations = summary.activations;
   progress("writing " + opt.out);
   summary.file_bytes = writer.write(opt.out, meta);

@@ -67,12 +67,12 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
   std::vector<flatbuffers::Offset<flatbuffers::String>> i16;
   for (const std::string& s : m.int16_tensors) i16.push_back(b.CreateString(s));
   const auto calib = fb::CreateCalibration(b, b.CreateString(m.calib_method), m.calib_frames,
-                                           m.calib_hash, b.CreateVector(i16), false);
+                                           m.calib_hash, b.CreateVector(i16), false, m.qk_bits);
 
   std::vector<flatbuffers::Offset<fb::Activation>> acts;
   for (const ActivationSummary& a : m.activations)
     acts.push_back(fb::CreateActivation(b, b.CreateString(a.name),
-                                        a.bits == 16 ? fb::DType::Int16 : fb::DType::Int8,
+                                        a.bits == 8 ? fb::DType::Int8 : fb::DType::Int16,
                                         a.scale, a.zero_point, a.saturation, a.min, a.max));
   const auto acts_vec = b.CreateVector(acts);
 

@@ -26,6 +26,7 @@ class ModelWriter {
     int calib_frames = 0;
     uint64_t calib_hash = 0;
     std::vector<std::string> int16_tensors;
+    int qk_bits = 8;
     std::vector<ActivationSummary> activations;
   };
 

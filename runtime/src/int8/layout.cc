@@ -20,8 +20,9 @@ int DecoderDims::max_pe_hidden() const {
 }
 
 DecoderDims decoder_dims(const ModelConfig& cfg, int cameras, const ImageLayout& layout,
-                         int valid_cells) {
+                         int valid_cells, int qk_bits) {
   DecoderDims d;
+  d.qk_bits = qk_bits;
   d.C = cfg.embed_dims;
   d.M = cfg.num_query;
   d.L = cfg.num_layers;
@@ -51,10 +52,11 @@ std::vector<BufferSpec> decoder_buffers(const DecoderDims& d) {
   set(kBufFeatures, "features", T * C, 0, last);
   set(kBufKeyPosPast, "key_pos_past", two ? T1 * C : 0, 1, last);
   set(kBufCamBias, "camera_bias", two ? 4 * d.cameras * h0 : 0, 1, 1);
-  set(kBufQ, "q", M * C, 2, last);
-  set(kBufKSelf, "k_self", M * C, 2, last);
+  const uint64_t qk = d.qk_bytes();
+  set(kBufQ, "q", qk * M * C, 2, last);
+  set(kBufKSelf, "k_self", qk * M * C, 2, last);
   set(kBufVSelf, "v_self", M * C, 2, last);
-  set(kBufKCross, "k_cross", T * C, 2, last);
+  set(kBufKCross, "k_cross", qk * T * C, 2, last);
   set(kBufVCross, "v_cross", T * C, 2, last);
   set(kBufAttention, "attention", 2 * M * C, 2, last);
   set(kBufSublayer, "sublayer", 2 * M * C, 2, last);
@@ -87,7 +89,7 @@ uint64_t worker_scratch_bytes(const DecoderDims& d) {
          align64(d.camera_fourier());
   }
   // Token projections of the cross-attention: a row block before its head-major scatter.
-  const uint64_t proj = align64(uint64_t(kTokenRowBlock) * d.C);
+  const uint64_t proj = align64(uint64_t(kTokenRowBlock) * d.C * d.qk_bytes());
   return std::max<uint64_t>(std::max(att, pe), proj);
 }
 

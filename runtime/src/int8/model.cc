@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstring>
 
+#include "../kernels/attention.h"
 #include "../kernels/elementwise.h"
 #include "../kernels/gemm.h"
 #include "vedet/plan.h"
@@ -225,7 +226,12 @@ bool Model::load(const void* data, size_t size, std::string* error) {
       if (valid_cells_[i] < 0 || valid_cells_[i] >= l.feat_h * l.feat_w ||
           (i > 0 && valid_cells_[i] <= valid_cells_[i - 1]))
         return fail(error, "tensor valid_cells: cell indices must increase inside the feature map");
-    dims_ = decoder_dims(cfg_, static_cast<int>(r->cameras()->size()), l, n);
+    const int qk_bits = m->calibration() ? m->calibration()->qk_bits() : 8;
+    if (qk_bits != 8 && qk_bits != 13)
+      return fail(error, "model: attention query/key bits must be 8 or 13, got " + std::to_string(qk_bits));
+    if (qk_bits == 13 && cfg_.head_dim() > kernels::kAttentionMaxHeadDim16)
+      return fail(error, "model: 13-bit attention needs a head dimension <= 128");
+    dims_ = decoder_dims(cfg_, static_cast<int>(r->cameras()->size()), l, n, qk_bits);
     if (int64_t(dims_.tokens()) * dims_.C > (int64_t(1) << 31))
       return fail(error, "model: too many tokens for this runtime");
   }
@@ -336,15 +342,14 @@ struct Model::TensorRef {
     op->zero_point = out[0];
     op->out_min = out[1];
     op->out_max = out[2];
-    const int32_t lo = output_bits == 16 ? -32768 : -128, hi = output_bits == 16 ? 32767 : 127;
-    if (out[0] < lo || out[0] > hi || out[2] != hi ||
-        !(out[1] == lo || (relu_allowed && out[1] == std::max(out[0], lo))))
-      bad("tensor " + name + ".out: invalid output zero point or clamp");
+    check_out(name, out, output_bits, relu_allowed);
   }
 
-  void dual(const std::string& name, int n, int k, bool with_past, DualLinearOp* op) {
+  void dual(const std::string& name, int n, int k, bool with_past, DualLinearOp* op,
+            int op_output_bits) {
     op->n = n;
     op->k = k;
+    op->output_bits = op_output_bits;
     op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, true));
     op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
     const int32_t* out = static_cast<const int32_t*>(get(name + ".out", fb::DType::Int32, {3}));
@@ -355,8 +360,24 @@ struct Model::TensorRef {
     op->zero_point = out[0];
     op->out_min = out[1];
     op->out_max = out[2];
-    if (out[0] < -128 || out[0] > 127 || out[1] != -128 || out[2] != 127)
+    check_out(name, out, op_output_bits, false);
+  }
+  // Output zero point and clamp: inside the output type; clamps other than the type's range
+  // are a fused ReLU (out_min = zero point) or the symmetric 13-bit clamp of attention
+  // queries and keys.
+  void check_out(const std::string& name, const int32_t* out, int bits, bool relu_allowed) {
+    const int32_t lo = bits == 16 ? -32768 : -128, hi = bits == 16 ? 32767 : 127;
+    const bool full = out[1] == lo && out[2] == hi;
+    const bool relu = relu_allowed && out[1] == std::max(out[0], lo) && out[2] == hi;
+    const bool qk13 = bits == 16 && out[0] == 0 && out[1] == -kernels::kAttentionQk16Max &&
+                      out[2] == kernels::kAttentionQk16Max;
+    if (out[0] < lo || out[0] > hi || !(full || relu || qk13))
       bad("tensor " + name + ".out: invalid output zero point or clamp");
+  }
+  // Attention operands of 13-bit attention must be clamped to +-4095 by their producer.
+  void require_qk13(const std::string& name, int32_t out_min, int32_t out_max) {
+    if (out_min < -kernels::kAttentionQk16Max || out_max > kernels::kAttentionQk16Max)
+      bad("tensor " + name + ".out: 13-bit attention operands must be clamped to +-4095");
   }
   void dual_mult(const std::string& name, int n, std::vector<quant::DualMultiplier>* v) {
     const int32_t* m = static_cast<const int32_t*>(get(name, fb::DType::Int32, {n, 3}));
@@ -524,26 +545,40 @@ bool Model::prepare(std::string* error) {
   }
 
   layers_.assign(d.L, LayerOps());
+  const int qk_out = d.qk_bits == 8 ? 8 : 16;  // storage bits of attention queries and keys
   for (int l = 0; l < d.L && t.ok; ++l) {
     LayerOps& o = layers_[l];
     auto n = [&](const char* what) { return layer_tensor(l, what); };
     if (l == 0) {
       o.x0_const = static_cast<const int16_t*>(t.get(n("x0.const"), fb::DType::Int16, {C}));
-      o.cross_q_const =
-          static_cast<const int8_t*>(t.get(n("cross.q.const"), fb::DType::Int8, {M, C}));
+      o.cross_q_const = t.get(n("cross.q.const"), qk_out == 16 ? fb::DType::Int16 : fb::DType::Int8, {M, C});
+      if (o.cross_q_const && qk_out == 16) {
+        const int16_t* v = static_cast<const int16_t*>(o.cross_q_const);
+        for (int64_t i = 0; i < int64_t(M) * C; ++i)
+          if (v[i] < -kernels::kAttentionQk16Max || v[i] > kernels::kAttentionQk16Max) {
+            t.bad("tensor " + n("cross.q.const") + ": value outside the 13-bit range");
+            break;
+          }
+      }
     } else {
       t.add(n("self.qin"), &o.self_qin);
-      t.linear(n("self.q"), C, C, false, &o.self_q, 16);
-      t.linear(n("self.k"), C, C, false, &o.self_k, 16);
+      t.linear(n("self.q"), C, C, false, &o.self_q, 16, qk_out);
+      t.linear(n("self.k"), C, C, false, &o.self_k, 16, qk_out);
+      if (qk_out == 16) {
+        t.require_qk13(n("self.q"), o.self_q.out_min, o.self_q.out_max);
+        t.require_qk13(n("self.k"), o.self_k.out_min, o.self_k.out_max);
+      }
       t.linear(n("self.v"), C, C, false, &o.self_v, 16);
       t.softmax(n("self.softmax"), M, &o.self_softmax);
       t.linear(n("self.out"), C, C, false, &o.self_out, 16, 16);
       t.add(n("add0"), &o.add0);
       t.layernorm(n("norm0"), C, 16, 16, &o.norm0);
       t.add(n("cross.qin"), &o.cross_qin);
-      t.linear(n("cross.q"), C, C, false, &o.cross_q, 16);
+      t.linear(n("cross.q"), C, C, false, &o.cross_q, 16, qk_out);
+      if (qk_out == 16) t.require_qk13(n("cross.q"), o.cross_q.out_min, o.cross_q.out_max);
     }
-    t.dual(n("cross.k"), C, C, d.frames == 2, &o.cross_k);
+    t.dual(n("cross.k"), C, C, d.frames == 2, &o.cross_k, qk_out);
+    if (qk_out == 16) t.require_qk13(n("cross.k"), o.cross_k.out_min, o.cross_k.out_max);
     t.linear(n("cross.v"), C, C, false, &o.cross_v);
     t.softmax(n("cross.softmax"), d.tokens(), &o.cross_softmax);
     t.linear(n("cross.out"), C, C, false, &o.cross_out, 16, 16);

@@ -71,7 +71,8 @@ struct Session::Impl {
   int8_t* feat = nullptr;
   int8_t* kp_past = nullptr;
   int32_t* cam_bias = nullptr;
-  int8_t *q = nullptr, *ks = nullptr, *vs = nullptr, *kc = nullptr, *vc = nullptr;
+  void *q = nullptr, *ks = nullptr, *kc = nullptr;  // int8 or int16 (qk_bits)
+  int8_t *vs = nullptr, *vc = nullptr;
   int8_t *reg_a = nullptr, *reg_b = nullptr;
   int16_t *ffn_h = nullptr, *att = nullptr, *sub = nullptr, *res = nullptr, *x16 = nullptr, *qin = nullptr,
           *o = nullptr;
@@ -94,7 +95,7 @@ struct Session::Impl {
   void rows_acc(const void* a, int rows, const AccLinearOp& op, int64_t* acc, float* out);
   void tokens_head_major(const int8_t* a, const int8_t* b, int frame, const LayerOps& ops,
                          bool key);
-  void attention(const int8_t* kk, const int8_t* vv, int tokens, int ldkv, size_t head_stride,
+  void attention(const void* kk, const int8_t* vv, int tokens, int ldkv, size_t head_stride,
                  const SoftmaxOp& s);
   void add_norm(const AddOp& a, const quant::LayerNormParams& ln);
   void heads(const LayerOps& ops, float velocity_divisor);
@@ -139,10 +140,10 @@ bool Session::init(const Model& model, const SessionOptions& o, std::string* err
   s.feat = s.buf<int8_t>(kBufFeatures);
   s.kp_past = s.buf<int8_t>(kBufKeyPosPast);
   s.cam_bias = s.buf<int32_t>(kBufCamBias);
-  s.q = s.buf<int8_t>(kBufQ);
-  s.ks = s.buf<int8_t>(kBufKSelf);
+  s.q = s.buf<void>(kBufQ);
+  s.ks = s.buf<void>(kBufKSelf);
   s.vs = s.buf<int8_t>(kBufVSelf);
-  s.kc = s.buf<int8_t>(kBufKCross);
+  s.kc = s.buf<void>(kBufKCross);
   s.vc = s.buf<int8_t>(kBufVCross);
   s.att = s.buf<int16_t>(kBufAttention);
   s.sub = s.buf<int16_t>(kBufSublayer);
@@ -338,41 +339,57 @@ void Session::Impl::tokens_head_major(const int8_t* a, const int8_t* b, int fram
                                       const LayerOps& ops, bool key) {
   const int T1 = d.tokens_per_frame(), T = d.tokens(), C = d.C, hd = d.hd;
   const size_t t0 = static_cast<size_t>(frame) * T1;
-  int8_t* dst = key ? kc : vc;
+  const size_t elem = key ? d.qk_bytes() : 1;
+  uint8_t* dst = static_cast<uint8_t*>(key ? kc : vc);
   const kernels::DualRequantParams dp = dual_params(ops.cross_k, frame == 1);
   const kernels::RequantParams vp = requant_params(ops.cross_v);
+  const bool k16 = key && ops.cross_k.output_bits == 16;
   pool->parallel_for(ceil_div(T1, kTokenRowBlock), [&](int t, int worker) {
     const int r0 = t * kTokenRowBlock;
     const int n = T1 - r0 < kTokenRowBlock ? T1 - r0 : kTokenRowBlock;
-    int8_t* tmp = reinterpret_cast<int8_t*>(worker_scratch(worker));
+    uint8_t* tmp = worker_scratch(worker);
     const int8_t* ar = a + (t0 + r0) * C;
-    if (key)
+    if (k16)
+      kernels::gemm_dual_s8s8_requant_s16_scalar(ar, C, b + static_cast<size_t>(r0) * C, C, n, C,
+                                                 ops.cross_k.w, C, dp,
+                                                 reinterpret_cast<int16_t*>(tmp), C);
+    else if (key)
       kernels::gemm_dual_s8s8_requant_scalar(ar, C, b + static_cast<size_t>(r0) * C, C, n, C,
-                                             ops.cross_k.w, C, dp, tmp, C);
+                                             ops.cross_k.w, C, dp, reinterpret_cast<int8_t*>(tmp), C);
     else
-      kernels::gemm_s8s8_requant_scalar(ar, n, C, C, ops.cross_v.w, C, vp, tmp, C);
+      kernels::gemm_s8s8_requant_scalar(ar, n, C, C, ops.cross_v.w, C, vp,
+                                        reinterpret_cast<int8_t*>(tmp), C);
     for (int h = 0; h < d.heads; ++h)
       for (int i = 0; i < n; ++i)
-        std::memcpy(dst + (static_cast<size_t>(h) * T + t0 + r0 + i) * hd,
-                    tmp + static_cast<size_t>(i) * C + h * hd, hd);
+        std::memcpy(dst + ((static_cast<size_t>(h) * T + t0 + r0 + i) * hd) * elem,
+                    tmp + (static_cast<size_t>(i) * C + h * hd) * elem, hd * elem);
   });
 }
 
 // Attention of every head over `tokens` keys: element (t, h, i) of kk / vv at
 // kk[h * head_stride + t * ldkv + i]. Reads q, writes att.
-void Session::Impl::attention(const int8_t* kk, const int8_t* vv, int tokens, int ldkv,
+void Session::Impl::attention(const void* kk, const int8_t* vv, int tokens, int ldkv,
                               size_t head_stride, const SoftmaxOp& s) {
   const kernels::AttentionParams p = attention_params(s);
   const int qblocks = ceil_div(d.M, kQueryRowBlock);
   const int C = d.C, hd = d.hd;
+  const bool qk16 = d.qk_bits != 8;
   pool->parallel_for(d.heads * qblocks, [&](int t, int worker) {
     const int h = t / qblocks;
     const int r0 = (t % qblocks) * kQueryRowBlock;
     const int rows = d.M - r0 < kQueryRowBlock ? d.M - r0 : kQueryRowBlock;
-    kernels::attention_s8_scalar(q + static_cast<size_t>(r0) * C + h * hd, C, rows,
-                                 kk + h * head_stride, ldkv, vv + h * head_stride, ldkv, tokens,
-                                 hd, p, att + static_cast<size_t>(r0) * C + h * hd, C,
-                                 worker_scratch(worker));
+    const size_t qoff = static_cast<size_t>(r0) * C + h * hd;
+    int16_t* out = att + static_cast<size_t>(r0) * C + h * hd;
+    if (qk16)
+      kernels::attention_s16_scalar(static_cast<const int16_t*>(q) + qoff, C, rows,
+                                    static_cast<const int16_t*>(kk) + h * head_stride, ldkv,
+                                    vv + h * head_stride, ldkv, tokens, hd, p, out, C,
+                                    worker_scratch(worker));
+    else
+      kernels::attention_s8_scalar(static_cast<const int8_t*>(q) + qoff, C, rows,
+                                   static_cast<const int8_t*>(kk) + h * head_stride, ldkv,
+                                   vv + h * head_stride, ldkv, tokens, hd, p, out, C,
+                                   worker_scratch(worker));
   });
 }
 
@@ -454,15 +471,16 @@ const char* Session::run(const FrameInput& in, Detection* out, int capacity, int
   const int16_t* qpos = s.model->query_pos();
   const float vel_div = d.frames == 2 ? static_cast<float>(in.mean_dt / cfg.time_range) : 1.f;
   std::memset(s.x16, 0, 2 * mc);
+  const int qkb = d.qk_bits == 8 ? 8 : 16;
   for (int l = 0; l < d.L; ++l) {
     const LayerOps& ops = s.model->layers()[l];
     if (l == 0) {
       // Constants of the checkpoint (the query content starts as zeros).
       for (int m = 0; m < M; ++m)
         std::memcpy(s.x16 + static_cast<size_t>(m) * C, ops.x0_const, sizeof(int16_t) * C);
-      std::memcpy(s.q, ops.cross_q_const, mc);
+      std::memcpy(s.q, ops.cross_q_const, mc * d.qk_bytes());
       stage(l, "x0", s.x16, 16, mc);
-      stage(l, "cross.q", s.q, 8, mc);
+      stage(l, "cross.q", s.q, qkb, mc);
     } else {
       // 1. self-attention: query = key = x + query_pos, value = x
       s.rows_add(ops.self_qin, s.x16, qpos, s.qin);
@@ -470,8 +488,8 @@ const char* Session::run(const FrameInput& in, Detection* out, int capacity, int
       s.rows_linear(s.qin, C, M, ops.self_q, s.q, C);
       s.rows_linear(s.qin, C, M, ops.self_k, s.ks, C);
       s.rows_linear(s.x16, C, M, ops.self_v, s.vs, C);
-      stage(l, "self.q", s.q, 8, mc);
-      stage(l, "self.k", s.ks, 8, mc);
+      stage(l, "self.q", s.q, qkb, mc);
+      stage(l, "self.k", s.ks, qkb, mc);
       stage(l, "self.v", s.vs, 8, mc);
       s.attention(s.ks, s.vs, M, C, static_cast<size_t>(d.hd), ops.self_softmax);
       stage(l, "self.att", s.att, 16, mc);
@@ -484,14 +502,14 @@ const char* Session::run(const FrameInput& in, Detection* out, int capacity, int
       s.rows_add(ops.cross_qin, s.x16, qpos, s.qin);
       stage(l, "cross.qin", s.qin, 16, mc);
       s.rows_linear(s.qin, C, M, ops.cross_q, s.q, C);
-      stage(l, "cross.q", s.q, 8, mc);
+      stage(l, "cross.q", s.q, qkb, mc);
     }
     for (int f = 0; f < d.frames; ++f) {
       const int8_t* kp = f == 0 ? s.model->key_pos_cur() : s.kp_past;
       s.tokens_head_major(s.feat, kp, f, ops, true);
       s.tokens_head_major(s.feat, nullptr, f, ops, false);
     }
-    stage(l, "cross.k", s.kc, 8, static_cast<size_t>(T) * C);
+    stage(l, "cross.k", s.kc, qkb, static_cast<size_t>(T) * C);
     stage(l, "cross.v", s.vc, 8, static_cast<size_t>(T) * C);
     s.attention(s.kc, s.vc, T, d.hd, static_cast<size_t>(T) * d.hd, ops.cross_softmax);
     stage(l, "cross.att", s.att, 16, mc);

@@ -29,6 +29,13 @@ struct AttentionParams {
   int32_t out_zero_point = 0;
 };
 
+// Q and K in int16 with at most 13 significant bits (|q|, |k| <= kAttentionQk16Max; the
+// converter's clamps and the loader guarantee it), head dimension <= kAttentionMaxHeadDim16:
+// the scores then fit int32 (128 * 4095^2 < 2^31). Measured to matter (docs/quantization.md):
+// int8 queries lose most of the detection agreement at 0.5 m.
+constexpr int32_t kAttentionQk16Max = 4095;
+constexpr int kAttentionMaxHeadDim16 = 128;
+
 // Scratch bytes attention_s8_scalar needs for `rows` query rows of head dimension hd.
 size_t attention_scratch_bytes(int rows, int hd);
 
@@ -37,6 +44,10 @@ size_t attention_scratch_bytes(int rows, int hd);
 void attention_s8_scalar(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
                          const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
                          int16_t* out, int ldo, void* scratch);
+// The same with int16 (13-bit) Q and K.
+void attention_s16_scalar(const int16_t* q, int ldq, int rows, const int16_t* k, int ldk,
+                          const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                          int16_t* out, int ldo, void* scratch);
 
 }  // namespace kernels
 }  // namespace vedet

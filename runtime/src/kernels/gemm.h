@@ -69,6 +69,10 @@ struct DualRequantParams {
 void gemm_dual_s8s8_requant_scalar(const int8_t* a, int lda, const int8_t* b, int ldb, int m,
                                    int k, const int8_t* packed_w, int n,
                                    const DualRequantParams& p, int8_t* c, int ldc);
+// The same with int16 outputs (13-bit attention keys).
+void gemm_dual_s8s8_requant_s16_scalar(const int8_t* a, int lda, const int8_t* b, int ldb, int m,
+                                       int k, const int8_t* packed_w, int n,
+                                       const DualRequantParams& p, int16_t* c, int ldc);
 
 // int16 activations x int8 weights (the query side: the int16 residual stream, query
 // encoding and attention outputs as inputs). Accumulated exactly in int64 and requantised with

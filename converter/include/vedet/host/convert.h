@@ -13,12 +13,13 @@ struct ConvertOptions {
   std::string method = "percentile:99.99";  // minmax | percentile[:P] | mse | entropy
   int threads = 0;                          // float path threads during calibration
   int softmax_prob_one = 32767;             // e_j at the row maximum (quant/softmax.h)
+  int qk_bits = 13;                         // attention queries and keys: 8 or 13 (int16)
   std::function<void(const std::string&)> progress;  // one line per step (may be empty)
 };
 
 struct ActivationSummary {
   std::string name;
-  int bits = 8;
+  int bits = 8;  // 8, 13 (int16 storage, clamped to +-4095) or 16
   double scale = 0;
   int zero_point = 0;
   double saturation = 0;  // fraction of calibration values outside the representable range

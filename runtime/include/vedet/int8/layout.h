@@ -20,7 +20,9 @@ struct DecoderDims {
   int valid_cells = 0;    // unpadded cells per camera: the tokens of one camera
   int bands = 0;
   std::vector<int> pe_hidden, reg_hidden;
+  int qk_bits = 8;  // attention queries and keys: 8, or 13 (stored as int16)
 
+  int qk_bytes() const { return qk_bits == 8 ? 1 : 2; }
   int tokens_per_frame() const { return cameras * valid_cells; }
   int tokens() const { return frames * tokens_per_frame(); }
   int camera_fourier() const { return 2 * ModelConfig::kCameraGeomDims * bands; }
@@ -33,7 +35,7 @@ struct DecoderDims {
 
 // valid_cells: the number of unmasked cells per camera (padding_mask of the rig's layout).
 DecoderDims decoder_dims(const ModelConfig& cfg, int cameras, const ImageLayout& layout,
-                         int valid_cells);
+                         int valid_cells, int qk_bits);
 
 // Rows per task of the run-time positional-encoding MLP and of the token projections, and
 // query rows per attention task. Fixed, so that results never depend on the thread count.
@@ -46,10 +48,10 @@ enum BufferId {
   kBufFeatures,    // int8 [tokens x C]: the quantised image features of all frames, token-major
   kBufKeyPosPast,  // int8 [tokens_per_frame x C]: the past frame's positional encoding
   kBufCamBias,     // int32 [cameras x pe_hidden[0]]: per-camera part of the PE MLP's first layer
-  kBufQ,           // int8 [M x C]
-  kBufKSelf,       // int8 [M x C]
+  kBufQ,           // [M x C], int8 or int16 (qk_bits)
+  kBufKSelf,       // [M x C], int8 or int16 (qk_bits)
   kBufVSelf,       // int8 [M x C]
-  kBufKCross,      // int8 [heads][tokens][hd]
+  kBufKCross,      // [heads][tokens][hd], int8 or int16 (qk_bits)
   kBufVCross,      // int8 [heads][tokens][hd]
   kBufAttention,   // int16 [M x C]
   kBufSublayer,    // int16 [M x C]: output projection / FFN output

@@ -70,6 +70,7 @@ struct DualLinearOp {
   std::vector<quant::DualMultiplier> mult;       // b = the table of the current frame / queries
   std::vector<quant::DualMultiplier> mult_past;  // b = the past frame's encoding (cross.k only)
   int32_t zero_point = 0, out_min = -128, out_max = 127;
+  int output_bits = 8;
 };
 
 // The accumulator leaves the integer domain: value = (acc + bias) * scale[o].
@@ -98,9 +99,9 @@ struct LayerOps {
   // Layer 0 only: the frame-independent self-attention block and cross-attention query are
   // constants (x0 one int16 row shared by all queries; the query [M x C] int8).
   const int16_t* x0_const = nullptr;
-  const int8_t* cross_q_const = nullptr;
+  const void* cross_q_const = nullptr;  // int8 or int16 (qk_bits)
   AddOp self_qin;                  // x + query_pos (int16 + int16 -> int16)
-  LinearOp self_q, self_k, self_v;  // int16 inputs
+  LinearOp self_q, self_k, self_v;  // int16 inputs; q, k int8 or 13-bit int16 outputs
   SoftmaxOp self_softmax;          // int16 output
   LinearOp self_out;               // int16 in, int16 out
   AddOp add0;                      // x + self.out (int16 + int16 -> int16)

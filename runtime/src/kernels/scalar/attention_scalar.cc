@@ -24,11 +24,17 @@ Scratch carve(void* base, int hd) {
   return s;
 }
 
-inline int32_t dot_s8(const int8_t* a, const int8_t* b, int n) {
+template <class T>
+inline int32_t dot(const T* a, const T* b, int n) {
   int32_t acc = 0;
   for (int i = 0; i < n; ++i) acc += int32_t(a[i]) * int32_t(b[i]);
   return acc;
 }
+
+template <class T>
+void attention_impl(const T* q, int ldq, int rows, const T* k, int ldk, const int8_t* v, int ldv,
+                    int tokens, int hd, const AttentionParams& p, int16_t* out, int ldo,
+                    void* scratch);
 }  // namespace
 
 size_t attention_scratch_bytes(int /*rows*/, int hd) {
@@ -36,17 +42,19 @@ size_t attention_scratch_bytes(int /*rows*/, int hd) {
          align8(sizeof(int32_t) * hd);
 }
 
-void attention_s8_scalar(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
-                         const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
-                         int16_t* out, int ldo, void* scratch) {
+namespace {
+template <class T>
+void attention_impl(const T* q, int ldq, int rows, const T* k, int ldk, const int8_t* v, int ldv,
+                    int tokens, int hd, const AttentionParams& p, int16_t* out, int ldo,
+                    void* scratch) {
   static_assert(kAttentionKeyTile <= kAttentionMaxKeyTile, "int32 partial sums of P*V");
   Scratch s = carve(scratch, hd);
   for (int r = 0; r < rows; ++r) {
-    const int8_t* qr = q + static_cast<size_t>(r) * ldq;
+    const T* qr = q + static_cast<size_t>(r) * ldq;
     // Pass 1: the row maximum.
     int32_t row_max = INT32_MIN;
     for (int j = 0; j < tokens; ++j) {
-      const int32_t sc = dot_s8(qr, k + static_cast<size_t>(j) * ldk, hd);
+      const int32_t sc = dot(qr, k + static_cast<size_t>(j) * ldk, hd);
       if (sc > row_max) row_max = sc;
     }
     // Pass 2: e_j, their sum and sum_j e_j v_j, tile by tile.
@@ -55,7 +63,7 @@ void attention_s8_scalar(const int8_t* q, int ldq, int rows, const int8_t* k, in
     for (int j0 = 0; j0 < tokens; j0 += kAttentionKeyTile) {
       const int n = tokens - j0 < kAttentionKeyTile ? tokens - j0 : kAttentionKeyTile;
       for (int j = 0; j < n; ++j)
-        s.scores[j] = dot_s8(qr, k + static_cast<size_t>(j0 + j) * ldk, hd);
+        s.scores[j] = dot(qr, k + static_cast<size_t>(j0 + j) * ldk, hd);
       for (int i = 0; i < hd; ++i) s.part[i] = 0;
       for (int j = 0; j < n; ++j) {
         const int32_t e = quant::softmax_exp(s.scores[j], row_max, p.softmax);
@@ -71,6 +79,20 @@ void attention_s8_scalar(const int8_t* q, int ldq, int rows, const int8_t* k, in
       o[i] = static_cast<int16_t>(quant::clamp_i64(
           int64_t(quant::requantize_i64(s.acc[i], m)) + p.out_zero_point, -32768, 32767));
   }
+}
+
+}  // namespace
+
+void attention_s8_scalar(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
+                         const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                         int16_t* out, int ldo, void* scratch) {
+  attention_impl(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch);
+}
+
+void attention_s16_scalar(const int16_t* q, int ldq, int rows, const int16_t* k, int ldk,
+                          const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                          int16_t* out, int ldo, void* scratch) {
+  attention_impl(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch);
 }
 
 }  // namespace kernels

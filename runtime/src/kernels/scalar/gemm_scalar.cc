@@ -61,9 +61,11 @@ void gemm_s8s8_requant_scalar(const int8_t* a, int m, int k, int lda, const int8
   }
 }
 
-void gemm_dual_s8s8_requant_scalar(const int8_t* a, int lda, const int8_t* b, int ldb, int m,
+namespace {
+template <class Out>
+void gemm_dual_impl(const int8_t* a, int lda, const int8_t* b, int ldb, int m,
                                    int k, const int8_t* packed_w, int n,
-                                   const DualRequantParams& p, int8_t* c, int ldc) {
+                                   const DualRequantParams& p, Out* c, int ldc) {
   const size_t block_bytes = static_cast<size_t>(kPackN) * packed_k(k);
   for (int r = 0; r < m; ++r) {
     const int8_t* ar = a + static_cast<size_t>(r) * lda;
@@ -72,10 +74,23 @@ void gemm_dual_s8s8_requant_scalar(const int8_t* a, int lda, const int8_t* b, in
       const int8_t* block = packed_w + (o / kPackN) * block_bytes;
       const int32_t acc_a = dot_packed(ar, k, block, o % kPackN);
       const int32_t acc_b = dot_packed(br, k, block, o % kPackN);
-      c[static_cast<size_t>(r) * ldc + o] = static_cast<int8_t>(quant::requantize_dual_clamped(
+      c[static_cast<size_t>(r) * ldc + o] = static_cast<Out>(quant::requantize_dual_clamped(
           acc_a + p.bias[o], acc_b, p.multiplier[o], p.out_zero_point, p.out_min, p.out_max));
     }
   }
+}
+}  // namespace
+
+void gemm_dual_s8s8_requant_scalar(const int8_t* a, int lda, const int8_t* b, int ldb, int m,
+                                   int k, const int8_t* packed_w, int n,
+                                   const DualRequantParams& p, int8_t* c, int ldc) {
+  gemm_dual_impl(a, lda, b, ldb, m, k, packed_w, n, p, c, ldc);
+}
+
+void gemm_dual_s8s8_requant_s16_scalar(const int8_t* a, int lda, const int8_t* b, int ldb, int m,
+                                       int k, const int8_t* packed_w, int n,
+                                       const DualRequantParams& p, int16_t* c, int ldc) {
+  gemm_dual_impl(a, lda, b, ldb, m, k, packed_w, n, p, c, ldc);
 }
 
 namespace {

@@ -1,0 +1,75 @@
+/* vedet-rt C API: load an int8 model (.vdet), run frames from one arena, get detections.
+ *
+ * Every function returns VEDET_OK (0) or a negative error code; functions that can fail on
+ * input also write a one-line, NUL-terminated reason into err (err_size bytes, may be NULL).
+ * A model's bytes are used in place and must outlive the model and its sessions.
+ * vedet_session_run allocates nothing and takes no lock except the worker pool's (threads > 1).
+ */
+#ifndef VEDET_C_H_
+#define VEDET_C_H_
+
+#include <stddef.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+enum {
+  VEDET_OK = 0,
+  VEDET_ERROR_ARGUMENT = -1, /* a NULL pointer, a bad size or count */
+  VEDET_ERROR_MODEL = -2,    /* the model file is unreadable, corrupt or unsupported */
+  VEDET_ERROR_ARENA = -3,    /* the arena is too small, misaligned or cannot be allocated */
+  VEDET_ERROR_INPUT = -4     /* features or motion rejected (non-finite, out of range) */
+};
+
+typedef struct vedet_model vedet_model;
+typedef struct vedet_session vedet_session;
+
+typedef struct {
+  int label;          /* class index: vedet_model_class_name */
+  float score;
+  int query;
+  float center[3];    /* box bottom centre, lidar frame, metres */
+  float size[3];      /* w, l, h */
+  float yaw;          /* radians */
+  float velocity[2];  /* m/s */
+} vedet_detection;
+
+typedef struct {
+  int cameras;        /* features: [cameras, channels, feat_h, feat_w] float32 */
+  int channels;
+  int feat_h, feat_w;
+  int frames;         /* 2: the past frame's features and extrinsics are needed too */
+  int num_classes;
+  int max_detections; /* capacity vedet_session_run needs */
+  size_t arena_bytes_1thread;
+} vedet_model_info;
+
+/* data: the model bytes, 64-byte aligned (vedet_model_load_file maps the file). */
+int vedet_model_load(const void* data, size_t size, vedet_model** model, char* err, size_t err_size);
+int vedet_model_load_file(const char* path, vedet_model** model, char* err, size_t err_size);
+void vedet_model_free(vedet_model* model);
+int vedet_model_get_info(const vedet_model* model, vedet_model_info* info);
+const char* vedet_model_class_name(const vedet_model* model, int label); /* NULL if out of range */
+
+/* Bytes of the arena a session with `threads` worker threads needs (threads <= 0: all cores). */
+size_t vedet_session_arena_bytes(const vedet_model* model, int threads);
+
+/* arena: NULL to allocate it once here, or the caller's (64-byte aligned, arena_bytes long). */
+int vedet_session_create(const vedet_model* model, int threads, void* arena, size_t arena_bytes,
+                         vedet_session** session, char* err, size_t err_size);
+void vedet_session_free(vedet_session* session);
+
+/* One frame. features: [cameras, C, H, W] float32. Two-frame models also take prev_features
+ * (same shape), past_cam2lidar (cameras x 16 doubles, row-major 4x4: each past camera in the
+ * current lidar frame) and mean_dt (seconds); single-frame models take NULL, NULL, 0.
+ * Detections (at most max_detections, descending score) go to out; *count is their number. */
+int vedet_session_run(vedet_session* session, const float* features, const float* prev_features,
+                      const double* past_cam2lidar, double mean_dt, vedet_detection* out,
+                      int capacity, int* count, char* err, size_t err_size);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* VEDET_C_H_ */

@@ -1,0 +1,149 @@
+// The C API over vedet::int8::Model and Session.
+#include "vedet/c/vedet_c.h"
+
+#include <cstring>
+#include <memory>
+#include <new>
+#include <string>
+#include <vector>
+
+#include "vedet/int8/model.h"
+#include "vedet/int8/session.h"
+
+struct vedet_model {
+  vedet::int8::MappedFile file;  // when loaded from a path
+  vedet::int8::Model model;
+};
+
+struct vedet_session {
+  vedet::int8::Session session;
+  const vedet_model* model = nullptr;
+  std::vector<vedet::Mat4> past;           // sized at creation: run() does not allocate
+  std::vector<vedet::Detection> detections;
+};
+
+namespace {
+
+int fail(char* err, size_t err_size, int code, const std::string& what) {
+  if (err && err_size > 0) {
+    const size_t n = what.size() < err_size - 1 ? what.size() : err_size - 1;
+    std::memcpy(err, what.data(), n);
+    err[n] = '\0';
+  }
+  return code;
+}
+
+}  // namespace
+
+extern "C" {
+
+int vedet_model_load(const void* data, size_t size, vedet_model** model, char* err,
+                     size_t err_size) {
+  if (!model) return fail(err, err_size, VEDET_ERROR_ARGUMENT, "model: NULL output pointer");
+  *model = nullptr;
+  std::unique_ptr<vedet_model> m(new (std::nothrow) vedet_model);
+  if (!m) return fail(err, err_size, VEDET_ERROR_MODEL, "out of memory");
+  std::string e;
+  if (!m->model.load(data, size, &e)) return fail(err, err_size, VEDET_ERROR_MODEL, e);
+  *model = m.release();
+  return VEDET_OK;
+}
+
+int vedet_model_load_file(const char* path, vedet_model** model, char* err, size_t err_size) {
+  if (!path || !model) return fail(err, err_size, VEDET_ERROR_ARGUMENT, "NULL argument");
+  *model = nullptr;
+  std::unique_ptr<vedet_model> m(new (std::nothrow) vedet_model);
+  if (!m) return fail(err, err_size, VEDET_ERROR_MODEL, "out of memory");
+  std::string e;
+  if (!m->file.open(path, &e) || !m->model.load(m->file.data(), m->file.size(), &e))
+    return fail(err, err_size, VEDET_ERROR_MODEL, std::string(path) + ": " + e);
+  *model = m.release();
+  return VEDET_OK;
+}
+
+void vedet_model_free(vedet_model* model) { delete model; }
+
+int vedet_model_get_info(const vedet_model* model, vedet_model_info* info) {
+  if (!model || !info) return VEDET_ERROR_ARGUMENT;
+  const vedet::int8::Model& m = model->model;
+  info->cameras = m.cameras();
+  info->channels = m.config().embed_dims;
+  info->feat_h = m.layout().feat_h;
+  info->feat_w = m.layout().feat_w;
+  info->frames = m.config().frames;
+  info->num_classes = m.config().num_classes();
+  info->max_detections = m.config().max_num;
+  info->arena_bytes_1thread = vedet::int8::Session::required_arena_bytes(m, 1);
+  return VEDET_OK;
+}
+
+const char* vedet_model_class_name(const vedet_model* model, int label) {
+  if (!model || label < 0 || label >= model->model.config().num_classes()) return nullptr;
+  return model->model.config().classes[label].c_str();
+}
+
+size_t vedet_session_arena_bytes(const vedet_model* model, int threads) {
+  return model ? vedet::int8::Session::required_arena_bytes(model->model, threads) : 0;
+}
+
+int vedet_session_create(const vedet_model* model, int threads, void* arena, size_t arena_bytes,
+                         vedet_session** session, char* err, size_t err_size) {
+  if (!model || !session) return fail(err, err_size, VEDET_ERROR_ARGUMENT, "NULL argument");
+  *session = nullptr;
+  std::unique_ptr<vedet_session> s(new (std::nothrow) vedet_session);
+  if (!s) return fail(err, err_size, VEDET_ERROR_ARENA, "out of memory");
+  vedet::int8::SessionOptions o;
+  o.threads = threads;
+  o.arena = arena;
+  o.arena_bytes = arena_bytes;
+  std::string e;
+  if (!s->session.init(model->model, o, &e)) return fail(err, err_size, VEDET_ERROR_ARENA, e);
+  s->model = model;
+  s->past.resize(model->model.cameras());
+  s->detections.resize(model->model.config().max_num);
+  *session = s.release();
+  return VEDET_OK;
+}
+
+void vedet_session_free(vedet_session* session) { delete session; }
+
+int vedet_session_run(vedet_session* session, const float* features, const float* prev_features,
+                      const double* past_cam2lidar, double mean_dt, vedet_detection* out,
+                      int capacity, int* count, char* err, size_t err_size) {
+  if (!session || !features || !out || !count)
+    return fail(err, err_size, VEDET_ERROR_ARGUMENT, "NULL argument");
+  const vedet::int8::Model& m = session->model->model;
+  if (capacity < m.config().max_num)
+    return fail(err, err_size, VEDET_ERROR_ARGUMENT, "detection capacity below max_detections");
+  vedet::int8::FrameInput in;
+  in.features = features;
+  if (m.config().frames == 2) {
+    if (!prev_features || !past_cam2lidar)
+      return fail(err, err_size, VEDET_ERROR_ARGUMENT,
+                  "a 2-frame model needs prev_features and past_cam2lidar");
+    for (int c = 0; c < m.cameras(); ++c)
+      for (int i = 0; i < 16; ++i) session->past[c][i / 4][i % 4] = past_cam2lidar[c * 16 + i];
+    in.prev_features = prev_features;
+    in.past_cam2lidar = session->past.data();
+    in.past_cameras = m.cameras();
+    in.mean_dt = mean_dt;
+  }
+  int n = 0;
+  if (const char* e = session->session.run(in, session->detections.data(), m.config().max_num, &n))
+    return fail(err, err_size, VEDET_ERROR_INPUT, e);
+  for (int i = 0; i < n; ++i) {
+    const vedet::Detection& d = session->detections[i];
+    vedet_detection& o = out[i];
+    o.label = d.label;
+    o.score = d.score;
+    o.query = d.query;
+    for (int j = 0; j < 3; ++j) o.center[j] = d.center[j], o.size[j] = d.size[j];
+    o.yaw = d.yaw;
+    o.velocity[0] = d.velocity[0];
+    o.velocity[1] = d.velocity[1];
+  }
+  *count = n;
+  return VEDET_OK;
+}
+
+}  // extern "C"
