@@ -10,8 +10,9 @@ PKGS=(
   libeigen3-dev libopencv-dev flatbuffers-compiler libflatbuffers-dev
   libgtest-dev libgmock-dev libbenchmark-dev nlohmann-json3-dev
   libzip-dev zipcmp zipmerge ziptool
-  # fuzzing (libFuzzer comes with clang)
-  clang
+  # fuzzing: clang, and libFuzzer with the sanitizer runtimes (libclang-rt-dev, which clang's
+  # packages only recommend: --no-install-recommends would skip it)
+  clang libclang-rt-dev
   # PyTorch reference (run with /usr/bin/python3)
   python3 python3-torch python3-numpy libopenblas0-openmp
   # ARM cross build and emulation

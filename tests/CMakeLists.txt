@@ -6,6 +6,7 @@ add_subdirectory(kernels)
 add_subdirectory(schema)
 add_subdirectory(unit)
 add_subdirectory(e2e)
+add_subdirectory(int8)
 add_subdirectory(eval)
 
 if(NOT CMAKE_CROSSCOMPILING)

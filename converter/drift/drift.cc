@@ -188,27 +188,10 @@ DriftResult compute_drift(const DriftFiles& f, int threads, double score_thresho
   StageStore store;
   fp::FrameOutput qo;
   {
+    // One run with the dumps and every stage kept (its time includes those copies).
     const auto t0 = std::chrono::steady_clock::now();
-    run_int8_job(ij, true, qo);  // timing and dumps
+    run_int8_job(ij, true, qo, store_stage, &store);
     r.int8_ms = ms_since(t0);
-  }
-  {
-    // A second run with the stage sink (the first is the plain timed run).
-    int8::FrameInput in;
-    in.features = ij.features.data.data();
-    if (cfg.frames == 2) {
-      in.prev_features = ij.prev_features.data.data();
-      in.past_cam2lidar = ij.motion.past_cam2lidar.data();
-      in.past_cameras = static_cast<int>(ij.motion.past_cam2lidar.size());
-      in.mean_dt = ij.motion.mean_dt();
-    }
-    int8::DumpSink sink;
-    sink.ctx = &store;
-    sink.on_stage = store_stage;
-    std::vector<Detection> dets(cfg.max_num);
-    int n = 0;
-    if (const char* e = ij.session->run(in, dets.data(), cfg.max_num, &n, &sink))
-      throw Error(f.features, e);
   }
 
   StageComparer comparer(store, m);

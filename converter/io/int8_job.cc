@@ -46,7 +46,14 @@ namespace {
 struct Collector {
   const int8::Model* model;
   fp::FrameOutput* out;
+  void (*on_stage)(void* ctx, const int8::StageTensor& t);
+  void* stage_ctx;
 };
+
+void forward_stage(void* ctx, const int8::StageTensor& t) {
+  Collector& c = *static_cast<Collector*>(ctx);
+  c.on_stage(c.stage_ctx, t);
+}
 
 void collect_layer(void* ctx, const int8::LayerDump& d) {
   Collector& c = *static_cast<Collector*>(ctx);
@@ -74,7 +81,8 @@ void scatter_tokens(const int8::Model& m, const int8_t* q, const int8::ActQuant&
 
 }  // namespace
 
-void run_int8_job(Int8Job& job, bool dumps, fp::FrameOutput& out) {
+void run_int8_job(Int8Job& job, bool dumps, fp::FrameOutput& out,
+                  void (*on_stage)(void* ctx, const int8::StageTensor& t), void* stage_ctx) {
   const int8::Model& m = *job.model;
   const ModelConfig& cfg = m.config();
   int8::FrameInput in;
@@ -86,8 +94,8 @@ void run_int8_job(Int8Job& job, bool dumps, fp::FrameOutput& out) {
     in.mean_dt = job.motion.mean_dt();
   }
   const size_t L = cfg.num_layers, M = cfg.num_query, C = cfg.embed_dims, K = cfg.num_classes();
-  Collector col{&m, &out};
-  int8::DumpSink sink{&col, collect_layer};
+  Collector col{&m, &out, on_stage, stage_ctx};
+  int8::DumpSink sink{&col, dumps ? collect_layer : nullptr, on_stage ? forward_stage : nullptr};
   if (dumps) {
     out.layer_out.assign(L * M * C, 0.f);
     out.head_cls.assign(L * M * K, 0.f);
@@ -96,7 +104,7 @@ void run_int8_job(Int8Job& job, bool dumps, fp::FrameOutput& out) {
   out.detections.resize(cfg.max_num);
   int n = 0;
   if (const char* e = job.session->run(in, out.detections.data(), cfg.max_num, &n,
-                                       dumps ? &sink : nullptr)) {
+                                       dumps || on_stage ? &sink : nullptr)) {
     // The session's messages start with the input they concern; name its file instead.
     const std::string msg = e;
     for (const auto& [prefix, file] :

@@ -48,3 +48,19 @@ set_tests_properties(bad_inputs.vedet_run PROPERTIES LABELS "e2e")
 
 add_test(NAME reference.selftest COMMAND ${VEDET_TORCH_PYTHON} ${PROJECT_SOURCE_DIR}/tests/reference/selftest.py)
 set_tests_properties(reference.selftest PROPERTIES LABELS "e2e")
+
+# int8 drift against the float path (tests/e2e/drift.py): convert with calibration frames
+# distinct from the test frame, then vedet-drift with thresholds. The thresholds are the
+# measured figures of docs/quantization.md less a margin.
+# drift_test(NAME CONFIG RIG SEED CALIB_FRAMES MIN_SQNR_DB MIN_MATCHED [extra drift.py flags])
+function(drift_test name config rig seed frames min_sqnr min_matched)
+  add_test(NAME drift.${name}
+    COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/drift.py --bin $<TARGET_FILE_DIR:vedet-drift>
+      --work ${WORK}/drift_${name} --config ${config} --rig ${rig} --seed ${seed}
+      --calib-frames ${frames} --min-sqnr ${min_sqnr} --min-matched ${min_matched} ${ARGN})
+  set_tests_properties(drift.${name} PROPERTIES LABELS "e2e;drift")
+endfunction()
+drift_test(tiny ${TINY} ${SMALL_RIG} 21 8 30 0.6)
+drift_test(v299_2frame ${MODELS}/vedet_v299_1600x640_2frame.json
+  ${MODELS}/rigs/nuscenes-scene0061.json 11 4 30 0.6)
+set_tests_properties(drift.v299_2frame PROPERTIES RUN_SERIAL ON TIMEOUT 1500)

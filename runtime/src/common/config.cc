@@ -29,10 +29,15 @@ std::string validate_config(const ModelConfig& c) {
   if (c.frames != 1 && c.frames != 2) return "frames must be 1 or 2";
   if (!(c.time_range > 0)) return "time_range must be positive";
   if (!positive(c.feature_stride)) return "feature_stride must be positive";
-  // Guard the products that size buffers against overflow of int.
+  // Guard the products that size buffers against overflow of int (computed in long long:
+  // the values may come from an untrusted model file).
   const long long tokens_bound = 1LL << 30;
+  if (c.fourier_bands > (1 << 20) || c.num_query > (1 << 24) || c.embed_dims > (1 << 20) ||
+      c.ffn_dims > (1 << 24) || c.feature_stride > 1024 || c.max_num > (1 << 24))
+    return "dimensions too large";
+  const long long fourier = 2LL * ModelConfig::kGeomDims * c.fourier_bands;
   if (static_cast<long long>(c.num_query) * c.num_classes() > tokens_bound ||
-      static_cast<long long>(c.fourier_dims()) * c.pe_hidden_dims[0] > tokens_bound)
+      fourier * c.pe_hidden_dims[0] > tokens_bound)
     return "dimensions too large";
   return {};
 }

@@ -61,9 +61,11 @@ const char* dtype_name(fb::DType t) {
   return "unknown";
 }
 
+// At most 6 dimensions are printed: the shape comes from an untrusted file.
 std::string shape_text(const std::vector<int64_t>& s) {
   std::string r = "[";
-  for (size_t i = 0; i < s.size(); ++i) r += (i ? ", " : "") + std::to_string(s[i]);
+  for (size_t i = 0; i < s.size() && i < 6; ++i) r += (i ? ", " : "") + std::to_string(s[i]);
+  if (s.size() > 6) r += ", ... (" + std::to_string(s.size()) + " dimensions)";
   return r + "]";
 }
 
@@ -169,7 +171,8 @@ bool Model::load(const void* data, size_t size, std::string* error) {
   l.feat_h = r->feat_h();
   l.feat_w = r->feat_w();
   if (l.feat_h <= 0 || l.feat_w <= 0 || l.feat_h > 4096 || l.feat_w > 4096 ||
-      l.pad_h != l.feat_h * cfg.feature_stride || l.pad_w != l.feat_w * cfg.feature_stride ||
+      int64_t(l.pad_h) != int64_t(l.feat_h) * cfg.feature_stride ||
+      int64_t(l.pad_w) != int64_t(l.feat_w) * cfg.feature_stride ||
       l.input_h <= 0 || l.input_w <= 0 || l.input_h > l.pad_h || l.input_w > l.pad_w)
     return fail(error, "model rig: image and feature sizes are inconsistent");
   layout_ = l;

@@ -32,6 +32,9 @@ Int8Job load_int8_job(const Int8JobFiles& files, int threads);
 // Runs one frame; with dumps, fills every dump tensor of interfaces.md (dequantised; the
 // key_pos rows of padded cells, which the int8 path never computes, are 0). Throws
 // vedet::Error naming the features file on bad input.
-void run_int8_job(Int8Job& job, bool dumps, fp::FrameOutput& out);
+// on_stage (optional): also called with every intermediate activation (int8::DumpSink).
+void run_int8_job(Int8Job& job, bool dumps, fp::FrameOutput& out,
+                  void (*on_stage)(void* ctx, const int8::StageTensor& t) = nullptr,
+                  void* stage_ctx = nullptr);
 
 }  // namespace vedet
