@@ -1,5 +1,8 @@
 // vedet-run: decode one frame. Float path from a checkpoint (--checkpoint --config --rig), or
 // the int8 path from a converted model (--model).
+#include <sys/stat.h>
+
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -17,17 +20,41 @@ const char kUsage[] =
     "usage: vedet-run --model MODEL.vdet --features FILE\n"
     "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
     "                 [--threads N] [--backend auto|scalar] [--bev PICTURE.png [--min-score S]]\n"
+    "                 [--dump-stages DIR]\n"
     "   or: vedet-run --checkpoint FILE --config FILE --rig FILE --features FILE\n"
     "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
     "                 [--threads N] [--float-kernels auto|generic|avx2|avx512]\n"
     "                 [--bev PICTURE.png [--min-score S]]\n"
-    "--model runs the int8 path; --checkpoint the float path.\n";
+    "--model runs the int8 path; --checkpoint the float path. --dump-stages (int8): every\n"
+    "intermediate activation, dequantised, as DIR/<name>.npy (flat float32).\n";
+
+// --dump-stages: each intermediate activation of the int8 run, dequantised.
+struct StageDumper {
+  const vedet::int8::Model* model;
+  std::string dir;
+};
+
+void dump_stage(void* ctx, const vedet::int8::StageTensor& t) {
+  const StageDumper& d = *static_cast<const StageDumper*>(ctx);
+  const std::string name = t.layer < 0 ? std::string(t.stage)
+                                       : "l" + std::to_string(t.layer) + "." + t.stage;
+  const vedet::int8::ActQuant* q = d.model->activation(name);
+  if (!q) return;
+  std::vector<float> v(t.count);
+  for (size_t i = 0; i < t.count; ++i) {
+    const int x = t.bits == 16 ? static_cast<const int16_t*>(t.data)[i]
+                               : static_cast<const int8_t*>(t.data)[i];
+    v[i] = static_cast<float>(q->scale * (x - q->zero_point));
+  }
+  vedet::save_npy(d.dir + "/" + name + ".npy", v.data(), {static_cast<int64_t>(t.count)});
+}
 
 int run(int argc, char** argv) {
   using vedet::cli::Args;
   const Args a(argc, argv,
                {"checkpoint", "config", "rig", "features", "prev-features", "motion", "out",
-                "dump", "threads", "float-kernels", "model", "backend", "bev", "min-score"});
+                "dump", "threads", "float-kernels", "model", "backend", "bev", "min-score",
+                "dump-stages"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
     return 0;
@@ -57,7 +84,11 @@ int run(int argc, char** argv) {
     vedet::Int8Job job = vedet::load_int8_job(files, a.get_int("threads", 0));
     cfg = job.model->config();
     const auto t0 = std::chrono::steady_clock::now();
-    vedet::run_int8_job(job, a.has("dump"), out);
+    StageDumper dumper{job.model.get(), a.get("dump-stages")};
+    if (a.has("dump-stages") && mkdir(dumper.dir.c_str(), 0755) != 0 && errno != EEXIST)
+      throw vedet::Error(dumper.dir, "cannot create directory");
+    vedet::run_int8_job(job, a.has("dump"), out, a.has("dump-stages") ? dump_stage : nullptr,
+                        &dumper);
     ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     tokens = cfg.frames * job.model->cameras() * job.model->dims().cells;
     what = "int8 path (scalar kernels, " + std::to_string(job.session->threads()) + " threads)";
