@@ -2,6 +2,7 @@
 # (rejections, no heap use) and the no-exceptions build of the runtime half.
 
 add_executable(vedet_planner_tests
+  test_decoder_plan.cc
   test_plan_arena.cc
   test_verify_arena_plan.cc
   transformer_schedule.cc)
