@@ -29,6 +29,20 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
   /usr/bin/python3 tests/e2e/parity.py --vedet-run "$qrun" --work build-aarch64/e2e/r50 \
     --config models/vedet_r50_1056x384.json --rig models/rigs/nuscenes-scene0061-1056x384.json \
     --seed 7 --dtype fp16
+  # The int8 path is integer-only from the quantised features to the head accumulators: the
+  # aarch64 build must give the x86 build's dumps and detections byte for byte (the tiny model
+  # converted by the host tests).
+  int8_args=(--model build/int8/tiny.vdet --features build/int8/case/features.npy
+    --prev-features build/int8/case/prev_features.npy --motion build/int8/case/motion.json)
+  build/bin/vedet-run "${int8_args[@]}" --out build-aarch64/e2e/int8_x86.json \
+    --dump build-aarch64/e2e/int8_x86 > /dev/null
+  "$qrun" "${int8_args[@]}" --out build-aarch64/e2e/int8_arm.json \
+    --dump build-aarch64/e2e/int8_arm > /dev/null
+  cmp build-aarch64/e2e/int8_x86.json build-aarch64/e2e/int8_arm.json
+  for f in key_pos query_pos layer_out head_cls head_box; do
+    cmp "build-aarch64/e2e/int8_x86/$f.npy" "build-aarch64/e2e/int8_arm/$f.npy"
+  done
+  echo "int8 tiny model: aarch64 dumps and detections equal the x86 ones byte for byte"
   # The same binary on three emulated cores: the run-time detection must see exactly what each
   # core has (qemu's default core is "max": dotprod and i8mm).
   for spec in "max:neon dotprod i8mm" "cortex-a76:neon dotprod" "cortex-a53:neon"; do
