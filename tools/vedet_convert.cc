@@ -10,7 +10,8 @@ const char kUsage[] =
     "usage: vedet-convert --checkpoint FILE --config FILE --rig FILE --calib FEATURES.npy...\n"
     "                     [--calib-prev FEATURES.npy... --calib-motion MOTION.json...]\n"
     "                     [--calib-method minmax|percentile[:P]|mse|entropy]\n"
-    "                     [--qk-bits 8|13] [--softmax-prob-bits 8|16] [--threads N] [--quiet]\n"
+    "                     [--qk-bits 8|13] [--weight-rounding nearest|gptq]\n"
+    "                     [--softmax-prob-bits 8|16] [--threads N] [--quiet]\n"
     "                     --out MODEL.vdet\n"
     "Calibrates on the float path (one frame per --calib file; 2-frame models take one past\n"
     "frame and one motion file per calibration frame), quantises, plans the arena and writes\n"
@@ -21,7 +22,7 @@ int run(int argc, char** argv) {
   using vedet::cli::Args;
   const Args a(argc, argv,
                {"checkpoint", "config", "rig", "out", "calib-method", "threads",
-                "softmax-prob-bits", "qk-bits"},
+                "softmax-prob-bits", "qk-bits", "weight-rounding"},
                {"calib", "calib-prev", "calib-motion"}, {"quiet"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
@@ -42,6 +43,9 @@ int run(int argc, char** argv) {
   if (bits != 8 && bits != 16) throw vedet::cli::UsageError{"--softmax-prob-bits must be 8 or 16"};
   o.softmax_prob_one = bits == 16 ? 32767 : 127;
   o.qk_bits = a.get_int("qk-bits", 13);
+  o.weight_rounding = a.get("weight-rounding", o.weight_rounding);
+  if (o.weight_rounding != "nearest" && o.weight_rounding != "gptq")
+    throw vedet::cli::UsageError{"--weight-rounding must be nearest or gptq"};
   if (o.qk_bits != 8 && o.qk_bits != 13) throw vedet::cli::UsageError{"--qk-bits must be 8 or 13"};
   if (!a.has("quiet"))
     o.progress = [](const std::string& line) { std::fprintf(stderr, "vedet-convert: %s\n", line.c_str()); };

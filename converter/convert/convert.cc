@@ -12,6 +12,7 @@
 #include <mutex>
 #include <sstream>
 
+#include "gptq.h"
 #include "kernels/elementwise.h"
 #include "kernels/gemm.h"
 #include "model_writer.h"
@@ -75,6 +76,12 @@ struct TensorStats {
 class CalibrationObserver : public fp::TensorObserver {
  public:
   explicit CalibrationObserver(const Method& m) : method_(m) {}
+  // Also accumulate the input Gram matrix (rows of k values) of this tensor (GPTQ rounding).
+  void keep_gram(const std::string& name, int k) { grams_.emplace(name, InputGram(k)); }
+  const InputGram* gram(const std::string& name) const {
+    auto it = grams_.find(name);
+    return it == grams_.end() || it->second.rows() == 0 ? nullptr : &it->second;
+  }
   void observe(const std::string& name, const float* data, size_t n) override {
     std::lock_guard<std::mutex> lock(mu_);
     auto it = stats_.find(name);
@@ -84,6 +91,7 @@ class CalibrationObserver : public fp::TensorObserver {
       it = stats_.emplace(name, std::move(s)).first;
     }
     TensorStats& s = *it->second;
+    if (auto g = grams_.find(name); g != grams_.end()) g->second.add(data, n);
     s.method->observe(data, static_cast<int64_t>(n));
     s.minmax.observe(data, static_cast<int64_t>(n));
     s.hist.add(data, static_cast<int64_t>(n));
@@ -108,6 +116,7 @@ class CalibrationObserver : public fp::TensorObserver {
   std::mutex mu_;
   std::map<std::string, std::unique_ptr<TensorStats>> stats_;
   std::map<std::string, std::vector<float>> constants_;
+  std::map<std::string, InputGram> grams_;
 };
 
 // Fraction of the histogram's |x| above t (bin resolution).
@@ -221,6 +230,14 @@ QuantLinear quantize_linear(const fp::LinearW& lw, int row0, int rows) {
           quant::quantize_value(wr[i], s, 0, quant::kWeightMin, quant::kWeightMax));
   }
   return q;
+}
+
+// GPTQ rounding of q (already holding the per-row scales) against the inputs' Gram matrix.
+void apply_gptq(const fp::LinearW& lw, int row0, const InputGram* gram, QuantLinear* q) {
+  if (!gram) return;
+  std::vector<int8_t> r;
+  if (gptq_round(&lw.w[static_cast<size_t>(row0) * lw.in], q->n, q->k, q->w_scale, *gram, 0.01, &r))
+    q->w = std::move(r);
 }
 
 // Columns cols of a quantised linear (same per-channel scales).
@@ -450,6 +467,21 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
 
   // ---- calibration on the float path ----
   CalibrationObserver observer(method);
+  const bool gptq = opt.weight_rounding == "gptq";
+  if (!gptq && opt.weight_rounding != "nearest")
+    throw Error("--weight-rounding: expected nearest or gptq, got '" + opt.weight_rounding + "'");
+  if (gptq) {
+    observer.keep_gram("features", C);
+    observer.keep_gram("tokens_xp", C);
+    for (int l = 0; l < L; ++l) {
+      auto n = [&](const std::string& what) { return int8::layer_tensor(l, what.c_str()); };
+      for (const char* what : {"self.qin", "self.att", "cross.qin", "cross.att", "x1", "x2", "o"})
+        observer.keep_gram(n(what), C);
+      observer.keep_gram(n("ffn.h"), cfg.ffn_dims);
+      for (size_t i = 0; i < cfg.reg_hidden_dims.size(); ++i)
+        observer.keep_gram(n("reg.h" + std::to_string(i)), cfg.reg_hidden_dims[i]);
+    }
+  }
   fp::FloatOptions fo;
   fo.threads = opt.threads;
   fo.observer = &observer;
@@ -618,6 +650,12 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   // content is all zeros (any scale).
   ActQ q_x{1.0, 0, 16};
   const int prob_one = opt.softmax_prob_one;
+  // Weights of a linear with input tensor `input` (its Gram matrix when GPTQ rounding is on).
+  auto qlin = [&](const fp::LinearW& lw, int row0, int rows, const std::string& input) {
+    QuantLinear q = quantize_linear(lw, row0, rows);
+    if (gptq) apply_gptq(lw, row0, observer.gram(input), &q);
+    return q;
+  };
   for (int l = 0; l < L; ++l) {
     const fp::DecoderLayerW& dl = w.layers[l];
     auto n = [&](const char* what) { return int8::layer_tensor(l, what); };
@@ -651,16 +689,16 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       const ActQ sout = from_stats(n("self.out"), Kind::kResidual16);
       const ActQ r0 = from_stats(n("res0"), Kind::kResidual16);
       t.add(n("self.qin"), q_x, q_qp, sqin);
-      t.linear(n("self.q"), quantize_linear(dl.self_attn.in_proj, 0, C), sqin, sq, false);
-      t.linear(n("self.k"), quantize_linear(dl.self_attn.in_proj, C, C), sqin, sk, false);
-      t.linear(n("self.v"), quantize_linear(dl.self_attn.in_proj, 2 * C, C), q_x, sv, false);
+      t.linear(n("self.q"), qlin(dl.self_attn.in_proj, 0, C, n("self.qin")), sqin, sq, false);
+      t.linear(n("self.k"), qlin(dl.self_attn.in_proj, C, C, n("self.qin")), sqin, sk, false);
+      t.linear(n("self.v"), qlin(dl.self_attn.in_proj, 2 * C, C, int8::layer_tensor(l - 1, "x2")), q_x, sv, false);
       t.softmax(n("self.softmax"), sq, sk, sv, satt, d.hd, prob_one, M);
-      t.linear(n("self.out"), quantize_linear(dl.self_attn.out_proj, 0, C), satt, sout, false);
+      t.linear(n("self.out"), qlin(dl.self_attn.out_proj, 0, C, n("self.att")), satt, sout, false);
       t.add(n("add0"), q_x, sout, r0);
       t.layernorm(n("norm0"), dl.norm_self, r0, x0);
       const ActQ cqin = from_stats(n("cross.qin"), Kind::kResidual16);
       t.add(n("cross.qin"), x0, q_qp, cqin);
-      t.linear(n("cross.q"), quantize_linear(dl.cross_attn.in_proj, 0, C), cqin, cq, false);
+      t.linear(n("cross.q"), qlin(dl.cross_attn.in_proj, 0, C, n("cross.qin")), cqin, cq, false);
     }
     // cross-attention: key = X + key_pos, value = X
     const ActQ ck = from_stats(n("cross.k"), qk_kind);
@@ -671,10 +709,10 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     const ActQ x1 = from_stats(n("x1"), Kind::kResidual16);
     std::vector<std::pair<std::string, ActQ>> kpos = {{"", q_kpc}};
     if (two) kpos.push_back({"_past", q_kpp});
-    t.dual_linear(n("cross.k"), quantize_linear(dl.cross_attn.in_proj, C, C), q_feat, kpos, ck);
-    t.linear(n("cross.v"), quantize_linear(dl.cross_attn.in_proj, 2 * C, C), q_feat, cv, false);
+    t.dual_linear(n("cross.k"), qlin(dl.cross_attn.in_proj, C, C, "tokens_xp"), q_feat, kpos, ck);
+    t.linear(n("cross.v"), qlin(dl.cross_attn.in_proj, 2 * C, C, "features"), q_feat, cv, false);
     t.softmax(n("cross.softmax"), cq, ck, cv, catt, d.hd, prob_one, d.tokens());
-    t.linear(n("cross.out"), quantize_linear(dl.cross_attn.out_proj, 0, C), catt, cout, false);
+    t.linear(n("cross.out"), qlin(dl.cross_attn.out_proj, 0, C, n("cross.att")), catt, cout, false);
     t.add(n("add1"), x0, cout, r1);
     t.layernorm(n("norm1"), dl.norm_cross, r1, x1);
     // FFN
@@ -682,18 +720,18 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     const ActQ fout = from_stats(n("ffn.out"), Kind::kResidual16);
     const ActQ r2 = from_stats(n("res2"), Kind::kResidual16);
     const ActQ x2 = from_stats(n("x2"), Kind::kResidual16);
-    t.linear(n("ffn1"), quantize_linear(dl.ffn1, 0, dl.ffn1.out), x1, fh, true);
-    t.linear(n("ffn2"), quantize_linear(dl.ffn2, 0, C), fh, fout, false);
+    t.linear(n("ffn1"), qlin(dl.ffn1, 0, dl.ffn1.out, n("x1")), x1, fh, true);
+    t.linear(n("ffn2"), qlin(dl.ffn2, 0, C, n("ffn.h")), fh, fout, false);
     t.add(n("add2"), x1, fout, r2);
     t.layernorm(n("norm2"), dl.norm_ffn, r2, x2);
     // post norm and heads
     const ActQ o = from_stats(n("o"), Kind::kResidual16);
     t.layernorm(n("post_norm"), w.post_norm, x2, o);
-    t.linear_acc(n("cls"), quantize_linear(dl.cls, 0, dl.cls.out), o);
+    t.linear_acc(n("cls"), qlin(dl.cls, 0, dl.cls.out, n("o")), o);
     ActQ rin = o;
     for (size_t i = 0; i < dl.reg.size(); ++i) {
       const std::string rn = n("reg") + std::to_string(i);
-      const QuantLinear qr = quantize_linear(dl.reg[i], 0, dl.reg[i].out);
+      const QuantLinear qr = qlin(dl.reg[i], 0, dl.reg[i].out, i == 0 ? n("o") : n("reg.h") + std::to_string(i - 1));
       if (i + 1 == dl.reg.size()) {
         t.linear_acc(rn, qr, rin);
       } else {

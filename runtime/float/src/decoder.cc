@@ -433,6 +433,7 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
   });
   std::fill(x.begin(), x.end(), 0.f);
   observe("features", X.data(), static_cast<size_t>(vt) * C);
+  observe("tokens_xp", XP.data(), static_cast<size_t>(vt) * C);  // X + key_pos: the key GEMM's input
   times.other += seconds_since(t0);
 
   const size_t mc = static_cast<size_t>(M) * C;

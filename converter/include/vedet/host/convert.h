@@ -14,6 +14,7 @@ struct ConvertOptions {
   int threads = 0;                          // float path threads during calibration
   int softmax_prob_one = 32767;             // e_j at the row maximum (quant/softmax.h)
   int qk_bits = 13;                         // attention queries and keys: 8 or 13 (int16)
+  std::string weight_rounding = "nearest";  // nearest | gptq (output-error-aware rounding)
   std::function<void(const std::string&)> progress;  // one line per step (may be empty)
 };
 
