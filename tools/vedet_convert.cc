@@ -15,8 +15,9 @@ const char kUsage[] =
     "                     --out MODEL.vdet\n"
     "Calibrates on the float path (one frame per --calib file; 2-frame models take one past\n"
     "frame and one motion file per calibration frame), quantises, plans the arena and writes\n"
-    "one model file. Default calibration: percentile:99.99. --qk-bits: attention queries and\n"
-    "keys in int8, or 13-bit in int16 (the default: docs/quantization.md has the measurements).\n";
+    "one model file. Default calibration: mse, weight rounding gptq. --qk-bits:\n"
+    "attention queries and keys in int8, or 13-bit in int16 (the default; docs/quantization.md\n"
+    "has the measurements).\n";
 
 int run(int argc, char** argv) {
   using vedet::cli::Args;

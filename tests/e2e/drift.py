@@ -26,7 +26,7 @@ def main():
     ap.add_argument("--rig", required=True)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--calib-frames", type=int, default=8)
-    ap.add_argument("--calib-method", default="percentile:99.99")
+    ap.add_argument("--calib-method", default=None, help="default: vedet-convert's")
     ap.add_argument("--min-sqnr", type=float, required=True)
     ap.add_argument("--min-matched", type=float, required=True)
     ap.add_argument("--threads", type=int, default=0)
@@ -43,8 +43,10 @@ def main():
     n = a.calib_frames
     model = os.path.join(a.work, "model.vdet")
     conv = [os.path.join(a.bin, "vedet-convert"), "--checkpoint", os.path.join(a.work, "checkpoint.pth"),
-            "--config", a.config, "--rig", a.rig, "--out", model, "--calib-method", a.calib_method,
+            "--config", a.config, "--rig", a.rig, "--out", model,
             "--calib"] + [os.path.join(calib, f"features_{i}.npy") for i in range(n)]
+    if a.calib_method:
+        conv += ["--calib-method", a.calib_method]
     if two:
         conv += ["--calib-prev"] + [os.path.join(calib, f"prev_features_{i}.npy") for i in range(n)]
         conv += ["--calib-motion"] + [os.path.join(calib, f"motion_{i}.json") for i in range(n)]

@@ -10,11 +10,11 @@ namespace vedet {
 struct ConvertOptions {
   std::string checkpoint, config, rig, out;
   std::vector<std::string> calib, calib_prev, calib_motion;  // one per calibration frame
-  std::string method = "percentile:99.99";  // minmax | percentile[:P] | mse | entropy
+  std::string method = "mse";  // minmax | percentile[:P] | mse | entropy
   int threads = 0;                          // float path threads during calibration
   int softmax_prob_one = 32767;             // e_j at the row maximum (quant/softmax.h)
   int qk_bits = 13;                         // attention queries and keys: 8 or 13 (int16)
-  std::string weight_rounding = "nearest";  // nearest | gptq (output-error-aware rounding)
+  std::string weight_rounding = "gptq";     // gptq (output-error-aware rounding) | nearest
   std::function<void(const std::string&)> progress;  // one line per step (may be empty)
 };
 
