@@ -10,8 +10,8 @@
 //   * attention_s8_scalar (int16 output) against the documented formula evaluated over the whole
 //     score row (quant::softmax_row_full, exact int64 sum of e_j v_j, 128-bit rounding of the
 //     output), against double-precision softmax attention, and for its scratch contract.
-//   * add_s16s8_s16_scalar / add_s16s16_s16_scalar (the residual adds) and
-//     requantize_s16_s8_scalar against exact integer references, every input value covered.
+//   * add_s16s16_s16_scalar (the residual adds and x + query_pos) against exact integer
+//     references, every input value covered.
 //   * fourier_s8_scalar against the documented index formula (128-bit), double sin / cos, and
 //     the output layout.
 #include <gtest/gtest.h>
@@ -912,6 +912,51 @@ TEST(AttentionScalar, LongRowsAtTheSmallestAllowedOutputScale) {
   }
 }
 
+// The 13-bit variant (int16 Q and K, |q|, |k| <= 4095): bit-exact against a reference over the
+// whole score row (int64 dot products, softmax_row_full, exact int64 sum of e_j v_j, the
+// documented output rounding), across key tiles and strides; the scores reach the int32 range
+// the kernel is specified for (hd 128 at +-4095).
+TEST(AttentionScalar, Int16QueriesAndKeysEqualWholeRowReference) {
+  std::mt19937_64 g(409);
+  for (int tokens : {1, 255, 256, 257, 600})
+    for (int hd : {8, 32, 128}) {
+      const int rows = 3, ld = hd + 2;
+      std::uniform_int_distribution<int> qk(-kAttentionQk16Max, kAttentionQk16Max), vv(-128, 127);
+      std::vector<int16_t> q(static_cast<size_t>(rows) * ld), k(static_cast<size_t>(tokens) * ld);
+      std::vector<int8_t> v(static_cast<size_t>(tokens) * ld);
+      for (auto& x : q) x = int16_t(qk(g));
+      for (auto& x : k) x = int16_t(qk(g));
+      for (auto& x : v) x = int8_t(vv(g));
+      // Row 0 at the extremes: every product 4095^2.
+      for (int i = 0; i < hd; ++i) q[i] = kAttentionQk16Max;
+      for (int i = 0; i < hd; ++i) k[i] = kAttentionQk16Max;
+      AttentionParams p = make_attention_params(1.0 / (4095.0 * 4095.0 * std::sqrt(hd)) * 3.0,
+                                                32767, 40.0, 1.0, 0);
+      std::vector<uint64_t> scratch((attention_scratch_bytes(rows, hd) + 7) / 8);
+      std::vector<int16_t> out(static_cast<size_t>(rows) * ld, 0);
+      attention_s16_scalar(q.data(), ld, rows, k.data(), ld, v.data(), ld, tokens, hd, p,
+                           out.data(), ld, scratch.data());
+      for (int r = 0; r < rows; ++r) {
+        std::vector<int32_t> sc(tokens);
+        for (int j = 0; j < tokens; ++j) {
+          int64_t d = 0;
+          for (int i = 0; i < hd; ++i) d += int64_t(q[r * ld + i]) * k[j * ld + i];
+          ASSERT_LE(std::llabs(d), int64_t(INT32_MAX));
+          sc[j] = int32_t(d);
+        }
+        std::vector<int16_t> e(tokens);
+        const quant::SoftmaxRowResult rr = quant::softmax_row_full(sc.data(), tokens, p.softmax, e.data());
+        const quant::QuantMultiplier m = quant::softmax_output_multiplier(rr.sum, p.out_base);
+        for (int i = 0; i < hd; ++i) {
+          int64_t acc = 0;
+          for (int j = 0; j < tokens; ++j) acc += int64_t(e[j]) * v[j * ld + i];
+          const int64_t want = quant::clamp_i64(quant::requantize_i64(acc, m), -32768, 32767);
+          ASSERT_EQ(out[r * ld + i], want) << "tokens " << tokens << " hd " << hd << " row " << r;
+        }
+      }
+    }
+}
+
 TEST(AttentionScalar, AgainstDoubleSoftmaxAttention) {
   // Asserted (P = 32767, output scale close to the value scale, s_v / s_out <= 4): within one
   // output step of double-precision softmax attention. Reported only: P = 127, and
@@ -966,12 +1011,11 @@ TEST(AttentionScalar, AgainstDoubleSoftmaxAttention) {
 }
 
 // =============================================================================================
-// 4. Residual adds into int16 and the int16 -> int8 requantisation
+// 4. Residual adds into int16
 // =============================================================================================
 //
-// (The brief named add_s8s8_s16_scalar; the kernel became add_s16s8_s16_scalar, a = the int16
-// residual stream, b = the int8 sublayer output, plus add_s16s16_s16_scalar for x + query_pos,
-// with the same per-element formula. Inputs are up to 2^16 here, so the exact references below
+// (add_s16s16_s16_scalar: a = the int16 residual stream, b = the int16 sublayer output or the
+// query encoding. Inputs are up to 2^16 here, so the exact references below
 // fit int64: floor((num + 2^(n-1)) / 2^n) by explicit floor division, no shifts.)
 
 int64_t floor_div64(int64_t a, int64_t b) {  // b > 0
@@ -1083,27 +1127,22 @@ void check_add_kernel(Kernel kernel) {
   EXPECT_EQ(untouched, 4321);
 }
 
-TEST(AddS16S8S16Scalar, EveryInputValueEqualsExactReference) {
-  check_add_kernel<int8_t>([](const int16_t* a, const int8_t* b, size_t n, const AddParams& p,
-                              int16_t* out) { add_s16s8_s16_scalar(a, b, n, p, out); });
-}
-
 TEST(AddS16S16S16Scalar, EveryInputValueEqualsExactReference) {
   check_add_kernel<int16_t>([](const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
                                int16_t* out) { add_s16s16_s16_scalar(a, b, n, p, out); });
 }
 
-TEST(AddS16S8S16Scalar, KnownValues) {
+TEST(AddS16S16S16Scalar, KnownValues) {
   // a/2 + b/2 with one rounding: (1, 0) -> 0.5 -> 1, (-1, 0) -> 0, (1, 1) -> 1, (-1, -1) -> -1,
   // (-128, -128) -> -128, (127, 127) -> 127, (127, -128) -> -0.5 -> 0,
   // (-32768, -128) -> -16448, (32767, 127) -> 16447.
   AddParams p;
   p.multiplier = make_dual(1 << 30, 1 << 30, 31);
   const int16_t a[] = {1, -1, 1, -1, -128, 127, 127, -32768, 32767};
-  const int8_t b[] = {0, 0, 1, -1, -128, 127, -128, -128, 127};
+  const int16_t b[] = {0, 0, 1, -1, -128, 127, -128, -128, 127};
   const int16_t expected[] = {1, 0, 1, -1, -128, 127, 0, -16448, 16447};
   int16_t out[9];
-  add_s16s8_s16_scalar(a, b, 9, p, out);
+  add_s16s16_s16_scalar(a, b, 9, p, out);
   for (int i = 0; i < 9; ++i) EXPECT_EQ(out[i], expected[i]) << i;
   // Scale 1 for a, 0 for b: out = a - za + zo exactly, saturated.
   AddParams q;
@@ -1112,27 +1151,8 @@ TEST(AddS16S8S16Scalar, KnownValues) {
   q.out_zero_point = 5;
   const int16_t a2[] = {0, 32767, 32752, -32768, -100};
   const int16_t expected2[] = {15, 32767, 32767, -32753, -85};
-  add_s16s8_s16_scalar(a2, b, 5, q, out);
+  add_s16s16_s16_scalar(a2, b, 5, q, out);
   for (int i = 0; i < 5; ++i) EXPECT_EQ(out[i], expected2[i]) << i;
-}
-
-TEST(RequantizeS16S8Scalar, AllInt16InputsEqualExactReference) {
-  std::vector<int16_t> in(65536);
-  for (int i = 0; i < 65536; ++i) in[static_cast<size_t>(i)] = int16_t(i - 32768);
-  for (double s : {0.0, 0x1p-40, 1.0 / 256, 0.01, 0.5, 1.0, 3.7}) {
-    for (int32_t zp : {0, -128, 127, 5}) {
-      const quant::QuantMultiplier m = quant::quantize_multiplier(s);
-      std::vector<int8_t> out(65536 + 8, 42);
-      requantize_s16_s8_scalar(in.data(), 65536, m, zp, out.data());
-      for (size_t i = 0; i < 65536; ++i) {
-        const int64_t num = int64_t(in[i]) * m.multiplier();
-        const int64_t n = m.right_shift();
-        const int64_t q = floor_div64(num + (int64_t(1) << (n - 1)), int64_t(1) << n);
-        ASSERT_EQ(int(out[i]), ref_clamp(q + zp, -128, 127)) << "s " << s << " zp " << zp << " in " << in[i];
-      }
-      for (size_t i = 65536; i < out.size(); ++i) ASSERT_EQ(out[i], 42) << "written past n";
-    }
-  }
 }
 
 // =============================================================================================

@@ -10,22 +10,15 @@ namespace kernels {
 
 // Residual add into int16 (the LayerNorm input): per element
 //   out = clamp(requantize_dual(a - za, b - zb, m) + zo, -32768, 32767)
-// One rounding of the exact sum of the two rescaled terms. a is the int16 residual stream,
-// b the int8 output of the sublayer.
+// One rounding of the exact sum of the two rescaled terms. a is the int16 residual stream, b
+// the int16 output of the sublayer (or the query encoding, for x + query_pos).
 struct AddParams {
   quant::DualMultiplier multiplier;  // s_a / s_out, s_b / s_out
   int32_t a_zero_point = 0, b_zero_point = 0, out_zero_point = 0;
 };
-void add_s16s8_s16_scalar(const int16_t* a, const int8_t* b, size_t n, const AddParams& p,
-                          int16_t* out);
-// Both int16: the query input x + query_pos.
 void add_s16s16_s16_scalar(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
                            int16_t* out);
 
-// int16 -> int8 requantisation (the residual stream as a GEMM input):
-//   out = clamp(requantize(in, m) + zero_point, -128, 127)
-void requantize_s16_s8_scalar(const int16_t* in, size_t n, quant::QuantMultiplier m,
-                              int32_t zero_point, int8_t* out);
 
 // Integer Fourier encoding (vedet-inference.md section 3): for d input values g_j (fixed point
 // Q.30 in int64, |g_j| < 8) and bands frequencies f_k (fixed point Q.24 in int64, f_k < 64),

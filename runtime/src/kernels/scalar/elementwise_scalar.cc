@@ -4,26 +4,12 @@
 namespace vedet {
 namespace kernels {
 
-void add_s16s8_s16_scalar(const int16_t* a, const int8_t* b, size_t n, const AddParams& p,
-                          int16_t* out) {
-  for (size_t i = 0; i < n; ++i)
-    out[i] = static_cast<int16_t>(quant::requantize_dual_clamped(
-        int32_t(a[i]) - p.a_zero_point, int32_t(b[i]) - p.b_zero_point, p.multiplier,
-        p.out_zero_point, -32768, 32767));
-}
-
 void add_s16s16_s16_scalar(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
                            int16_t* out) {
   for (size_t i = 0; i < n; ++i)
     out[i] = static_cast<int16_t>(quant::requantize_dual_clamped(
         int32_t(a[i]) - p.a_zero_point, int32_t(b[i]) - p.b_zero_point, p.multiplier,
         p.out_zero_point, -32768, 32767));
-}
-
-void requantize_s16_s8_scalar(const int16_t* in, size_t n, quant::QuantMultiplier m,
-                              int32_t zero_point, int8_t* out) {
-  for (size_t i = 0; i < n; ++i)
-    out[i] = quant::requantize_to_int8(int32_t(in[i]), m, zero_point);
 }
 
 void fourier_s8_scalar(const int64_t* g, int d, const int64_t* freq, int bands,
