@@ -413,15 +413,6 @@ class Tensors {
   ModelWriter& w_;
 };
 
-uint64_t fnv1a(uint64_t h, const void* data, size_t n) {
-  const unsigned char* p = static_cast<const unsigned char*>(data);
-  for (size_t i = 0; i < n; ++i) {
-    h ^= p[i];
-    h *= 1099511628211ull;
-  }
-  return h;
-}
-
 double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
 }
@@ -487,20 +478,20 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   fo.observer = &observer;
   fp::FloatDecoder dec(cfg, rig, w, fo);
   fp::FrameOutput first;
-  uint64_t data_hash = 1469598103934665603ull;
+  uint64_t data_hash = int8::kFnvOffset;
   const int nframes = static_cast<int>(opt.calib.size());
   for (int f = 0; f < nframes; ++f) {
     const auto t0 = Clock::now();
     NpyArray feat = load_npy(opt.calib[f]);
     check_features(opt.calib[f], feat, cams, C, layout.feat_h, layout.feat_w);
-    data_hash = fnv1a(data_hash, feat.data.data(), feat.data.size() * sizeof(float));
+    data_hash = int8::fnv1a(data_hash, feat.data.data(), feat.data.size() * sizeof(float));
     fp::FrameInput in;
     in.features = feat.data.data();
     NpyArray prev;
     if (two) {
       prev = load_npy(opt.calib_prev[f]);
       check_features(opt.calib_prev[f], prev, cams, C, layout.feat_h, layout.feat_w);
-      data_hash = fnv1a(data_hash, prev.data.data(), prev.data.size() * sizeof(float));
+      data_hash = int8::fnv1a(data_hash, prev.data.data(), prev.data.size() * sizeof(float));
       const Motion motion = load_motion(opt.calib_motion[f], rig);
       in.prev_features = prev.data.data();
       in.past_cam2lidar = motion.past_cam2lidar;

@@ -68,15 +68,20 @@ struct FloatDecoder::Impl {
   void observe(const std::string& name, const float* data, size_t n) {
     if (observer) observer->observe(name, data, n);
   }
+  // A layer's tensor "<prefix><what>": the name is built only when observing.
+  void observe(const std::string& prefix, const char* what, const float* data, size_t n) {
+    if (observer) observer->observe(prefix + what, data, n);
+  }
   // Rows of a token block that are not padding cells, one observation per row.
   void observe_rows(const std::string& name, const float* data, int cell0, int rows, int ld) {
     for (int i = 0; i < rows; ++i)
       if (!cell_mask[cell0 + i]) observer->observe(name, data + static_cast<size_t>(i) * ld, ld);
   }
-  void observe_residual(const std::string& name, const float* a, const float* b, size_t n) {
+  void observe_residual(const std::string& prefix, const char* what, const float* a,
+                        const float* b, size_t n) {
     if (!observer) return;
     for (size_t i = 0; i < n; ++i) obs_tmp[i] = a[i] + b[i];
-    observer->observe(name, obs_tmp.data(), n);
+    observer->observe(prefix + what, obs_tmp.data(), n);
   }
 
   Impl(const ModelConfig& c, const Rig& r, FloatWeights weights, const FloatOptions& opt)
@@ -453,71 +458,71 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
   };
   for (int l = 0; l < L; ++l) {
     const DecoderLayerW& d = w.layers[l];
-    const std::string p = "l" + std::to_string(l) + ".";
+    const std::string p = observer ? "l" + std::to_string(l) + "." : std::string();
     const size_t tvc = static_cast<size_t>(vt) * C;
     t0 = Clock::now();
     // 1. self-attention
     for (size_t i = 0; i < mc; ++i) qin[i] = x[i] + query_pos[i];
-    observe(p + "self.qin", qin.data(), mc);
+    observe(p, "self.qin", qin.data(), mc);
     lap(times.norms);
     par_linear(qin.data(), M, C, d.self_attn.in_proj, 0, C, q.data(), C, Act::kNone);
     par_linear(qin.data(), M, C, d.self_attn.in_proj, C, C, ks.data(), C, Act::kNone);
     par_linear(x.data(), M, C, d.self_attn.in_proj, 2 * C, C, vs.data(), C, Act::kNone);
-    observe(p + "self.q", q.data(), mc);
-    observe(p + "self.k", ks.data(), mc);
-    observe(p + "self.v", vs.data(), mc);
+    observe(p, "self.q", q.data(), mc);
+    observe(p, "self.k", ks.data(), mc);
+    observe(p, "self.v", vs.data(), mc);
     for (float& v : q) v *= scale;
     lap(times.projections);
     attention(q.data(), ks.data(), vs.data(), M, C, hd, att.data());
-    observe(p + "self.att", att.data(), mc);
+    observe(p, "self.att", att.data(), mc);
     lap(times.attention);
     par_linear(att.data(), M, C, d.self_attn.out_proj, 0, C, tmp.data(), C, Act::kNone);
-    observe(p + "self.out", tmp.data(), mc);
-    observe_residual(p + "res0", x.data(), tmp.data(), mc);
+    observe(p, "self.out", tmp.data(), mc);
+    observe_residual(p, "res0", x.data(), tmp.data(), mc);
     lap(times.projections);
     k->add_layernorm(x.data(), tmp.data(), M, C, d.norm_self.gamma.data(), d.norm_self.beta.data());
-    observe(p + "x0", x.data(), mc);
+    observe(p, "x0", x.data(), mc);
 
     // 2. cross-attention over all (unpadded) tokens
     for (size_t i = 0; i < mc; ++i) qin[i] = x[i] + query_pos[i];
-    observe(p + "cross.qin", qin.data(), mc);
+    observe(p, "cross.qin", qin.data(), mc);
     lap(times.norms);
     par_linear(qin.data(), M, C, d.cross_attn.in_proj, 0, C, q.data(), C, Act::kNone);
-    observe(p + "cross.q", q.data(), mc);
+    observe(p, "cross.q", q.data(), mc);
     for (float& v : q) v *= scale;
     project_head_major(XP.data(), vt, d.cross_attn.in_proj, C, Kt.data());
     project_head_major(X.data(), vt, d.cross_attn.in_proj, 2 * C, Vt.data());
-    observe(p + "cross.k", Kt.data(), tvc);
-    observe(p + "cross.v", Vt.data(), tvc);
+    observe(p, "cross.k", Kt.data(), tvc);
+    observe(p, "cross.v", Vt.data(), tvc);
     lap(times.projections);
     attention(q.data(), Kt.data(), Vt.data(), vt, hd, static_cast<size_t>(vt) * hd, att.data());
-    observe(p + "cross.att", att.data(), mc);
+    observe(p, "cross.att", att.data(), mc);
     lap(times.attention);
     par_linear(att.data(), M, C, d.cross_attn.out_proj, 0, C, tmp.data(), C, Act::kNone);
-    observe(p + "cross.out", tmp.data(), mc);
-    observe_residual(p + "res1", x.data(), tmp.data(), mc);
+    observe(p, "cross.out", tmp.data(), mc);
+    observe_residual(p, "res1", x.data(), tmp.data(), mc);
     lap(times.projections);
     k->add_layernorm(x.data(), tmp.data(), M, C, d.norm_cross.gamma.data(),
                      d.norm_cross.beta.data());
-    observe(p + "x1", x.data(), mc);
+    observe(p, "x1", x.data(), mc);
     lap(times.norms);
 
     // 3. FFN
     par_linear(x.data(), M, C, d.ffn1, 0, cfg.ffn_dims, ffn_h.data(), cfg.ffn_dims, Act::kRelu);
     par_linear(ffn_h.data(), M, cfg.ffn_dims, d.ffn2, 0, C, tmp.data(), C, Act::kNone);
-    observe(p + "ffn.h", ffn_h.data(), static_cast<size_t>(M) * cfg.ffn_dims);
-    observe(p + "ffn.out", tmp.data(), mc);
-    observe_residual(p + "res2", x.data(), tmp.data(), mc);
+    observe(p, "ffn.h", ffn_h.data(), static_cast<size_t>(M) * cfg.ffn_dims);
+    observe(p, "ffn.out", tmp.data(), mc);
+    observe_residual(p, "res2", x.data(), tmp.data(), mc);
     lap(times.ffn);
     k->add_layernorm(x.data(), tmp.data(), M, C, d.norm_ffn.gamma.data(), d.norm_ffn.beta.data());
-    observe(p + "x2", x.data(), mc);
+    observe(p, "x2", x.data(), mc);
     lap(times.norms);
 
     // 4. post norm and heads (computed in the decoder's own aligned buffers, then copied out,
     //    so results never depend on where the caller's vectors happen to live)
     std::copy(x.begin(), x.end(), ol.begin());
     k->add_layernorm(ol.data(), nullptr, M, C, w.post_norm.gamma.data(), w.post_norm.beta.data());
-    observe(p + "o", ol.data(), mc);
+    observe(p, "o", ol.data(), mc);
     par_linear(ol.data(), M, C, d.cls, 0, ncls, cls_buf.data(), ncls, Act::kNone);
     const float* cur = ol.data();
     int cur_dim = C;
@@ -527,7 +532,8 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
       const bool last = i + 1 == d.reg.size();
       float* dst = last ? box_buf.data() : bufs[i % 2];
       par_linear(cur, M, cur_dim, lw, 0, lw.out, dst, lw.out, last ? Act::kNone : Act::kRelu);
-      if (!last) observe(p + "reg.h" + std::to_string(i), dst, static_cast<size_t>(M) * lw.out);
+      if (!last && observer)
+        observe(p + "reg.h" + std::to_string(i), dst, static_cast<size_t>(M) * lw.out);
       cur = dst;
       cur_dim = lw.out;
     }

@@ -93,6 +93,15 @@ uint64_t worker_scratch_bytes(const DecoderDims& d) {
   return std::max<uint64_t>(std::max(att, pe), proj);
 }
 
+uint64_t fnv1a(uint64_t h, const void* data, size_t n) {
+  const unsigned char* c = static_cast<const unsigned char*>(data);
+  for (size_t i = 0; i < n; ++i) {
+    h ^= c[i];
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+
 std::string layer_tensor(int layer, const char* what) {
   return "l" + std::to_string(layer) + "." + what;
 }

@@ -20,19 +20,6 @@ namespace int8 {
 
 namespace {
 
-uint64_t fnv(uint64_t h, const void* p, size_t n) {
-  const unsigned char* c = static_cast<const unsigned char*>(p);
-  for (size_t i = 0; i < n; ++i) {
-    h ^= c[i];
-    h *= 1099511628211ull;
-  }
-  return h;
-}
-template <class T>
-uint64_t fnv_value(uint64_t h, T v) {
-  return fnv(h, &v, sizeof v);
-}
-
 size_t dtype_size(fb::DType t) {
   switch (t) {
     case fb::DType::Int8:
@@ -74,19 +61,20 @@ constexpr int32_t kMaxBias = int32_t(1) << 30;  // |bias| bound the GEMMs are pr
 
 }  // namespace
 
+uint64_t rig_hash_values(const int64_t (&sizes)[8], const std::vector<double>& cameras) {
+  uint64_t h = fnv1a(kFnvOffset, sizes, sizeof sizes);
+  return fnv1a(h, cameras.data(), cameras.size() * sizeof(double));
+}
+
 uint64_t rig_hash(const Rig& rig, const ImageLayout& l) {
-  uint64_t h = 1469598103934665603ull;
-  for (int v : {rig.original_h, rig.original_w, l.input_h, l.input_w, l.pad_h, l.pad_w, l.feat_h,
-                l.feat_w})
-    h = fnv_value(h, static_cast<int64_t>(v));
+  const int64_t sizes[8] = {rig.original_h, rig.original_w, l.input_h, l.input_w,
+                            l.pad_h,        l.pad_w,        l.feat_h,  l.feat_w};
+  std::vector<double> cams;
   for (const RigCamera& c : rig.cameras) {
-    const Mat3 k = intrinsics_as_used(c.intrinsic, l);
-    for (const auto& r : k)
-      for (double v : r) h = fnv_value(h, v);
-    for (const auto& r : c.cam2lidar)
-      for (double v : r) h = fnv_value(h, v);
+    for (const auto& r : intrinsics_as_used(c.intrinsic, l)) cams.insert(cams.end(), r.begin(), r.end());
+    for (const auto& r : c.cam2lidar) cams.insert(cams.end(), r.begin(), r.end());
   }
-  return h;
+  return rig_hash_values(sizes, cams);
 }
 
 bool Model::fail(std::string* error, const std::string& what) {
@@ -191,14 +179,14 @@ bool Model::load(const void* data, size_t size, std::string* error) {
   rig_name_ = r->name() ? r->name()->str() : std::string();
   {
     // The hash covers the intrinsics as used, which is what the file stores.
-    uint64_t h = 1469598103934665603ull;
-    for (int v : {rig.original_h, rig.original_w, l.input_h, l.input_w, l.pad_h, l.pad_w, l.feat_h,
-                  l.feat_w})
-      h = fnv_value(h, static_cast<int64_t>(v));
+    const int64_t sizes[8] = {rig.original_h, rig.original_w, l.input_h, l.input_w,
+                              l.pad_h,        l.pad_w,        l.feat_h,  l.feat_w};
+    std::vector<double> cams;
     for (const fb::Camera* cam : *r->cameras()) {
-      for (int i = 0; i < 9; ++i) h = fnv_value(h, cam->intrinsic()->Get(i));
-      for (int i = 0; i < 16; ++i) h = fnv_value(h, cam->cam2lidar()->Get(i));
+      cams.insert(cams.end(), cam->intrinsic()->begin(), cam->intrinsic()->end());
+      cams.insert(cams.end(), cam->cam2lidar()->begin(), cam->cam2lidar()->end());
     }
+    const uint64_t h = rig_hash_values(sizes, cams);
     if (h != r->hash())
       return fail(error, "model rig: hash mismatch (the rig tables were changed after conversion)");
     rig_hash_ = h;

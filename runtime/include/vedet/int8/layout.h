@@ -84,6 +84,11 @@ std::vector<BufferSpec> decoder_buffers(const DecoderDims& d);
 // Per-worker scratch: attention state and the PE MLP's row blocks.
 uint64_t worker_scratch_bytes(const DecoderDims& d);
 
+// FNV-1a 64, the hash of the model file's rig and calibration data: feed bytes to h, starting
+// from kFnvOffset.
+constexpr uint64_t kFnvOffset = 1469598103934665603ull;
+uint64_t fnv1a(uint64_t h, const void* data, size_t n);
+
 // Names of the model file's constants (docs/model-format.md lists them all).
 std::string layer_tensor(int layer, const char* what);  // "l3.cross.k"
 

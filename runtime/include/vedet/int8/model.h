@@ -44,6 +44,9 @@ constexpr uint32_t kSchemaVersion = 1;
 // FNV-1a 64 over the rig as the converter used it (sizes and every camera's intrinsics as used
 // and extrinsics); stored in the file and re-checked on load.
 uint64_t rig_hash(const Rig& rig, const ImageLayout& layout);
+// The same from the values as stored: sizes (original h, w, input h, w, pad h, w, feature h, w)
+// and per camera 25 doubles (intrinsics as used, 3x3, then cam2lidar, 4x4, row-major).
+uint64_t rig_hash_values(const int64_t (&sizes)[8], const std::vector<double>& cameras);
 
 // Activation quantisation: real = scale * (q - zero_point).
 struct ActQuant {
