@@ -88,6 +88,16 @@ struct Session::Impl {
   }
   uint8_t* worker_scratch(int w) const { return scratch + static_cast<uint64_t>(w) * scratch_stride; }
 
+  // f(r0, n, worker) for the blocks of `block` rows of [0, rows), one task per block (fixed
+  // blocks: results do not depend on the thread count).
+  template <class F>
+  void for_row_blocks(int rows, int block, F&& f) {
+    pool->parallel_for(ceil_div(rows, block), [&](int t, int worker) {
+      const int r0 = t * block;
+      f(r0, rows - r0 < block ? rows - r0 : block, worker);
+    });
+  }
+
   const char* quantize_features(const FrameInput& in);
   const char* past_encoding(const FrameInput& in);
   void rows_linear(const void* a, int lda, int rows, const LinearOp& op, void* c, int ldc);
@@ -274,9 +284,7 @@ const char* Session::Impl::past_encoding(const FrameInput& in) {
 void Session::Impl::rows_linear(const void* a, int lda, int rows, const LinearOp& op, void* c,
                                 int ldc) {
   const kernels::RequantParams p = requant_params(op);
-  pool->parallel_for(ceil_div(rows, kQueryRowBlock), [&](int t, int) {
-    const int r0 = t * kQueryRowBlock;
-    const int n = rows - r0 < kQueryRowBlock ? rows - r0 : kQueryRowBlock;
+  for_row_blocks(rows, kQueryRowBlock, [&](int r0, int n, int) {
     const size_t ia = static_cast<size_t>(r0) * lda, ic = static_cast<size_t>(r0) * ldc;
     const int16_t* a16 = static_cast<const int16_t*>(a) + ia;
     const int8_t* a8 = static_cast<const int8_t*>(a) + ia;
@@ -297,9 +305,7 @@ void Session::Impl::rows_linear(const void* a, int lda, int rows, const LinearOp
 void Session::Impl::rows_add(const AddOp& a, const int16_t* xa, const int16_t* yb, int16_t* out) {
   const kernels::AddParams p = add_params(a);
   const int C = d.C;
-  pool->parallel_for(ceil_div(d.M, kQueryRowBlock), [&](int t, int) {
-    const int r0 = t * kQueryRowBlock;
-    const int n = d.M - r0 < kQueryRowBlock ? d.M - r0 : kQueryRowBlock;
+  for_row_blocks(d.M, kQueryRowBlock, [&](int r0, int n, int) {
     const size_t off = static_cast<size_t>(r0) * C;
     kernels::add_s16s16_s16_scalar(xa + off, yb + off, static_cast<size_t>(n) * C, p, out + off);
   });
@@ -308,9 +314,7 @@ void Session::Impl::rows_add(const AddOp& a, const int16_t* xa, const int16_t* y
 // Heads' last layers: exact accumulators, dequantised on the way out.
 void Session::Impl::rows_acc(const void* a, int rows, const AccLinearOp& op, int64_t* acc,
                              float* out) {
-  pool->parallel_for(ceil_div(rows, kQueryRowBlock), [&](int t, int) {
-    const int r0 = t * kQueryRowBlock;
-    const int n = rows - r0 < kQueryRowBlock ? rows - r0 : kQueryRowBlock;
+  for_row_blocks(rows, kQueryRowBlock, [&](int r0, int n, int) {
     int64_t* ar = acc + static_cast<size_t>(r0) * op.n;
     const size_t off = static_cast<size_t>(r0) * op.k;
     if (op.input_bits == 16) {
@@ -344,9 +348,7 @@ void Session::Impl::tokens_head_major(const int8_t* a, const int8_t* b, int fram
   const kernels::DualRequantParams dp = dual_params(ops.cross_k, frame == 1);
   const kernels::RequantParams vp = requant_params(ops.cross_v);
   const bool k16 = key && ops.cross_k.output_bits == 16;
-  pool->parallel_for(ceil_div(T1, kTokenRowBlock), [&](int t, int worker) {
-    const int r0 = t * kTokenRowBlock;
-    const int n = T1 - r0 < kTokenRowBlock ? T1 - r0 : kTokenRowBlock;
+  for_row_blocks(T1, kTokenRowBlock, [&](int r0, int n, int worker) {
     uint8_t* tmp = worker_scratch(worker);
     const int8_t* ar = a + (t0 + r0) * C;
     if (k16)
@@ -398,9 +400,7 @@ void Session::Impl::attention(const void* kk, const int8_t* vv, int tokens, int 
 void Session::Impl::add_norm(const AddOp& a, const quant::LayerNormParams& ln) {
   const kernels::AddParams p = add_params(a);
   const int C = d.C;
-  pool->parallel_for(ceil_div(d.M, kQueryRowBlock), [&](int t, int) {
-    const int r0 = t * kQueryRowBlock;
-    const int n = d.M - r0 < kQueryRowBlock ? d.M - r0 : kQueryRowBlock;
+  for_row_blocks(d.M, kQueryRowBlock, [&](int r0, int n, int) {
     const size_t off = static_cast<size_t>(r0) * C;
     const size_t len = static_cast<size_t>(n) * C;
     kernels::add_s16s16_s16_scalar(x16 + off, sub + off, len, p, res + off);
@@ -411,9 +411,7 @@ void Session::Impl::add_norm(const AddOp& a, const quant::LayerNormParams& ln) {
 
 void Session::Impl::heads(const LayerOps& ops, float velocity_divisor) {
   const int C = d.C, M = d.M;
-  pool->parallel_for(ceil_div(M, kQueryRowBlock), [&](int t, int) {
-    const int r0 = t * kQueryRowBlock;
-    const int n = M - r0 < kQueryRowBlock ? M - r0 : kQueryRowBlock;
+  for_row_blocks(M, kQueryRowBlock, [&](int r0, int n, int) {
     for (int i = r0; i < r0 + n; ++i)
       quant::layernorm(x16 + static_cast<size_t>(i) * C, o + static_cast<size_t>(i) * C, ops.post_norm);
   });
