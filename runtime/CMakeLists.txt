@@ -11,6 +11,7 @@ add_library(vedet_core
   src/kernels/scalar/gemm_scalar.cc
   src/kernels/scalar/attention_scalar.cc
   src/kernels/scalar/elementwise_scalar.cc
+  src/kernels/select.cc
   src/int8/layout.cc)
 target_include_directories(vedet_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
@@ -18,6 +19,15 @@ target_include_directories(vedet_core PUBLIC
 target_link_libraries(vedet_core PUBLIC vedet_quant Threads::Threads)
 vedet_warnings(vedet_core)
 install(TARGETS vedet_core EXPORT vedetTargets)
+
+# SIMD int8 kernels: one translation unit per instruction set, each with its own flags (set in
+# these files); nothing else is compiled with them.
+if(VEDET_ARCH_X86)
+  include(src/kernels/x86/gemm.cmake OPTIONAL)
+  include(src/kernels/x86/attention.cmake OPTIONAL)
+elseif(VEDET_ARCH_ARM64)
+  include(src/kernels/arm/kernels.cmake OPTIONAL)
+endif()
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/plan/sources.cmake)
   include(src/plan/sources.cmake)

@@ -36,7 +36,11 @@ struct AttentionParams {
 constexpr int32_t kAttentionQk16Max = 4095;
 constexpr int kAttentionMaxHeadDim16 = 128;
 
-// Scratch bytes attention_s8_scalar needs for `rows` query rows of head dimension hd.
+// Scratch bytes that any backend's attention may use for `rows` query rows of head dimension
+// hd (64-byte aligned base): per row an int64 accumulator of hd, an int32 score tile, the row
+// maximum and sum; and one key tile and one value tile repacked in any layout of up to 4 bytes
+// per element, rounded up to 16 elements (SIMD kernels pack the tile they stream, so the
+// caller's K and V stay plain [tokens][hd] and every backend reads the same buffers).
 size_t attention_scratch_bytes(int rows, int hd);
 
 // q: rows x hd (row stride ldq); k, v: tokens x hd (row strides ldk, ldv); out: rows x hd (row

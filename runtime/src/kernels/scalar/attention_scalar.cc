@@ -37,9 +37,13 @@ void attention_impl(const T* q, int ldq, int rows, const T* k, int ldk, const in
                     void* scratch);
 }  // namespace
 
-size_t attention_scratch_bytes(int /*rows*/, int hd) {
-  return align8(sizeof(int64_t) * hd) + align8(sizeof(int32_t) * kAttentionKeyTile) +
-         align8(sizeof(int32_t) * hd);
+size_t attention_scratch_bytes(int rows, int hd) {
+  const size_t r = rows < 1 ? 1 : static_cast<size_t>(rows);
+  const size_t hd16 = (static_cast<size_t>(hd) + 15) / 16 * 16;
+  const size_t per_row = sizeof(int64_t) * hd16 + sizeof(int32_t) * kAttentionKeyTile + 64;
+  const size_t tiles = 2 * sizeof(int32_t) * hd16 * kAttentionKeyTile;
+  // The scalar kernel uses the first acc + scores + part bytes of this.
+  return r * per_row + tiles + 256;
 }
 
 namespace {

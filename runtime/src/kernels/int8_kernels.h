@@ -1,0 +1,59 @@
+// The int8 runtime's kernels as one table per backend, chosen at run time from the CPU's
+// features. Every entry has the signature of its scalar reference (gemm.h, attention.h,
+// elementwise.h) and must give the same bytes on every input; a backend without its own
+// version of an operation points at the next best one (e.g. i8mm's attention is dotprod's).
+#pragma once
+#include <cstdint>
+
+#include "attention.h"
+#include "elementwise.h"
+#include "gemm.h"
+
+namespace vedet {
+namespace kernels {
+
+struct Int8Kernels {
+  const char* name;  // "scalar", "avx2", "avxvnni", "avx512vnni", "neon", "dotprod", "i8mm"
+
+  void (*gemm_s8s8_s32)(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
+                        int32_t* c, int ldc);
+  void (*gemm_s8s8_requant)(const int8_t* a, int m, int k, int lda, const int8_t* packed_w,
+                            int n, const RequantParams& p, int8_t* c, int ldc);
+  void (*gemm_s8s8_requant_s16)(const int8_t* a, int m, int k, int lda, const int8_t* packed_w,
+                                int n, const RequantParams& p, int16_t* c, int ldc);
+  void (*gemm_dual_s8s8_requant)(const int8_t* a, int lda, const int8_t* b, int ldb, int m,
+                                 int k, const int8_t* packed_w, int n,
+                                 const DualRequantParams& p, int8_t* c, int ldc);
+  void (*gemm_dual_s8s8_requant_s16)(const int8_t* a, int lda, const int8_t* b, int ldb, int m,
+                                     int k, const int8_t* packed_w, int n,
+                                     const DualRequantParams& p, int16_t* c, int ldc);
+  void (*gemm_s16s8_requant)(const int16_t* a, int m, int k, int lda, const int8_t* packed_w,
+                             int n, const RequantParams& p, int8_t* c, int ldc);
+  void (*gemm_s16s8_requant_s16)(const int16_t* a, int m, int k, int lda,
+                                 const int8_t* packed_w, int n, const RequantParams& p,
+                                 int16_t* c, int ldc);
+  void (*gemm_s16s8_s64)(const int16_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
+                         int64_t* c, int ldc);
+  void (*attention_s8)(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
+                       const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                       int16_t* out, int ldo, void* scratch);
+  void (*attention_s16)(const int16_t* q, int ldq, int rows, const int16_t* k, int ldk,
+                        const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                        int16_t* out, int ldo, void* scratch);
+  void (*add_s16s16_s16)(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
+                         int16_t* out);
+};
+
+// The reference table (always available).
+const Int8Kernels& int8_kernels_scalar();
+
+// Every backend this build contains, best first, whether or not the CPU can run it.
+int int8_backend_count();
+const char* int8_backend_name(int i);
+
+// The table for `name` ("auto" or empty: the best the CPU runs). nullptr with *why set when the
+// name is unknown to this build or the CPU lacks the instructions (never a SIGILL later).
+const Int8Kernels* select_int8_kernels(const char* name, const char** why);
+
+}  // namespace kernels
+}  // namespace vedet
