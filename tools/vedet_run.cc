@@ -19,14 +19,17 @@ namespace {
 const char kUsage[] =
     "usage: vedet-run --model MODEL.vdet --features FILE\n"
     "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
-    "                 [--threads N] [--backend auto|scalar] [--bev PICTURE.png [--min-score S]]\n"
+    "                 [--threads N] [--backend NAME] [--bev PICTURE.png [--min-score S]]\n"
     "                 [--dump-stages DIR]\n"
+    "   or: vedet-run --list-backends\n"
     "   or: vedet-run --checkpoint FILE --config FILE --rig FILE --features FILE\n"
     "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
     "                 [--threads N] [--float-kernels auto|generic|avx2|avx512]\n"
     "                 [--bev PICTURE.png [--min-score S]]\n"
     "--model runs the int8 path; --checkpoint the float path. --dump-stages (int8): every\n"
-    "intermediate activation, dequantised, as DIR/<name>.npy (flat float32).\n";
+    "intermediate activation, dequantised, as DIR/<name>.npy (flat float32).\n"
+    "--backend (int8): auto (the best this CPU runs) or one of the backends that\n"
+    "vedet-run --list-backends prints; one this CPU lacks is refused.\n";
 
 // --dump-stages: each intermediate activation of the int8 run, dequantised.
 struct StageDumper {
@@ -54,9 +57,17 @@ int run(int argc, char** argv) {
   const Args a(argc, argv,
                {"checkpoint", "config", "rig", "features", "prev-features", "motion", "out",
                 "dump", "threads", "float-kernels", "model", "backend", "bev", "min-score",
-                "dump-stages"});
+                "dump-stages"},
+               {}, {"list-backends"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
+    return 0;
+  }
+  if (a.has("list-backends")) {
+    for (int i = 0; i < vedet::int8::int8_backend_count(); ++i) {
+      const vedet::int8::BackendInfo b = vedet::int8::int8_backend(i);
+      std::printf("%-12s %s\n", b.name, b.runs_here ? "runs on this CPU" : "not on this CPU");
+    }
     return 0;
   }
   const bool int8 = a.has("model");
@@ -65,10 +76,6 @@ int run(int argc, char** argv) {
       if (a.has(f))
         throw vedet::cli::UsageError{std::string("--") + f + " belongs to the float path; the "
                                      "int8 model holds its configuration and rig"};
-    const std::string backend = a.get("backend", "auto");
-    if (backend != "auto" && backend != "scalar")
-      throw vedet::cli::UsageError{"--backend " + backend + ": this build has the scalar "
-                                   "kernels only (auto, scalar)"};
   } else if (a.has("backend")) {
     throw vedet::cli::UsageError{"--backend selects int8 kernels; it needs --model"};
   }
@@ -81,7 +88,8 @@ int run(int argc, char** argv) {
   if (int8) {
     vedet::Int8JobFiles files{a.need("model"), a.need("features"), a.get("prev-features"),
                               a.get("motion")};
-    vedet::Int8Job job = vedet::load_int8_job(files, a.get_int("threads", 0));
+    vedet::Int8Job job =
+        vedet::load_int8_job(files, a.get_int("threads", 0), a.get("backend", "auto"));
     cfg = job.model->config();
     const auto t0 = std::chrono::steady_clock::now();
     StageDumper dumper{job.model.get(), a.get("dump-stages")};
@@ -91,7 +99,7 @@ int run(int argc, char** argv) {
                         &dumper);
     ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     tokens = cfg.frames * job.model->cameras() * job.model->dims().cells;
-    what = "int8 path (scalar kernels, " + std::to_string(job.session->threads()) + " threads)";
+    what = std::string("int8 path (") + job.session->backend() + " kernels, " + std::to_string(job.session->threads()) + " threads)";
   } else {
     vedet::FloatJobFiles files{a.need("checkpoint"), a.need("config"),       a.need("rig"),
                                a.need("features"),   a.get("prev-features"), a.get("motion")};

@@ -4,7 +4,7 @@
 
 namespace vedet {
 
-Int8Job load_int8_job(const Int8JobFiles& f, int threads) {
+Int8Job load_int8_job(const Int8JobFiles& f, int threads, const std::string& backend) {
   Int8Job job;
   job.files = f;
   std::string err;
@@ -37,7 +37,11 @@ Int8Job load_int8_job(const Int8JobFiles& f, int threads) {
   job.session.reset(new int8::Session);
   int8::SessionOptions so;
   so.threads = threads;
-  if (!job.session->init(m, so, &err)) throw Error(f.model, err);
+  so.backend = backend.c_str();
+  if (!job.session->init(m, so, &err)) {
+    if (err.rfind("backend ", 0) == 0) throw Error("--backend", err.substr(8));
+    throw Error(f.model, err);
+  }
   return job;
 }
 

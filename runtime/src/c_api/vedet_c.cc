@@ -88,6 +88,13 @@ size_t vedet_session_arena_bytes(const vedet_model* model, int threads) {
 
 int vedet_session_create(const vedet_model* model, int threads, void* arena, size_t arena_bytes,
                          vedet_session** session, char* err, size_t err_size) {
+  return vedet_session_create_backend(model, threads, nullptr, arena, arena_bytes, session, err,
+                                      err_size);
+}
+
+int vedet_session_create_backend(const vedet_model* model, int threads, const char* backend,
+                                 void* arena, size_t arena_bytes, vedet_session** session,
+                                 char* err, size_t err_size) {
   if (!model || !session) return fail(err, err_size, VEDET_ERROR_ARGUMENT, "NULL argument");
   *session = nullptr;
   std::unique_ptr<vedet_session> s(new (std::nothrow) vedet_session);
@@ -96,8 +103,10 @@ int vedet_session_create(const vedet_model* model, int threads, void* arena, siz
   o.threads = threads;
   o.arena = arena;
   o.arena_bytes = arena_bytes;
+  o.backend = backend;
   std::string e;
-  if (!s->session.init(model->model, o, &e)) return fail(err, err_size, VEDET_ERROR_ARENA, e);
+  if (!s->session.init(model->model, o, &e))
+    return fail(err, err_size, e.rfind("backend ", 0) == 0 ? VEDET_ERROR_ARGUMENT : VEDET_ERROR_ARENA, e);
   s->model = model;
   s->past.resize(model->model.cameras());
   s->detections.resize(model->model.config().max_num);
@@ -106,6 +115,18 @@ int vedet_session_create(const vedet_model* model, int threads, void* arena, siz
 }
 
 void vedet_session_free(vedet_session* session) { delete session; }
+
+const char* vedet_session_backend(const vedet_session* session) {
+  return session ? session->session.backend() : nullptr;
+}
+
+int vedet_backend_count(void) { return vedet::int8::int8_backend_count(); }
+
+const char* vedet_backend_name(int i, int* available) {
+  const vedet::int8::BackendInfo b = vedet::int8::int8_backend(i);
+  if (available) *available = b.runs_here ? 1 : 0;
+  return b.name;
+}
 
 int vedet_session_run(vedet_session* session, const float* features, const float* prev_features,
                       const double* past_cam2lidar, double mean_dt, vedet_detection* out,

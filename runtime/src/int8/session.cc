@@ -6,9 +6,7 @@
 #include <cstring>
 #include <new>
 
-#include "../kernels/attention.h"
-#include "../kernels/elementwise.h"
-#include "../kernels/gemm.h"
+#include "../kernels/int8_kernels.h"
 #include "vedet/geometry.h"
 #include "vedet/thread_pool.h"
 
@@ -61,6 +59,7 @@ kernels::AddParams add_params(const AddOp& a) {
 
 struct Session::Impl {
   const Model* model = nullptr;
+  const kernels::Int8Kernels* k = &kernels::int8_kernels_scalar();
   DecoderDims d;
   std::unique_ptr<ThreadPool> pool;
   void* owned_arena = nullptr;
@@ -122,6 +121,13 @@ uint64_t Session::required_arena_bytes(const Model& model, int threads) {
 bool Session::init(const Model& model, const SessionOptions& o, std::string* error) {
   Impl& s = *impl_;
   const int threads = o.threads <= 0 ? ThreadPool::hardware_threads() : o.threads;
+  const char* why = nullptr;
+  const kernels::Int8Kernels* table = kernels::select_int8_kernels(o.backend, &why);
+  if (!table) {
+    *error = std::string("backend ") + o.backend + ": " + why;
+    return false;
+  }
+  s.k = table;
   const uint64_t need = required_arena_bytes(model, threads);
   if (o.arena) {
     if (reinterpret_cast<uintptr_t>(o.arena) % 64 != 0) {
@@ -173,6 +179,15 @@ bool Session::init(const Model& model, const SessionOptions& o, std::string* err
 }
 
 int Session::threads() const { return impl_->pool ? impl_->pool->size() : 0; }
+const char* Session::backend() const { return impl_->k->name; }
+
+int int8_backend_count() { return kernels::int8_backend_count(); }
+BackendInfo int8_backend(int i) {
+  BackendInfo b{kernels::int8_backend_name(i), false};
+  const char* why = nullptr;
+  b.runs_here = b.name && kernels::select_int8_kernels(b.name, &why) != nullptr;
+  return b;
+}
 const int8_t* Session::key_pos_past() const { return impl_->kp_past; }
 
 // Entry: features [cameras, C, H, W] float -> int8 token-major, padding cells dropped.
@@ -231,7 +246,7 @@ const char* Session::Impl::past_encoding(const FrameInput& in) {
     int8_t* enc = reinterpret_cast<int8_t*>(worker_scratch(0));
     kernels::fourier_s8_scalar(gq, ModelConfig::kCameraGeomDims, pe.freq, d.bands, pe.sin_table, enc);
     int32_t* cb = cam_bias + static_cast<size_t>(cam) * h0;
-    kernels::gemm_s8s8_s32_scalar(enc, 1, kc_cam, kc_cam, pe.w1_camera, h0, cb, h0);
+    k->gemm_s8s8_s32(enc, 1, kc_cam, kc_cam, pe.w1_camera, h0, cb, h0);
     for (int j = 0; j < h0; ++j) cb[j] += pe.l0.bias[j];
   }
 
@@ -257,7 +272,7 @@ const char* Session::Impl::past_encoding(const FrameInput& in) {
       kernels::fourier_s8_scalar(ray, 3, pe.freq, d.bands, pe.sin_table,
                                  enc + static_cast<size_t>(i) * kr);
     }
-    kernels::gemm_s8s8_requant_scalar(enc, rows, kr, kr, pe.l0.w, h0,
+    k->gemm_s8s8_requant(enc, rows, kr, kr, pe.l0.w, h0,
                                       requant_params(pe.l0, cam_bias + static_cast<size_t>(cam) * h0),
                                       ha, h0);
     quant::lut_apply(pe.gelu[0], ha, ha, static_cast<int64_t>(rows) * h0);
@@ -268,7 +283,7 @@ const char* Session::Impl::past_encoding(const FrameInput& in) {
       const LinearOp& op = pe.rest[li];
       const bool last = li + 1 == pe.rest.size();
       int8_t* dst = last ? kp_past + (static_cast<size_t>(cam) * nv + r0) * C : nxt;
-      kernels::gemm_s8s8_requant_scalar(cur, rows, width, width, op.w, op.n, requant_params(op),
+      k->gemm_s8s8_requant(cur, rows, width, width, op.w, op.n, requant_params(op),
                                         dst, op.n);
       if (!last) {
         quant::lut_apply(pe.gelu[li + 1], dst, dst, static_cast<int64_t>(rows) * op.n);
@@ -291,13 +306,13 @@ void Session::Impl::rows_linear(const void* a, int lda, int rows, const LinearOp
     int16_t* c16 = static_cast<int16_t*>(c) + ic;
     int8_t* c8 = static_cast<int8_t*>(c) + ic;
     if (op.input_bits == 16 && op.output_bits == 16)
-      kernels::gemm_s16s8_requant_s16_scalar(a16, n, op.k, lda, op.w, op.n, p, c16, ldc);
+      k->gemm_s16s8_requant_s16(a16, n, op.k, lda, op.w, op.n, p, c16, ldc);
     else if (op.input_bits == 16)
-      kernels::gemm_s16s8_requant_scalar(a16, n, op.k, lda, op.w, op.n, p, c8, ldc);
+      k->gemm_s16s8_requant(a16, n, op.k, lda, op.w, op.n, p, c8, ldc);
     else if (op.output_bits == 16)
-      kernels::gemm_s8s8_requant_s16_scalar(a8, n, op.k, lda, op.w, op.n, p, c16, ldc);
+      k->gemm_s8s8_requant_s16(a8, n, op.k, lda, op.w, op.n, p, c16, ldc);
     else
-      kernels::gemm_s8s8_requant_scalar(a8, n, op.k, lda, op.w, op.n, p, c8, ldc);
+      k->gemm_s8s8_requant(a8, n, op.k, lda, op.w, op.n, p, c8, ldc);
   });
 }
 
@@ -307,7 +322,7 @@ void Session::Impl::rows_add(const AddOp& a, const int16_t* xa, const int16_t* y
   const int C = d.C;
   for_row_blocks(d.M, kQueryRowBlock, [&](int r0, int n, int) {
     const size_t off = static_cast<size_t>(r0) * C;
-    kernels::add_s16s16_s16_scalar(xa + off, yb + off, static_cast<size_t>(n) * C, p, out + off);
+    k->add_s16s16_s16(xa + off, yb + off, static_cast<size_t>(n) * C, p, out + off);
   });
 }
 
@@ -318,13 +333,13 @@ void Session::Impl::rows_acc(const void* a, int rows, const AccLinearOp& op, int
     int64_t* ar = acc + static_cast<size_t>(r0) * op.n;
     const size_t off = static_cast<size_t>(r0) * op.k;
     if (op.input_bits == 16) {
-      kernels::gemm_s16s8_s64_scalar(static_cast<const int16_t*>(a) + off, n, op.k, op.k, op.w,
+      k->gemm_s16s8_s64(static_cast<const int16_t*>(a) + off, n, op.k, op.k, op.w,
                                      op.n, ar, op.n);
     } else {
       // int8 inputs: int32 accumulators, widened in place (the row block's int32 values fit in
       // the first half of its int64 slots and are read before being overwritten, back to front).
       int32_t* a32 = reinterpret_cast<int32_t*>(ar);
-      kernels::gemm_s8s8_s32_scalar(static_cast<const int8_t*>(a) + off, n, op.k, op.k, op.w,
+      k->gemm_s8s8_s32(static_cast<const int8_t*>(a) + off, n, op.k, op.k, op.w,
                                     op.n, a32, op.n);
       for (size_t i = static_cast<size_t>(n) * op.n; i-- > 0;) ar[i] = a32[i];
     }
@@ -352,14 +367,14 @@ void Session::Impl::tokens_head_major(const int8_t* a, const int8_t* b, int fram
     uint8_t* tmp = worker_scratch(worker);
     const int8_t* ar = a + (t0 + r0) * C;
     if (k16)
-      kernels::gemm_dual_s8s8_requant_s16_scalar(ar, C, b + static_cast<size_t>(r0) * C, C, n, C,
+      k->gemm_dual_s8s8_requant_s16(ar, C, b + static_cast<size_t>(r0) * C, C, n, C,
                                                  ops.cross_k.w, C, dp,
                                                  reinterpret_cast<int16_t*>(tmp), C);
     else if (key)
-      kernels::gemm_dual_s8s8_requant_scalar(ar, C, b + static_cast<size_t>(r0) * C, C, n, C,
+      k->gemm_dual_s8s8_requant(ar, C, b + static_cast<size_t>(r0) * C, C, n, C,
                                              ops.cross_k.w, C, dp, reinterpret_cast<int8_t*>(tmp), C);
     else
-      kernels::gemm_s8s8_requant_scalar(ar, n, C, C, ops.cross_v.w, C, vp,
+      k->gemm_s8s8_requant(ar, n, C, C, ops.cross_v.w, C, vp,
                                         reinterpret_cast<int8_t*>(tmp), C);
     for (int h = 0; h < d.heads; ++h)
       for (int i = 0; i < n; ++i)
@@ -383,12 +398,12 @@ void Session::Impl::attention(const void* kk, const int8_t* vv, int tokens, int 
     const size_t qoff = static_cast<size_t>(r0) * C + h * hd;
     int16_t* out = att + static_cast<size_t>(r0) * C + h * hd;
     if (qk16)
-      kernels::attention_s16_scalar(static_cast<const int16_t*>(q) + qoff, C, rows,
+      k->attention_s16(static_cast<const int16_t*>(q) + qoff, C, rows,
                                     static_cast<const int16_t*>(kk) + h * head_stride, ldkv,
                                     vv + h * head_stride, ldkv, tokens, hd, p, out, C,
                                     worker_scratch(worker));
     else
-      kernels::attention_s8_scalar(static_cast<const int8_t*>(q) + qoff, C, rows,
+      k->attention_s8(static_cast<const int8_t*>(q) + qoff, C, rows,
                                    static_cast<const int8_t*>(kk) + h * head_stride, ldkv,
                                    vv + h * head_stride, ldkv, tokens, hd, p, out, C,
                                    worker_scratch(worker));
@@ -403,7 +418,7 @@ void Session::Impl::add_norm(const AddOp& a, const quant::LayerNormParams& ln) {
   for_row_blocks(d.M, kQueryRowBlock, [&](int r0, int n, int) {
     const size_t off = static_cast<size_t>(r0) * C;
     const size_t len = static_cast<size_t>(n) * C;
-    kernels::add_s16s16_s16_scalar(x16 + off, sub + off, len, p, res + off);
+    k->add_s16s16_s16(x16 + off, sub + off, len, p, res + off);
     for (int i = 0; i < n; ++i)
       quant::layernorm(res + off + static_cast<size_t>(i) * C, x16 + off + static_cast<size_t>(i) * C, ln);
   });

@@ -26,8 +26,9 @@ struct Int8Job {
   Motion motion;
 };
 
-// Loads and checks every file (each failure names its file). threads 0 = all cores.
-Int8Job load_int8_job(const Int8JobFiles& files, int threads);
+// Loads and checks every file (each failure names its file). threads 0 = all cores; backend:
+// the int8 kernels ("auto": the best this CPU runs; a backend it lacks is refused).
+Int8Job load_int8_job(const Int8JobFiles& files, int threads, const std::string& backend = "auto");
 
 // Runs one frame; with dumps, fills every dump tensor of interfaces.md (dequantised; the
 // key_pos rows of padded cells, which the int8 path never computes, are 0). Throws

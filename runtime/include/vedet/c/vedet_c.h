@@ -58,7 +58,18 @@ size_t vedet_session_arena_bytes(const vedet_model* model, int threads);
 /* arena: NULL to allocate it once here, or the caller's (64-byte aligned, arena_bytes long). */
 int vedet_session_create(const vedet_model* model, int threads, void* arena, size_t arena_bytes,
                          vedet_session** session, char* err, size_t err_size);
+/* The same with the int8 kernels' backend chosen: NULL or "auto" for the best this CPU runs, or
+ * one of vedet_backend_name(i). A backend this build lacks or this CPU cannot execute is refused
+ * (VEDET_ERROR_ARGUMENT, the reason in err), never run. */
+int vedet_session_create_backend(const vedet_model* model, int threads, const char* backend,
+                                 void* arena, size_t arena_bytes, vedet_session** session,
+                                 char* err, size_t err_size);
 void vedet_session_free(vedet_session* session);
+/* The backend a session runs ("scalar", "avx2", "avxvnni", "avx512vnni", "neon", "dotprod", "i8mm"). */
+const char* vedet_session_backend(const vedet_session* session);
+/* The int8 backends of this build, best first (i in [0, count)); available: this CPU runs it. */
+int vedet_backend_count(void);
+const char* vedet_backend_name(int i, int* available);
 
 /* One frame. features: [cameras, C, H, W] float32. Two-frame models also take prev_features
  * (same shape), past_cam2lidar (cameras x 16 doubles, row-major 4x4: each past camera in the

@@ -25,7 +25,18 @@ struct SessionOptions {
   int threads = 1;             // worker threads including the caller (<= 0: all cores)
   void* arena = nullptr;       // caller's arena, 64-byte aligned; nullptr: allocated by init()
   size_t arena_bytes = 0;      // its size: at least required_arena_bytes(model, threads)
+  // int8 kernels: "auto" (nullptr or empty: the best this CPU runs) or a backend name
+  // (int8_backends()); a backend the CPU lacks is refused by init(), never run.
+  const char* backend = nullptr;
 };
+
+// The int8 backends of this build, best first, and whether this CPU runs each.
+struct BackendInfo {
+  const char* name;
+  bool runs_here;
+};
+int int8_backend_count();
+BackendInfo int8_backend(int i);
 
 struct FrameInput {
   const float* features = nullptr;       // [cameras, C, H, W] float32
@@ -83,6 +94,7 @@ class Session {
                   const DumpSink* sink = nullptr);
 
   int threads() const;
+  const char* backend() const;  // the kernels' backend name
   // After run(): the past frame's positional encoding [tokens_per_frame x C] (2-frame models).
   const int8_t* key_pos_past() const;
 
