@@ -1,5 +1,9 @@
 // A fixed pool of worker threads created once; each parallel_for splits task indices
 // statically into contiguous chunks, so which thread runs a task never changes a result.
+// Dispatch takes no lock while the workers are awake: a task batch is published by an atomic
+// generation counter and completion is an atomic count; a worker spins briefly for the next
+// batch (a decoder frame issues one every few hundred microseconds) and only then sleeps on a
+// condition variable, which is the one place a mutex is taken.
 #pragma once
 #include <atomic>
 #include <condition_variable>
@@ -40,11 +44,12 @@ class ThreadPool {
   void run_chunk(int worker);
 
   std::vector<std::thread> workers_;
-  std::mutex mu_;
-  std::condition_variable start_cv_, done_cv_;
-  unsigned generation_ = 0;
-  int pending_ = 0;
-  bool stop_ = false;
+  std::mutex mu_;                   // only for sleeping and waking workers
+  std::condition_variable start_cv_;
+  std::atomic<unsigned> generation_{0};  // bumped once per batch (and on stop)
+  std::atomic<int> pending_{0};          // workers still running the current batch
+  std::atomic<int> sleepers_{0};         // workers blocked (or about to block) on start_cv_
+  std::atomic<bool> stop_{false};
   TaskFn fn_ = nullptr;
   void* ctx_ = nullptr;
   int tasks_ = 0;

@@ -1,6 +1,27 @@
 #include "vedet/thread_pool.h"
 
+#if defined(__x86_64__) || defined(__i386__)
+#include <immintrin.h>
+#endif
+
 namespace vedet {
+
+namespace {
+
+inline void cpu_relax() {
+#if defined(__x86_64__) || defined(__i386__)
+  _mm_pause();
+#elif defined(__aarch64__)
+  asm volatile("yield" ::: "memory");
+#endif
+}
+
+// How long a worker spins for the next batch before it sleeps (iterations of cpu_relax, about
+// 50-200 us): longer than the gap between the decoder's batches, short enough not to burn a
+// core when the caller stops sending frames.
+constexpr int kSpinIterations = 1 << 14;
+
+}  // namespace
 
 int ThreadPool::hardware_threads() {
   const unsigned n = std::thread::hardware_concurrency();
@@ -13,9 +34,10 @@ ThreadPool::ThreadPool(int threads) {
 }
 
 ThreadPool::~ThreadPool() {
+  stop_.store(true);
+  generation_.fetch_add(1);
   {
     std::lock_guard<std::mutex> lock(mu_);
-    stop_ = true;
   }
   start_cv_.notify_all();
   for (auto& t : workers_) t.join();
@@ -34,36 +56,39 @@ void ThreadPool::run(int tasks, TaskFn fn, void* ctx) {
     for (int i = 0; i < tasks; ++i) fn(ctx, i, 0);
     return;
   }
-  {
-    std::lock_guard<std::mutex> lock(mu_);
-    fn_ = fn;
-    ctx_ = ctx;
-    tasks_ = tasks;
-    pending_ = static_cast<int>(workers_.size());
-    ++generation_;
+  fn_ = fn;
+  ctx_ = ctx;
+  tasks_ = tasks;
+  pending_.store(static_cast<int>(workers_.size()), std::memory_order_relaxed);
+  // seq_cst: a worker that registered as a sleeper before this bump is seen below and woken;
+  // one that registers after it sees the new generation before it waits.
+  generation_.fetch_add(1);
+  if (sleepers_.load() > 0) {
+    { std::lock_guard<std::mutex> lock(mu_); }
+    start_cv_.notify_all();
   }
-  start_cv_.notify_all();
   run_chunk(0);
-  std::unique_lock<std::mutex> lock(mu_);
-  done_cv_.wait(lock, [this] { return pending_ == 0; });
+  while (pending_.load(std::memory_order_acquire) != 0) cpu_relax();
 }
 
 void ThreadPool::worker_loop(int index) {
   unsigned seen = 0;
   for (;;) {
-    {
+    unsigned g = generation_.load(std::memory_order_acquire);
+    for (int spin = 0; g == seen && spin < kSpinIterations; ++spin) {
+      cpu_relax();
+      g = generation_.load(std::memory_order_acquire);
+    }
+    if (g == seen) {
       std::unique_lock<std::mutex> lock(mu_);
-      start_cv_.wait(lock, [&] { return stop_ || generation_ != seen; });
-      if (stop_) return;
-      seen = generation_;
+      sleepers_.fetch_add(1);
+      while ((g = generation_.load()) == seen) start_cv_.wait(lock);
+      sleepers_.fetch_sub(1);
     }
+    if (stop_.load()) return;
+    seen = g;
     run_chunk(index);
-    bool last;
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      last = --pending_ == 0;
-    }
-    if (last) done_cv_.notify_one();
+    pending_.fetch_sub(1, std::memory_order_acq_rel);
   }
 }
 

@@ -3,7 +3,8 @@
  * Every function returns VEDET_OK (0) or a negative error code; functions that can fail on
  * input also write a one-line, NUL-terminated reason into err (err_size bytes, may be NULL).
  * A model's bytes are used in place and must outlive the model and its sessions.
- * vedet_session_run allocates nothing and takes no lock except the worker pool's (threads > 1).
+ * vedet_session_run allocates nothing and takes no lock (worker threads that went idle for
+ * longer than a frame are woken through a condition variable).
  */
 #ifndef VEDET_C_H_
 #define VEDET_C_H_
