@@ -30,7 +30,18 @@ vedet_tool(vedet-eval vedet_eval.cc)
 
 if(VEDET_BUILD_BENCH)
   find_package(benchmark REQUIRED)
-  add_executable(vedet-bench vedet_bench.cc)
+  add_executable(vedet-bench vedet_bench.cc bench/int8_bench.cc bench/peak.cc)
+  # The peak loops: one file per instruction set, each with its own flags (ARM: per-function
+  # target attributes over the armv8-a baseline).
+  if(VEDET_ARCH_X86)
+    target_sources(vedet-bench PRIVATE bench/peak_avx2.cc bench/peak_avxvnni.cc bench/peak_avx512vnni.cc)
+    set_source_files_properties(bench/peak_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2")
+    set_source_files_properties(bench/peak_avxvnni.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mavxvnni")
+    set_source_files_properties(bench/peak_avx512vnni.cc PROPERTIES
+      COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512vnni")
+  elseif(VEDET_ARCH_ARM64)
+    target_sources(vedet-bench PRIVATE bench/peak_arm.cc)
+  endif()
   target_link_libraries(vedet-bench PRIVATE vedet_host benchmark::benchmark)
   target_compile_definitions(vedet-bench PRIVATE VEDET_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
   vedet_warnings(vedet-bench)

@@ -1,7 +1,10 @@
-// vedet-bench: Google Benchmark timings of the float path (the yardstick) at the size of a
-// given configuration and rig (default: the released 2-frame model on the nuScenes rig).
-//   vedet-bench [--config FILE] [--rig FILE] [google benchmark flags...]
-// Weights and features are random: speed does not depend on their values.
+// vedet-bench: Google Benchmark timings at the size of a given configuration and rig (default:
+// the released 2-frame model on the nuScenes rig): the float path (the yardstick), and per int8
+// backend the CPU runs the GEMMs, the fused attention, the integer peak and, given a converted
+// model, the whole int8 decoder per frame (bench/int8_bench.cc).
+//   vedet-bench [--config FILE] [--rig FILE] [--model MODEL.vdet] [google benchmark flags...]
+// Weights and features are random: apart from the attention's dropped keys, speed does not
+// depend on their values.
 #include <benchmark/benchmark.h>
 
 #include <cstdio>
@@ -12,6 +15,8 @@
 #include <string>
 
 #include "../runtime/float/src/float_kernels.h"
+#include "bench/int8_bench.h"
+#include "vedet/int8/layout.h"
 #include "vedet/cpu_features.h"
 #include "vedet/float/decoder.h"
 #include "vedet/host/inputs.h"
@@ -21,6 +26,7 @@ namespace {
 
 std::string g_config = VEDET_MODELS_DIR "/vedet_v299_1600x640_2frame.json";
 std::string g_rig = VEDET_MODELS_DIR "/rigs/nuscenes-scene0061.json";
+std::string g_model;
 
 struct Fixture {
   vedet::ModelConfig cfg;
@@ -169,6 +175,7 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--config") && i + 1 < argc) g_config = argv[++i];
     else if (!std::strcmp(argv[i], "--rig") && i + 1 < argc) g_rig = argv[++i];
+    else if (!std::strcmp(argv[i], "--model") && i + 1 < argc) g_model = argv[++i];
     else rest.push_back(argv[i]);
   }
   int n = static_cast<int>(rest.size());
@@ -177,7 +184,22 @@ int main(int argc, char** argv) {
   benchmark::AddCustomContext("config", g_config);
   benchmark::AddCustomContext("rig", g_rig);
   try {
-    fixture();
+    Fixture& f = fixture();
+    const vedet::ImageLayout l = vedet::image_layout(f.rig, f.cfg.feature_stride);
+    vedet::bench::Int8BenchShapes sh;
+    sh.C = f.cfg.embed_dims;
+    sh.hd = f.cfg.embed_dims / f.cfg.num_heads;
+    sh.ffn = f.cfg.ffn_dims;
+    sh.queries = f.cfg.num_query;
+    sh.tokens_per_frame = static_cast<int>(f.rig.cameras.size()) * l.feat_h * l.feat_w;
+    sh.tokens = f.cfg.frames * sh.tokens_per_frame;
+    if (f.cfg.frames == 2 && !f.cfg.pe_hidden_dims.empty()) {
+      sh.pe_in = 2 * (vedet::ModelConfig::kGeomDims - vedet::ModelConfig::kCameraGeomDims) *
+                 f.cfg.fourier_bands;
+      sh.pe_hidden = f.cfg.pe_hidden_dims[0];
+    }
+    vedet::bench::register_int8_benchmarks(sh, g_model);
+    if (!g_model.empty()) benchmark::AddCustomContext("model", g_model);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "vedet-bench: error: %s\n", e.what());
     return 1;

@@ -1,0 +1,340 @@
+// vedet-bench, int8 part: per backend the GEMMs and the fused attention on the decoder's shapes
+// (GOPS and the fraction of the backend's measured peak), the peak loops themselves, and, given
+// a converted model (--model), the whole int8 decoder per frame with the time of every stage.
+#include "int8_bench.h"
+
+#include <benchmark/benchmark.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <memory>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "../../runtime/src/kernels/int8_kernels.h"
+#include "peak.h"
+#include "vedet/int8/model.h"
+#include "vedet/int8/session.h"
+#include "vedet/quant/requant.h"
+#include "vedet/quant/softmax.h"
+
+namespace vedet {
+namespace bench {
+
+namespace {
+
+using kernels::Int8Kernels;
+
+std::vector<const Int8Kernels*> backends_here() {
+  std::vector<const Int8Kernels*> v;
+  for (int i = 0; i < kernels::int8_backend_count(); ++i) {
+    const char* why = nullptr;
+    if (const Int8Kernels* k = kernels::select_int8_kernels(kernels::int8_backend_name(i), &why))
+      v.push_back(k);
+  }
+  return v;
+}
+
+template <class T>
+std::vector<T> random_values(size_t n, int lo, int hi, uint32_t seed) {
+  std::mt19937 g(seed);
+  std::uniform_int_distribution<int> d(lo, hi);
+  std::vector<T> v(n);
+  for (T& x : v) x = static_cast<T>(d(g));
+  return v;
+}
+
+// Operands and valid requantisation parameters of one GEMM shape (rows x k -> n).
+struct GemmOperands {
+  int rows, k, n;
+  std::vector<int8_t> a8, b8, w;
+  std::vector<int16_t> a16;
+  std::vector<int32_t> bias;
+  std::vector<quant::QuantMultiplier> mult;
+  std::vector<quant::DualMultiplier> dual;
+  std::vector<int8_t> c8;
+  std::vector<int16_t> c16;
+  std::vector<int64_t> c64;
+
+  GemmOperands(int rows_, int k_, int n_) : rows(rows_), k(k_), n(n_) {
+    const size_t rk = static_cast<size_t>(rows) * k;
+    a8 = random_values<int8_t>(rk, -128, 127, 1);
+    b8 = random_values<int8_t>(rk, -128, 127, 2);
+    a16 = random_values<int16_t>(rk, -4096, 4095, 3);
+    const std::vector<int8_t> wr = random_values<int8_t>(static_cast<size_t>(n) * k, -127, 127, 4);
+    w.resize(kernels::packed_weight_bytes(n, k));
+    kernels::pack_weights_s8(wr.data(), n, k, w.data());
+    bias = random_values<int32_t>(n, -(1 << 20), 1 << 20, 5);
+    const double s = 2.0 / (std::sqrt(static_cast<double>(k)) * 127 * 64);  // outputs in range
+    mult.assign(n, quant::quantize_multiplier(s));
+    quant::DualMultiplier dm;
+    quant::try_quantize_dual_multiplier(s, 0.5 * s, &dm);
+    dual.assign(n, dm);
+    c8.resize(static_cast<size_t>(rows) * n);
+    c16.resize(static_cast<size_t>(rows) * n);
+    c64.resize(static_cast<size_t>(rows) * n);
+  }
+};
+
+enum class GemmKind { kS8S8, kDualS16, kS16S8S16 };
+
+const char* gemm_kind_name(GemmKind g) {
+  switch (g) {
+    case GemmKind::kS8S8: return "s8s8_s8";
+    case GemmKind::kDualS16: return "dual_s8s8_s16";
+    case GemmKind::kS16S8S16: return "s16s8_s16";
+  }
+  return "";
+}
+
+// The runtime's call pattern: 64-row blocks, one thread.
+void run_gemm(const Int8Kernels& k, GemmKind kind, GemmOperands& o) {
+  kernels::RequantParams p;
+  p.bias = o.bias.data();
+  p.multiplier = o.mult.data();
+  kernels::DualRequantParams dp;
+  dp.bias = o.bias.data();
+  dp.multiplier = o.dual.data();
+  dp.out_min = -4095;
+  dp.out_max = 4095;
+  for (int r0 = 0; r0 < o.rows; r0 += 64) {
+    const int m = o.rows - r0 < 64 ? o.rows - r0 : 64;
+    const size_t ao = static_cast<size_t>(r0) * o.k, co = static_cast<size_t>(r0) * o.n;
+    switch (kind) {
+      case GemmKind::kS8S8:
+        k.gemm_s8s8_requant(o.a8.data() + ao, m, o.k, o.k, o.w.data(), o.n, p, o.c8.data() + co, o.n);
+        break;
+      case GemmKind::kDualS16:
+        k.gemm_dual_s8s8_requant_s16(o.a8.data() + ao, o.k, o.b8.data() + ao, o.k, m, o.k,
+                                     o.w.data(), o.n, dp, o.c16.data() + co, o.n);
+        break;
+      case GemmKind::kS16S8S16: {
+        kernels::RequantParams p16 = p;
+        p16.out_min = -32768;
+        p16.out_max = 32767;
+        k.gemm_s16s8_requant_s16(o.a16.data() + ao, m, o.k, o.k, o.w.data(), o.n, p16,
+                                 o.c16.data() + co, o.n);
+        break;
+      }
+    }
+  }
+}
+
+// GOPS (2 per multiply-add); the report divides it by the backend's BM_Int8Peak.
+void set_gops(benchmark::State& st, double ops) {
+  st.counters["GOPS"] = benchmark::Counter(ops * st.iterations(), benchmark::Counter::kIsRate,
+                                           benchmark::Counter::kIs1000);
+}
+
+void register_gemms(const Int8BenchShapes& s) {
+  struct Shape {
+    GemmKind kind;
+    int rows, k, n;
+    const char* what;
+  };
+  std::vector<Shape> shapes = {
+      {GemmKind::kS8S8, s.tokens_per_frame, s.C, s.C, "cross V, one frame"},
+      {GemmKind::kS8S8, s.tokens, s.C, s.C, "cross V, both frames"},
+      {GemmKind::kDualS16, s.tokens_per_frame, s.C, s.C, "cross K = W X + W P"},
+      {GemmKind::kS16S8S16, s.queries, s.C, s.C, "query projection"},
+      {GemmKind::kS16S8S16, s.queries, s.C, s.ffn, "FFN 1"},
+      {GemmKind::kS16S8S16, s.queries, s.ffn, s.C, "FFN 2"},
+  };
+  if (s.pe_in > 0) {
+    shapes.push_back({GemmKind::kS8S8, s.tokens_per_frame, s.pe_in, s.pe_hidden, "PE MLP 1"});
+    shapes.push_back({GemmKind::kS8S8, s.tokens_per_frame, s.pe_hidden, s.C, "PE MLP 2"});
+  }
+  for (const Int8Kernels* k : backends_here())
+    for (const Shape& sh : shapes) {
+      const std::string name = std::string("BM_Int8Gemm/") + k->name + "/" + gemm_kind_name(sh.kind) +
+                               "/" + std::to_string(sh.rows) + "x" + std::to_string(sh.k) + "x" +
+                               std::to_string(sh.n);
+      benchmark::RegisterBenchmark(name.c_str(), [k, sh](benchmark::State& st) {
+        GemmOperands o(sh.rows, sh.k, sh.n);
+        run_gemm(*k, sh.kind, o);
+        for (auto _ : st) {
+          run_gemm(*k, sh.kind, o);
+          benchmark::ClobberMemory();
+        }
+        set_gops(st, 2.0 * sh.rows * sh.k * sh.n);
+        st.SetLabel(sh.what);
+      })->Unit(benchmark::kMillisecond)->UseRealTime();
+    }
+}
+
+// One head of attention over `tokens` keys for all query rows, in the runtime's 64-row blocks:
+// int16 13-bit Q and K, int8 V, P = 32767. Logits spread about one unit (few keys drop out:
+// the slow case).
+void register_attention(const Int8BenchShapes& s) {
+  std::vector<int> token_counts = {s.queries, 6000, 12000, s.tokens_per_frame, s.tokens};
+  for (const Int8Kernels* k : backends_here())
+    for (int tokens : token_counts) {
+      const std::string name = std::string("BM_Int8Attention/") + k->name + "/" +
+                               std::to_string(s.queries) + "x" + std::to_string(tokens) + "x" +
+                               std::to_string(s.hd);
+      const int rows = s.queries, hd = s.hd;
+      benchmark::RegisterBenchmark(name.c_str(), [k, rows, tokens, hd](benchmark::State& st) {
+        const double qscale = 4.0 / 4095;
+        const std::vector<int16_t> q = random_values<int16_t>(static_cast<size_t>(rows) * hd, -1400, 1400, 7);
+        const std::vector<int16_t> kk = random_values<int16_t>(static_cast<size_t>(tokens) * hd, -1400, 1400, 8);
+        const std::vector<int8_t> v = random_values<int8_t>(static_cast<size_t>(tokens) * hd, -127, 127, 9);
+        kernels::AttentionParams p;
+        quant::prepare_softmax(qscale * qscale / std::sqrt(static_cast<double>(hd)), 32767, &p.softmax);
+        quant::prepare_softmax_output(1.0 / 16, 1.0 / 64, &p.out_base);
+        std::vector<int16_t> out(static_cast<size_t>(rows) * hd);
+        std::vector<unsigned char> scratch(kernels::attention_scratch_bytes(64, hd) + 64);
+        void* sp = scratch.data() + (64 - reinterpret_cast<uintptr_t>(scratch.data()) % 64) % 64;
+        auto once = [&] {
+          for (int r0 = 0; r0 < rows; r0 += 64) {
+            const int n = rows - r0 < 64 ? rows - r0 : 64;
+            k->attention_s16(q.data() + static_cast<size_t>(r0) * hd, hd, n, kk.data(), hd, v.data(),
+                             hd, tokens, hd, p, out.data() + static_cast<size_t>(r0) * hd, hd, sp);
+          }
+        };
+        once();
+        for (auto _ : st) {
+          once();
+          benchmark::ClobberMemory();
+        }
+        // Useful work: Q K^T and P V (the second pass's repeat of Q K^T not counted).
+        set_gops(st, 4.0 * rows * tokens * hd);
+        st.counters["ns_per_token"] = benchmark::Counter(
+            static_cast<double>(tokens) * st.iterations(),
+            benchmark::Counter::kIsRate | benchmark::Counter::kInvert, benchmark::Counter::kIs1000);
+      })->Unit(benchmark::kMillisecond)->UseRealTime();
+    }
+}
+
+void register_peaks() {
+  for (const PeakLoop& l : peak_loops()) {
+    const std::string name = std::string("BM_Int8Peak/") + l.backend;
+    benchmark::RegisterBenchmark(name.c_str(), [l](benchmark::State& st) {
+      uint64_t macs = 0;
+      for (auto _ : st) macs += l.run(1 << 20);
+      const auto c = benchmark::Counter(2.0 * static_cast<double>(macs), benchmark::Counter::kIsRate,
+                                        benchmark::Counter::kIs1000);
+      st.counters["GOPS"] = c;
+      st.SetLabel(l.instruction);
+    })->UseRealTime()->MinTime(0.3);
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The whole int8 decoder on a converted model.
+
+struct StageClock {
+  std::chrono::steady_clock::time_point last;
+  std::map<std::string, double> seconds;  // per stage group
+};
+
+const char* stage_group(const std::string& s) {
+  if (s == "features") return "quantize_ms";
+  if (s == "key_pos_past") return "pe_ms";
+  if (s == "self.att" || s == "cross.att") return "attn_ms";
+  if (s == "cross.k" || s == "cross.v") return "token_proj_ms";
+  if (s == "self.q" || s == "self.k" || s == "self.v" || s == "self.out" || s == "cross.q" ||
+      s == "cross.out")
+    return "query_proj_ms";
+  if (s == "ffn.h" || s == "ffn.out") return "ffn_ms";
+  if (s == "o") return "heads_ms";
+  return "norms_ms";  // x + query_pos, residual adds, LayerNorms, layer 0's constants
+}
+
+void on_stage(void* ctx, const int8::StageTensor& t) {
+  StageClock& c = *static_cast<StageClock*>(ctx);
+  const auto now = std::chrono::steady_clock::now();
+  c.seconds[stage_group(t.stage)] += std::chrono::duration<double>(now - c.last).count();
+  c.last = now;
+}
+
+struct DecoderFixture {
+  std::unique_ptr<int8::MappedFile> file;
+  std::unique_ptr<int8::Model> model;
+  std::vector<float> feats, prev;
+  std::vector<Mat4> past;
+  int8::FrameInput input;
+};
+
+void register_decoder(const std::string& model_path) {
+  auto fx = std::make_shared<DecoderFixture>();
+  std::string err;
+  fx->file.reset(new int8::MappedFile);
+  fx->model.reset(new int8::Model);
+  if (!fx->file->open(model_path, &err) || !fx->model->load(fx->file->data(), fx->file->size(), &err)) {
+    std::fprintf(stderr, "vedet-bench: error: %s: %s\n", model_path.c_str(), err.c_str());
+    std::exit(1);
+  }
+  const int8::Model& m = *fx->model;
+  const ImageLayout& l = m.layout();
+  const size_t n = static_cast<size_t>(m.cameras()) * m.config().embed_dims * l.feat_h * l.feat_w;
+  std::mt19937 g(1);
+  std::normal_distribution<float> d;
+  fx->feats.resize(n);
+  for (float& v : fx->feats) v = d(g);
+  fx->input.features = fx->feats.data();
+  if (m.config().frames == 2) {
+    fx->prev.resize(n);
+    for (float& v : fx->prev) v = d(g);
+    fx->past = m.cam2lidar();
+    for (Mat4& e : fx->past) e[0][3] -= 3.0;
+    fx->input.prev_features = fx->prev.data();
+    fx->input.past_cam2lidar = fx->past.data();
+    fx->input.past_cameras = m.cameras();
+    fx->input.mean_dt = 0.5;
+  }
+  for (const Int8Kernels* k : backends_here())
+    for (int threads : {1, 2}) {
+      const std::string name = std::string("BM_Int8DecoderFrame/") + k->name + "/threads:" +
+                               std::to_string(threads);
+      const std::string backend = k->name;
+      benchmark::RegisterBenchmark(name.c_str(), [fx, backend, threads](benchmark::State& st) {
+        int8::Session s;
+        int8::SessionOptions o;
+        o.threads = threads;
+        o.backend = backend.c_str();
+        std::string e;
+        if (!s.init(*fx->model, o, &e)) {
+          st.SkipWithError(e.c_str());
+          return;
+        }
+        std::vector<Detection> dets(fx->model->config().max_num);
+        int count = 0;
+        StageClock clock;
+        int8::DumpSink sink;
+        sink.ctx = &clock;
+        sink.on_stage = on_stage;
+        s.run(fx->input, dets.data(), static_cast<int>(dets.size()), &count, &sink);  // warm-up
+        clock.seconds.clear();
+        for (auto _ : st) {
+          clock.last = std::chrono::steady_clock::now();
+          if (const char* why = s.run(fx->input, dets.data(), static_cast<int>(dets.size()), &count, &sink)) {
+            st.SkipWithError(why);
+            return;
+          }
+          const auto end = std::chrono::steady_clock::now();
+          clock.seconds["heads_ms"] += std::chrono::duration<double>(end - clock.last).count();
+        }
+        for (const auto& kv : clock.seconds)
+          st.counters[kv.first] = 1e3 * kv.second / static_cast<double>(st.iterations());
+        st.counters["tokens"] = fx->model->dims().tokens();
+        st.counters["arena_MiB"] =
+            static_cast<double>(int8::Session::required_arena_bytes(*fx->model, threads)) / (1 << 20);
+        st.SetLabel(backend + " kernels");
+      })->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.0);
+    }
+}
+
+}  // namespace
+
+void register_int8_benchmarks(const Int8BenchShapes& shapes, const std::string& model_path) {
+  register_peaks();
+  register_gemms(shapes);
+  register_attention(shapes);
+  if (!model_path.empty()) register_decoder(model_path);
+}
+
+}  // namespace bench
+}  // namespace vedet
