@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# The arm64 multiarch libraries the aarch64 cross build links (libzip, GoogleTest). Eigen and
+# The arm64 multiarch libraries the aarch64 cross build links (libzip, GoogleTest, Google
+# Benchmark for the board's vedet-bench). Eigen and
 # nlohmann-json are header-only and come from the host packages. Idempotent and quiet.
 set -euo pipefail
-PKGS=(libzip-dev:arm64 libgtest-dev:arm64)
+PKGS=(libzip-dev:arm64 libgtest-dev:arm64 libbenchmark-dev:arm64)
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

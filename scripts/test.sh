@@ -14,7 +14,7 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
   echo "== aarch64 cross build and tests under qemu"
   bash scripts/setup_arm64.sh
   cmake -S . -B build-aarch64 -G Ninja -DCMAKE_BUILD_TYPE=Release -DVEDET_WERROR=ON \
-    -DCMAKE_TOOLCHAIN_FILE=targets/aarch64-linux-gnu.cmake -DVEDET_BUILD_BENCH=OFF >/dev/null
+    -DCMAKE_TOOLCHAIN_FILE=targets/aarch64-linux-gnu.cmake >/dev/null
   cmake --build build-aarch64 --parallel "$(nproc)"
   (cd build-aarch64 && ctest --output-on-failure --timeout 1500 -j 2)
   # The aarch64 float path against the PyTorch reference under qemu: the small 2-frame case
