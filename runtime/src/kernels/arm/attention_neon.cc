@@ -1,0 +1,453 @@
+// Fused attention on Advanced SIMD (armv8.0), bit-exact with attention_scalar.cc, and the
+// driver shared with the dotprod backend.
+//
+// Structure (attention.h): all query rows of the call advance together over key tiles of
+// kAttentionKeyTile keys, so that each tile of K (and of V) is packed once into scratch and
+// read by every row.
+//   pass 1: per tile, pack K; per row, scores of the tile (kept) and the running maximum.
+//   pass 2: tiles in REVERSE order: the last tile's K and scores are still in scratch from
+//           pass 1 and are not computed again (a single-tile call computes Q K^T once). Per
+//           tile, pack V as int16; per row, e_j = softmax_exp (vectorised, below), their sum,
+//           and sum_j e_j v_j in int32 (<= 256 keys) added into the row's int64 accumulators.
+//           Every e_j depends only on (s_j, row max) and the sums are exact integers, so the
+//           tile order changes nothing.
+//   output: softmax_output_multiplier(l) and requantize_i64 per element (scalar, rows x hd).
+//
+// Scratch (attention_scratch_bytes): per row hd16 int64 accumulators, 256 int32 scores and 64
+// bytes of row state; then the K tile and the V tile (<= 4 * hd16 * 256 bytes each).
+//
+// Scores (neon): K tile rows sign-extended to int16, zero padded to hd8; q . k_j by smlal /
+// smlal2 (int16 x int16 -> int32), four keys reduced by two addp. P.V: the V tile as int16
+// [key][hd8]; per 8 keys, 8 dims: one load and smlal / smlal2 by element with e_j; groups of
+// 8 keys whose e_j are all 0 are skipped (exact).
+//
+// softmax_exp, vectorised exactly (4 keys per step, 64-bit lanes where the scalar uses int64):
+//   d = min(sqsub(s, m), 0) = clamp(s - m, INT32_MIN, 0); t = sqxtn(srshl(smull(d, M), -n))
+//   u = -t (u32, <= 2^31), k = u >> 26, hi = (u >> 20) & 63, lo = (u & (2^20 - 1)) << 6
+//   Horner with a = c3, c2 - t1, c1 - t2, c0 - t3 and t_i = rsr(a lo, 32) (a lo >= 0):
+//     t1 = rshrn(umull(lo, c3), 32), t2 = rshrn(umull(c2 - t1, lo), 32) (c2, c3 < 2^32);
+//     c1, c0 need 36 bits: with c = ch 2^32 + cl, (c - t) lo = ch lo 2^32 + (cl - t) lo and
+//     rsr(., 32) = ch lo + srshrn(umull(cl, lo) - umull(t, lo), 32) (the difference is a signed
+//     64-bit value below 2^58 in magnitude; the floor of a sum with a multiple of 2^32 splits).
+//   p32 = rsr(2^36 - t4, 4) = 2^32 - ((t4 + 7) >> 4) = 2^32 - q
+//   prod = T[hi] p32 = (T << 32) - T q (<= 2^63), y = urshl(prod, -(33 + k)), 0 where k >= 31
+//   e = rshrn(umull(y, P), 30)
+// Groups of 4 keys with k >= 31 everywhere (more than 31 binary orders below the maximum) are
+// 0 without the polynomial. About 24 instructions per key (the scalar function: ~40 with 7
+// 64-bit multiplies). tests/kernels/test_kernels_arm.cc compares the exp2 part with
+// quant::exp2_neg_q26 and the whole with quant::softmax_exp on sweeps of every exponent, table
+// index and rounding edge; the exp2 part was also checked once against exp2_neg_q26 for every
+// int32 t <= 0 (2^31 values, under qemu: 0 differences).
+#include <arm_neon.h>
+
+#include <cstring>
+
+#include "kernels_arm.h"
+#include "vedet/quant/tables.h"
+
+// GCC: no pre-register-allocation scheduling in the micro-kernels. sched1 interleaves the
+// unrolled steps so that every weight / key vector stays live at once, which spills the
+// accumulators (and, for the by-element smlal whose element operand must sit in v0-v15, adds
+// register moves); the post-allocation scheduler still runs.
+#if defined(__GNUC__) && !defined(__clang__)
+#define VEDET_KERNEL_NOSCHED __attribute__((optimize("no-schedule-insns")))
+#else
+#define VEDET_KERNEL_NOSCHED
+#endif
+
+namespace vedet {
+namespace kernels {
+namespace arm_detail {
+
+namespace {
+
+inline int round_up(int x, int m) { return (x + m - 1) / m * m; }
+
+// ---------------------------------------------------------------------------------------------
+// softmax_exp
+// ---------------------------------------------------------------------------------------------
+
+struct ExpCtx {
+  int32x4_t row_max;
+  int32x4_t mult;
+  int64x2_t neg_n;
+  uint32x4_t c3, c2, c1l, c1h, c0l, c0h, p;
+  const uint32_t* table;
+};
+
+ExpCtx make_exp_ctx(int32_t row_max, const quant::SoftmaxParams& sp) {
+  using quant::detail::kExp2Poly;
+  ExpCtx c;
+  c.row_max = vdupq_n_s32(row_max);
+  c.mult = vdupq_n_s32(sp.to_exp2.multiplier());
+  c.neg_n = vdupq_n_s64(-int64_t(sp.to_exp2.right_shift()));
+  c.c3 = vdupq_n_u32(uint32_t(kExp2Poly[3]));
+  c.c2 = vdupq_n_u32(uint32_t(kExp2Poly[2]));
+  c.c1l = vdupq_n_u32(uint32_t(uint64_t(kExp2Poly[1]) & 0xffffffffu));
+  c.c1h = vdupq_n_u32(uint32_t(uint64_t(kExp2Poly[1]) >> 32));
+  c.c0l = vdupq_n_u32(uint32_t(uint64_t(kExp2Poly[0]) & 0xffffffffu));
+  c.c0h = vdupq_n_u32(uint32_t(uint64_t(kExp2Poly[0]) >> 32));
+  c.p = vdupq_n_u32(uint32_t(sp.prob_one));
+  c.table = quant::detail::kExp2Table;
+  return c;
+}
+
+// rsr((c - t) lo, 32) for c = ch 2^32 + cl, c - t > 0, lo < 2^26 (see the file comment).
+inline uint32x4_t horner_wide(uint32x4_t t, uint32x4_t lo, uint32x4_t cl, uint32x4_t ch) {
+  const uint64x2_t y0 =
+      vmlsl_u32(vmull_u32(vget_low_u32(lo), vget_low_u32(cl)), vget_low_u32(t), vget_low_u32(lo));
+  const uint64x2_t y1 = vmlsl_high_u32(vmull_high_u32(lo, cl), t, lo);
+  const int32x4_t r =
+      vrshrn_high_n_s64(vrshrn_n_s64(vreinterpretq_s64_u64(y0), 32), vreinterpretq_s64_u64(y1), 32);
+  return vmlaq_u32(vreinterpretq_u32_s32(r), lo, ch);
+}
+
+// exp2_neg_q26 of four t <= 0 (Q5.26 base-2 exponents): Q1.30 values (u32, <= 2^30).
+inline uint32x4_t exp2_4(int32x4_t t, const ExpCtx& c) {
+  const uint32x4_t u = vreinterpretq_u32_s32(vnegq_s32(t));  // [0, 2^31]
+  const uint32x4_t k = vshrq_n_u32(u, 26);
+  if (vminvq_u32(k) >= 31) return vdupq_n_u32(0);
+  const uint32x4_t hi = vandq_u32(vshrq_n_u32(u, 20), vdupq_n_u32(63));
+  const uint32x4_t lo = vshlq_n_u32(vandq_u32(u, vdupq_n_u32(0xfffff)), 6);
+  const uint32x2_t lo_l = vget_low_u32(lo);
+  const uint32x4_t t1 = vrshrn_high_n_u64(vrshrn_n_u64(vmull_u32(lo_l, vget_low_u32(c.c3)), 32),
+                                          vmull_high_u32(lo, c.c3), 32);
+  const uint32x4_t a2 = vsubq_u32(c.c2, t1);
+  const uint32x4_t t2 = vrshrn_high_n_u64(vrshrn_n_u64(vmull_u32(vget_low_u32(a2), lo_l), 32),
+                                          vmull_high_u32(a2, lo), 32);
+  const uint32x4_t t3 = horner_wide(t2, lo, c.c1l, c.c1h);
+  const uint32x4_t t4 = horner_wide(t3, lo, c.c0l, c.c0h);
+  const uint32x4_t q = vshrq_n_u32(vaddq_u32(t4, vdupq_n_u32(7)), 4);
+  uint32_t h[4];
+  vst1q_u32(h, hi);
+  uint32x4_t tab = vdupq_n_u32(0);
+  tab = vld1q_lane_u32(c.table + h[0], tab, 0);
+  tab = vld1q_lane_u32(c.table + h[1], tab, 1);
+  tab = vld1q_lane_u32(c.table + h[2], tab, 2);
+  tab = vld1q_lane_u32(c.table + h[3], tab, 3);
+  uint64x2_t pr0 =
+      vmlsl_u32(vshll_n_u32(vget_low_u32(tab), 32), vget_low_u32(tab), vget_low_u32(q));
+  uint64x2_t pr1 = vmlsl_high_u32(vshll_high_n_u32(tab, 32), tab, q);
+  const int32x4_t sh = vnegq_s32(vreinterpretq_s32_u32(vaddq_u32(k, vdupq_n_u32(33))));
+  pr0 = vrshlq_u64(pr0, vmovl_s32(vget_low_s32(sh)));
+  pr1 = vrshlq_u64(pr1, vmovl_high_s32(sh));
+  const uint32x4_t y = vmovn_high_u64(vmovn_u64(pr0), pr1);
+  return vandq_u32(y, vcltq_u32(k, vdupq_n_u32(31)));
+}
+
+// e_j of four scores (u32, <= P).
+inline uint32x4_t exp4(int32x4_t s, const ExpCtx& c) {
+  const int32x4_t d = vminq_s32(vqsubq_s32(s, c.row_max), vdupq_n_s32(0));
+  const int64x2_t p0 = vrshlq_s64(vmull_s32(vget_low_s32(d), vget_low_s32(c.mult)), c.neg_n);
+  const int64x2_t p1 = vrshlq_s64(vmull_high_s32(d, c.mult), c.neg_n);
+  const int32x4_t t = vqmovn_high_s64(vqmovn_s64(p0), p1);  // <= 0: d M <= 0
+  const uint32x4_t y = exp2_4(t, c);
+  return vrshrn_high_n_u64(vrshrn_n_u64(vmull_u32(vget_low_u32(y), vget_low_u32(c.p)), 30),
+                           vmull_high_u32(y, c.p), 30);
+}
+
+// e[0, n4) from scores[0, n4) (n4 a multiple of 4, the scores readable); returns nothing, the
+// caller zeroes the padding and sums.
+__attribute__((noinline)) VEDET_KERNEL_NOSCHED void exp_block(const int32_t* scores, int n4,
+                                                              const ExpCtx& c, int16_t* e) {
+  for (int j = 0; j < n4; j += 4) {
+    const uint32x4_t x = exp4(vld1q_s32(scores + j), c);
+    vst1_s16(e + j, vreinterpret_s16_u16(vmovn_u32(x)));
+  }
+}
+
+// sum of e[0, n8) (n8 a multiple of 8, every e in [0, 32767]).
+inline int64_t sum_e(const int16_t* e, int n8) {
+  uint32x4_t s = vdupq_n_u32(0);
+  for (int j = 0; j < n8; j += 8) s = vpadalq_u16(s, vreinterpretq_u16_s16(vld1q_s16(e + j)));
+  return int64_t(vaddvq_u32(s));
+}
+
+// ---------------------------------------------------------------------------------------------
+// P.V: acc64[d0 .. d0 + 8 CH) += sum_j e_j v_j over the tile (nk8 keys, zero e past the tile).
+// ---------------------------------------------------------------------------------------------
+
+template <int L, int CH>
+inline void pv_key(const int16_t* vrow, int16x8_t ev, int32x4_t (&acc)[2 * CH]) {
+  for (int c = 0; c < CH; ++c) {
+    const int16x8_t vv = vld1q_s16(vrow + 8 * c);
+    acc[2 * c] = vmlal_laneq_s16(acc[2 * c], vget_low_s16(vv), ev, L);
+    acc[2 * c + 1] = vmlal_high_laneq_s16(acc[2 * c + 1], vv, ev, L);
+  }
+}
+
+template <int CH>
+__attribute__((noinline)) VEDET_KERNEL_NOSCHED void pv_chunk(const int16_t* e, int nk8,
+                                                             const int16_t* vt, int hd8, int d0,
+                                                             int64_t* acc64) {
+  int32x4_t acc[2 * CH];
+  for (int i = 0; i < 2 * CH; ++i) acc[i] = vdupq_n_s32(0);
+  for (int j = 0; j < nk8; j += 8) {
+    const int16x8_t ev = vld1q_s16(e + j);
+    if (vmaxvq_u16(vreinterpretq_u16_s16(ev)) == 0) continue;
+    const int16_t* vr = vt + static_cast<size_t>(j) * hd8 + d0;
+    pv_key<0, CH>(vr, ev, acc);
+    pv_key<1, CH>(vr + hd8, ev, acc);
+    pv_key<2, CH>(vr + 2 * hd8, ev, acc);
+    pv_key<3, CH>(vr + 3 * hd8, ev, acc);
+    pv_key<4, CH>(vr + 4 * hd8, ev, acc);
+    pv_key<5, CH>(vr + 5 * hd8, ev, acc);
+    pv_key<6, CH>(vr + 6 * hd8, ev, acc);
+    pv_key<7, CH>(vr + 7 * hd8, ev, acc);
+  }
+  for (int i = 0; i < 2 * CH; ++i) {
+    int64_t* dst = acc64 + d0 + 4 * i;
+    vst1q_s64(dst, vaddw_s32(vld1q_s64(dst), vget_low_s32(acc[i])));
+    vst1q_s64(dst + 2, vaddw_high_s32(vld1q_s64(dst + 2), acc[i]));
+  }
+}
+
+void pv_tile(const int16_t* e, int nk8, const int16_t* vt, int hd8, int64_t* acc64) {
+  int d0 = 0;
+  for (; d0 + 32 <= hd8; d0 += 32) pv_chunk<4>(e, nk8, vt, hd8, d0, acc64);
+  switch ((hd8 - d0) / 8) {
+    case 3:
+      pv_chunk<3>(e, nk8, vt, hd8, d0, acc64);
+      break;
+    case 2:
+      pv_chunk<2>(e, nk8, vt, hd8, d0, acc64);
+      break;
+    case 1:
+      pv_chunk<1>(e, nk8, vt, hd8, d0, acc64);
+      break;
+    default:
+      break;
+  }
+}
+
+// V tile: keys [j0, j0 + n) as int16 rows of hd8 (zero padded), zero rows up to nk8.
+void pack_v(const int8_t* v, int ldv, int j0, int n, int hd, int hd8, int nk8, int16_t* vt) {
+  for (int j = 0; j < n; ++j) {
+    const int8_t* src = v + static_cast<size_t>(j0 + j) * ldv;
+    int16_t* dst = vt + static_cast<size_t>(j) * hd8;
+    int i = 0;
+    for (; i + 8 <= hd; i += 8) vst1q_s16(dst + i, vmovl_s8(vld1_s8(src + i)));
+    for (; i < hd; ++i) dst[i] = src[i];
+    for (; i < hd8; ++i) dst[i] = 0;
+  }
+  std::memset(vt + static_cast<size_t>(n) * hd8, 0,
+              sizeof(int16_t) * static_cast<size_t>(nk8 - n) * hd8);
+}
+
+// ---------------------------------------------------------------------------------------------
+// neon score ops (int16 rows of hd8)
+// ---------------------------------------------------------------------------------------------
+
+template <class T>
+void pack_k_neon(const void* kv, int ldk, int j0, int n, int hd, void* tile) {
+  const T* k = static_cast<const T*>(kv);
+  int16_t* kt = static_cast<int16_t*>(tile);
+  const int hd8 = round_up(hd, 8);
+  for (int j = 0; j < n; ++j) {
+    const T* src = k + static_cast<size_t>(j0 + j) * ldk;
+    int16_t* dst = kt + static_cast<size_t>(j) * hd8;
+    int i = 0;
+    if constexpr (sizeof(T) == 1) {
+      for (; i + 8 <= hd; i += 8) vst1q_s16(dst + i, vmovl_s8(vld1_s8(src + i)));
+    } else {
+      for (; i + 8 <= hd; i += 8) vst1q_s16(dst + i, vld1q_s16(src + i));
+    }
+    for (; i < hd; ++i) dst[i] = src[i];
+    for (; i < hd8; ++i) dst[i] = 0;
+  }
+  const int nk4 = round_up(n, 4);
+  std::memset(kt + static_cast<size_t>(n) * hd8, 0,
+              sizeof(int16_t) * static_cast<size_t>(nk4 - n) * hd8);
+}
+
+template <class T>
+void pack_q_neon(const void* qv, int hd, void* qbuf) {
+  const T* q = static_cast<const T*>(qv);
+  int16_t* dst = static_cast<int16_t*>(qbuf);
+  const int hd8 = round_up(hd, 8);
+  for (int i = 0; i < hd; ++i) dst[i] = q[i];
+  for (int i = hd; i < hd8; ++i) dst[i] = 0;
+}
+
+VEDET_KERNEL_NOSCHED void scores_neon(const void* qbuf, const void* tile, int nk4, int hd,
+                                      int32_t* scores) {
+  const int16_t* q = static_cast<const int16_t*>(qbuf);
+  const int16_t* kt = static_cast<const int16_t*>(tile);
+  const int hd8 = round_up(hd, 8);
+  for (int j = 0; j < nk4; j += 4) {
+    const int16_t* k0 = kt + static_cast<size_t>(j) * hd8;
+    int32x4_t a0 = vdupq_n_s32(0), a1 = a0, a2 = a0, a3 = a0;
+    for (int i = 0; i < hd8; i += 8) {
+      const int16x8_t qv = vld1q_s16(q + i);
+      const int16x8_t x0 = vld1q_s16(k0 + i), x1 = vld1q_s16(k0 + hd8 + i);
+      const int16x8_t x2 = vld1q_s16(k0 + 2 * hd8 + i), x3 = vld1q_s16(k0 + 3 * hd8 + i);
+      a0 = vmlal_high_s16(vmlal_s16(a0, vget_low_s16(x0), vget_low_s16(qv)), x0, qv);
+      a1 = vmlal_high_s16(vmlal_s16(a1, vget_low_s16(x1), vget_low_s16(qv)), x1, qv);
+      a2 = vmlal_high_s16(vmlal_s16(a2, vget_low_s16(x2), vget_low_s16(qv)), x2, qv);
+      a3 = vmlal_high_s16(vmlal_s16(a3, vget_low_s16(x3), vget_low_s16(qv)), x3, qv);
+    }
+    vst1q_s32(scores + j, vpaddq_s32(vpaddq_s32(a0, a1), vpaddq_s32(a2, a3)));
+  }
+}
+
+int32_t max_of(const int32_t* s, int n, int32_t m) {
+  int j = 0;
+  if (n >= 4) {
+    int32x4_t mv = vdupq_n_s32(m);
+    for (; j + 4 <= n; j += 4) mv = vmaxq_s32(mv, vld1q_s32(s + j));
+    m = vmaxvq_s32(mv);
+  }
+  for (; j < n; ++j) m = s[j] > m ? s[j] : m;
+  return m;
+}
+
+struct RowState {
+  int32_t max;
+  int32_t pad;
+  int64_t sum;
+};
+
+}  // namespace
+
+void exp2_neg_q26_neon(const int32_t* t, int n, int32_t* y) {
+  quant::SoftmaxParams unused;
+  const ExpCtx c = make_exp_ctx(0, unused);
+  int32_t tb[4], yb[4];
+  for (int j = 0; j < n; j += 4) {
+    const int cnt = n - j < 4 ? n - j : 4;
+    for (int i = 0; i < 4; ++i) tb[i] = i < cnt ? t[j + i] : 0;
+    const int32x4_t tv = vminq_s32(vld1q_s32(tb), vdupq_n_s32(0));  // t > 0 is clamped to 0
+    vst1q_s32(yb, vreinterpretq_s32_u32(exp2_4(tv, c)));
+    for (int i = 0; i < cnt; ++i) y[j + i] = yb[i];
+  }
+}
+
+int64_t softmax_exp_row_neon(const int32_t* scores, int n, int32_t row_max,
+                             const quant::SoftmaxParams& p, int16_t* e) {
+  const ExpCtx c = make_exp_ctx(row_max, p);
+  int64_t sum = 0;
+  int j = 0;
+  for (; j + 4 <= n; j += 4) {
+    const uint32x4_t x = exp4(vld1q_s32(scores + j), c);
+    sum += vaddvq_u32(x);
+    vst1_s16(e + j, vreinterpret_s16_u16(vmovn_u32(x)));
+  }
+  if (j < n) {
+    int32_t s[4] = {row_max, row_max, row_max, row_max};
+    std::memcpy(s, scores + j, sizeof(int32_t) * static_cast<size_t>(n - j));
+    uint32_t x[4];
+    vst1q_u32(x, exp4(vld1q_s32(s), c));
+    for (int i = 0; j + i < n; ++i) {
+      e[j + i] = int16_t(x[i]);
+      sum += x[i];
+    }
+  }
+  return sum;
+}
+
+void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k, int ldk,
+                      const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                      int16_t* out, int ldo, void* scratch, const AttentionScoreOps& ops) {
+  constexpr int kTile = kAttentionKeyTile;
+  static_assert(kTile % 8 == 0 && kTile <= kAttentionMaxKeyTile, "int32 partial sums of P*V");
+  const int hd8 = round_up(hd, 8), hd16 = round_up(hd, 16);
+  const int r_alloc = rows < 1 ? 1 : rows;
+  char* base = static_cast<char*>(scratch);
+  int64_t* acc64 = reinterpret_cast<int64_t*>(base);
+  base += sizeof(int64_t) * static_cast<size_t>(hd16) * r_alloc;
+  int32_t* scores = reinterpret_cast<int32_t*>(base);
+  base += sizeof(int32_t) * static_cast<size_t>(kTile) * r_alloc;
+  RowState* state = reinterpret_cast<RowState*>(base);
+  base += 64 * static_cast<size_t>(r_alloc);
+  void* ktile = base;
+  base += 4 * static_cast<size_t>(hd16) * kTile;
+  int16_t* vtile = reinterpret_cast<int16_t*>(base);
+
+  const char* qb = static_cast<const char*>(q);
+  alignas(16) unsigned char qbuf[2 * kMaxHeadDim];  // pack_q: at most hd8 int16
+  alignas(16) int16_t e[kTile];
+  const int ntiles = (tokens + kTile - 1) / kTile;
+
+  // Pass 1: row maxima; the scores of the last tile stay in scratch.
+  for (int r = 0; r < rows; ++r) state[r].max = INT32_MIN;
+  for (int t = 0; t < ntiles; ++t) {
+    const int j0 = t * kTile;
+    const int n = tokens - j0 < kTile ? tokens - j0 : kTile;
+    const int nk4 = round_up(n, 4);
+    ops.pack_k(k, ldk, j0, n, hd, ktile);
+    for (int r = 0; r < rows; ++r) {
+      int32_t* sr = scores + static_cast<size_t>(r) * kTile;
+      ops.pack_q(qb + static_cast<size_t>(r) * q_row_bytes, hd, qbuf);
+      ops.scores(qbuf, ktile, nk4, hd, sr);
+      state[r].max = max_of(sr, n, state[r].max);
+    }
+  }
+
+  // Pass 2, last tile first.
+  for (int r = 0; r < rows; ++r) {
+    state[r].sum = 0;
+    std::memset(acc64 + static_cast<size_t>(r) * hd16, 0,
+                sizeof(int64_t) * static_cast<size_t>(hd8));
+  }
+  for (int t = ntiles - 1; t >= 0; --t) {
+    const int j0 = t * kTile;
+    const int n = tokens - j0 < kTile ? tokens - j0 : kTile;
+    const int nk4 = round_up(n, 4), nk8 = round_up(n, 8);
+    const bool cached = t == ntiles - 1;
+    if (!cached) ops.pack_k(k, ldk, j0, n, hd, ktile);
+    pack_v(v, ldv, j0, n, hd, hd8, nk8, vtile);
+    for (int r = 0; r < rows; ++r) {
+      int32_t* sr = scores + static_cast<size_t>(r) * kTile;
+      if (!cached) {
+        ops.pack_q(qb + static_cast<size_t>(r) * q_row_bytes, hd, qbuf);
+        ops.scores(qbuf, ktile, nk4, hd, sr);
+      }
+      const ExpCtx c = make_exp_ctx(state[r].max, p.softmax);
+      exp_block(sr, nk4, c, e);
+      for (int j = n; j < nk8; ++j) e[j] = 0;
+      state[r].sum += sum_e(e, nk8);
+      pv_tile(e, nk8, vtile, hd8, acc64 + static_cast<size_t>(r) * hd16);
+    }
+  }
+
+  for (int r = 0; r < rows; ++r) {
+    const quant::QuantMultiplier m = quant::softmax_output_multiplier(state[r].sum, p.out_base);
+    const int64_t* a = acc64 + static_cast<size_t>(r) * hd16;
+    int16_t* o = out + static_cast<size_t>(r) * ldo;
+    for (int i = 0; i < hd; ++i)
+      o[i] = static_cast<int16_t>(quant::clamp_i64(
+          int64_t(quant::requantize_i64(a[i], m)) + p.out_zero_point, -32768, 32767));
+  }
+}
+
+namespace {
+const AttentionScoreOps kOpsS8 = {pack_k_neon<int8_t>, pack_q_neon<int8_t>, scores_neon};
+const AttentionScoreOps kOpsS16 = {pack_k_neon<int16_t>, pack_q_neon<int16_t>, scores_neon};
+}  // namespace
+
+}  // namespace arm_detail
+
+void attention_s8_neon(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
+                       const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                       int16_t* out, int ldo, void* scratch) {
+  if (hd > arm_detail::kMaxHeadDim) {  // beyond the documented range: the reference
+    attention_s8_scalar(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch);
+    return;
+  }
+  arm_detail::attention_driver(q, static_cast<size_t>(ldq), rows, k, ldk, v, ldv, tokens, hd, p,
+                               out, ldo, scratch, arm_detail::kOpsS8);
+}
+
+void attention_s16_neon(const int16_t* q, int ldq, int rows, const int16_t* k, int ldk,
+                        const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                        int16_t* out, int ldo, void* scratch) {
+  if (hd > arm_detail::kMaxHeadDim) {
+    attention_s16_scalar(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch);
+    return;
+  }
+  arm_detail::attention_driver(q, sizeof(int16_t) * static_cast<size_t>(ldq), rows, k, ldk, v, ldv,
+                               tokens, hd, p, out, ldo, scratch, arm_detail::kOpsS16);
+}
+
+}  // namespace kernels
+}  // namespace vedet
