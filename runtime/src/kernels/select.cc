@@ -5,6 +5,10 @@
 #include "int8_kernels.h"
 #include "vedet/cpu_features.h"
 
+#if defined(__aarch64__)
+#include "arm/kernels_arm.h"
+#endif
+
 namespace vedet {
 namespace kernels {
 
@@ -18,6 +22,8 @@ const Int8Kernels& int8_kernels_scalar() {
       gemm_dual_s8s8_requant_s16_scalar,
       gemm_s16s8_requant_scalar,
       gemm_s16s8_requant_s16_scalar,
+      gemm_s16s16_requant_scalar,
+      gemm_s16s16_requant_s16_scalar,
       gemm_s16s8_s64_scalar,
       attention_s8_scalar,
       attention_s16_scalar,
@@ -28,9 +34,64 @@ const Int8Kernels& int8_kernels_scalar() {
 
 namespace {
 
+#if defined(__aarch64__)
+// NEON (armv8.0): every aarch64 core. The int16-input GEMMs, the int16 attention and the adds
+// are NEON on every ARM backend (smlal is as fast as anything dotprod or i8mm offer there).
+const Int8Kernels* neon_table() {
+  static const Int8Kernels t = {
+      "neon",
+      gemm_s8s8_s32_neon,
+      gemm_s8s8_requant_neon,
+      gemm_s8s8_requant_s16_neon,
+      gemm_dual_s8s8_requant_neon,
+      gemm_dual_s8s8_requant_s16_neon,
+      gemm_s16s8_requant_neon,
+      gemm_s16s8_requant_s16_neon,
+      gemm_s16s16_requant_neon,
+      gemm_s16s16_requant_s16_neon,
+      gemm_s16s8_s64_neon,
+      attention_s8_neon,
+      attention_s16_neon,
+      add_s16s16_s16_neon,
+  };
+  return &t;
+}
+const Int8Kernels* dotprod_table() {
+  static const Int8Kernels t = [] {
+    Int8Kernels k = *neon_table();
+    k.name = "dotprod";
+    k.gemm_s8s8_s32 = gemm_s8s8_s32_dotprod;
+    k.gemm_s8s8_requant = gemm_s8s8_requant_dotprod;
+    k.gemm_s8s8_requant_s16 = gemm_s8s8_requant_s16_dotprod;
+    k.gemm_dual_s8s8_requant = gemm_dual_s8s8_requant_dotprod;
+    k.gemm_dual_s8s8_requant_s16 = gemm_dual_s8s8_requant_s16_dotprod;
+    k.attention_s8 = attention_s8_dotprod;
+    return k;
+  }();
+  return &t;
+}
+// i8mm: smmla for the int8 GEMMs, dotprod's int8 attention (so it needs both features).
+const Int8Kernels* i8mm_table() {
+  static const Int8Kernels t = [] {
+    Int8Kernels k = *dotprod_table();
+    k.name = "i8mm";
+    k.gemm_s8s8_s32 = gemm_s8s8_s32_i8mm;
+    k.gemm_s8s8_requant = gemm_s8s8_requant_i8mm;
+    k.gemm_s8s8_requant_s16 = gemm_s8s8_requant_s16_i8mm;
+    k.gemm_dual_s8s8_requant = gemm_dual_s8s8_requant_i8mm;
+    k.gemm_dual_s8s8_requant_s16 = gemm_dual_s8s8_requant_s16_i8mm;
+    return k;
+  }();
+  return &t;
+}
+bool has_neon(const CpuFeatures& f) { return f.neon; }
+bool has_dotprod(const CpuFeatures& f) { return f.neon && f.dotprod; }
+bool has_i8mm(const CpuFeatures& f) { return f.neon && f.dotprod && f.i8mm; }
+#endif
+
 struct Backend {
   const char* name;
-  const Int8Kernels* (*table)();      // nullptr: not in this build
+  const Int8Kernels* (*table)();
   bool (*runs)(const CpuFeatures&);  // the CPU has every instruction the table uses
 };
 
@@ -39,6 +100,11 @@ bool always(const CpuFeatures&) { return true; }
 
 // Best first.
 const Backend kBackends[] = {
+#if defined(__aarch64__)
+    {"i8mm", i8mm_table, has_i8mm},
+    {"dotprod", dotprod_table, has_dotprod},
+    {"neon", neon_table, has_neon},
+#endif
     {"scalar", scalar_table, always},
 };
 constexpr int kNumBackends = sizeof(kBackends) / sizeof(kBackends[0]);
