@@ -11,19 +11,21 @@ const char kUsage[] =
     "                     [--calib-prev FEATURES.npy... --calib-motion MOTION.json...]\n"
     "                     [--calib-method minmax|percentile[:P]|mse|entropy]\n"
     "                     [--qk-bits 8|13] [--weight-rounding nearest|gptq]\n"
+    "                     [--int16 query-weights|none]\n"
     "                     [--softmax-prob-bits 8|16] [--threads N] [--quiet]\n"
     "                     --out MODEL.vdet\n"
     "Calibrates on the float path (one frame per --calib file; 2-frame models take one past\n"
     "frame and one motion file per calibration frame), quantises, plans the arena and writes\n"
     "one model file. Default calibration: mse, weight rounding gptq. --qk-bits:\n"
     "attention queries and keys in int8, or 13-bit in int16 (the default; docs/quantization.md\n"
-    "has the measurements).\n";
+    "has the measurements). --int16: tensor groups kept in int16 where int8 loses accuracy\n"
+    "(query-weights: the query-side projections' weights as 12-bit int16; default none).\n";
 
 int run(int argc, char** argv) {
   using vedet::cli::Args;
   const Args a(argc, argv,
                {"checkpoint", "config", "rig", "out", "calib-method", "threads",
-                "softmax-prob-bits", "qk-bits", "weight-rounding"},
+                "softmax-prob-bits", "qk-bits", "weight-rounding", "int16"},
                {"calib", "calib-prev", "calib-motion"}, {"quiet"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
@@ -48,6 +50,19 @@ int run(int argc, char** argv) {
   if (o.weight_rounding != "nearest" && o.weight_rounding != "gptq")
     throw vedet::cli::UsageError{"--weight-rounding must be nearest or gptq"};
   if (o.qk_bits != 8 && o.qk_bits != 13) throw vedet::cli::UsageError{"--qk-bits must be 8 or 13"};
+  if (a.has("int16")) {
+    o.int16.clear();
+    std::string list = a.get("int16");
+    for (size_t p = 0; p <= list.size();) {
+      const size_t e = std::min(list.find(',', p), list.size());
+      const std::string g = list.substr(p, e - p);
+      if (g == "query-weights") o.int16.push_back(g);
+      else if (g != "none" || list != "none")
+        throw vedet::cli::UsageError{"--int16: unknown tensor group '" + g +
+                                     "' (a comma-separated list of: query-weights; or none)"};
+      p = e + 1;
+    }
+  }
   if (!a.has("quiet"))
     o.progress = [](const std::string& line) { std::fprintf(stderr, "vedet-convert: %s\n", line.c_str()); };
   const vedet::ConvertSummary s = vedet::convert_model(o);

@@ -206,14 +206,19 @@ std::vector<int8_t> quantize_values(const std::vector<float>& v, const ActQ& q) 
 
 struct QuantLinear {
   int n = 0, k = 0;
-  std::vector<int8_t> w;        // n x k row-major
+  int bits = 8;                 // 8: int8 in [-127, 127]; 16: int16 in [-2047, 2047]
+  std::vector<int16_t> w;       // n x k row-major
   std::vector<double> w_scale;  // per output channel
   std::vector<float> bias;      // float bias (n)
 };
 
-// Symmetric per output channel, [-127, 127]. cols: the input columns to keep (all if empty).
-QuantLinear quantize_linear(const fp::LinearW& lw, int row0, int rows) {
+int32_t weight_qmax(int bits) { return bits == 16 ? kernels::kWeight16Max : quant::kWeightMax; }
+
+// Symmetric per output channel, [-qmax, qmax] (127, or 2047 for int16 weights).
+QuantLinear quantize_linear(const fp::LinearW& lw, int row0, int rows, int bits = 8) {
   QuantLinear q;
+  q.bits = bits;
+  const int32_t qmax = weight_qmax(bits);
   q.n = rows;
   q.k = lw.in;
   q.w.resize(static_cast<size_t>(rows) * lw.in);
@@ -223,11 +228,11 @@ QuantLinear quantize_linear(const fp::LinearW& lw, int row0, int rows) {
     const float* wr = &lw.w[static_cast<size_t>(row0 + o) * lw.in];
     double mx = 0;
     for (int i = 0; i < lw.in; ++i) mx = std::max(mx, static_cast<double>(std::fabs(wr[i])));
-    const double s = mx > 0 ? mx / 127.0 : 1.0;
+    const double s = mx > 0 ? mx / qmax : 1.0;
     q.w_scale[o] = s;
     for (int i = 0; i < lw.in; ++i)
-      q.w[static_cast<size_t>(o) * lw.in + i] = static_cast<int8_t>(
-          quant::quantize_value(wr[i], s, 0, quant::kWeightMin, quant::kWeightMax));
+      q.w[static_cast<size_t>(o) * lw.in + i] =
+          static_cast<int16_t>(quant::quantize_value(wr[i], s, 0, -qmax, qmax));
   }
   return q;
 }
@@ -235,8 +240,9 @@ QuantLinear quantize_linear(const fp::LinearW& lw, int row0, int rows) {
 // GPTQ rounding of q (already holding the per-row scales) against the inputs' Gram matrix.
 void apply_gptq(const fp::LinearW& lw, int row0, const InputGram* gram, QuantLinear* q) {
   if (!gram) return;
-  std::vector<int8_t> r;
-  if (gptq_round(&lw.w[static_cast<size_t>(row0) * lw.in], q->n, q->k, q->w_scale, *gram, 0.01, &r))
+  std::vector<int16_t> r;
+  if (gptq_round(&lw.w[static_cast<size_t>(row0) * lw.in], q->n, q->k, q->w_scale, *gram, 0.01,
+                 weight_qmax(q->bits), &r))
     q->w = std::move(r);
 }
 
@@ -244,6 +250,7 @@ void apply_gptq(const fp::LinearW& lw, int row0, const InputGram* gram, QuantLin
 QuantLinear select_columns(const QuantLinear& q, const std::vector<int>& cols) {
   QuantLinear r;
   r.n = q.n;
+  r.bits = q.bits;
   r.k = static_cast<int>(cols.size());
   r.w_scale = q.w_scale;
   r.bias = q.bias;
@@ -284,8 +291,17 @@ class Tensors {
   explicit Tensors(ModelWriter& w) : w_(w) {}
 
   void packed_weights(const std::string& name, const QuantLinear& q) {
+    if (q.bits == 16) {
+      int16_weights.push_back(name);
+      std::vector<uint8_t> bytes(sizeof(int16_t) * kernels::packed_weight16_elems(q.n, q.k));
+      kernels::pack_weights_s16(q.w.data(), q.n, q.k, reinterpret_cast<int16_t*>(bytes.data()));
+      weight_bytes += bytes.size();
+      w_.add_tensor(name, fb::DType::Int16, {q.n, q.k}, std::move(bytes));
+      return;
+    }
+    const std::vector<int8_t> w8(q.w.begin(), q.w.end());
     std::vector<uint8_t> bytes(kernels::packed_weight_bytes(q.n, q.k));
-    kernels::pack_weights_s8(q.w.data(), q.n, q.k, reinterpret_cast<int8_t*>(bytes.data()));
+    kernels::pack_weights_s8(w8.data(), q.n, q.k, reinterpret_cast<int8_t*>(bytes.data()));
     w_.add_tensor(name, fb::DType::Int8, {q.n, q.k}, std::move(bytes));
     weight_bytes += kernels::packed_weight_bytes(q.n, q.k);
   }
@@ -408,6 +424,7 @@ class Tensors {
   }
 
   uint64_t weight_bytes = 0, table_bytes = 0;
+  std::vector<std::string> int16_weights;  // names of the int16 (12-bit) weight tensors
 
  private:
   ModelWriter& w_;
@@ -446,6 +463,9 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   for (int i = 0; i < layout.tokens_per_camera(); ++i)
     if (!mask[i]) valid.push_back(i);
   const int32_t nvalid = static_cast<int32_t>(valid.size());
+  for (const std::string& g : opt.int16)
+    if (g != "query-weights")
+      throw Error("--int16: unknown tensor group '" + g + "' (known: query-weights, none)");
   if (opt.qk_bits != 8 && opt.qk_bits != 13)
     throw Error("--qk-bits: expected 8 or 13, got " + std::to_string(opt.qk_bits));
   const int8::DecoderDims d = int8::decoder_dims(cfg, cams, layout, nvalid, opt.qk_bits);
@@ -642,8 +662,11 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   ActQ q_x{1.0, 0, 16};
   const int prob_one = opt.softmax_prob_one;
   // Weights of a linear with input tensor `input` (its Gram matrix when GPTQ rounding is on).
-  auto qlin = [&](const fp::LinearW& lw, int row0, int rows, const std::string& input) {
-    QuantLinear q = quantize_linear(lw, row0, rows);
+  // Query-side projections (int16 inputs) with int16 (12-bit) weights when chosen (--int16).
+  const int qw = std::find(opt.int16.begin(), opt.int16.end(), "query-weights") != opt.int16.end() ? 16 : 8;
+  auto qlin = [&](const fp::LinearW& lw, int row0, int rows, const std::string& input,
+                  int bits = 8) {
+    QuantLinear q = quantize_linear(lw, row0, rows, bits);
     if (gptq) apply_gptq(lw, row0, observer.gram(input), &q);
     return q;
   };
@@ -680,16 +703,16 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       const ActQ sout = from_stats(n("self.out"), Kind::kResidual16);
       const ActQ r0 = from_stats(n("res0"), Kind::kResidual16);
       t.add(n("self.qin"), q_x, q_qp, sqin);
-      t.linear(n("self.q"), qlin(dl.self_attn.in_proj, 0, C, n("self.qin")), sqin, sq, false);
-      t.linear(n("self.k"), qlin(dl.self_attn.in_proj, C, C, n("self.qin")), sqin, sk, false);
-      t.linear(n("self.v"), qlin(dl.self_attn.in_proj, 2 * C, C, int8::layer_tensor(l - 1, "x2")), q_x, sv, false);
+      t.linear(n("self.q"), qlin(dl.self_attn.in_proj, 0, C, n("self.qin"), qw), sqin, sq, false);
+      t.linear(n("self.k"), qlin(dl.self_attn.in_proj, C, C, n("self.qin"), qw), sqin, sk, false);
+      t.linear(n("self.v"), qlin(dl.self_attn.in_proj, 2 * C, C, int8::layer_tensor(l - 1, "x2"), qw), q_x, sv, false);
       t.softmax(n("self.softmax"), sq, sk, sv, satt, d.hd, prob_one, M);
-      t.linear(n("self.out"), qlin(dl.self_attn.out_proj, 0, C, n("self.att")), satt, sout, false);
+      t.linear(n("self.out"), qlin(dl.self_attn.out_proj, 0, C, n("self.att"), qw), satt, sout, false);
       t.add(n("add0"), q_x, sout, r0);
       t.layernorm(n("norm0"), dl.norm_self, r0, x0);
       const ActQ cqin = from_stats(n("cross.qin"), Kind::kResidual16);
       t.add(n("cross.qin"), x0, q_qp, cqin);
-      t.linear(n("cross.q"), qlin(dl.cross_attn.in_proj, 0, C, n("cross.qin")), cqin, cq, false);
+      t.linear(n("cross.q"), qlin(dl.cross_attn.in_proj, 0, C, n("cross.qin"), qw), cqin, cq, false);
     }
     // cross-attention: key = X + key_pos, value = X
     const ActQ ck = from_stats(n("cross.k"), qk_kind);
@@ -703,7 +726,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     t.dual_linear(n("cross.k"), qlin(dl.cross_attn.in_proj, C, C, "tokens_xp"), q_feat, kpos, ck);
     t.linear(n("cross.v"), qlin(dl.cross_attn.in_proj, 2 * C, C, "features"), q_feat, cv, false);
     t.softmax(n("cross.softmax"), cq, ck, cv, catt, d.hd, prob_one, d.tokens());
-    t.linear(n("cross.out"), qlin(dl.cross_attn.out_proj, 0, C, n("cross.att")), catt, cout, false);
+    t.linear(n("cross.out"), qlin(dl.cross_attn.out_proj, 0, C, n("cross.att"), qw), catt, cout, false);
     t.add(n("add1"), x0, cout, r1);
     t.layernorm(n("norm1"), dl.norm_cross, r1, x1);
     // FFN
@@ -711,8 +734,8 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     const ActQ fout = from_stats(n("ffn.out"), Kind::kResidual16);
     const ActQ r2 = from_stats(n("res2"), Kind::kResidual16);
     const ActQ x2 = from_stats(n("x2"), Kind::kResidual16);
-    t.linear(n("ffn1"), qlin(dl.ffn1, 0, dl.ffn1.out, n("x1")), x1, fh, true);
-    t.linear(n("ffn2"), qlin(dl.ffn2, 0, C, n("ffn.h")), fh, fout, false);
+    t.linear(n("ffn1"), qlin(dl.ffn1, 0, dl.ffn1.out, n("x1"), qw), x1, fh, true);
+    t.linear(n("ffn2"), qlin(dl.ffn2, 0, C, n("ffn.h"), qw), fh, fout, false);
     t.add(n("add2"), x1, fout, r2);
     t.layernorm(n("norm2"), dl.norm_ffn, r2, x2);
     // post norm and heads
@@ -758,6 +781,8 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   meta.calib_method = method.text;
   meta.calib_frames = nframes;
   meta.calib_hash = data_hash;
+  summary.int16_tensors.insert(summary.int16_tensors.end(), t.int16_weights.begin(),
+                               t.int16_weights.end());
   meta.int16_tensors = summary.int16_tensors;
   meta.qk_bits = opt.qk_bits;
   meta.activations = summary.activations;

@@ -27,6 +27,14 @@ void InputGram::add(const float* x, size_t n) {
 
 bool gptq_round(const float* w, int n, int k, const std::vector<double>& row_scale,
                 const InputGram& gram, double damp, std::vector<int8_t>* q) {
+  std::vector<int16_t> r;
+  if (!gptq_round(w, n, k, row_scale, gram, damp, quant::kWeightMax, &r)) return false;
+  q->assign(r.begin(), r.end());
+  return true;
+}
+
+bool gptq_round(const float* w, int n, int k, const std::vector<double>& row_scale,
+                const InputGram& gram, double damp, int32_t qmax, std::vector<int16_t>* q) {
   using Mat = Eigen::MatrixXd;
   Mat h = Eigen::Map<const Mat>(gram.matrix().data(), k, k);
   Mat wd = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
@@ -45,13 +53,13 @@ bool gptq_round(const float* w, int n, int k, const std::vector<double>& row_sca
   Eigen::LLT<Mat> llt_inv(hinv);
   if (llt_inv.info() != Eigen::Success) return false;
   const Mat u = llt_inv.matrixU();  // hinv = U^T U, U upper triangular
-  std::vector<int8_t> out(static_cast<size_t>(n) * k);
+  std::vector<int16_t> out(static_cast<size_t>(n) * k);
   for (int i = 0; i < k; ++i) {
     const double d = u(i, i);
     for (int o = 0; o < n; ++o) {
       const double s = row_scale[o];
-      const int32_t qv = quant::quantize_value(wd(o, i), s, 0, quant::kWeightMin, quant::kWeightMax);
-      out[static_cast<size_t>(o) * k + i] = static_cast<int8_t>(qv);
+      const int32_t qv = quant::quantize_value(wd(o, i), s, 0, -qmax, qmax);
+      out[static_cast<size_t>(o) * k + i] = static_cast<int16_t>(qv);
       const double err = (wd(o, i) - qv * s) / d;
       for (int j = i + 1; j < k; ++j) wd(o, j) -= err * u(i, j);
     }

@@ -31,5 +31,8 @@ class InputGram {
 // matrix is not positive definite.
 bool gptq_round(const float* w, int n, int k, const std::vector<double>& row_scale,
                 const InputGram& gram, double damp, std::vector<int8_t>* q);
+// The same to integers in [-qmax, qmax] (qmax <= 32767: the 12-bit int16 weights use 2047).
+bool gptq_round(const float* w, int n, int k, const std::vector<double>& row_scale,
+                const InputGram& gram, double damp, int32_t qmax, std::vector<int16_t>* q);
 
 }  // namespace vedet

@@ -51,8 +51,11 @@ def make(a):
     frames = range(CALIB_FRAMES)
     model = os.path.join(w, "tiny.vdet")
     tmp = model + ".tmp"
-    # Converted every time: the converter may have changed since the last run.
-    subprocess.run([a.vedet_convert, "--quiet", "--checkpoint", os.path.join(case, "checkpoint.pth"),
+    # Converted every time: the converter may have changed since the last run. With int16
+    # query-side weights, so that the loader tests and the ARM / x86 byte-identity check cover
+    # both weight types.
+    subprocess.run([a.vedet_convert, "--quiet", "--int16", "query-weights",
+                    "--checkpoint", os.path.join(case, "checkpoint.pth"),
                     "--config", CONFIG, "--rig", RIG,
                     "--calib"] + [os.path.join(calib, f"features_{i}.npy") for i in frames] +
                    ["--calib-prev"] + [os.path.join(calib, f"prev_features_{i}.npy") for i in frames] +

@@ -796,6 +796,19 @@ TEST(ModelLoader, CheckedValuesAreRefusedWithTheirReason) {
     ASSERT_EQ(bias->dtype(), fb::DType::Int32);
     c.expect_refused(c.field(bias, fb::Tensor::VT_DTYPE), fb::DType::Float32,
                      "is float32, expected int32", "a bias stored as float32");
+    // Weight ranges the SIMD kernels' exact int32 partial sums rely on.
+    const fb::Tensor* w8 = c.tensor("l0.cross.v.w");
+    ASSERT_TRUE(w8);
+    ASSERT_EQ(w8->dtype(), fb::DType::Int8);
+    c.expect_refused(c.at(w8->data()->Data()) + 5, int8_t(-128), "int8 weight -128",
+                     "an int8 weight of -128");
+    const fb::Tensor* w16 = c.tensor("l0.ffn1.w");
+    ASSERT_TRUE(w16);
+    ASSERT_EQ(w16->dtype(), fb::DType::Int16) << "the fixture converts with --int16 query-weights";
+    c.expect_refused(c.at(w16->data()->Data()) + 6, int16_t(2048), "outside [-2047, 2047]",
+                     "an int16 weight of 2048");
+    c.expect_refused(c.at(w16->data()->Data()) + 6, int16_t(-2048), "outside [-2047, 2047]",
+                     "an int16 weight of -2048");
     const size_t name = c.at(c.tensor("query_pos")->name()->Data());
     c.expect_refused(name, 'Q', "lacks tensor query_pos", "query_pos renamed");
   }

@@ -565,7 +565,23 @@ TA rand_input(std::mt19937_64& g) {
 
 // kernel(a, m, k, lda, packed, n, params, c, ldc); TA int8 or int16 inputs, TC int8 or int16
 // outputs with the clamp range [lo, hi].
-template <typename TA, typename TC, typename Kernel>
+// Weights of type TW: int8 in [-127, 127] (canonical packing) or int16 in [-2047, 2047] (the
+// 12-bit query-side weights, int16 packing).
+template <typename TW>
+TW rand_w(std::mt19937_64& g) {
+  if (sizeof(TW) == 1) return TW(rand_weight(g));
+  return TW(int(g() % (2 * kWeight16Max + 1)) - kWeight16Max);
+}
+inline void pack_any(const int8_t* w, int n, int k, std::vector<int8_t>* out) {
+  out->assign(packed_weight_bytes(n, k), 0);
+  pack_weights_s8(w, n, k, out->data());
+}
+inline void pack_any(const int16_t* w, int n, int k, std::vector<int16_t>* out) {
+  out->assign(packed_weight16_elems(n, k), 0);
+  pack_weights_s16(w, n, k, out->data());
+}
+
+template <typename TA, typename TC, typename Kernel, typename TW = int8_t>
 void check_requant_gemm(Kernel kernel, int32_t lo, int32_t hi, uint64_t seed) {
   std::mt19937_64 g(seed);
   std::uniform_real_distribution<double> u(0.0, 1.0);
@@ -582,12 +598,13 @@ void check_requant_gemm(Kernel kernel, int32_t lo, int32_t hi, uint64_t seed) {
     const bool extreme = c.k == 1024;
     const int lda = c.k + 2, ldc = c.n + 1;
     std::vector<TA> a(static_cast<size_t>(c.m) * lda);
-    std::vector<int8_t> w(static_cast<size_t>(c.n) * c.k);
+    std::vector<TW> w(static_cast<size_t>(c.n) * c.k);
+    const TW wmax = sizeof(TW) == 1 ? TW(127) : TW(kWeight16Max);
     for (auto& x : a) x = extreme ? std::numeric_limits<TA>::min() : rand_input<TA>(g);
-    for (size_t i = 0; i < w.size(); ++i) w[i] = extreme ? int8_t(i / c.k % 2 ? 127 : -127) : rand_weight(g);
-    std::vector<int8_t> packed(packed_weight_bytes(c.n, c.k));
-    pack_weights_s8(w.data(), c.n, c.k, packed.data());
-    const double base = out_sd / (in_sd * 73.5 * std::sqrt(double(c.k)));
+    for (size_t i = 0; i < w.size(); ++i) w[i] = extreme ? TW(i / c.k % 2 ? wmax : -wmax) : rand_w<TW>(g);
+    std::vector<TW> packed;
+    pack_any(w.data(), c.n, c.k, &packed);
+    const double base = out_sd / (in_sd * (double(wmax) / std::sqrt(3.0)) * std::sqrt(double(c.k)));
     std::vector<int32_t> bias(c.n);
     std::vector<quant::QuantMultiplier> mult(c.n);
     for (int o = 0; o < c.n; ++o) {
@@ -651,6 +668,41 @@ TEST(GemmS8S8Scalar, RequantToInt16EqualsPlainLoopReference) {
       [](const int8_t* a, int m, int k, int lda, const int8_t* w, int n, const RequantParams& p,
          int16_t* c, int ldc) { gemm_s8s8_requant_s16_scalar(a, m, k, lda, w, n, p, c, ldc); },
       -32768, 32767, 213);
+}
+
+TEST(GemmS16S16Scalar, RequantToInt8EqualsPlainLoopReference) {
+  check_requant_gemm<int16_t, int8_t, decltype(&gemm_s16s16_requant_scalar), int16_t>(
+      gemm_s16s16_requant_scalar, -128, 127, 215);
+}
+
+TEST(GemmS16S16Scalar, RequantToInt16EqualsPlainLoopReference) {
+  check_requant_gemm<int16_t, int16_t, decltype(&gemm_s16s16_requant_s16_scalar), int16_t>(
+      gemm_s16s16_requant_s16_scalar, -32768, 32767, 216);
+}
+
+TEST(PackWeightsS16, LayoutAndZeroPadding) {
+  for (int n : {1, 15, 16, 17, 40})
+    for (int k : {1, 2, 3, 7, 8}) {
+      std::vector<int16_t> w(static_cast<size_t>(n) * k);
+      for (size_t i = 0; i < w.size(); ++i) w[i] = int16_t(int(i) * 37 % 4095 - 2047);
+      std::vector<int16_t> packed(packed_weight16_elems(n, k), 99);
+      pack_weights_s16(w.data(), n, k, packed.data());
+      for (int o = 0; o < n; ++o)
+        for (int i = 0; i < k; ++i)
+          ASSERT_EQ(packed_weight16_at(packed.data(), k, o, i), w[static_cast<size_t>(o) * k + i]);
+      // Every element that is not a weight is zero (padding lanes and the odd k's last pair).
+      int64_t nonzero = 0;
+      for (int16_t v : packed) nonzero += v != 0;
+      int64_t expect = 0;
+      for (int16_t v : w) expect += v != 0;
+      EXPECT_EQ(nonzero, expect) << "n " << n << " k " << k;
+      // The documented index formula.
+      const int kpairs = (k + 1) / 2;
+      for (int o = 0; o < n; ++o)
+        for (int i = 0; i < k; ++i)
+          ASSERT_EQ(packed[((static_cast<size_t>(o / 16) * kpairs + i / 2) * 16 + o % 16) * 2 + i % 2],
+                    w[static_cast<size_t>(o) * k + i]);
+    }
 }
 
 TEST(GemmS16S8Scalar, Int64AccumulatorsEqualPlainLoops) {

@@ -283,8 +283,11 @@ struct Model::TensorRef {
 
   // The tensor `name` with dtype `dt` and shape `shape` (data of exactly that size; int8
   // weights "packed" in the canonical layout). Records the first failure.
+  // packed: 0 plain, 8 int8 canonical weight packing, 16 int16 weight packing. Packed weights
+  // are range-checked: the SIMD kernels' exact int32 partial sums rely on |w| <= 127 (int8)
+  // and |w| <= kWeight16Max (int16).
   const void* get(const std::string& name, fb::DType dt, const std::vector<int64_t>& shape,
-                  bool packed = false) {
+                  int packed = 0) {
     if (!ok) return nullptr;
     auto it = model->tensor_index_.find(name);
     if (it == model->tensor_index_.end()) return bad("model lacks tensor " + name);
@@ -300,13 +303,33 @@ struct Model::TensorRef {
       if (d < 0 || d > kMaxDim) return bad("tensor " + name + " has an impossible shape");
       bytes *= static_cast<uint64_t>(d);
     }
-    if (packed) bytes = kernels::packed_weight_bytes(int(shape[0]), int(shape[1]));
+    if (packed == 8) bytes = kernels::packed_weight_bytes(int(shape[0]), int(shape[1]));
+    if (packed == 16)
+      bytes = sizeof(int16_t) * kernels::packed_weight16_elems(int(shape[0]), int(shape[1]));
     if (!t->data() || t->data()->size() != bytes)
       return bad("tensor " + name + " holds " + std::to_string(t->data() ? t->data()->size() : 0) +
                  " bytes, expected " + std::to_string(bytes));
     if (reinterpret_cast<uintptr_t>(t->data()->data()) % 64 != 0)
       return bad("tensor " + name + " data is not 64-byte aligned");
-    return t->data()->data();
+    const void* data = t->data()->data();
+    if (packed == 8) {
+      const int8_t* w = static_cast<const int8_t*>(data);
+      for (uint64_t i = 0; i < bytes; ++i)
+        if (w[i] < quant::kWeightMin) return bad("tensor " + name + ": int8 weight -128 (the range is [-127, 127])");
+    }
+    if (packed == 16) {
+      const int16_t* w = static_cast<const int16_t*>(data);
+      for (uint64_t i = 0; i < bytes / 2; ++i)
+        if (w[i] < -kernels::kWeight16Max || w[i] > kernels::kWeight16Max)
+          return bad("tensor " + name + ": int16 weight outside [-2047, 2047]");
+    }
+    return data;
+  }
+  // The stored type of a tensor (Int8 when it is missing: get() then reports it).
+  fb::DType dtype_of(const std::string& name) const {
+    auto it = model->tensor_index_.find(name);
+    if (it == model->tensor_index_.end()) return fb::DType::Int8;
+    return model->root_->tensors()->Get(it->second)->dtype();
   }
   std::nullptr_t bad(const std::string& what) {
     if (ok) *error = what;
@@ -320,7 +343,13 @@ struct Model::TensorRef {
     op->k = k;
     op->input_bits = input_bits;
     op->output_bits = output_bits;
-    op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, true));
+    // int16 weights are allowed where the input is int16 (the query side).
+    if (input_bits == 16 && dtype_of(name + ".w") == fb::DType::Int16) {
+      op->weight_bits = 16;
+      op->w16 = static_cast<const int16_t*>(get(name + ".w", fb::DType::Int16, {n, k}, 16));
+    } else {
+      op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, 8));
+    }
     op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
     const int32_t* m = static_cast<const int32_t*>(get(name + ".m", fb::DType::Int32, {n, 2}));
     const int32_t* out = static_cast<const int32_t*>(get(name + ".out", fb::DType::Int32, {3}));
@@ -341,7 +370,7 @@ struct Model::TensorRef {
     op->n = n;
     op->k = k;
     op->output_bits = op_output_bits;
-    op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, true));
+    op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, 8));
     op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
     const int32_t* out = static_cast<const int32_t*>(get(name + ".out", fb::DType::Int32, {3}));
     dual_mult(name + ".m", n, &op->mult);
@@ -387,7 +416,7 @@ struct Model::TensorRef {
     op->n = n;
     op->k = k;
     op->input_bits = input_bits;
-    op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, true));
+    op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, 8));
     op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
     op->scale = static_cast<const float*>(get(name + ".scale", fb::DType::Float32, {n}));
     if (!ok) return;
@@ -510,7 +539,7 @@ bool Model::prepare(std::string* error) {
     pe_.dirs = static_cast<const int32_t*>(
         t.get("pe.dirs", fb::DType::Int32, {d.cameras, d.valid_cells, 3}));
     pe_.w1_camera = static_cast<const int8_t*>(
-        t.get("pe.l0.cam.w", fb::DType::Int8, {h0, d.camera_fourier()}, true));
+        t.get("pe.l0.cam.w", fb::DType::Int8, {h0, d.camera_fourier()}, 8));
     t.linear("pe.l0", h0, d.ray_fourier(), false, &pe_.l0);
     if (t.ok)
       for (int b = 0; b < d.bands; ++b)

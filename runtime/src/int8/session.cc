@@ -305,7 +305,11 @@ void Session::Impl::rows_linear(const void* a, int lda, int rows, const LinearOp
     const int8_t* a8 = static_cast<const int8_t*>(a) + ia;
     int16_t* c16 = static_cast<int16_t*>(c) + ic;
     int8_t* c8 = static_cast<int8_t*>(c) + ic;
-    if (op.input_bits == 16 && op.output_bits == 16)
+    if (op.weight_bits == 16 && op.output_bits == 16)
+      k->gemm_s16s16_requant_s16(a16, n, op.k, lda, op.w16, op.n, p, c16, ldc);
+    else if (op.weight_bits == 16)
+      k->gemm_s16s16_requant(a16, n, op.k, lda, op.w16, op.n, p, c8, ldc);
+    else if (op.input_bits == 16 && op.output_bits == 16)
       k->gemm_s16s8_requant_s16(a16, n, op.k, lda, op.w, op.n, p, c16, ldc);
     else if (op.input_bits == 16)
       k->gemm_s16s8_requant(a16, n, op.k, lda, op.w, op.n, p, c8, ldc);

@@ -88,6 +88,36 @@ void gemm_s16s8_requant_s16_scalar(const int16_t* a, int m, int k, int lda,
 void gemm_s8s8_requant_s16_scalar(const int8_t* a, int m, int k, int lda, const int8_t* packed_w,
                                   int n, const RequantParams& p, int16_t* c, int ldc);
 
+// ---- int16 (12-bit) weights ----------------------------------------------------------------
+// For the query-side projections, where int8 weights measurably cost accuracy
+// (docs/quantization.md): weights are int16 with |w| <= kWeight16Max (12 significant bits), so
+// that SIMD kernels can sum 16 int16 x int16 pairs exactly in an int32 lane before widening
+// (16 * 2 * 32768 * 2047 < 2^31). The model loader checks the range.
+// Canonical packing: the same blocks of kPackN output channels, the reduction dimension in
+// pairs (4 bytes per lane, one 64-byte row = one AVX-512 vpdpwssd operand):
+//   packed[((nb * kpairs + kp) * kPackN + lane) * 2 + j] = W[nb * kPackN + lane][kp * 2 + j]
+constexpr int32_t kWeight16Max = 2047;
+constexpr int kPackK16 = 2;
+
+inline int packed_k16(int k) { return (k + kPackK16 - 1) / kPackK16 * kPackK16; }
+inline size_t packed_weight16_elems(int n, int k) {
+  return static_cast<size_t>(packed_n(n)) * static_cast<size_t>(packed_k16(k));
+}
+void pack_weights_s16(const int16_t* w, int n, int k, int16_t* packed);
+inline int16_t packed_weight16_at(const int16_t* packed, int k, int o, int i) {
+  const int kpairs = packed_k16(k) / kPackK16;
+  const int nb = o / kPackN, lane = o % kPackN, kp = i / kPackK16, j = i % kPackK16;
+  return packed[((static_cast<size_t>(nb) * kpairs + kp) * kPackN + lane) * kPackK16 + j];
+}
+
+// int16 activations x int16 weights, accumulated exactly in int64, requantised as
+// gemm_s16s8_requant (requantize_i64 of acc + bias).
+void gemm_s16s16_requant_scalar(const int16_t* a, int m, int k, int lda, const int16_t* packed_w,
+                                int n, const RequantParams& p, int8_t* c, int ldc);
+void gemm_s16s16_requant_s16_scalar(const int16_t* a, int m, int k, int lda,
+                                    const int16_t* packed_w, int n, const RequantParams& p,
+                                    int16_t* c, int ldc);
+
 // int64 accumulators of int16 x int8, no requantisation (heads leaving the integer domain).
 void gemm_s16s8_s64_scalar(const int16_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
                            int64_t* c, int ldc);

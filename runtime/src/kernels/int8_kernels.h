@@ -32,6 +32,11 @@ struct Int8Kernels {
   void (*gemm_s16s8_requant_s16)(const int16_t* a, int m, int k, int lda,
                                  const int8_t* packed_w, int n, const RequantParams& p,
                                  int16_t* c, int ldc);
+  void (*gemm_s16s16_requant)(const int16_t* a, int m, int k, int lda, const int16_t* packed_w,
+                              int n, const RequantParams& p, int8_t* c, int ldc);
+  void (*gemm_s16s16_requant_s16)(const int16_t* a, int m, int k, int lda,
+                                  const int16_t* packed_w, int n, const RequantParams& p,
+                                  int16_t* c, int ldc);
   void (*gemm_s16s8_s64)(const int16_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
                          int64_t* c, int ldc);
   void (*attention_s8)(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,

@@ -57,9 +57,10 @@ struct ActQuant {
 // out = requant(W a + bias); a and out are int8, or int16 on the query side (input_bits,
 // output_bits).
 struct LinearOp {
-  const int8_t* w = nullptr;  // canonical packing
+  const int8_t* w = nullptr;     // canonical packing (weight_bits 8)
+  const int16_t* w16 = nullptr;  // int16 canonical packing, |w| <= 2047 (weight_bits 16)
   int n = 0, k = 0;
-  int input_bits = 8, output_bits = 8;
+  int input_bits = 8, output_bits = 8, weight_bits = 8;
   const int32_t* bias = nullptr;
   std::vector<quant::QuantMultiplier> mult;
   int32_t zero_point = 0, out_min = -128, out_max = 127;

@@ -110,6 +110,47 @@ void gemm_s16s8_requant_impl(const int16_t* a, int m, int k, int lda, const int8
 }
 }  // namespace
 
+namespace {
+inline int64_t dot_packed16(const int16_t* a, int k, const int16_t* block, int lane) {
+  int64_t acc = 0;
+  const int kpairs = packed_k16(k) / kPackK16;
+  for (int kp = 0; kp < kpairs; ++kp) {
+    const int16_t* wv = block + (static_cast<size_t>(kp) * kPackN + lane) * kPackK16;
+    for (int j = 0; j < kPackK16; ++j) {
+      const int i = kp * kPackK16 + j;
+      if (i < k) acc += static_cast<int64_t>(a[i]) * static_cast<int64_t>(wv[j]);
+    }
+  }
+  return acc;
+}
+
+template <class Out>
+void gemm_s16s16_requant_impl(const int16_t* a, int m, int k, int lda, const int16_t* packed_w,
+                              int n, const RequantParams& p, Out* c, int ldc) {
+  const size_t block_elems = static_cast<size_t>(kPackN) * packed_k16(k);
+  for (int r = 0; r < m; ++r) {
+    const int16_t* ar = a + static_cast<size_t>(r) * lda;
+    for (int o = 0; o < n; ++o) {
+      const int64_t acc =
+          dot_packed16(ar, k, packed_w + (o / kPackN) * block_elems, o % kPackN) + p.bias[o];
+      const int64_t v = int64_t(quant::requantize_i64(acc, p.multiplier[o])) + p.out_zero_point;
+      c[static_cast<size_t>(r) * ldc + o] = static_cast<Out>(quant::clamp_i64(v, p.out_min, p.out_max));
+    }
+  }
+}
+}  // namespace
+
+void gemm_s16s16_requant_scalar(const int16_t* a, int m, int k, int lda, const int16_t* packed_w,
+                                int n, const RequantParams& p, int8_t* c, int ldc) {
+  gemm_s16s16_requant_impl(a, m, k, lda, packed_w, n, p, c, ldc);
+}
+
+void gemm_s16s16_requant_s16_scalar(const int16_t* a, int m, int k, int lda,
+                                    const int16_t* packed_w, int n, const RequantParams& p,
+                                    int16_t* c, int ldc) {
+  gemm_s16s16_requant_impl(a, m, k, lda, packed_w, n, p, c, ldc);
+}
+
 void gemm_s16s8_requant_scalar(const int16_t* a, int m, int k, int lda, const int8_t* packed_w,
                                int n, const RequantParams& p, int8_t* c, int ldc) {
   gemm_s16s8_requant_impl(a, m, k, lda, packed_w, n, p, c, ldc);
