@@ -13,7 +13,10 @@ usage: /usr/bin/python3 tests/reference/fakequant_study.py --case DIR --config C
 Tensor classes: tok (features X and positional encoding P), qpos, x (residual stream, query
 input, LayerNorm outputs), q (attention queries), k (cross-attention keys), kself, vself, v,
 att (attention outputs), out (sublayer outputs), ffnh (FFN hidden), p (1: int16 probabilities),
-w (8: int8 decoder weights per output channel, nearest rounding).
+w (8: int8 decoder weights per output channel, nearest rounding), or some of them with their own
+bits: wq (query side: self-attention, the cross-attention query and output projections, FFN), wt
+(token side: the cross-attention key and value projections), wh (the classification and
+regression heads).
 """
 import argparse
 import json
@@ -38,6 +41,13 @@ CONFIGS = {
     "int8-residual-only": dict(x=8),
     "weights-only": dict(w=8),
     "q16-k16-weights": dict(BASE, q=16, k=16, w=8),
+    "weights-query-side": dict(wq=8),
+    "weights-token-side": dict(wt=8),
+    "weights-heads": dict(wh=8),
+    "q13-k13-w8": dict(BASE, q=13, k=13, kself=13, wq=8, wt=8, wh=8),
+    "q13-k13-wq12-wt8-wh8": dict(BASE, q=13, k=13, kself=13, wq=12, wt=8, wh=8),
+    "q13-k13-wq16-wt8-wh8": dict(BASE, q=13, k=13, kself=13, wq=16, wt=8, wh=8),
+    "q13-k13-wq12-wt8-wh12": dict(BASE, q=13, k=13, kself=13, wq=12, wt=8, wh=12),
 }
 
 
@@ -67,24 +77,42 @@ def main():
               + f" dB | matched {m}/{n}", flush=True)
 
 
-def quantize_weights_(mod):
-    for m in mod.modules():
-        if isinstance(m, torch.nn.Linear):
-            ws = [m.weight.data]
-        elif isinstance(m, torch.nn.MultiheadAttention):
-            ws = [m.in_proj_weight.data, m.out_proj.weight.data]
-        else:
-            continue
-        for w in ws:
-            s = w.abs().max(1, keepdim=True).values / 127
-            w.copy_((w / s).round() * s)
+def fq_rows_(w, bits=8):
+    s = w.abs().max(1, keepdim=True).values / (2 ** (bits - 1) - 1)
+    w.copy_((w / s).round() * s)
+
+
+def quantize_weights_(head, query=8, token=8, heads=0):
+    """Per-output-channel rounding of the chosen decoder weights to the given bits (0: float),
+    in place."""
+    for layer in head.det_transformer.det_decoders.layers:
+        for i, a in enumerate(layer.attentions):
+            W, C3 = a.attn.in_proj_weight.data, a.attn.in_proj_weight.shape[0]
+            C = C3 // 3
+            if query:
+                fq_rows_(W[:C], query) if i == 1 else fq_rows_(W, query)
+                fq_rows_(a.attn.out_proj.weight.data, query)
+            if token and i == 1:
+                fq_rows_(W[C:], token)
+        if query:
+            for m in layer.ffns.modules():
+                if isinstance(m, torch.nn.Linear):
+                    fq_rows_(m.weight.data, query)
+    if heads:
+        for br in list(head.cls_branch) + list(head.reg_branch):
+            for m in br.modules():
+                if isinstance(m, torch.nn.Linear):
+                    fq_rows_(m.weight.data, heads)
 
 
 def evaluate(a, bits, mask):
     global head, dec, X, P, qpos
     head = ref.load_model(f"{a.case}/checkpoint.pth", cfg).double().pts_bbox_head
     if bits.get("w") == 8:
-        quantize_weights_(head.det_transformer.det_decoders)
+        quantize_weights_(head)
+    elif bits.get("wq") or bits.get("wt") or bits.get("wh"):
+        quantize_weights_(head, query=bits.get("wq", 0), token=bits.get("wt", 0),
+                          heads=bits.get("wh", 0))
     X = inp["memory"].double()[~mask]
     P = head.input_ray_encoding(inp["token_encoding"].double())[~mask]
     qpos = head.query_pos().double()
@@ -147,7 +175,9 @@ def run(bits, calib=None):
     box = ref.correct_boxes(reg, head.query_points.double(), cfg["pc_range"], inp["mean_dt"])
     return lo, cls, box, rec
 
-def sqnr(a, b): return 10*np.log10((a**2).sum().item() / ((a-b)**2).sum().item())
+def sqnr(a, b):
+    err = ((a - b) ** 2).sum().item()
+    return float("inf") if err == 0 else 10 * np.log10((a ** 2).sum().item() / err)
 def match(cf, bf, cq, bq):
     df = ref.decode(cf, bf, cfg); dq = ref.decode(cq, bq, cfg)
     df = [d for d in df if d["score"] >= 0.3]; dq = [d for d in dq if d["score"] >= 0.3]
