@@ -43,6 +43,11 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
     cmp "build-aarch64/e2e/int8_x86/$f.npy" "build-aarch64/e2e/int8_arm/$f.npy"
   done
   echo "int8 tiny model: aarch64 dumps and detections equal the x86 ones byte for byte"
+  # Every ARM backend each emulated core runs, at 1 and 2 threads, against the scalar kernels.
+  for cpu in max cortex-a76 cortex-a53; do
+    QEMU_CPU=$cpu /usr/bin/python3 tests/int8/backends_identical.py --vedet-run build-aarch64/bin/vedet-run \
+      --work build/int8 --emulator "qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib"
+  done
   # The same binary on three emulated cores: the run-time detection must see exactly what each
   # core has (qemu's default core is "max": dotprod and i8mm).
   for spec in "max:neon dotprod i8mm" "cortex-a76:neon dotprod" "cortex-a53:neon"; do

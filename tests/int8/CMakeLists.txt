@@ -23,6 +23,13 @@ add_test(NAME int8.make_model
 set_tests_properties(int8.make_model PROPERTIES FIXTURES_SETUP vedet_int8_model
   LABELS "int8" TIMEOUT 300)
 
+# Every backend the CPU runs against the scalar kernels on the whole model (1 and 2 threads).
+add_test(NAME int8.backends_identical
+  COMMAND ${VEDET_INT8_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/backends_identical.py
+    --vedet-run $<TARGET_FILE:vedet-run> --work ${WORK})
+set_tests_properties(int8.backends_identical PROPERTIES FIXTURES_REQUIRED vedet_int8_model
+  LABELS "int8;kernels" TIMEOUT 300)
+
 # gtest_discover_tests with the prefix int8., the model fixture, the inputs' environment and
 # several labels (set again from an include file: see vedet_discover_gtests).
 function(int8_gtests target)
@@ -103,8 +110,10 @@ file(GLOB fuzz_sources CONFIGURE_DEPENDS
   ${src}/quant/src/host/*.cc)
 list(APPEND fuzz_sources ${src}/runtime/src/plan/plan_verify.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_model_loader.cc)
+# Scalar kernels only (the target is the loader; the SIMD files need their own flags).
 set(fuzz_flags -std=c++17 -O2 -g -fno-omit-frame-pointer -fsanitize=address,undefined
-  -fno-sanitize-recover=all -I${src}/runtime/include -I${src}/quant/include)
+  -fno-sanitize-recover=all -DVEDET_SCALAR_KERNELS_ONLY -I${src}/runtime/include
+  -I${src}/quant/include)
 # The generated schema header and the flatbuffers headers: the build-tree paths of
 # $<BUILD_INTERFACE:...>, without the compiler's own system directories.
 foreach(dir ${schema_include})

@@ -5,7 +5,18 @@
 #include "int8_kernels.h"
 #include "vedet/cpu_features.h"
 
-#if defined(__aarch64__)
+// VEDET_SCALAR_KERNELS_ONLY: a build of the runtime without the SIMD translation units (the
+// loader's fuzzer, compiled file by file with sanitizers).
+#if !defined(VEDET_SCALAR_KERNELS_ONLY) && defined(__x86_64__)
+#define VEDET_X86_KERNELS 1
+#elif !defined(VEDET_SCALAR_KERNELS_ONLY) && defined(__aarch64__)
+#define VEDET_ARM_KERNELS 1
+#endif
+
+#if defined(VEDET_X86_KERNELS)
+#include "x86/attention_x86.h"
+#include "x86/gemm_x86.h"
+#elif defined(VEDET_ARM_KERNELS)
 #include "arm/kernels_arm.h"
 #endif
 
@@ -34,7 +45,74 @@ const Int8Kernels& int8_kernels_scalar() {
 
 namespace {
 
-#if defined(__aarch64__)
+#if defined(VEDET_X86_KERNELS)
+const Int8Kernels* avx2_table() {
+  static const Int8Kernels t = {
+      "avx2",
+      gemm_s8s8_s32_avx2,
+      gemm_s8s8_requant_avx2,
+      gemm_s8s8_requant_s16_avx2,
+      gemm_dual_s8s8_requant_avx2,
+      gemm_dual_s8s8_requant_s16_avx2,
+      gemm_s16s8_requant_avx2,
+      gemm_s16s8_requant_s16_avx2,
+      gemm_s16s16_requant_scalar,
+      gemm_s16s16_requant_s16_scalar,
+      gemm_s16s8_s64_avx2,
+      attention_s8_avx2,
+      attention_s16_avx2,
+      add_s16s16_s16_avx2,
+  };
+  return &t;
+}
+// AVX-VNNI (VEX-encoded vpdpbusd / vpdpwssd on 256-bit registers, e.g. Alder Lake without
+// AVX-512): its own GEMMs, AVX2's attention.
+const Int8Kernels* avxvnni_table() {
+  static const Int8Kernels t = {
+      "avxvnni",
+      gemm_s8s8_s32_avxvnni,
+      gemm_s8s8_requant_avxvnni,
+      gemm_s8s8_requant_s16_avxvnni,
+      gemm_dual_s8s8_requant_avxvnni,
+      gemm_dual_s8s8_requant_s16_avxvnni,
+      gemm_s16s8_requant_avxvnni,
+      gemm_s16s8_requant_s16_avxvnni,
+      gemm_s16s16_requant_scalar,
+      gemm_s16s16_requant_s16_scalar,
+      gemm_s16s8_s64_avxvnni,
+      attention_s8_avx2,
+      attention_s16_avx2,
+      add_s16s16_s16_avxvnni,
+  };
+  return &t;
+}
+const Int8Kernels* avx512vnni_table() {
+  static const Int8Kernels t = {
+      "avx512vnni",
+      gemm_s8s8_s32_avx512vnni,
+      gemm_s8s8_requant_avx512vnni,
+      gemm_s8s8_requant_s16_avx512vnni,
+      gemm_dual_s8s8_requant_avx512vnni,
+      gemm_dual_s8s8_requant_s16_avx512vnni,
+      gemm_s16s8_requant_avx512vnni,
+      gemm_s16s8_requant_s16_avx512vnni,
+      gemm_s16s16_requant_scalar,
+      gemm_s16s16_requant_s16_scalar,
+      gemm_s16s8_s64_avx512vnni,
+      attention_s8_avx512vnni,
+      attention_s16_avx512vnni,
+      add_s16s16_s16_avx512vnni,
+  };
+  return &t;
+}
+bool has_avx2(const CpuFeatures& f) { return f.avx2 && f.fma; }
+bool has_avxvnni(const CpuFeatures& f) { return has_avx2(f) && f.avxvnni; }
+bool has_avx512vnni(const CpuFeatures& f) {
+  return has_avx2(f) && f.avx512f && f.avx512bw && f.avx512dq && f.avx512vl && f.avx512vnni;
+}
+#endif
+
+#if defined(VEDET_ARM_KERNELS)
 // NEON (armv8.0): every aarch64 core. The int16-input GEMMs, the int16 attention and the adds
 // are NEON on every ARM backend (smlal is as fast as anything dotprod or i8mm offer there).
 const Int8Kernels* neon_table() {
@@ -100,7 +178,12 @@ bool always(const CpuFeatures&) { return true; }
 
 // Best first.
 const Backend kBackends[] = {
-#if defined(__aarch64__)
+#if defined(VEDET_X86_KERNELS)
+    {"avx512vnni", avx512vnni_table, has_avx512vnni},
+    {"avxvnni", avxvnni_table, has_avxvnni},
+    {"avx2", avx2_table, has_avx2},
+#endif
+#if defined(VEDET_ARM_KERNELS)
     {"i8mm", i8mm_table, has_i8mm},
     {"dotprod", dotprod_table, has_dotprod},
     {"neon", neon_table, has_neon},

@@ -1,0 +1,69 @@
+// x86 SIMD versions of the fused streaming attention (attention.h). Each function has exactly
+// the signature of its scalar reference and gives the same bytes on every input; only call one
+// on a CPU with its instructions (vedet::cpu_features()):
+//   *_avx2        avx2 fma
+//   *_avx512vnni  avx512f avx512bw avx512dq avx512vl avx512vnni
+// The scratch contract is attention.h's: attention_scratch_bytes(rows, hd) bytes, 8-byte aligned
+// (64-byte alignment is faster, nothing more); nothing outside it or outside out's rows x hd is
+// written. Parameters outside the vector path (a zero to_exp2 multiplier, a to_exp2 shift above
+// 31, i.e. a scale below what prepare_softmax accepts, prob_one outside [1, 32767]) and hd < 1
+// are handed to the scalar kernel, so every input gives the scalar result.
+//
+// Method (both backends), per chunk of <= 64 query rows (padded to a multiple of 4):
+//   * Q is packed once as int16 pairs (q[2i], q[2i+1]) per int32; every key tile of
+//     kAttentionKeyTile keys is packed into the scratch as int16 pairs of 16 (AVX-512) or 8
+//     (AVX2) keys per register ("groups"), V as int16 pairs of two keys per dimension; K and V
+//     of the next tile are prefetched while the current one is used.
+//   * Q K^T is a register-blocked GEMM (4 rows x 4 groups with vpdpwssd, 4 rows x 2 groups with
+//     vpmaddwd + vpaddd), exact in int32 like the reference's loop.
+//   * pass 1 keeps the exact row maximum; pass 2 recomputes the scores and evaluates
+//     quant::softmax_exp exactly as fixed_exp.h's recipe (32- and 64-bit lanes; AVX2 emulates
+//     the 64-bit products with vpmuludq), four (AVX-512) or two (AVX2) vectors interleaved.
+//   * P V is a second register-blocked GEMM over int16 e_j pairs (8 or 4 rows x 16..64
+//     dimensions) with int32 partial sums per tile (<= 256 keys), added into int64.
+//   * Keys whose score difference d = s - max is below a threshold d0 have e_j = 0 by proof
+//     (computed exactly per call from the recipe's bounds, see the .cc files): a vector of 16 (8)
+//     keys below it is not exponentiated, and a block of 32 (16) keys with no key at or above it
+//     in any row of a P V register block is not multiplied.
+//   * The final requantisation per output element is the reference's scalar code.
+#pragma once
+#include <cstdint>
+
+#include "../attention.h"
+#include "vedet/quant/softmax.h"
+
+namespace vedet {
+namespace kernels {
+
+void attention_s8_avx2(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
+                       const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                       int16_t* out, int ldo, void* scratch);
+void attention_s16_avx2(const int16_t* q, int ldq, int rows, const int16_t* k, int ldk,
+                        const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                        int16_t* out, int ldo, void* scratch);
+
+void attention_s8_avx512vnni(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
+                             const int8_t* v, int ldv, int tokens, int hd,
+                             const AttentionParams& p, int16_t* out, int ldo, void* scratch);
+void attention_s16_avx512vnni(const int16_t* q, int ldq, int rows, const int16_t* k, int ldk,
+                              const int8_t* v, int ldv, int tokens, int hd,
+                              const AttentionParams& p, int16_t* out, int ldo, void* scratch);
+
+// Test hooks: e[j] = the backend's vectorised evaluation of quant::softmax_exp(scores[j],
+// row_max, p) for j < n, by the very code the kernel runs in pass 2 (including the d0 skip;
+// scores above row_max are clamped to it first, as softmax_exp clamps d to 0). Returns false
+// when p is outside the vector path (then e is computed by the scalar function).
+bool softmax_exp_avx2(const int32_t* scores, int n, int32_t row_max,
+                      const quant::SoftmaxParams& p, int32_t* e);
+bool softmax_exp_avx512vnni(const int32_t* scores, int n, int32_t row_max,
+                            const quant::SoftmaxParams& p, int32_t* e);
+
+// The exact skip threshold the kernels use: every score difference d = s - max < *d0 gives
+// softmax_exp = 0 (proven from the recipe's bounds, not measured). False when p is outside the
+// vector path. Both give the same value (the same scalar code, compiled in each backend's
+// translation unit, so only call the one the CPU runs).
+bool attention_exp_threshold_avx2(const quant::SoftmaxParams& p, int32_t* d0);
+bool attention_exp_threshold_avx512vnni(const quant::SoftmaxParams& p, int32_t* d0);
+
+}  // namespace kernels
+}  // namespace vedet
