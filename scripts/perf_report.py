@@ -1,8 +1,11 @@
 #!/usr/bin/python3
-"""Renders docs/performance.md from vedet-bench's JSON and bench_torch.py's JSON."""
+"""Renders docs/performance.md and its plot from scripts/compare_peers.sh's measurements:
+vedet-bench's JSON (int8 backends, float path), the PyTorch and XNNPACK timers' JSON lines,
+bench_torch.py's decoder timings and the peak resident memory of vedet-run."""
+import argparse
 import json
+import os
 import platform
-import sys
 
 
 def cpu_model():
@@ -15,131 +18,318 @@ def cpu_model():
     return platform.processor() or "unknown"
 
 
-def main():
-    fl = json.load(open(sys.argv[1]))
-    th = json.load(open(sys.argv[2]))
-    command = sys.argv[3]
-    med = {}
-    for b in fl["benchmarks"]:
-        if b.get("aggregate_name") == "median":
-            med[b["run_name"]] = b
-    ctx = fl["context"]
+def bench_rows(path, aggregate="median"):
+    """run_name -> benchmark entry (the median of the repetitions, or the single run)."""
+    d = json.load(open(path))
+    out = {}
+    for b in d["benchmarks"]:
+        if "aggregate_name" in b and b["aggregate_name"] != aggregate:
+            continue
+        name = b["run_name"]
+        for suffix in ("/real_time",):
+            if name.endswith(suffix):
+                name = name[: -len(suffix)]
+        name = "/".join(p for p in name.split("/") if not p.startswith("min_time:"))
+        out[name] = b
+    return d["context"], out
 
-    def ours(threads):
-        b = med[f"BM_FloatDecoderFrame/{threads}/min_time:2.000/real_time"]
-        enc = med[f"BM_FloatTokenEncoding/{threads}/real_time"]["real_time"]
-        return b, enc
+
+def ms_of(b):
+    unit = {"ns": 1e-6, "us": 1e-3, "ms": 1.0, "s": 1e3}[b.get("time_unit", "ns")]
+    return b["real_time"] * unit
+
+
+def jsonl(path):
+    return [json.loads(line) for line in open(path) if line.strip()]
+
+
+def pct(x):
+    return f"{100 * x:.0f}%"
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    for f in ("out", "plot", "bench", "bench-scalar", "torch", "torch-linear", "xnnpack", "rss",
+              "convert", "checkpoint", "model", "command"):
+        ap.add_argument("--" + f, required=True)
+    a = ap.parse_args()
+    ctx, B = bench_rows(a.bench)
+    _, S = bench_rows(a.bench_scalar)
+    th = json.load(open(a.torch))
+    tl = jsonl(a.torch_linear)
+    xn = jsonl(a.xnnpack)
+    rss = json.load(open(a.rss))
+
+    peaks = {n.split("/")[1]: b["GOPS"] / 1e9 for n, b in B.items() if n.startswith("BM_Int8Peak/")}
+    backends = [k for k in peaks]  # best first, as registered
+    gemm = {}  # shape -> backend -> (kind, GOPS, label)
+    for n, b in B.items():
+        if n.startswith("BM_Int8Gemm/"):
+            _, be, kind, shape = n.split("/")[:4]
+            gemm.setdefault((kind, shape), {})[be] = (b["GOPS"] / 1e9, b.get("label", ""))
+    for n, b in S.items():
+        if n.startswith("BM_Int8Gemm/"):
+            _, be, kind, shape = n.split("/")[:4]
+            gemm.setdefault((kind, shape), {})[be] = (b["GOPS"] / 1e9, b.get("label", ""))
+    att = {}  # tokens -> backend -> entry
+    for src in (B, S):
+        for n, b in src.items():
+            if n.startswith("BM_Int8Attention/"):
+                _, be, shape = n.split("/")[:3]
+                att.setdefault(shape, {})[be] = b
+    dec = {}  # (backend, threads) -> entry
+    for n, b in B.items():
+        if n.startswith("BM_Int8DecoderFrame/"):
+            _, be, t = n.split("/")[:3]
+            dec[(be, int(t.split(":")[1]))] = b
+    flt = {int(n.split("/")[1]): b for n, b in B.items() if n.startswith("BM_FloatDecoderFrame/")}
+    best = next((be for be in backends if (be, 1) in dec), None)
+
+    peer = {}  # (kind, shape, threads) -> GOPS
+    for r in tl + [dict(r, kind="xnnpack_qs8") for r in xn]:
+        peer[(r["kind"], r["shape"], r["threads"])] = r["gops"]
 
     out = []
     p = out.append
     p("# Performance")
     p("")
-    p("Measured by `" + command + "` (generated file; rerun to refresh).")
+    p(f"Measured by `{a.command}` (generated file: rerun to refresh; about 20 minutes).")
     p("")
-    p(f"Machine: {cpu_model()}, {ctx.get('num_cpus')} cores; CPU features seen by vedet-rt: "
-      f"{ctx.get('cpu_features')}. PyTorch {th['torch']} (OpenBLAS, `OPENBLAS_CORETYPE` and "
-      "`OPENBLAS_L2_SIZE` unset for that command only). Both sides run on random weights and "
-      "inputs of the same shapes: " + f"{th['tokens']} tokens, {th['queries']} queries, "
-      f"{th['layers']} layers. Times are medians of 3 repetitions after a warm-up run.")
+    p(f"Machine: {cpu_model()}, {ctx.get('num_cpus')} cores at {ctx.get('mhz_per_cpu')} MHz "
+      f"(as reported); CPU features seen by vedet-rt: {ctx.get('cpu_features')}. Configuration "
+      f"`{os.path.basename(ctx.get('config', ''))}` on rig `{os.path.basename(ctx.get('rig', ''))}`: "
+      f"{th['tokens']} tokens of which {th['masked_tokens']} are padding (the int8 path drops "
+      f"them), {th['queries']} queries, {th['layers']} layers; random weights and inputs. PyTorch "
+      f"{th['torch']}: fp32 on OpenBLAS (`OPENBLAS_CORETYPE` and `OPENBLAS_L2_SIZE` unset for "
+      "those commands only), dynamic int8 Linear on oneDNN; XNNPACK is Debian's "
+      "`libxnnpack-dev` (qs8 fully-connected, per-tensor weight scale). Times are medians of "
+      "3 repetitions (5 for the peers' GEMMs) after a warm-up.")
     p("")
-    p("## Float path (fp32, Eigen) against PyTorch fp32, per frame")
+
+    # ---- summary against the targets
+    p("## Targets")
     p("")
-    p("The float path treats the current frame's token positional encoding and the query "
-      "encoding as constants of the rig and checkpoint (computed once when the decoder is "
-      "built, as the int8 runtime will store them); per frame it encodes only the past frame's "
-      "tokens. PyTorch's `pos_enc` encodes every token of both frames each run. The row "
-      "'float path, both frames encoded' adds one more frame's encoding to the float path's "
-      "time, for a like-for-like comparison.")
-    p("")
-    p("| stage (ms) | float 1 thr | torch 1 thr | torch / float | float 2 thr | torch 2 thr | torch / float |")
-    p("|---|---|---|---|---|---|---|")
-    stages = [("positional encoding", "pe_ms", "pos_enc"), ("projections", "proj_ms", "projections"),
-              ("attention", "attn_ms", "attention"), ("FFN", "ffn_ms", "ffn"),
-              ("residual adds and LayerNorms", "norms_ms", "norms"), ("heads", "heads_ms", "heads")]
-    rows = {}
-    for t in (1, 2):
-        b, enc = ours(t)
-        rows[t] = (b, enc, th["ms"][str(t)])
-    for name, ok, tk in stages:
-        cells = []
-        for t in (1, 2):
-            b, _, tm = rows[t]
-            f, g = b[ok], tm[tk]
-            cells += [f"{f:.0f}", f"{g:.0f}", f"{g / f:.2f}x" if f > 0 else "-"]
-        p(f"| {name} | " + " | ".join(cells) + " |")
-    cells = []
-    for t in (1, 2):
-        b, _, tm = rows[t]
-        f = sum(b[ok] for _, ok, _ in stages) + b["other_ms"]
-        g = tm["sum_of_stages"]
-        cells += [f"{f:.0f}", f"{g:.0f}", f"{g / f:.2f}x"]
-    p("| sum of the stages | " + " | ".join(cells) + " |")
-    cells = []
-    for t in (1, 2):
-        b, _, tm = rows[t]
-        f, g = b["real_time"], tm["end_to_end"]
-        cells += [f"**{f:.0f}**", f"**{g:.0f}**", f"**{g / f:.2f}x**"]
-    p("| **whole decoder (end to end)** | " + " | ".join(cells) + " |")
-    cells = []
-    for t in (1, 2):
-        b, enc, tm = rows[t]
-        f, g = b["real_time"] + enc, tm["end_to_end"]
-        cells += [f"{f:.0f}", f"{g:.0f}", f"{g / f:.2f}x"]
-    p("| float path, both frames encoded | " + " | ".join(cells) + " |")
-    p("")
-    p("PyTorch's per-stage times come from a decomposed forward on the module's own weights "
-      "(F.linear for the projections, torch.matmul + softmax for the attention, checked "
-      "against the module output); its sum is larger than the module's own end-to-end "
-      "forward, whose fused multi-head attention is faster than the decomposition. The "
-      "end-to-end row times one frame decoded from features by each side (the float path "
-      "encoding the past frame's tokens, PyTorch both frames'; the row after it adds the "
-      "second frame's encoding to the float path). The float path's stages are timed inside its own run; the sum includes token gathering "
-      "and the final decode.")
-    p("")
-    e1 = rows[1][2]["end_to_end"] / rows[1][0]["real_time"]
-    e2 = rows[2][2]["end_to_end"] / rows[2][0]["real_time"]
-    p(f"End to end, the float path is {e1:.2f}x as fast as PyTorch fp32 with one thread and "
-      f"{e2:.2f}x with two.")
-    p("")
-    faster = [n for n, ok, tk in stages if rows[1][2][tk] > rows[1][0][ok]]
-    slower = [n for n, ok, tk in stages if rows[1][2][tk] <= rows[1][0][ok]]
-    p("Per stage with one thread, the float path is faster at: " + ", ".join(faster) +
-      "; PyTorch (OpenBLAS sgemm) is faster at: " + (", ".join(slower) or "nothing") +
-      ". The float path's lead comes from the positional encoding (the first layer split per "
-      "camera and per token: 384 instead of 1280 inputs per token) and the streamed "
-      "attention (no queries x tokens score matrix in memory); Eigen's GEMM is a little "
-      "behind OpenBLAS on the plain projections.")
-    p("")
-    s1, s2 = rows[1][0]["real_time"], rows[2][0]["real_time"]
-    p(f"Two threads against one: float path {s1 / s2:.2f}x, PyTorch "
-      f"{rows[1][2]['end_to_end'] / rows[2][2]['end_to_end']:.2f}x.")
-    p("")
-    p("## fp32 throughput of the selected float kernels (one thread)")
-    p("")
-    p("The fp32 FMA peak of this kind of machine (AMD Zen 5, AVX-512) is quoted as about 230 "
-      "GFLOP/s per core (not measured by this script). The "
-      "attention kernel (Eigen products on 256-key tiles, online softmax) is the float path's "
-      "least efficient part; it dominates the frame.")
-    p("")
-    p("| operation | GFLOP/s | kernels |")
+    p("| target | measured | met |")
     p("|---|---|---|")
-    for name, b in sorted(med.items()):
-        if name.startswith("BM_FloatLinear/"):
-            r, i, o = name.split("/")[1:4]
-            p(f"| {r} x {i} -> {o} | {b['GFLOPS'] / 1e9:.0f} | {b.get('label', '')} |")
-    for name, b in sorted(med.items()):
-        if name.startswith("BM_FloatAttentionHead/"):
-            r, t, h = name.split("/")[1:4]
-            p(f"| attention, one head: {r} queries x {t} keys, dim {h} (both products) | "
-              f"{b['GFLOPS'] / 1e9:.0f} | {b.get('label', '')} |")
+    rows = []
+    if best:
+        pk = peaks[best]
+        weight_shapes = [(k, s) for (k, s) in gemm if k in ("s8s8_s8", "dual_s8s8_s16")]
+        effs = [gemm[ks][best][0] / pk for ks in weight_shapes if best in gemm[ks]]
+        if effs:
+            rows.append((f"int8 token / PE GEMMs >= 75% of the {best} peak ({pk:.0f} GOPS), 1 thread",
+                         f"{pct(min(effs))} to {pct(max(effs))}", min(effs) >= 0.75))
+        q_shapes = [(k, s) for (k, s) in gemm if k == "s16s8_s16"]
+        qeffs = [gemm[ks][best][0] / pk for ks in q_shapes if best in gemm[ks]]
+        if qeffs:
+            rows.append(("query-side int16 x int8 GEMMs, fraction of the same int8 peak",
+                         f"{pct(min(qeffs))} to {pct(max(qeffs))}", None))
+        big = max(att, key=lambda s: int(s.split("x")[1]))
+        if best in att[big]:
+            e = att[big][best]["GOPS"] / 1e9 / pk
+            rows.append((f"fused cross-attention ({big}) >= 60% of peak", pct(e), e >= 0.60))
+        for t in (1, 2):
+            if (best, t) in dec and t in flt:
+                r = ms_of(flt[t]) / ms_of(dec[(best, t)])
+                rows.append((f"whole int8 decoder >= 3x the float path, {t} thread(s)", f"{r:.2f}x", r >= 3))
+            if (best, t) in dec and str(t) in th["ms"]:
+                r = th["ms"][str(t)]["end_to_end"] / ms_of(dec[(best, t)])
+                rows.append((f"whole int8 decoder >= 4x PyTorch fp32, {t} thread(s)", f"{r:.2f}x", r >= 4))
+        if (best, 1) in dec and (best, 2) in dec:
+            r = ms_of(dec[(best, 1)]) / ms_of(dec[(best, 2)])
+            rows.append(("2 threads >= 1.8x 1 thread (whole int8 decoder)", f"{r:.2f}x", r >= 1.8))
+        per_tok = {int(s.split("x")[1]): att[s][best]["ns_per_token"] for s in att
+                   if best in att[s] and int(s.split("x")[1]) >= 6000}
+        if len(per_tok) >= 2:
+            lo, hi = min(per_tok.values()), max(per_tok.values())
+            rows.append(("attention cost per token constant within 15%, 6,000 to 48,000 tokens",
+                         f"{hi / lo - 1:.1%} spread ({', '.join(f'{k}: {v:.1f} ns' for k, v in sorted(per_tok.items()))})",
+                         hi / lo <= 1.15))
+    for what, m, ok in rows:
+        p(f"| {what} | {m} | {'-' if ok is None else ('yes' if ok else '**no**')} |")
     p("")
-    p("## Token positional encoding of one frame")
+
+    # ---- peaks
+    p("## Integer peak per backend (one thread)")
     p("")
-    for t in (1, 2):
-        tokens = int(med[f"BM_FloatTokenEncoding/{t}/real_time"]["tokens"])
-        p(f"- {t} thread(s): {rows[t][1]:.0f} ms for {tokens} tokens "
-          "(first layer split into a per-camera vector and a per-token ray part).")
-    print("\n".join(out))
+    p("A tight loop of the backend's dot-product instruction with 10-12 independent "
+      "accumulators (`BM_Int8Peak`); 2 operations per multiply-add.")
+    p("")
+    p("| backend | instruction | GOPS |")
+    p("|---|---|---|")
+    for n, b in B.items():
+        if n.startswith("BM_Int8Peak/"):
+            p(f"| {n.split('/')[1]} | {b.get('label', '')} | {b['GOPS'] / 1e9:.0f} |")
+    p("")
+
+    # ---- GEMMs
+    p("## GEMMs on the decoder's shapes (one thread, GOPS)")
+    p("")
+    p("This runtime's kernels are called as the decoder calls them (64-row blocks, requantisation "
+      "fused into the store). The percentage is of the backend's own peak. PyTorch's dynamic "
+      "int8 time includes quantising its input; XNNPACK's qs8 operator takes int8 input.")
+    p("")
+    cols = [be for be in backends] + ["scalar"]
+    p("| shape (M x K -> N) | kind | " + " | ".join(f"int8 {c}" for c in cols) +
+      " | PyTorch fp32 | PyTorch dynamic int8 | XNNPACK qs8 | best int8 / best peer |")
+    p("|---|---|" + "---|" * (len(cols) + 4))
+    for (kind, shape) in sorted(gemm, key=lambda ks: (ks[0], ks[1])):
+        g = gemm[(kind, shape)]
+        m, k, n = shape.split("x")
+        cells = []
+        for c in cols:
+            if c in g:
+                v = g[c][0]
+                cells.append(f"{v:.0f}" + (f" ({pct(v / peaks[c])})" if c in peaks else ""))
+            else:
+                cells.append("-")
+        pf = peer.get(("torch_fp32", shape, 1))
+        pq = peer.get(("torch_dynamic_int8", shape, 1))
+        px = peer.get(("xnnpack_qs8", shape, 1))
+        ours = max((g[c][0] for c in backends if c in g), default=None)
+        bestpeer = max([v for v in (pf, pq, px) if v], default=None)
+        ratio = f"{ours / bestpeer:.2f}x" if ours and bestpeer else "-"
+        label = next(iter(g.values()))[1]
+        p(f"| {m} x {k} -> {n} ({label}) | {kind} | " + " | ".join(cells) +
+          f" | {pf or '-'} | {pq or '-'} | {px or '-'} | {ratio} |")
+    p("")
+    two = [(s, peer.get(("torch_dynamic_int8", s, 2)), peer.get(("xnnpack_qs8", s, 2)))
+           for (_, s) in sorted(gemm)]
+    if any(v for _, v, _ in two):
+        p("Peers with two threads (GOPS): " + "; ".join(
+            f"{s}: PyTorch dynamic int8 {q}, XNNPACK {x}" for s, q, x in sorted(set(two))) + ".")
+        p("")
+
+    # ---- attention
+    p("## Fused attention (one head, all query rows, one thread)")
+    p("")
+    p("int16 13-bit queries and keys, int8 values, int16 probabilities; GOPS counts the useful "
+      "work, 4 x rows x tokens x head dim (Q K^T and P V; the kernel's second pass recomputes "
+      "Q K^T, which is not counted).")
+    p("")
+    p("| rows x tokens x hd | backend | ms | GOPS | of peak | ns per token |")
+    p("|---|---|---|---|---|---|")
+    for shape in sorted(att, key=lambda s: int(s.split("x")[1])):
+        for be in cols:
+            if be in att[shape]:
+                b = att[shape][be]
+                g = b["GOPS"] / 1e9
+                p(f"| {shape} | {be} | {ms_of(b):.1f} | {g:.1f} | "
+                  f"{pct(g / peaks[be]) if be in peaks else '-'} | {b['ns_per_token']:.1f} |")
+    fa = [b for n, b in B.items() if n.startswith("BM_FloatAttentionHead/")]
+    for n, b in B.items():
+        if n.startswith("BM_FloatAttentionHead/"):
+            p(f"| float path {n.split('/', 1)[1]} | {b.get('label', '')} | {ms_of(b):.1f} | "
+              f"{b['GFLOPS'] / 1e9:.1f} GFLOP/s | - | - |")
+    del fa
+    p("")
+
+    # ---- whole decoder
+    p("## The whole decoder per frame")
+    p("")
+    p("| path | 1 thread (ms) | 2 threads (ms) | 2 thr / 1 thr |")
+    p("|---|---|---|---|")
+    for be in backends:
+        if (be, 1) in dec:
+            t1, t2 = ms_of(dec[(be, 1)]), ms_of(dec.get((be, 2), dec[(be, 1)]))
+            p(f"| int8, {be} | {t1:.0f} | {t2:.0f} | {t1 / t2:.2f}x |")
+    if 1 in flt:
+        t1, t2 = ms_of(flt[1]), ms_of(flt.get(2, flt[1]))
+        p(f"| float path ({flt[1].get('label', '')}) | {t1:.0f} | {t2:.0f} | {t1 / t2:.2f}x |")
+    t1, t2 = th["ms"]["1"]["end_to_end"], th["ms"].get("2", th["ms"]["1"])["end_to_end"]
+    p(f"| PyTorch fp32 | {t1:.0f} | {t2:.0f} | {t1 / t2:.2f}x |")
+    p("")
+    if best:
+        p(f"Stages of the int8 decoder ({best}) and the float path, ms per frame:")
+        p("")
+        stages = [("quantise features", "quantize_ms", None), ("past frame's positional encoding", "pe_ms", "pe_ms"),
+                  ("token projections (K, V)", "token_proj_ms", None),
+                  ("query-side projections", "query_proj_ms", None), ("attention", "attn_ms", "attn_ms"),
+                  ("FFN", "ffn_ms", "ffn_ms"), ("adds, LayerNorms", "norms_ms", "norms_ms"),
+                  ("heads and decode", "heads_ms", "heads_ms")]
+        p("| stage | int8 1 thr | int8 2 thr | float 1 thr | float 2 thr |")
+        p("|---|---|---|---|---|")
+        for name, ik, fk in stages:
+            c = [f"{dec[(best, t)].get(ik, 0):.1f}" if (best, t) in dec else "-" for t in (1, 2)]
+            c += [f"{flt[t][fk]:.1f}" if fk and t in flt and fk in flt[t] else "-" for t in (1, 2)]
+            p(f"| {name} | " + " | ".join(c) + " |")
+        if 1 in flt:
+            p(f"| float: all projections | - | - | {flt[1]['proj_ms']:.1f} | "
+              f"{flt.get(2, flt[1])['proj_ms']:.1f} |")
+        p("")
+
+    # ---- memory
+    p("## Memory")
+    p("")
+    import torch  # only here: the checkpoint's fp32 decoder weights
+    sd = torch.load(a.checkpoint, map_location="cpu")
+    sd = sd.get("state_dict", sd)
+    dec_bytes = sum(v.numel() * 4 for k, v in sd.items()
+                    if not k.startswith(("img_backbone.", "img_neck.")) and hasattr(v, "numel"))
+    model_bytes = os.path.getsize(a.model)
+    p(f"- Model file (int8): {model_bytes / 2**20:.1f} MiB; the checkpoint's decoder weights in "
+      f"fp32: {dec_bytes / 2**20:.1f} MiB (ratio {model_bytes / dec_bytes:.2f}; the file also "
+      "holds the rig's tables: the current frame's token encoding and the query encoding).")
+    if best and (best, 1) in dec:
+        p(f"- Arena (activations plus per-worker scratch): {dec[(best, 1)]['arena_MiB']:.1f} MiB "
+          f"with 1 thread, {dec.get((best, 2), dec[(best, 1)])['arena_MiB']:.1f} MiB with 2.")
+    p(f"- Peak resident memory of `vedet-run --model` (one frame, all cores, including the "
+      f"mapped model file and the float input features): {rss['vedet_run_int8_max_rss_kib'] / 1024:.0f} MiB.")
+    conv = open(a.convert).read().strip().splitlines()
+    p("- Converter summary (first lines):")
+    p("")
+    p("```")
+    for line in conv[:6]:
+        p(line)
+    p("```")
+    p("")
+    open(a.out, "w").write("\n".join(out) + "\n")
+
+    # ---- plot
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8))
+    shapes = sorted(gemm)
+    labels = [f"{s}\n{k}" for k, s in shapes]
+    series = [(f"int8 {best}", [gemm[ks].get(best, (0,))[0] for ks in shapes])] if best else []
+    series += [("PyTorch dynamic int8", [peer.get(("torch_dynamic_int8", s, 1), 0) for _, s in shapes]),
+               ("XNNPACK qs8", [peer.get(("xnnpack_qs8", s, 1), 0) for _, s in shapes]),
+               ("PyTorch fp32", [peer.get(("torch_fp32", s, 1), 0) for _, s in shapes])]
+    w = 0.8 / len(series)
+    for i, (name, vals) in enumerate(series):
+        axes[0].bar([x + i * w for x in range(len(shapes))], vals, w, label=name)
+    if best:
+        axes[0].axhline(peaks[best], color="k", ls="--", lw=1, label=f"{best} peak")
+    axes[0].set_xticks([x + 0.4 - w / 2 for x in range(len(shapes))])
+    axes[0].set_xticklabels(labels, fontsize=6)
+    axes[0].set_ylabel("GOPS, one thread")
+    axes[0].set_title("GEMMs on the decoder's shapes")
+    axes[0].legend(fontsize=7)
+    names, t1s, t2s = [], [], []
+    for be in backends:
+        if (be, 1) in dec:
+            names.append(f"int8 {be}")
+            t1s.append(ms_of(dec[(be, 1)]))
+            t2s.append(ms_of(dec.get((be, 2), dec[(be, 1)])))
+    if 1 in flt:
+        names.append("float path")
+        t1s.append(ms_of(flt[1]))
+        t2s.append(ms_of(flt.get(2, flt[1])))
+    names.append("PyTorch fp32")
+    t1s.append(th["ms"]["1"]["end_to_end"])
+    t2s.append(th["ms"].get("2", th["ms"]["1"])["end_to_end"])
+    xs = range(len(names))
+    axes[1].bar([x - 0.2 for x in xs], t1s, 0.4, label="1 thread")
+    axes[1].bar([x + 0.2 for x in xs], t2s, 0.4, label="2 threads")
+    axes[1].set_xticks(list(xs))
+    axes[1].set_xticklabels(names, fontsize=8, rotation=15)
+    axes[1].set_ylabel("ms per frame")
+    axes[1].set_yscale("log")
+    axes[1].set_title("Whole decoder per frame")
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(a.plot, dpi=110)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# Times this runtime's int8 path (every backend the CPU runs), its float path, PyTorch fp32,
+# PyTorch dynamic int8 (oneDNN) and Debian's XNNPACK qs8 on the released model's shapes, in one
+# run, and writes docs/performance.md and docs/performance.png. About 15-25 minutes on 2 cores.
+#   scripts/compare_peers.sh [CONFIG RIG]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+CFG=${1:-models/vedet_v299_1600x640_2frame.json}
+RIG=${2:-models/rigs/nuscenes-scene0061.json}
+OUT=build/perf
+bash scripts/setup.sh
+# The peers and the plot (not needed by the tests).
+PEER_PKGS=(libxnnpack-dev libpthreadpool-dev python3-matplotlib)
+missing=()
+for p in "${PEER_PKGS[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "compare_peers: installing ${missing[*]}" >&2
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq >/dev/null
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+bash scripts/build.sh
+mkdir -p "$OUT"
+
+# A converted model of the configuration (random weights; speed does not depend on them).
+echo "== model" >&2
+/usr/bin/python3 tests/reference/make_case.py --config "$CFG" --rig "$RIG" --out "$OUT/case" \
+  --seed 5 --no-golden --calib-frames 1 >/dev/null
+prev=(); [ -f "$OUT/case/prev_features.npy" ] && prev=(--calib-prev "$OUT/case/calib/prev_features_0.npy" \
+  --calib-motion "$OUT/case/calib/motion_0.json")
+build/bin/vedet-convert --checkpoint "$OUT/case/checkpoint.pth" --config "$CFG" --rig "$RIG" \
+  --calib "$OUT/case/calib/features_0.npy" "${prev[@]}" --calib-method minmax \
+  --weight-rounding nearest --out "$OUT/model.vdet" --quiet > "$OUT/convert.txt"
+
+# Peak resident memory of vedet-run on that model (int8, one frame, 2 threads).
+run_args=(--model "$OUT/model.vdet" --features "$OUT/case/features.npy" --out "$OUT/dets.json")
+[ -f "$OUT/case/prev_features.npy" ] && run_args+=(--prev-features "$OUT/case/prev_features.npy" \
+  --motion "$OUT/case/motion.json")
+/usr/bin/python3 - "$OUT/rss.json" build/bin/vedet-run "${run_args[@]}" <<'PY'
+import json, resource, subprocess, sys
+subprocess.run(sys.argv[2:], check=True, stdout=subprocess.DEVNULL)
+json.dump({"vedet_run_int8_max_rss_kib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss},
+          open(sys.argv[1], "w"))
+PY
+
+echo "== vedet-bench (int8 backends, float path)" >&2
+build/bin/vedet-bench --config "$CFG" --rig "$RIG" --model "$OUT/model.vdet" \
+  --benchmark_filter='BM_Int8Peak|BM_Int8Gemm/[^s]|BM_Int8Attention/[^s]|BM_Int8DecoderFrame/[^s]|BM_Float' \
+  --benchmark_repetitions=3 --benchmark_report_aggregates_only=true \
+  --benchmark_out="$OUT/bench.json" --benchmark_out_format=json >/dev/null
+# The scalar reference once, on one GEMM and the smallest attention (it is 100x slower).
+build/bin/vedet-bench --config "$CFG" --rig "$RIG" \
+  --benchmark_filter='BM_Int8Gemm/scalar/s8s8_s8/24000x|BM_Int8Attention/scalar/900x900x' \
+  --benchmark_out="$OUT/bench_scalar.json" --benchmark_out_format=json >/dev/null
+
+# GEMM shapes of the decoder (M x K x N) for the peers.
+SHAPES=$(/usr/bin/python3 - "$OUT/bench.json" <<'PY'
+import json, sys
+names = {b["run_name"].split("/")[3] for b in json.load(open(sys.argv[1]))["benchmarks"]
+         if b["run_name"].startswith("BM_Int8Gemm/")}
+print(" ".join(sorted(names)))
+PY
+)
+echo "== PyTorch fp32 and dynamic int8 Linear: $SHAPES" >&2
+: > "$OUT/torch_linear.jsonl"
+for t in 1 2; do
+  env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE /usr/bin/python3 bench/peers/torch_linear.py \
+    --threads $t --repeats 5 $SHAPES >> "$OUT/torch_linear.jsonl"
+done
+echo "== XNNPACK qs8 fully-connected" >&2
+g++ -O2 -std=c++17 bench/peers/xnnpack_fc.cc -o "$OUT/xnnpack_fc" -lXNNPACK -lpthreadpool
+: > "$OUT/xnnpack.jsonl"
+for t in 1 2; do "$OUT/xnnpack_fc" --threads $t --repeats 5 $SHAPES >> "$OUT/xnnpack.jsonl"; done
+echo "== PyTorch fp32 decoder" >&2
+env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE /usr/bin/python3 tests/reference/bench_torch.py \
+  --config "$CFG" --rig "$RIG" --threads 1 2 --repeats 3 --json "$OUT/torch.json" >/dev/null
+
+/usr/bin/python3 scripts/perf_report.py --out docs/performance.md --plot docs/performance.png \
+  --bench "$OUT/bench.json" --bench-scalar "$OUT/bench_scalar.json" --torch "$OUT/torch.json" \
+  --torch-linear "$OUT/torch_linear.jsonl" --xnnpack "$OUT/xnnpack.jsonl" --rss "$OUT/rss.json" \
+  --convert "$OUT/convert.txt" --checkpoint "$OUT/case/checkpoint.pth" --model "$OUT/model.vdet" \
+  --command "scripts/compare_peers.sh $CFG $RIG"
+echo "wrote docs/performance.md and docs/performance.png"
