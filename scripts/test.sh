@@ -56,6 +56,9 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
       -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib build-aarch64/bin/vedet_unit_tests \
       --gtest_filter='CpuFeatures.*:Geometry*:Decode*:FloatKernels.*:PositionalEncoding.*' \
       --gtest_brief=1
+    # The ARM int8 kernels against the scalar ones on this core (a backend it lacks is skipped).
+    QEMU_CPU=$cpu qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib \
+      build-aarch64/bin/vedet_kernels_arm_tests --gtest_brief=1
   done
 fi
 echo "== all tests passed in $(( $(date +%s) - start )) s"
