@@ -3,10 +3,10 @@
 // runs is compared byte for byte with its scalar counterpart on randomized inputs covering the
 // documented preconditions: every edge of the packing (m, n, k swept one at a time with the
 // others random, plus random combinations and the runtime's hot shapes), row strides larger
-// than the rows, full-range activations, weights in [-127, 127], biases up to 2^29, zero
-// points, clamps narrower than the type (fused ReLU), and multipliers over the whole valid
-// range (saturating and vanishing scales, the zero multiplier, the int64 paths of
-// requantize_i64). Inputs end at a page boundary followed by an inaccessible page (an
+// than the rows, full-range activations, weights in [-127, 127] (int16 weights: [-2047, 2047]),
+// biases up to 2^29, zero points, clamps narrower than the type (fused ReLU), and multipliers
+// over the whole valid range (saturating and vanishing scales, the zero multiplier, the int64
+// paths of requantize_i64). Inputs end at a page boundary followed by an inaccessible page (an
 // over-read faults), and outputs carry guard elements around and between the rows that must
 // stay untouched. A backend the CPU lacks is skipped with a message naming it.
 #include <gtest/gtest.h>
@@ -51,6 +51,8 @@ struct Backend {
   decltype(&gemm_s16s8_requant_scalar) s16s8_requant;
   decltype(&gemm_s16s8_requant_s16_scalar) s16s8_requant_s16;
   decltype(&gemm_s16s8_s64_scalar) s16s8_s64;
+  decltype(&gemm_s16s16_requant_scalar) s16s16_requant;
+  decltype(&gemm_s16s16_requant_s16_scalar) s16s16_requant_s16;
   decltype(&add_s16s16_s16_scalar) add;
 };
 
@@ -58,11 +60,13 @@ const Backend kBackends[] = {
     {"avx2", [](const CpuFeatures& f) { return f.avx2 && f.fma; }, gemm_s8s8_s32_avx2,
      gemm_s8s8_requant_avx2, gemm_s8s8_requant_s16_avx2, gemm_dual_s8s8_requant_avx2,
      gemm_dual_s8s8_requant_s16_avx2, gemm_s16s8_requant_avx2, gemm_s16s8_requant_s16_avx2,
-     gemm_s16s8_s64_avx2, add_s16s16_s16_avx2},
+     gemm_s16s8_s64_avx2, gemm_s16s16_requant_avx2, gemm_s16s16_requant_s16_avx2,
+     add_s16s16_s16_avx2},
     {"avxvnni", [](const CpuFeatures& f) { return f.avx2 && f.fma && f.avxvnni; },
      gemm_s8s8_s32_avxvnni, gemm_s8s8_requant_avxvnni, gemm_s8s8_requant_s16_avxvnni,
      gemm_dual_s8s8_requant_avxvnni, gemm_dual_s8s8_requant_s16_avxvnni, gemm_s16s8_requant_avxvnni,
-     gemm_s16s8_requant_s16_avxvnni, gemm_s16s8_s64_avxvnni, add_s16s16_s16_avxvnni},
+     gemm_s16s8_requant_s16_avxvnni, gemm_s16s8_s64_avxvnni, gemm_s16s16_requant_avxvnni,
+     gemm_s16s16_requant_s16_avxvnni, add_s16s16_s16_avxvnni},
     {"avx512vnni",
      [](const CpuFeatures& f) {
        return f.avx512f && f.avx512bw && f.avx512dq && f.avx512vl && f.avx512vnni && f.avx2 &&
@@ -71,6 +75,7 @@ const Backend kBackends[] = {
      gemm_s8s8_s32_avx512vnni, gemm_s8s8_requant_avx512vnni, gemm_s8s8_requant_s16_avx512vnni,
      gemm_dual_s8s8_requant_avx512vnni, gemm_dual_s8s8_requant_s16_avx512vnni,
      gemm_s16s8_requant_avx512vnni, gemm_s16s8_requant_s16_avx512vnni, gemm_s16s8_s64_avx512vnni,
+     gemm_s16s16_requant_avx512vnni, gemm_s16s16_requant_s16_avx512vnni,
      add_s16s16_s16_avx512vnni},
 };
 constexpr int kNumBackends = sizeof(kBackends) / sizeof(kBackends[0]);
@@ -330,12 +335,14 @@ template <class T, class Ref, class Simd>
 // GEMM cases
 // ---------------------------------------------------------------------------------------------
 
-template <class TA>
+// TW: the weight type, int8 (canonical packing) or int16 with |w| <= kWeight16Max (int16
+// canonical packing).
+template <class TA, class TW = int8_t>
 struct GemmCase {
   int m, k, n, lda, ldb, ldc;
   std::unique_ptr<Guarded<TA>> a, b;  // b: second input of the dual GEMM (int8 only)
-  std::unique_ptr<Guarded<int8_t>> packed;
-  std::vector<int8_t> w;  // unpacked [n x k]
+  std::unique_ptr<Guarded<TW>> packed;
+  std::vector<TW> w;  // unpacked [n x k]
   std::vector<int32_t> bias;
   std::vector<QuantMultiplier> mult;
   std::vector<DualMultiplier> dual;
@@ -348,10 +355,28 @@ TA rand_act(std::mt19937_64& g, bool extreme) {
   return TA(rand_range(g, lo, hi));
 }
 
+template <class TW>
+constexpr int32_t weight_max() {
+  return sizeof(TW) == 1 ? 127 : kWeight16Max;
+}
+
+// The weights of a case packed for its kernels (int8 or int16 canonical packing).
+template <class TA, class TW>
+void pack_case(GemmCase<TA, TW>& c) {
+  if constexpr (sizeof(TW) == 1) {
+    if (!c.packed) c.packed = std::make_unique<Guarded<TW>>(packed_weight_bytes(c.n, c.k));
+    pack_weights_s8(c.w.data(), c.n, c.k, c.packed->data());
+  } else {
+    if (!c.packed) c.packed = std::make_unique<Guarded<TW>>(packed_weight16_elems(c.n, c.k));
+    pack_weights_s16(c.w.data(), c.n, c.k, c.packed->data());
+  }
+}
+
 // Inputs: full-range activations (extreme: mostly the most negative value, with the weights
-// at +-127, for the largest |acc|); weights in [-127, 127].
-template <class TA>
-void fill_inputs(GemmCase<TA>& c, std::mt19937_64& g, bool extreme, bool dual) {
+// at +-wmax, for the largest |acc|); weights in [-wmax, wmax] (127, or 2047 for int16).
+template <class TA, class TW>
+void fill_inputs(GemmCase<TA, TW>& c, std::mt19937_64& g, bool extreme, bool dual) {
+  constexpr int32_t wmax = weight_max<TW>();
   c.lda = c.k + (g() % 3 == 0 ? 0 : int(rand_range(g, 1, 9)));
   c.ldb = c.k + (g() % 3 == 0 ? 0 : int(rand_range(g, 1, 9)));
   c.ldc = c.n + (g() % 3 == 0 ? 0 : int(rand_range(g, 1, 5)));
@@ -364,17 +389,16 @@ void fill_inputs(GemmCase<TA>& c, std::mt19937_64& g, bool extreme, bool dual) {
     c.b = std::make_unique<Guarded<TA>>(b_len);
     for (size_t i = 0; i < b_len; ++i) (*c.b)[i] = rand_act<TA>(g, extreme);
   }
-  std::vector<int8_t> w(static_cast<size_t>(c.n) * c.k);
+  std::vector<TW> w(static_cast<size_t>(c.n) * c.k);
   for (size_t i = 0; i < w.size(); ++i) {
     if (extreme)
-      w[i] = int8_t((i / c.k) % 3 == 2 ? int8_t(rand_range(g, -127, 127))
-                                       : ((i / c.k) % 3 ? 127 : -127));
+      w[i] = TW((i / c.k) % 3 == 2 ? TW(rand_range(g, -wmax, wmax))
+                                   : ((i / c.k) % 3 ? wmax : -wmax));
     else
-      w[i] = int8_t(rand_range(g, -127, 127));
+      w[i] = TW(rand_range(g, -wmax, wmax));
   }
-  c.packed = std::make_unique<Guarded<int8_t>>(packed_weight_bytes(c.n, c.k));
-  pack_weights_s8(w.data(), c.n, c.k, c.packed->data());
   c.w = std::move(w);
+  pack_case(c);
 }
 
 // Biases: typical (about the accumulator's size) or up to |2^29|.
@@ -387,22 +411,23 @@ void fill_bias(std::vector<int32_t>& bias, std::mt19937_64& g, int n, double acc
   if (big) bias[0] = (g() & 1) ? (int32_t(1) << 29) : -(int32_t(1) << 29);
 }
 
-template <class TA>
+template <class TA, class TW = int8_t>
 double acc_sd_of(int k) {
-  return (sizeof(TA) == 1 ? 73.9 : 18918.0) * 73.5 * std::sqrt(double(k));
+  return (sizeof(TA) == 1 ? 73.9 : 18918.0) * (sizeof(TW) == 1 ? 73.5 : 1182.0) *
+         std::sqrt(double(k));
 }
 
-template <class TA>
-GemmCase<TA> make_case(const Shape& s, std::mt19937_64& g, bool dual, double target,
-                       bool force_extreme = false) {
-  GemmCase<TA> c;
+template <class TA, class TW = int8_t>
+GemmCase<TA, TW> make_case(const Shape& s, std::mt19937_64& g, bool dual, double target,
+                           bool force_extreme = false) {
+  GemmCase<TA, TW> c;
   c.m = s.m;
   c.k = s.k;
   c.n = s.n;
   const bool extreme = force_extreme || g() % 8 == 0;
   fill_inputs(c, g, extreme, dual);
-  const double sd =
-      extreme ? 128.0 * 127.0 * (sizeof(TA) == 1 ? 1.0 : 256.0) * c.k : acc_sd_of<TA>(c.k);
+  const double sd = extreme ? 128.0 * weight_max<TW>() * (sizeof(TA) == 1 ? 1.0 : 256.0) * c.k
+                            : acc_sd_of<TA, TW>(c.k);
   fill_bias(c.bias, g, c.n, sd);
   const int regime = g() % 4 == 0 ? 1 : 0;  // 1: every multiplier random over the whole range
   c.mult.resize(static_cast<size_t>(c.n));
@@ -414,13 +439,21 @@ GemmCase<TA> make_case(const Shape& s, std::mt19937_64& g, bool dual, double tar
   return c;
 }
 
-// The test body for the requantising single-input GEMMs (int8 or int16 activations and outputs).
-template <class TA, class TC, class Fn>
+// The test body for the requantising single-input GEMMs (int8 or int16 activations and outputs,
+// int8 or int16 weights).
+template <class TA, class TC, class TW = int8_t, class Fn>
 void check_requant_gemm(Fn ref, Fn simd, uint64_t seed) {
   std::mt19937_64 g(seed);
   Stats st;
-  for (const Shape& s : test_shapes(seed)) {
-    GemmCase<TA> c = make_case<TA>(s, g, false, 0.15 * (double(Range<TC>::hi) - Range<TC>::lo));
+  std::vector<Shape> shapes = test_shapes(seed);
+  if (sizeof(TW) == 2) {
+    // int16 weights: more k around the int32 chunks of the SIMD kernels (16 pairs = 32 k).
+    for (int k : {30, 34, 35, 95, 96, 97, 191, 1023, 1025, 2047})
+      shapes.push_back({pick(g, kMs), k, pick(g, kNs)});
+  }
+  for (const Shape& s : shapes) {
+    GemmCase<TA, TW> c =
+        make_case<TA, TW>(s, g, false, 0.15 * (double(Range<TC>::hi) - Range<TC>::lo));
     const OutParams op = rand_out_params<TC>(g);
     RequantParams p;
     p.bias = c.bias.data();
@@ -516,6 +549,81 @@ TEST_P(X86Kernels, GemmS16S8RequantS16) {
 }
 TEST_P(X86Kernels, GemmS16S8S64) {
   check_raw_gemm<int16_t, int64_t>(gemm_s16s8_s64_scalar, be_->s16s8_s64, 1008);
+}
+TEST_P(X86Kernels, GemmS16S16Requant) {
+  check_requant_gemm<int16_t, int8_t, int16_t>(gemm_s16s16_requant_scalar, be_->s16s16_requant,
+                                               1013);
+}
+TEST_P(X86Kernels, GemmS16S16RequantS16) {
+  check_requant_gemm<int16_t, int16_t, int16_t>(gemm_s16s16_requant_s16_scalar,
+                                                be_->s16s16_requant_s16, 1014);
+}
+
+// int16 weights at the extremes: all activations -32768 and weights +-2047 (|acc| up to
+// 2^37, every int32 chunk of 16 pairs at 2146435072, just below 2^31, so that a chunk one pair
+// longer overflows), the usual random extreme mix, k around the chunks, biases at +-2^29, every
+// right shift 1..62 across the channels, and small accumulators (every 4th channel nearly
+// all-zero weights) next to huge ones in the same vector.
+TEST_P(X86Kernels, S16S16ExtremeAccumulatorsAndEveryShift) {
+  std::mt19937_64 g(1015);
+  Stats st;
+  for (int k : {1, 2, 31, 32, 33, 34, 63, 64, 65, 66, 97, 1024, 1025, 2047, 2048}) {
+    for (int n : {62, 64, 17}) {
+      for (int all_min : {1, 0}) {
+        const Shape s{int(rand_range(g, 1, 17)), k, n};
+        GemmCase<int16_t, int16_t> c = make_case<int16_t, int16_t>(s, g, false, 1000.0, true);
+        if (all_min)
+          for (size_t i = 0; i < c.a->size(); ++i) (*c.a)[i] = -32768;
+        for (int o = 3; o < n; o += 4)
+          for (int i = 0; i < k; ++i)
+            c.w[static_cast<size_t>(o) * k + i] = i % 61 == 7 ? int16_t(rand_range(g, -2, 2)) : 0;
+        pack_case(c);
+        for (int o = 0; o < n; ++o) {
+          const int sh = 1 + o % 62;
+          c.mult[o] = make_mult(int32_t(rand_range(g, int64_t(1) << 30, INT32_MAX)), sh);
+          c.bias[o] = (o % 3 == 0) ? (int32_t(1) << 29) : (o % 3 == 1 ? -(int32_t(1) << 29) : 0);
+          if (o % 4 == 3) c.bias[o] = int32_t(rand_range(g, -100, 100));
+        }
+        for (int zp : {0, -3, 100}) {
+          RequantParams p;
+          p.bias = c.bias.data();
+          p.multiplier = c.mult.data();
+          p.out_zero_point = zp;
+          p.out_min = zp == -3 ? -3 : -32768;
+          p.out_max = 32767;
+          ASSERT_TRUE((compare_outputs<int16_t>(
+              c.m, n, c.ldc,
+              [&](int16_t* out) {
+                gemm_s16s16_requant_s16_scalar(c.a->data(), c.m, k, c.lda, c.packed->data(), n, p,
+                                               out, c.ldc);
+              },
+              [&](int16_t* out) {
+                be_->s16s16_requant_s16(c.a->data(), c.m, k, c.lda, c.packed->data(), n, p, out,
+                                        c.ldc);
+              },
+              p.out_min, p.out_max, &st)))
+              << "s16s16 -> s16 m " << c.m << " k " << k << " n " << n << " zp " << zp
+              << " all -32768 " << all_min;
+          p.out_min = zp == -3 ? -3 : -128;
+          p.out_max = 127;
+          ASSERT_TRUE((compare_outputs<int8_t>(
+              c.m, n, c.ldc,
+              [&](int8_t* out) {
+                gemm_s16s16_requant_scalar(c.a->data(), c.m, k, c.lda, c.packed->data(), n, p, out,
+                                           c.ldc);
+              },
+              [&](int8_t* out) {
+                be_->s16s16_requant(c.a->data(), c.m, k, c.lda, c.packed->data(), n, p, out,
+                                    c.ldc);
+              },
+              p.out_min, p.out_max, &st)))
+              << "s16s16 -> s8 m " << c.m << " k " << k << " n " << n << " zp " << zp
+              << " all -32768 " << all_min;
+        }
+      }
+    }
+  }
+  std::printf("[cases] %lld calls compared\n", static_cast<long long>(st.cases));
 }
 
 // The largest accumulators (all activations at the most negative value, weights +-127, k up
@@ -638,6 +746,7 @@ TEST_P(X86Kernels, TiesRoundUp) {
     const Shape s{int(rand_range(g, 1, 20)), pick(g, kKs), pick(g, kNs)};
     GemmCase<int8_t> c8 = make_case<int8_t>(s, g, true, 40.0);
     GemmCase<int16_t> c16 = make_case<int16_t>(s, g, false, 40.0);
+    GemmCase<int16_t, int16_t> cw = make_case<int16_t, int16_t>(s, g, false, 40.0);
     auto small = [&]() { return int(rand_range(g, -3, 3)); };
     for (size_t i = 0; i < c8.a->size(); ++i) (*c8.a)[i] = int8_t(small());
     for (size_t i = 0; i < c8.b->size(); ++i) (*c8.b)[i] = int8_t(small());
@@ -646,6 +755,9 @@ TEST_P(X86Kernels, TiesRoundUp) {
     for (auto& x : w) x = int8_t(small());
     pack_weights_s8(w.data(), s.n, s.k, c8.packed->data());
     pack_weights_s8(w.data(), s.n, s.k, c16.packed->data());
+    for (size_t i = 0; i < cw.a->size(); ++i) (*cw.a)[i] = int16_t(small());
+    for (size_t i = 0; i < w.size(); ++i) cw.w[i] = int16_t(w[i] * (i % 5 == 0 ? 1 : 2));
+    pack_case(cw);
     for (int o = 0; o < s.n; ++o) {
       const int32_t mm = (o % 2) ? (int32_t(1) << 30) : (int32_t(3) << 29);
       const int sh = 31 + o % 4;
@@ -706,6 +818,21 @@ TEST_P(X86Kernels, TiesRoundUp) {
         [&](int16_t* o) { be_->s16s8_requant_s16(a16, m, k, lda16, w16, n, p, o, c16.ldc); }, -128,
         127, &st)))
         << "s16s8 -> s16 m " << m << " k " << k << " n " << n;
+    const int16_t* aw = cw.a->data();
+    const int16_t* ww = cw.packed->data();
+    const int ldaw = cw.lda, ldcw = cw.ldc;
+    ASSERT_TRUE((compare_outputs<int8_t>(
+        m, n, ldcw,
+        [&](int8_t* o) { gemm_s16s16_requant_scalar(aw, m, k, ldaw, ww, n, p, o, ldcw); },
+        [&](int8_t* o) { be_->s16s16_requant(aw, m, k, ldaw, ww, n, p, o, ldcw); }, -128, 127,
+        &st)))
+        << "s16s16 -> s8 m " << m << " k " << k << " n " << n;
+    ASSERT_TRUE((compare_outputs<int16_t>(
+        m, n, ldcw,
+        [&](int16_t* o) { gemm_s16s16_requant_s16_scalar(aw, m, k, ldaw, ww, n, p, o, ldcw); },
+        [&](int16_t* o) { be_->s16s16_requant_s16(aw, m, k, ldaw, ww, n, p, o, ldcw); }, -128, 127,
+        &st)))
+        << "s16s16 -> s16 m " << m << " k " << k << " n " << n;
   }
   std::printf("[cases] %lld calls, %.1f%% of the outputs strictly inside the clamp\n",
               static_cast<long long>(st.cases), 100.0 * double(st.interior) / double(st.outputs));
@@ -721,6 +848,7 @@ TEST_P(X86Kernels, OutputOutsideTheMatrixUntouched) {
                          Shape{3, 1, 255}, Shape{9, 1100, 31}}) {
     GemmCase<int8_t> c8 = make_case<int8_t>(s, g, true, 40.0);
     GemmCase<int16_t> c16 = make_case<int16_t>(s, g, false, 40.0);
+    GemmCase<int16_t, int16_t> cw = make_case<int16_t, int16_t>(s, g, false, 40.0);
     const int ldc = s.n + 3;
     RequantParams p;
     p.bias = c8.bias.data();
@@ -775,8 +903,24 @@ TEST_P(X86Kernels, OutputOutsideTheMatrixUntouched) {
         m, n, ldc, [&](int64_t* o) { gemm_s16s8_s64_scalar(a16, m, k, lda16, w16, n, o, ldc); },
         [&](int64_t* o) { be_->s16s8_s64(a16, m, k, lda16, w16, n, o, ldc); }, INT64_MIN, INT64_MAX,
         &st)));
+    RequantParams pw = p;
+    pw.bias = cw.bias.data();
+    pw.multiplier = cw.mult.data();
+    const int16_t* aw = cw.a->data();
+    const int16_t* ww = cw.packed->data();
+    const int ldaw = cw.lda;
+    EXPECT_TRUE((compare_outputs<int8_t>(
+        m, n, ldc,
+        [&](int8_t* o) { gemm_s16s16_requant_scalar(aw, m, k, ldaw, ww, n, pw, o, ldc); },
+        [&](int8_t* o) { be_->s16s16_requant(aw, m, k, ldaw, ww, n, pw, o, ldc); }, -128, 127,
+        &st)));
+    EXPECT_TRUE((compare_outputs<int16_t>(
+        m, n, ldc,
+        [&](int16_t* o) { gemm_s16s16_requant_s16_scalar(aw, m, k, ldaw, ww, n, pw, o, ldc); },
+        [&](int16_t* o) { be_->s16s16_requant_s16(aw, m, k, ldaw, ww, n, pw, o, ldc); }, -128,
+        127, &st)));
   }
-  EXPECT_EQ(st.cases, 6 * 8);
+  EXPECT_EQ(st.cases, 6 * 10);
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -1,5 +1,5 @@
 // AVX2 kernels (no VNNI): int8 and int16 products by vpmaddwd on int16, which is exact here
-// (|a w| pair sums <= 2 * 32768 * 127; vpmaddubsw is not used for the products, it saturates
+// (|a w| pair sums <= 2 * 32768 * 127, or 2 * 32768 * 2047 for the int16 weights; vpmaddubsw is not used for the products, it saturates
 // int16 pair sums of full-range int8). Loops and epilogues are the 256-bit ones of
 // gemm_x86_impl.h; this file supplies the inner products.
 #define VEDET_GEMM_X86_256 1
@@ -26,6 +26,12 @@ struct IsaAvx2 {
   // Tiles: 4 rows x 8 channels (8 pair accumulators + 2 weight vectors + broadcast + product),
   // dual 2 rows x 8 channels, s16s8 4 rows x 8 channels.
   static constexpr int kRowsS8 = 4, kVecS8 = 1, kRowsDual = 2, kVecDual = 1, kRowsS16 = 4;
+  // s16s16: 6 rows x 16 channels (12 accumulators + 2 weight vectors + broadcast + product).
+  static constexpr int kRowsW16 = 6;
+
+  // int16 x int16 pairs (|w| <= 2047: vpmaddwd's only overflow, -32768 * -32768 twice, cannot
+  // occur).
+  VEDET_ALWAYS_INLINE static void dp16(__m256i& acc, __m256i a, __m256i b) { madd_acc(acc, a, b); }
 
   // Pair lanes: the weights of 4 channels sign-extended to int16 per vector (lane 2o + j holds
   // channel o's pair j of the k-group), the 4 activations of the k-group sign-extended and
@@ -165,6 +171,16 @@ void gemm_s16s8_requant_s16_avx2(const int16_t* a, int m, int k, int lda, const 
 void gemm_s16s8_s64_avx2(const int16_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
                          int64_t* c, int ldc) {
   run_s16_256<Isa, kOutRaw>(a, m, k, lda, packed_w, n, nullptr, c, ldc);
+}
+
+void gemm_s16s16_requant_avx2(const int16_t* a, int m, int k, int lda, const int16_t* packed_w,
+                              int n, const RequantParams& p, int8_t* c, int ldc) {
+  run_w16_256<Isa>(a, m, k, lda, packed_w, n, p, c, ldc);
+}
+
+void gemm_s16s16_requant_s16_avx2(const int16_t* a, int m, int k, int lda, const int16_t* packed_w,
+                                  int n, const RequantParams& p, int16_t* c, int ldc) {
+  run_w16_256<Isa>(a, m, k, lda, packed_w, n, p, c, ldc);
 }
 
 void add_s16s16_s16_avx2(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,

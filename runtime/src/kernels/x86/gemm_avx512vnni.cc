@@ -1,6 +1,6 @@
-// AVX-512 VNNI kernels: vpdpbusd for int8 x int8, vpdpwssd for int16 x int8, 16 output channels
-// per zmm (one 64-byte row of the canonical packing is one operand), epilogues in zmm with
-// 64-bit products, variable arithmetic shifts and masked stores.
+// AVX-512 VNNI kernels: vpdpbusd for int8 x int8, vpdpwssd for int16 x int8 and int16 x int16
+// (12-bit weights), 16 output channels per zmm (one 64-byte row of the canonical packing is one
+// operand), epilogues in zmm with 64-bit products, variable arithmetic shifts and masked stores.
 //
 // int8 x int8: vpdpbusd multiplies u8 x s8, so the weights go in as W ^ 0x80 = W + 128 and the
 // accumulators start at bias - 128 sum_i a[r][i] (computed once per call and row). The int32
@@ -16,10 +16,12 @@ namespace {
 // Register tiles: rows x blocks of 16 channels, each weight vector loaded (and flipped) once per
 // k-group and used for every row of the tile. Measured on Zen 5 (m = 64): 12 x 2 for int8
 // (24 accumulators + 2 weight vectors + broadcast within the 32 zmm), 4 x 2 for the dual GEMM
-// (two inputs: 8 rows' worth), 4 x 2 for int16 (two pair vectors per block).
+// (two inputs: 8 rows' worth), 4 x 2 for int16 (two pair vectors per block), 12 x 2 for int16
+// weights (channel lanes; 12 x 2 measured 10-20% faster than 8 x 2 at m = 64).
 constexpr int kRowsS8 = 12, kBlocksS8 = 2;     // 24 accumulators
 constexpr int kRowsDual = 4, kBlocksDual = 2;  // 2 x 8 accumulators
 constexpr int kRowsS16 = 4, kBlocksS16 = 2;    // 16 pair accumulators
+constexpr int kRowsW16 = 12, kBlocksW16 = 2;   // s16s16: 24 accumulators
 
 inline __mmask16 mask16(int count) {
   return count >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << count) - 1);
@@ -537,6 +539,120 @@ void run_s16_512(const int16_t* a, int m, int k, int lda, const int8_t* packed_w
   }
 }
 
+// ---- int16 x int16 (12-bit weights) ----
+
+// One 64-byte row of a block (pair kp of 16 channels) is one vpdpwssd operand against the
+// activation pair broadcast as a 32-bit value: the products land in channel lanes. acc[r][j]:
+// block j.
+template <int R, int C>
+VEDET_ALWAYS_INLINE void dot_w16_512(const int16_t* const* rows, int kp0, int kp1, int k,
+                                     const int16_t* const* w, __m512i (&acc)[R][C]) {
+  const int kfull = min_int(kp1, k / kPackK16);
+  for (int kp = kp0; kp < kfull; ++kp) {
+    __m512i wv[C];
+    VEDET_UNROLL
+    for (int j = 0; j < C; ++j) wv[j] = _mm512_loadu_si512(w[j] + kp * (kPackN * kPackK16));
+    VEDET_UNROLL
+    for (int r = 0; r < R; ++r) {
+      const __m512i av = _mm512_set1_epi32(load_s32(rows[r] + kPackK16 * kp));
+      VEDET_UNROLL
+      for (int j = 0; j < C; ++j) dpwssd(acc[r][j], av, wv[j]);
+    }
+  }
+  if (kfull < kp1) {
+    // k odd: the last pair holds one value (nothing read past the row; the weight is 0 there).
+    __m512i wv[C];
+    VEDET_UNROLL
+    for (int j = 0; j < C; ++j) wv[j] = _mm512_loadu_si512(w[j] + kfull * (kPackN * kPackK16));
+    VEDET_UNROLL
+    for (int r = 0; r < R; ++r) {
+      const __m512i av = _mm512_set1_epi32(int32_t(uint16_t(rows[r][kPackK16 * kfull])));
+      VEDET_UNROLL
+      for (int j = 0; j < C; ++j) dpwssd(acc[r][j], av, wv[j]);
+    }
+  }
+}
+
+// R rows x C blocks: exact int32 sums per chunk of kW16ChunkPairs pairs, widened and summed in
+// int64 (t, channel order), then bias and requantize_i64.
+template <int R, int C, class Out>
+VEDET_NOINLINE void tile_w16_512(const int16_t* a, size_t lda, int k, const int16_t* const* w,
+                                 const GroupConsts& g, const Clamp512& cl, Out* c, size_t ldc,
+                                 int ncols) {
+  const int16_t* rows[R];
+  VEDET_UNROLL
+  for (int r = 0; r < R; ++r) rows[r] = a + r * lda;
+  alignas(64) int64_t t[R][16 * C];
+  const int kpairs = (k + kPackK16 - 1) / kPackK16;
+  for (int kp0 = 0; kp0 < kpairs || kp0 == 0; kp0 += kW16ChunkPairs) {
+    __m512i acc[R][C];
+    VEDET_UNROLL
+    for (int r = 0; r < R; ++r) {
+      VEDET_UNROLL
+      for (int j = 0; j < C; ++j) acc[r][j] = _mm512_setzero_si512();
+    }
+    dot_w16_512<R, C>(rows, kp0, min_int(kpairs, kp0 + kW16ChunkPairs), k, w, acc);
+    VEDET_UNROLL
+    for (int r = 0; r < R; ++r) {
+      VEDET_UNROLL
+      for (int j = 0; j < C; ++j) {
+        __m512i lo = _mm512_cvtepi32_epi64(_mm512_castsi512_si256(acc[r][j]));
+        __m512i hi = _mm512_cvtepi32_epi64(_mm512_extracti64x4_epi64(acc[r][j], 1));
+        int64_t* dst = &t[r][16 * j];
+        if (kp0 > 0) {
+          lo = _mm512_add_epi64(lo, load512(dst));
+          hi = _mm512_add_epi64(hi, load512(dst + 8));
+        }
+        _mm512_store_si512(dst, lo);
+        _mm512_store_si512(dst + 8, hi);
+      }
+    }
+  }
+  VEDET_UNROLL
+  for (int r = 0; r < R; ++r) {
+    VEDET_UNROLL
+    for (int v = 0; v < 2 * C; ++v) {
+      if (8 * v >= ncols) continue;
+      const __m512i x = _mm512_add_epi64(load512(&t[r][8 * v]), load512(g.bias64 + 8 * v));
+      store8q(c + r * ldc + 8 * v, requant_i64_512(x, g, 8 * v, cl), ncols - 8 * v);
+    }
+  }
+}
+
+template <class Out>
+void run_w16_512(const int16_t* a, int m, int k, int lda, const int16_t* packed_w, int n,
+                 const RequantParams& p, Out* c, int ldc) {
+  if (m <= 0 || n <= 0) return;
+  const size_t block_elems = static_cast<size_t>(kPackN) * packed_k16(k);
+  const Clamp512 cl(make_clamp_sat32(p.out_zero_point, p.out_min, p.out_max));
+  GroupConsts g;
+  int o0 = 0;
+  auto group = [&](auto cc) {
+    constexpr int CC = decltype(cc)::value;
+    const int ncols = min_int(16 * CC, n - o0);
+    const int16_t* w[CC];
+    for (int j = 0; j < CC; ++j) w[j] = packed_w + static_cast<size_t>(o0 / 16 + j) * block_elems;
+    gather_requant(g, p.bias, p.multiplier, o0, ncols, 16 * CC);
+    derive_s16_512<CC>(g);
+    for (int r0 = 0, pr = 0; r0 < m; r0 += pr) {
+      pr = panel_rows(m - r0, kRowsW16);
+      auto f = [&](auto rc) {
+        constexpr int RR = decltype(rc)::value;
+        tile_w16_512<RR, CC>(a + static_cast<size_t>(r0) * lda, size_t(lda), k, w, g, cl,
+                             c + static_cast<size_t>(r0) * ldc + o0, size_t(ldc), ncols);
+      };
+      RowDispatch<kRowsW16>::run(pr, f);
+    }
+    o0 += 16 * CC;
+  };
+  while (o0 < n) {
+    if (n - o0 > 16 * (kBlocksW16 - 1))
+      group(std::integral_constant<int, kBlocksW16>());
+    else
+      group(std::integral_constant<int, 1>());
+  }
+}
+
 }  // namespace
 
 void gemm_s8s8_s32_avx512vnni(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
@@ -583,6 +699,18 @@ void gemm_s16s8_requant_s16_avx512vnni(const int16_t* a, int m, int k, int lda,
 void gemm_s16s8_s64_avx512vnni(const int16_t* a, int m, int k, int lda, const int8_t* packed_w,
                                int n, int64_t* c, int ldc) {
   run_s16_512<kOutRaw>(a, m, k, lda, packed_w, n, nullptr, c, ldc);
+}
+
+void gemm_s16s16_requant_avx512vnni(const int16_t* a, int m, int k, int lda,
+                                    const int16_t* packed_w, int n, const RequantParams& p,
+                                    int8_t* c, int ldc) {
+  run_w16_512(a, m, k, lda, packed_w, n, p, c, ldc);
+}
+
+void gemm_s16s16_requant_s16_avx512vnni(const int16_t* a, int m, int k, int lda,
+                                        const int16_t* packed_w, int n, const RequantParams& p,
+                                        int16_t* c, int ldc) {
+  run_w16_512(a, m, k, lda, packed_w, n, p, c, ldc);
 }
 
 void add_s16s16_s16_avx512vnni(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,

@@ -27,6 +27,10 @@ struct IsaAvxVnni {
   // constant: all 16 ymm), dual 3 rows x 16 channels (two inputs: 12 accumulators), s16s8
   // 6 rows x 8 channels.
   static constexpr int kRowsS8 = 6, kVecS8 = 2, kRowsDual = 3, kVecDual = 2, kRowsS16 = 6;
+  // s16s16: 6 rows x 16 channels (12 accumulators + 2 weight vectors + broadcast).
+  static constexpr int kRowsW16 = 6;
+
+  VEDET_ALWAYS_INLINE static void dp16(__m256i& acc, __m256i a, __m256i b) { dpwssd(acc, a, b); }
 
   template <int R, int V>
   VEDET_ALWAYS_INLINE static void dot_s8(const int8_t* const* rows, int k, const int8_t* const* w,
@@ -143,6 +147,17 @@ void gemm_s16s8_requant_s16_avxvnni(const int16_t* a, int m, int k, int lda, con
 void gemm_s16s8_s64_avxvnni(const int16_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
                             int64_t* c, int ldc) {
   run_s16_256<Isa, kOutRaw>(a, m, k, lda, packed_w, n, nullptr, c, ldc);
+}
+
+void gemm_s16s16_requant_avxvnni(const int16_t* a, int m, int k, int lda, const int16_t* packed_w,
+                                 int n, const RequantParams& p, int8_t* c, int ldc) {
+  run_w16_256<Isa>(a, m, k, lda, packed_w, n, p, c, ldc);
+}
+
+void gemm_s16s16_requant_s16_avxvnni(const int16_t* a, int m, int k, int lda,
+                                     const int16_t* packed_w, int n, const RequantParams& p,
+                                     int16_t* c, int ldc) {
+  run_w16_256<Isa>(a, m, k, lda, packed_w, n, p, c, ldc);
 }
 
 void add_s16s16_s16_avxvnni(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,

@@ -32,6 +32,10 @@ void gemm_s16s8_requant_s16_avx2(const int16_t* a, int m, int k, int lda, const 
                                  int n, const RequantParams& p, int16_t* c, int ldc);
 void gemm_s16s8_s64_avx2(const int16_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
                          int64_t* c, int ldc);
+void gemm_s16s16_requant_avx2(const int16_t* a, int m, int k, int lda, const int16_t* packed_w,
+                              int n, const RequantParams& p, int8_t* c, int ldc);
+void gemm_s16s16_requant_s16_avx2(const int16_t* a, int m, int k, int lda, const int16_t* packed_w,
+                                  int n, const RequantParams& p, int16_t* c, int ldc);
 void add_s16s16_s16_avx2(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
                          int16_t* out);
 
@@ -54,6 +58,11 @@ void gemm_s16s8_requant_s16_avxvnni(const int16_t* a, int m, int k, int lda, con
                                     int n, const RequantParams& p, int16_t* c, int ldc);
 void gemm_s16s8_s64_avxvnni(const int16_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
                             int64_t* c, int ldc);
+void gemm_s16s16_requant_avxvnni(const int16_t* a, int m, int k, int lda, const int16_t* packed_w,
+                                 int n, const RequantParams& p, int8_t* c, int ldc);
+void gemm_s16s16_requant_s16_avxvnni(const int16_t* a, int m, int k, int lda,
+                                     const int16_t* packed_w, int n, const RequantParams& p,
+                                     int16_t* c, int ldc);
 void add_s16s16_s16_avxvnni(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
                             int16_t* out);
 
@@ -78,6 +87,12 @@ void gemm_s16s8_requant_s16_avx512vnni(const int16_t* a, int m, int k, int lda,
                                        int16_t* c, int ldc);
 void gemm_s16s8_s64_avx512vnni(const int16_t* a, int m, int k, int lda, const int8_t* packed_w,
                                int n, int64_t* c, int ldc);
+void gemm_s16s16_requant_avx512vnni(const int16_t* a, int m, int k, int lda,
+                                    const int16_t* packed_w, int n, const RequantParams& p,
+                                    int8_t* c, int ldc);
+void gemm_s16s16_requant_s16_avx512vnni(const int16_t* a, int m, int k, int lda,
+                                        const int16_t* packed_w, int n, const RequantParams& p,
+                                        int16_t* c, int ldc);
 void add_s16s16_s16_avx512vnni(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
                                int16_t* out);
 

@@ -44,6 +44,13 @@ constexpr int kMaxGroup = 64;
 // gets one product pair per k-group, |pair| <= 2 * 32768 * 127, 256 pairs < 2^31.
 constexpr int kS16ChunkGroups = 256;
 
+// s16s16 accumulators (int16 weights, |w| <= kWeight16Max = 2047) stay exact in int32 lanes
+// over 16 pairs (32 k values): one lane gets one pair sum per pair, |pair| <= 2 * 32768 * 2047
+// = 134152192, and 16 * 134152192 = 2146435072 < 2^31. Widened to int64 after every chunk.
+constexpr int kW16ChunkPairs = 16;
+static_assert(int64_t(kW16ChunkPairs) * 2 * 32768 * kWeight16Max <= INT32_MAX,
+              "s16s16 chunk overflows int32");
+
 inline int32_t load_s32(const void* p) {
   int32_t v;
   std::memcpy(&v, p, sizeof v);
@@ -206,7 +213,10 @@ enum : int { kOutRaw = 0, kOutRequant = 1 };
 //   kRowsS8, kVecS8, kRowsDual, kVecDual, kRowsS16 (s16s8 tiles are R x 8 channels);
 //   dot_s8<R, V>(rows, k, w, acc)      acc[r][v] += sum a x W over the whole k, channel lanes;
 //   dot_s16<R>(rows, kg0, kg1, k, w, acc)  pair lanes: lane 2o + j of acc[r][h] holds the
-//          products of channel 4h + o with the int16 pair j of each k-group in [kg0, kg1).
+//          products of channel 4h + o with the int16 pair j of each k-group in [kg0, kg1);
+//   kRowsW16 (s16s16 tiles are R x 16 channels, one packed block);
+//   dp16(acc, a, b)                    acc += the int16 pair products of a and b (vpdpwssd, or
+//          vpmaddwd + vpaddd), per int32 lane.
 
 // Arithmetic right shift of int64 lanes by per-lane counts in [0, 62], for values x with
 // x + 2^62 in [0, 2^64) as an unsigned number: (x + 2^62) >> n is then floor(x / 2^n) + 2^(62-n)
@@ -269,12 +279,12 @@ void derive_s8_256(GroupConsts& g, bool dual) {
   }
 }
 
-// Channel-order 64-bit constants of 8 channels (s16s8 epilogue).
-inline void derive_s16_256(GroupConsts& g) {
+// Channel-order 64-bit constants of 8 `vecs` channels (s16s8 and s16s16 epilogues).
+inline void derive_s16_256(GroupConsts& g, int vecs = 1) {
   const __m256i one = _mm256_set1_epi64x(1), c62 = _mm256_set1_epi64x(62);
   const __m256i c30 = _mm256_set1_epi64x(30), c31 = _mm256_set1_epi64x(31);
   const __m256i big = _mm256_set1_epi64x(int64_t(1) << 62);
-  for (int h = 0; h < 2; ++h) {
+  for (int h = 0; h < 2 * vecs; ++h) {
     const int s = 4 * h;
     const __m256i m =
         _mm256_cvtepi32_epi64(_mm_load_si128(reinterpret_cast<const __m128i*>(g.m32 + s)));
@@ -708,6 +718,113 @@ void run_s16_256(const int16_t* a, int m, int k, int lda, const int8_t* packed_w
         constexpr int RR = decltype(rc)::value;
         tile_s16_256<Isa, RR, kMode>(a + static_cast<size_t>(r0) * lda, size_t(lda), k, w, g, cl,
                                      c + static_cast<size_t>(r0) * ldc + o0, size_t(ldc), ncols);
+      };
+      RowDispatch<R>::run(pr, f);
+    }
+  }
+}
+
+// ---- int16 x int16 (12-bit weights, int64 accumulators) ----
+//
+// One packed row of a block (pair kp of 16 channels, 64 bytes) is two vectors of 8 channels'
+// int16 pairs; the activation pair is broadcast as one 32-bit value, so the pair products land
+// in channel lanes directly. acc[r][v]: channels 8v..8v+7 of the block.
+template <class Isa, int R>
+VEDET_ALWAYS_INLINE void dot_w16_256(const int16_t* const* rows, int kp0, int kp1, int k,
+                                     const int16_t* w, __m256i (&acc)[R][2]) {
+  const int kfull = min_int(kp1, k / kPackK16);
+  for (int kp = kp0; kp < kfull; ++kp) {
+    const int16_t* wk = w + kp * (kPackN * kPackK16);
+    const __m256i w0 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(wk));
+    const __m256i w1 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(wk + 16));
+    VEDET_UNROLL
+    for (int r = 0; r < R; ++r) {
+      const __m256i av = _mm256_set1_epi32(load_s32(rows[r] + kPackK16 * kp));
+      Isa::dp16(acc[r][0], av, w0);
+      Isa::dp16(acc[r][1], av, w1);
+    }
+  }
+  if (kfull < kp1) {
+    // k odd: the last pair holds one value (nothing read past the row; the weight is 0 there).
+    const int16_t* wk = w + kfull * (kPackN * kPackK16);
+    const __m256i w0 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(wk));
+    const __m256i w1 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(wk + 16));
+    VEDET_UNROLL
+    for (int r = 0; r < R; ++r) {
+      const __m256i av =
+          _mm256_set1_epi32(int32_t(uint16_t(rows[r][kPackK16 * kfull])));
+      Isa::dp16(acc[r][0], av, w0);
+      Isa::dp16(acc[r][1], av, w1);
+    }
+  }
+}
+
+// R rows x one block of 16 channels: exact int32 sums per chunk of kW16ChunkPairs pairs,
+// widened and summed in int64 (t), then bias and requantize_i64.
+template <class Isa, int R, class Out>
+VEDET_NOINLINE void tile_w16_256(const int16_t* a, size_t lda, int k, const int16_t* w,
+                                 const GroupConsts& g, const Clamp256& cl, Out* c, size_t ldc,
+                                 int ncols) {
+  const int16_t* rows[R];
+  VEDET_UNROLL
+  for (int r = 0; r < R; ++r) rows[r] = a + r * lda;
+  alignas(32) int64_t t[R][16];
+  const int kpairs = (k + kPackK16 - 1) / kPackK16;
+  for (int kp0 = 0; kp0 < kpairs || kp0 == 0; kp0 += kW16ChunkPairs) {
+    __m256i acc[R][2];
+    VEDET_UNROLL
+    for (int r = 0; r < R; ++r) acc[r][0] = acc[r][1] = _mm256_setzero_si256();
+    dot_w16_256<Isa, R>(rows, kp0, min_int(kpairs, kp0 + kW16ChunkPairs), k, w, acc);
+    VEDET_UNROLL
+    for (int r = 0; r < R; ++r) {
+      VEDET_UNROLL
+      for (int v = 0; v < 2; ++v) {
+        __m256i lo = _mm256_cvtepi32_epi64(_mm256_castsi256_si128(acc[r][v]));
+        __m256i hi = _mm256_cvtepi32_epi64(_mm256_extracti128_si256(acc[r][v], 1));
+        int64_t* dst = &t[r][8 * v];
+        if (kp0 > 0) {
+          lo = _mm256_add_epi64(lo, load256(dst));
+          hi = _mm256_add_epi64(hi, load256(dst + 4));
+        }
+        store256(dst, lo);
+        store256(dst + 4, hi);
+      }
+    }
+  }
+  VEDET_UNROLL
+  for (int r = 0; r < R; ++r) {
+    VEDET_UNROLL
+    for (int v = 0; v < 2; ++v) {
+      if (8 * v >= ncols) continue;
+      const int s = 8 * v;
+      const __m256i lo4 = _mm256_add_epi64(load256(&t[r][s]), load256(g.bias64 + s));
+      const __m256i hi4 = _mm256_add_epi64(load256(&t[r][s + 4]), load256(g.bias64 + s + 4));
+      const __m256i q =
+          narrow_64x8(requant_i64_256(lo4, g, s, cl), requant_i64_256(hi4, g, s + 4, cl));
+      store8(c + r * ldc + s, q, min_int(8, ncols - s));
+    }
+  }
+}
+
+template <class Isa, class Out>
+void run_w16_256(const int16_t* a, int m, int k, int lda, const int16_t* packed_w, int n,
+                 const RequantParams& p, Out* c, int ldc) {
+  constexpr int R = Isa::kRowsW16;
+  if (m <= 0 || n <= 0) return;
+  const size_t block_elems = static_cast<size_t>(kPackN) * packed_k16(k);
+  const Clamp256 cl(make_clamp_sat32(p.out_zero_point, p.out_min, p.out_max));
+  GroupConsts g;
+  for (int o0 = 0; o0 < n; o0 += kPackN) {
+    const int ncols = min_int(kPackN, n - o0);
+    const int16_t* w = packed_w + static_cast<size_t>(o0 / kPackN) * block_elems;
+    gather_requant(g, p.bias, p.multiplier, o0, ncols, kPackN);
+    derive_s16_256(g, 2);
+    for (int r0 = 0, pr = 0; r0 < m; r0 += pr) {
+      pr = panel_rows(m - r0, R);
+      auto f = [&](auto rc) {
+        constexpr int RR = decltype(rc)::value;
+        tile_w16_256<Isa, RR>(a + static_cast<size_t>(r0) * lda, size_t(lda), k, w, g, cl,
+                              c + static_cast<size_t>(r0) * ldc + o0, size_t(ldc), ncols);
       };
       RowDispatch<R>::run(pr, f);
     }
