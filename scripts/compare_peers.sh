@@ -40,10 +40,11 @@ run_args=(--model "$OUT/model.vdet" --features "$OUT/case/features.npy" --out "$
 [ -f "$OUT/case/prev_features.npy" ] && run_args+=(--prev-features "$OUT/case/prev_features.npy" \
   --motion "$OUT/case/motion.json")
 /usr/bin/python3 - "$OUT/rss.json" build/bin/vedet-run "${run_args[@]}" <<'PY'
-import json, resource, subprocess, sys
-subprocess.run(sys.argv[2:], check=True, stdout=subprocess.DEVNULL)
-json.dump({"vedet_run_int8_max_rss_kib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss},
-          open(sys.argv[1], "w"))
+import json, os, resource, subprocess, sys
+load = " ".join(open("/proc/loadavg").read().split()[:3])
+subprocess.run(sys.argv[2:], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+json.dump({"vedet_run_int8_max_rss_kib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,
+           "loadavg_before": load}, open(sys.argv[1], "w"))
 PY
 
 echo "== vedet-bench (int8 backends, float path)" >&2

@@ -95,6 +95,7 @@ def main():
     p("")
     p(f"Measured by `{a.command}` (generated file: rerun to refresh; about 20 minutes).")
     p("")
+    load = json.load(open(a.rss)).get("loadavg_before", "")
     p(f"Machine: {cpu_model()}, {ctx.get('num_cpus')} cores at {ctx.get('mhz_per_cpu')} MHz "
       f"(as reported); CPU features seen by vedet-rt: {ctx.get('cpu_features')}. Configuration "
       f"`{os.path.basename(ctx.get('config', ''))}` on rig `{os.path.basename(ctx.get('rig', ''))}`: "
@@ -103,7 +104,9 @@ def main():
       f"{th['torch']}: fp32 on OpenBLAS (`OPENBLAS_CORETYPE` and `OPENBLAS_L2_SIZE` unset for "
       "those commands only), dynamic int8 Linear on oneDNN; XNNPACK is Debian's "
       "`libxnnpack-dev` (qs8 fully-connected, per-tensor weight scale). Times are medians of "
-      "3 repetitions (5 for the peers' GEMMs) after a warm-up.")
+      "3 repetitions (5 for the peers' GEMMs) after a warm-up. Load average when the run "
+      f"started: {load or 'not recorded'} (anything above 0.5 on 2 cores disturbs the figures; "
+      "the 2-thread ones most).")
     p("")
 
     # ---- summary against the targets
@@ -138,7 +141,7 @@ def main():
         if (best, 1) in dec and (best, 2) in dec:
             r = ms_of(dec[(best, 1)]) / ms_of(dec[(best, 2)])
             rows.append(("2 threads >= 1.8x 1 thread (whole int8 decoder)", f"{r:.2f}x", r >= 1.8))
-        per_tok = {int(s.split("x")[1]): att[s][best]["ns_per_token"] for s in att
+        per_tok = {int(s.split("x")[1]): 1e9 * att[s][best]["ns_per_token"] for s in att
                    if best in att[s] and int(s.split("x")[1]) >= 6000}
         if len(per_tok) >= 2:
             lo, hi = min(per_tok.values()), max(per_tok.values())
@@ -215,7 +218,7 @@ def main():
                 b = att[shape][be]
                 g = b["GOPS"] / 1e9
                 p(f"| {shape} | {be} | {ms_of(b):.1f} | {g:.1f} | "
-                  f"{pct(g / peaks[be]) if be in peaks else '-'} | {b['ns_per_token']:.1f} |")
+                  f"{pct(g / peaks[be]) if be in peaks else '-'} | {1e9 * b['ns_per_token']:.1f} |")
     fa = [b for n, b in B.items() if n.startswith("BM_FloatAttentionHead/")]
     for n, b in B.items():
         if n.startswith("BM_FloatAttentionHead/"):

@@ -159,7 +159,8 @@ void register_gemms(const Int8BenchShapes& s) {
           run_gemm(*k, sh.kind, o);
           benchmark::ClobberMemory();
         }
-        set_gops(st, 2.0 * sh.rows * sh.k * sh.n);
+        // The dual GEMM multiplies two inputs by the same weights: twice the work.
+        set_gops(st, (sh.kind == GemmKind::kDualS16 ? 4.0 : 2.0) * sh.rows * sh.k * sh.n);
         st.SetLabel(sh.what);
       })->Unit(benchmark::kMillisecond)->UseRealTime();
     }
