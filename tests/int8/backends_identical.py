@@ -5,7 +5,8 @@ at 1 and 2 threads, on the fixture model (tests/int8/bad_model_inputs.py make).
     backends_identical.py --vedet-run EXE --work DIR [--emulator 'qemu-aarch64 -L ...']
 
 Exit 1 on the first difference (naming the backend, thread count and file); prints which
-backends ran and which were skipped (not on this CPU)."""
+backends ran and which were skipped (not on this CPU). A backend the CPU lacks, and an unknown
+name, must be refused by vedet-run with exit 1 and one line naming it."""
 import argparse
 import filecmp
 import os
@@ -49,6 +50,14 @@ def main():
             for f in ["dets.json"] + [x + ".npy" for x in DUMPS]:
                 if not filecmp.cmp(os.path.join(ref, f), os.path.join(d, f), shallow=False):
                     sys.exit(f"backends_identical: {be} with {t} thread(s): {f} differs from the scalar kernels'")
+    # A backend the CPU lacks is refused with one line naming it (exit 1), never run (no SIGILL).
+    for be in skipped + ["no-such-backend"]:
+        r = subprocess.run(run + args + ["--backend", be, "--out", os.path.join(out, "refused.json")],
+                           capture_output=True, text=True)
+        lines = [l for l in r.stderr.splitlines() if l.strip()]
+        if r.returncode != 1 or len(lines) != 1 or be not in lines[0] or "--backend" not in lines[0]:
+            sys.exit(f"backends_identical: --backend {be} on this CPU: expected exit 1 and one line naming it, "
+                     f"got exit {r.returncode}: {r.stderr.strip()!r}")
     print(f"int8 backends byte-identical to scalar at 1 and 2 threads: {', '.join(here)}"
           + (f"; not on this CPU (skipped): {', '.join(skipped)}" if skipped else ""))
 
