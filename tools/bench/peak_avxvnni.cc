@@ -12,7 +12,8 @@ uint64_t peak_avxvnni(uint64_t iterations) {
   __m256i x = _mm256_set1_epi8(3), y = _mm256_set1_epi8(-2);
   for (uint64_t i = 0; i < iterations; ++i) {
     asm volatile("" : "+x"(x), "+x"(y));
-    for (auto& a : acc) a = _mm256_dpbusd_avx_epi32(a, x, y);
+    // Inline assembly: GCC 12 wraps the intrinsic in register copies that halve the rate.
+    for (auto& a : acc) asm("%{vex%} vpdpbusd %2, %1, %0" : "+x"(a) : "x"(x), "x"(y));
   }
   __m256i s = acc[0];
   for (int j = 1; j < 12; ++j) s = _mm256_add_epi32(s, acc[j]);
