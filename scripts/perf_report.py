@@ -26,9 +26,8 @@ def bench_rows(path, aggregate="median"):
         if "aggregate_name" in b and b["aggregate_name"] != aggregate:
             continue
         name = b["run_name"]
-        for suffix in ("/real_time",):
-            if name.endswith(suffix):
-                name = name[: -len(suffix)]
+        if name.endswith("/real_time"):
+            name = name[: -len("/real_time")]
         name = "/".join(p for p in name.split("/") if not p.startswith("min_time:"))
         out[name] = b
     return d["context"], out
@@ -219,12 +218,10 @@ def main():
                 g = b["GOPS"] / 1e9
                 p(f"| {shape} | {be} | {ms_of(b):.1f} | {g:.1f} | "
                   f"{pct(g / peaks[be]) if be in peaks else '-'} | {1e9 * b['ns_per_token']:.1f} |")
-    fa = [b for n, b in B.items() if n.startswith("BM_FloatAttentionHead/")]
     for n, b in B.items():
         if n.startswith("BM_FloatAttentionHead/"):
             p(f"| float path {n.split('/', 1)[1]} | {b.get('label', '')} | {ms_of(b):.1f} | "
               f"{b['GFLOPS'] / 1e9:.1f} GFLOP/s | - | - |")
-    del fa
     p("")
 
     # ---- whole decoder
