@@ -56,32 +56,73 @@ std::string fmt(const std::optional<double>& v) {
 
 }  // namespace
 
-std::vector<Frame> load_frames(const std::string& path, bool with_score) {
-  const json j = ju::parse_file(path);
+namespace {
+
+Frame parse_frame(const std::string& path, const json& fr, const std::string& where,
+                  bool with_score) {
+  if (!fr.is_object()) throw Error(path, where + " must be an object");
+  const std::string pre = where.empty() ? "" : where + ".";
+  Frame frame;
+  const json& id = ju::member(path, fr, "id");
+  if (!id.is_string()) throw Error(path, pre + "id must be a string");
+  frame.id = id.get<std::string>();
+  const json& dets = ju::member(path, fr, "detections");
+  if (!dets.is_array()) throw Error(path, pre + "detections must be an array");
+  for (size_t k = 0; k < dets.size(); ++k)
+    frame.boxes.push_back(
+        parse_box(path, dets[k], pre + "detections[" + std::to_string(k) + "]", with_score));
+  return frame;
+}
+
+std::vector<Frame> frames_of(const std::string& path, const json& j, bool with_score) {
   const json& frames = ju::member(path, j, "frames");
   if (!frames.is_array()) throw Error(path, "'frames' must be an array");
   std::vector<Frame> out;
-  for (size_t f = 0; f < frames.size(); ++f) {
-    const std::string where = "frames[" + std::to_string(f) + "]";
-    const json& fr = frames[f];
-    if (!fr.is_object()) throw Error(path, where + " must be an object");
-    Frame frame;
-    const json& id = ju::member(path, fr, "id");
-    if (!id.is_string()) throw Error(path, where + ".id must be a string");
-    frame.id = id.get<std::string>();
-    const json& dets = ju::member(path, fr, "detections");
-    if (!dets.is_array()) throw Error(path, where + ".detections must be an array");
-    for (size_t k = 0; k < dets.size(); ++k)
-      frame.boxes.push_back(parse_box(path, dets[k],
-                                      where + ".detections[" + std::to_string(k) + "]", with_score));
-    out.push_back(std::move(frame));
-  }
+  for (size_t f = 0; f < frames.size(); ++f)
+    out.push_back(parse_frame(path, frames[f], "frames[" + std::to_string(f) + "]", with_score));
   return out;
 }
 
-EvalResult evaluate_files(const std::string& gt_path, const std::string& pred_path) {
-  const std::vector<Frame> gt = load_frames(gt_path, false);
-  const std::vector<Frame> pred = load_frames(pred_path, true);
+// The frames of `path` with id `frame_id` (exactly one; a missing or repeated id is an error).
+std::vector<Frame> only_frame(const std::string& path, std::vector<Frame> frames,
+                              const std::string& frame_id) {
+  std::vector<Frame> out;
+  for (Frame& f : frames)
+    if (f.id == frame_id) out.push_back(std::move(f));
+  if (out.empty()) throw Error(path, "has no frame with id '" + frame_id + "'");
+  if (out.size() > 1) throw Error(path, "frame id '" + frame_id + "' appears twice");
+  return out;
+}
+
+}  // namespace
+
+std::vector<Frame> load_frames(const std::string& path, bool with_score) {
+  return frames_of(path, ju::parse_file(path), with_score);
+}
+
+EvalResult evaluate_files(const std::string& gt_path, const std::string& pred_path,
+                          const std::string& frame_id) {
+  std::vector<Frame> gt = load_frames(gt_path, false);
+  std::vector<Frame> pred;
+  if (frame_id.empty()) {
+    const json j = ju::parse_file(pred_path);
+    if (!j.contains("frames") && j.contains("detections"))
+      throw Error(pred_path, "holds one frame's detections (vedet-run --out): pass --frame ID "
+                             "to name its frame in the ground truth");
+    pred = frames_of(pred_path, j, true);
+  } else {
+    gt = only_frame(gt_path, std::move(gt), frame_id);
+    const json j = ju::parse_file(pred_path);
+    if (j.is_object() && !j.contains("frames")) {
+      // One frame's detections as vedet-run writes them: {"detections": [...]}.
+      json fr = json::object();
+      fr["id"] = frame_id;
+      fr["detections"] = ju::member(pred_path, j, "detections");
+      pred.push_back(parse_frame(pred_path, fr, "", true));
+    } else {
+      pred = only_frame(pred_path, frames_of(pred_path, j, true), frame_id);
+    }
+  }
   std::set<std::string> gt_ids, pred_ids;
   for (const Frame& f : gt)
     if (!gt_ids.insert(f.id).second) throw Error(gt_path, "frame id '" + f.id + "' appears twice");

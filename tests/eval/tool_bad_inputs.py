@@ -101,6 +101,43 @@ if p.returncode == 0:
     if r["per_class"]["truck"]["ATE"] is not None:
         failures.append("truck (no GT) ATE should be null")
 
+# --frame: one ground-truth frame; PRED may then be a frames file or one frame's detections
+# as vedet-run --out writes them. The second GT frame has a car 3 m away from the first's, so
+# evaluating everything (pred only in frame a) and evaluating frame a alone differ.
+BOX_B = dict(BOX, center=[13.0, 0.0, -1.0])
+gt2 = write("gt2.json", {"frames": [{"id": "a", "detections": [BOX]},
+                                    {"id": "b", "detections": [BOX_B]}]})
+single = write("single.json", {"precision": "int8", "detections": [dict(BOX, score=0.9, query=3)]})
+single_bad = write("single_bad.json", {"detections": [dict(BOX, label="cat", score=0.9)]})
+run(["--pred", single, "--gt", gt2], 1, single + ": holds one frame's detections")
+run(["--pred", single, "--gt", gt2, "--frame", "zz"], 1, gt2 + ": has no frame with id 'zz'")
+run(["--pred", other_id, "--gt", gt2, "--frame", "a"], 1, other_id + ": has no frame with id 'a'")
+run(["--pred", single_bad, "--gt", gt2, "--frame", "a"], 1,
+    single_bad + ": detections[0]: unknown label 'cat'")
+run(["--pred", single, "--gt", gt2, "--frame", ""], 2)
+maps = {}
+for name, args in [("all", ["--pred", pred, "--gt", gt2]),
+                   ("frame_a_single", ["--pred", single, "--gt", gt2, "--frame", "a"]),
+                   ("frame_a_frames", ["--pred", pred, "--gt", gt2, "--frame", "a"]),
+                   ("frame_b_single", ["--pred", single, "--gt", gt2, "--frame", "b"])]:
+    o = os.path.join(work, f"frame_{name}.json")
+    if run(args + ["--json", o], 0).returncode == 0:
+        with open(o) as f:
+            maps[name] = json.load(f)["per_class"]["car"]["AP"]
+# Hand-computed: all frames: one TP of two GT cars, precision 1 up to recall 0.5 and none
+# above. The devkit's calc_ap keeps the 101-point precision curve from index
+# round(100 * min_recall) + 1 = 11 (recall 0.11 .. 1.0, 90 points), subtracts min_precision 0.1,
+# clips at 0 and divides the mean by 0.9: 40 points of 0.9 -> 40 / 90.
+rec = [i / 100 for i in range(101)]
+prec = [1.0 if r <= 0.5 + 1e-12 else 0.0 for r in rec]
+kept = [max(p - 0.1, 0.0) for p in prec[11:]]
+ap_half = sum(kept) / len(kept) / 0.9
+# frame b alone with frame a's prediction placed in b: 3 m off -> matches at 4 m only.
+want = {"all": ap_half, "frame_a_single": 1.0, "frame_a_frames": 1.0, "frame_b_single": 0.25}
+for k, v in want.items():
+    if k not in maps or abs(maps[k] - v) > 1e-9:
+        failures.append(f"--frame case {k}: car AP {maps.get(k)}, want {v}")
+
 if failures:
     print("\n".join(failures))
     sys.exit(1)

@@ -66,7 +66,10 @@ EvalResult evaluate(const std::vector<Frame>& gt, const std::vector<Frame>& pred
 std::vector<Frame> load_frames(const std::string& path, bool with_score);
 
 // Loads both files and evaluates; a problem is reported naming the file it is in.
-EvalResult evaluate_files(const std::string& gt_path, const std::string& pred_path);
+// frame_id non-empty: only that ground-truth frame is evaluated, and pred_path may also hold
+// one frame's detections as vedet-run writes them ({"detections": [...]}).
+EvalResult evaluate_files(const std::string& gt_path, const std::string& pred_path,
+                          const std::string& frame_id = "");
 
 // The OUT.json of docs/evaluation.md / interfaces.md.
 std::string result_json(const EvalResult& r);
