@@ -21,12 +21,14 @@ namespace {
 const char kUsage[] =
     "usage: vedet-drift --model MODEL.vdet --checkpoint FILE --config FILE --rig FILE\n"
     "                   --features FILE [--prev-features FILE --motion FILE] [--threads N]\n"
-    "                   [--report DIR] [--fail-below-sqnr DB] [--min-matched FRACTION]\n"
+    "                   [--report DIR] [--json OUT.json] [--fail-below-sqnr DB]\n"
+    "                   [--min-matched FRACTION]\n"
     "Prints, per dumped tensor and decoder layer, cosine similarity, SQNR and the largest error\n"
     "(in quantisation steps where the tensor has one), the same per intermediate stage, and the\n"
     "detection agreement (score >= 0.3, same class, centre within 0.5 m). --report writes\n"
-    "report.md, sqnr.png and bev.png into DIR. Exit status 1 when a per-layer output tensor is\n"
-    "below --fail-below-sqnr dB or the matched fraction is below --min-matched.\n";
+    "report.md, sqnr.png and bev.png into DIR; --json the same figures as JSON. Exit status 1\n"
+    "when a per-layer output tensor is below --fail-below-sqnr dB or the matched fraction is\n"
+    "below --min-matched.\n";
 
 double parse_number(const vedet::cli::Args& a, const std::string& flag, double fallback) {
   if (!a.has(flag)) return fallback;
@@ -42,7 +44,7 @@ int run(int argc, char** argv) {
   using vedet::cli::Args;
   const Args a(argc, argv,
                {"model", "checkpoint", "config", "rig", "features", "prev-features", "motion",
-                "threads", "report", "fail-below-sqnr", "min-matched"});
+                "threads", "report", "json", "fail-below-sqnr", "min-matched"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
     return 0;
@@ -53,6 +55,13 @@ int run(int argc, char** argv) {
   const double min_matched = parse_number(a, "min-matched", 0);
   const vedet::DriftResult r = vedet::compute_drift(f, a.get_int("threads", 0));
   std::fputs(vedet::format_drift(r, false).c_str(), stdout);
+  if (a.has("json")) {
+    const std::string path = a.get("json");
+    std::ofstream js(path);
+    if (!js) throw vedet::Error(path, "cannot create file");
+    js << vedet::drift_json(r);
+    if (!js) throw vedet::Error(path, "write failed");
+  }
   if (a.has("report")) {
     const std::string dir = a.get("report");
     if (mkdir(dir.c_str(), 0755) != 0 && errno != EEXIST)

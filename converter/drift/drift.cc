@@ -9,6 +9,8 @@
 #include <mutex>
 #include <sstream>
 
+#include <nlohmann/json.hpp>
+
 #include "vedet/host/float_job.h"
 #include "vedet/host/int8_job.h"
 
@@ -335,6 +337,53 @@ std::string format_drift(const DriftResult& r, bool md) {
                 md ? "\n" : "", r.int8_ms, r.float_ms);
   o << line;
   return o.str();
+}
+
+namespace {
+
+nlohmann::ordered_json tensor_json(const TensorDrift& t) {
+  nlohmann::ordered_json o;
+  o["name"] = t.name;
+  o["layer"] = t.layer;
+  const double db = t.stats.sqnr_db();
+  // JSON has no infinity: an exact tensor has SQNR null and "exact" true.
+  o["sqnr_db"] = std::isfinite(db) ? nlohmann::ordered_json(db) : nlohmann::ordered_json(nullptr);
+  o["exact"] = t.stats.sum_ee == 0;
+  o["cosine"] = t.stats.cosine();
+  o["max_error"] = t.stats.max_abs;
+  o["max_error_steps"] = t.has_steps ? nlohmann::ordered_json(t.stats.max_steps)
+                                     : nlohmann::ordered_json(nullptr);
+  // The sums, so that several frames can be pooled: SQNR = 10 log10(sum_xx / sum_ee).
+  o["sum_xx"] = t.stats.sum_xx;
+  o["sum_ee"] = t.stats.sum_ee;
+  o["count"] = t.stats.count;
+  return o;
+}
+
+}  // namespace
+
+std::string drift_json(const DriftResult& r) {
+  nlohmann::ordered_json j;
+  j["model"] = r.cfg.name;
+  j["outputs"] = nlohmann::ordered_json::array();
+  for (const TensorDrift& t : r.outputs) j["outputs"].push_back(tensor_json(t));
+  j["stages"] = nlohmann::ordered_json::array();
+  for (const TensorDrift& t : r.stages) j["stages"].push_back(tensor_json(t));
+  const DetectionDrift& d = r.detections;
+  nlohmann::ordered_json det;
+  det["score_threshold"] = d.score_threshold;
+  det["match_distance"] = d.match_distance;
+  det["float"] = d.float_count;
+  det["int8"] = d.int8_count;
+  det["matched"] = d.matched;
+  det["matched_fraction"] = d.matched_fraction();
+  det["mean_center_distance"] = d.mean_center_distance;
+  det["max_center_distance"] = d.max_center_distance;
+  det["mean_score_difference"] = d.mean_score_difference;
+  j["detections"] = det;
+  j["int8_ms"] = r.int8_ms;
+  j["float_ms"] = r.float_ms;
+  return j.dump(1) + "\n";
 }
 
 }  // namespace vedet

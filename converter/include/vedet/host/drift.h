@@ -61,4 +61,8 @@ DetectionDrift match_detections(const std::vector<Detection>& ref, const std::ve
 // The text report printed by vedet-drift (also the body of report.md).
 std::string format_drift(const DriftResult& r, bool markdown);
 
+// The same as JSON (vedet-drift --json): per tensor SQNR (null when exact), cosine, largest
+// error, and the sums sum_xx / sum_ee that pool several frames; the detection agreement.
+std::string drift_json(const DriftResult& r);
+
 }  // namespace vedet
