@@ -15,6 +15,8 @@ PKGS=(
   clang libclang-rt-dev
   # PyTorch reference (run with /usr/bin/python3)
   python3 python3-torch python3-numpy libopenblas0-openmp
+  # the synthetic model's scene generator (camera images) and training
+  python3-opencv python3-scipy
   # ARM cross build and emulation
   g++-aarch64-linux-gnu qemu-user
 )

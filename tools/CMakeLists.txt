@@ -22,7 +22,7 @@ function(vedet_tool name source)
   install(TARGETS ${name})
 endfunction()
 
-vedet_tool(vedet-run vedet_run.cc PICTURES bev_picture.cc)
+vedet_tool(vedet-run vedet_run.cc PICTURES bev_picture.cc camera_picture.cc)
 vedet_tool(vedet-convert vedet_convert.cc)
 vedet_tool(vedet-drift vedet_drift.cc PICTURES bev_picture.cc drift_plot.cc)
 

@@ -1,7 +1,7 @@
 #include "bev_picture.h"
 
+#include <algorithm>
 #include <cmath>
-#include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -9,29 +9,30 @@
 
 namespace vedet {
 
-namespace {
-
-constexpr int kPixels = 900;  // square picture
-
-// One colour per class index (BGR), cycling if there are more classes.
 cv::Scalar class_colour(int label) {
   static const cv::Scalar colours[] = {
       {60, 180, 75},  {75, 25, 230},  {200, 130, 0},  {48, 130, 245}, {180, 30, 145},
       {240, 240, 70}, {230, 50, 240}, {60, 245, 210}, {0, 0, 128},    {128, 128, 0}};
-  return colours[label % 10];
+  return colours[(label % 10 + 10) % 10];
 }
 
-}  // namespace
+cv::Scalar layer_colour(const BevLayer& layer, int label) {
+  return layer.ground_truth ? cv::Scalar(255, 255, 255) : class_colour(label);
+}
 
-void write_bev_png(const std::string& path, const ModelConfig& cfg,
-                   const std::vector<BevLayer>& layers, float min_score) {
+bool layer_shows(const BevLayer& layer, const Detection& d, float min_score) {
+  return layer.ground_truth || d.score >= min_score;
+}
+
+cv::Mat draw_bev(const ModelConfig& cfg, const std::vector<BevLayer>& layers, float min_score,
+                 int pixels) {
   const auto& r = cfg.post_center_range;
   const double half = std::max({std::abs(r[0]), std::abs(r[1]), std::abs(r[3]), std::abs(r[4])});
-  const double px_per_m = kPixels / (2.0 * half);
-  cv::Mat img(kPixels, kPixels, CV_8UC3, cv::Scalar(30, 30, 30));
+  const double px_per_m = pixels / (2.0 * half);
+  cv::Mat img(pixels, pixels, CV_8UC3, cv::Scalar(30, 30, 30));
   // Lidar x (forward) points up, y (left) points left.
   auto to_px = [&](double x, double y) {
-    return cv::Point2d(kPixels / 2.0 - y * px_per_m, kPixels / 2.0 - x * px_per_m);
+    return cv::Point2d(pixels / 2.0 - y * px_per_m, pixels / 2.0 - x * px_per_m);
   };
   for (int ring = 10; ring <= half; ring += 10)
     cv::circle(img, to_px(0, 0), static_cast<int>(ring * px_per_m), cv::Scalar(70, 70, 70), 1,
@@ -43,7 +44,7 @@ void write_bev_png(const std::string& path, const ModelConfig& cfg,
   for (size_t li = 0; li < layers.size(); ++li) {
     const BevLayer& layer = layers[li];
     for (const Detection& d : *layer.detections) {
-      if (d.score < min_score) continue;
+      if (!layer_shows(layer, d, min_score)) continue;
       // Footprint: length l along the heading (cos yaw, sin yaw), width w across it.
       const double c = std::cos(d.yaw), s = std::sin(d.yaw);
       const double hl = 0.5 * d.size[1], hw = 0.5 * d.size[0];
@@ -54,7 +55,7 @@ void write_bev_png(const std::string& path, const ModelConfig& cfg,
         const double y = d.center[1] + s * k[0] + c * k[1];
         poly.push_back(to_px(x, y));
       }
-      const cv::Scalar col = class_colour(d.label);
+      const cv::Scalar col = layer_colour(layer, d.label);
       if (layer.dashed) {
         for (int e = 0; e < 4; ++e) {
           const cv::Point2d a = poly[e], b = poly[(e + 1) % 4];
@@ -74,8 +75,12 @@ void write_bev_png(const std::string& path, const ModelConfig& cfg,
                 cv::Scalar(230, 230, 230), 1, cv::LINE_AA);
   }
   cv::putText(img, "rings every 10 m, x forward (up), score >= " + cv::format("%.2f", min_score),
-              cv::Point(12, kPixels - 14), cv::FONT_HERSHEY_SIMPLEX, 0.5,
+              cv::Point(12, pixels - 14), cv::FONT_HERSHEY_SIMPLEX, 0.5,
               cv::Scalar(200, 200, 200), 1, cv::LINE_AA);
+  return img;
+}
+
+void write_png(const std::string& path, const cv::Mat& img) {
   bool ok = false;
   try {
     ok = cv::imwrite(path, img);
@@ -83,6 +88,11 @@ void write_bev_png(const std::string& path, const ModelConfig& cfg,
     ok = false;
   }
   if (!ok) throw Error(path, "cannot write the PNG picture");
+}
+
+void write_bev_png(const std::string& path, const ModelConfig& cfg,
+                   const std::vector<BevLayer>& layers, float min_score) {
+  write_png(path, draw_bev(cfg, layers, min_score, 900));
 }
 
 }  // namespace vedet

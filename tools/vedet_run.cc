@@ -10,7 +10,9 @@
 #include "cli.h"
 #ifdef VEDET_HAVE_OPENCV
 #include "bev_picture.h"
+#include "camera_picture.h"
 #endif
+#include "vedet/host/eval.h"
 #include "vedet/host/float_job.h"
 #include "vedet/host/int8_job.h"
 
@@ -19,17 +21,24 @@ namespace {
 const char kUsage[] =
     "usage: vedet-run --model MODEL.vdet --features FILE\n"
     "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
-    "                 [--threads N] [--backend NAME] [--bev PICTURE.png [--min-score S]]\n"
-    "                 [--dump-stages DIR]\n"
+    "                 [--threads N] [--backend NAME] [--dump-stages DIR] [PICTURES]\n"
     "   or: vedet-run --list-backends\n"
     "   or: vedet-run --checkpoint FILE --config FILE --rig FILE --features FILE\n"
     "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
     "                 [--threads N] [--float-kernels auto|generic|avx2|avx512]\n"
-    "                 [--bev PICTURE.png [--min-score S]]\n"
+    "                 [PICTURES]\n"
+    "PICTURES: [--bev BEV.png] [--picture OUT.png --camera-images IMG...]\n"
+    "          [--gt GT.json [--frame ID]] [--min-score S]\n"
     "--model runs the int8 path; --checkpoint the float path. --dump-stages (int8): every\n"
     "intermediate activation, dequantised, as DIR/<name>.npy (flat float32).\n"
     "--backend (int8): auto (the best this CPU runs) or one of the backends that\n"
-    "vedet-run --list-backends prints; one this CPU lacks is refused.\n";
+    "vedet-run --list-backends prints; one this CPU lacks is refused.\n"
+    "--bev: the detections with score >= S (default 0.3) seen from above. --picture: the\n"
+    "same boxes projected into the camera images (one --camera-images file per camera, in\n"
+    "rig order, at the rig's original size (resized and cropped as the network's input is)\n"
+    "or at the input size), the cameras in a 2x3 mosaic beside the bird's-eye view. --gt:\n"
+    "ground truth in vedet-eval's format drawn too (white, dashed); --frame picks its frame\n"
+    "when the file holds several.\n";
 
 // --dump-stages: each intermediate activation of the int8 run, dequantised.
 struct StageDumper {
@@ -52,13 +61,54 @@ void dump_stage(void* ctx, const vedet::int8::StageTensor& t) {
   vedet::save_npy(d.dir + "/" + name + ".npy", v.data(), {static_cast<int64_t>(t.count)});
 }
 
+#ifdef VEDET_HAVE_OPENCV
+// --gt: the boxes of one frame of a ground-truth file (vedet-eval's format), labels mapped to
+// the model's class indices by name.
+std::vector<vedet::Detection> ground_truth(const std::string& path, const std::string& frame,
+                                           const vedet::ModelConfig& cfg) {
+  const std::vector<vedet::eval::Frame> frames = vedet::eval::load_frames(path, false);
+  const vedet::eval::Frame* f = nullptr;
+  if (frame.empty()) {
+    if (frames.size() != 1)
+      throw vedet::Error(path, "has " + std::to_string(frames.size()) + " frames; pass --frame ID");
+    f = &frames[0];
+  } else {
+    for (const vedet::eval::Frame& x : frames)
+      if (x.id == frame) {
+        f = &x;
+        break;
+      }
+    if (!f) throw vedet::Error(path, "has no frame '" + frame + "'");
+  }
+  std::vector<vedet::Detection> out;
+  for (const vedet::eval::Box& b : f->boxes) {
+    const std::string name = vedet::eval::kClassNames[b.cls];
+    vedet::Detection d;
+    d.label = -1;
+    for (int c = 0; c < cfg.num_classes(); ++c)
+      if (cfg.classes[static_cast<size_t>(c)] == name) d.label = c;
+    if (d.label < 0)
+      throw vedet::Error(path, "frame '" + f->id + "': label '" + name +
+                                   "' is not one of the model's classes");
+    d.score = 1;
+    for (int k = 0; k < 3; ++k) {
+      d.center[k] = static_cast<float>(b.center[k]);
+      d.size[k] = static_cast<float>(b.size[k]);
+    }
+    d.yaw = static_cast<float>(b.yaw);
+    out.push_back(d);
+  }
+  return out;
+}
+#endif
+
 int run(int argc, char** argv) {
   using vedet::cli::Args;
   const Args a(argc, argv,
                {"checkpoint", "config", "rig", "features", "prev-features", "motion", "out",
                 "dump", "threads", "float-kernels", "model", "backend", "bev", "min-score",
-                "dump-stages"},
-               {}, {"list-backends"});
+                "dump-stages", "picture", "gt", "frame"},
+               {"camera-images"}, {"list-backends"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
     return 0;
@@ -79,10 +129,23 @@ int run(int argc, char** argv) {
   } else if (a.has("backend")) {
     throw vedet::cli::UsageError{"--backend selects int8 kernels; it needs --model"};
   }
+  if (a.has("picture") != a.has("camera-images"))
+    throw vedet::cli::UsageError{a.has("picture") ? "--picture needs --camera-images"
+                                                  : "--camera-images belongs to --picture"};
+  if (a.has("frame") && !a.has("gt")) throw vedet::cli::UsageError{"--frame selects a frame of --gt"};
+  if (a.has("gt") && !a.has("bev") && !a.has("picture"))
+    throw vedet::cli::UsageError{"--gt is drawn in the --bev or --picture picture; give one"};
+#ifndef VEDET_HAVE_OPENCV
+  if (a.has("picture")) throw vedet::cli::UsageError{"--picture needs a build with OpenCV"};
+  if (a.has("bev")) throw vedet::cli::UsageError{"--bev needs a build with OpenCV"};
+#endif
   const std::string out_path = a.need("out");
   vedet::fp::FrameOutput out;
   vedet::ModelConfig cfg;
   std::string what;
+#ifdef VEDET_HAVE_OPENCV
+  vedet::PictureCameras cams;
+#endif
   int tokens = 0;
   double ms = 0;
   if (int8) {
@@ -91,6 +154,16 @@ int run(int argc, char** argv) {
     vedet::Int8Job job =
         vedet::load_int8_job(files, a.get_int("threads", 0), a.get("backend", "auto"));
     cfg = job.model->config();
+#ifdef VEDET_HAVE_OPENCV
+    const vedet::int8::Model& m = *job.model;
+    for (int c = 0; c < m.cameras(); ++c)
+      cams.cameras.push_back({m.camera_names()[static_cast<size_t>(c)],
+                              m.intrinsics_used()[static_cast<size_t>(c)],
+                              m.cam2lidar()[static_cast<size_t>(c)]});
+    cams.original_h = m.original_h();
+    cams.original_w = m.original_w();
+    cams.layout = m.layout();
+#endif
     const auto t0 = std::chrono::steady_clock::now();
     StageDumper dumper{job.model.get(), a.get("dump-stages")};
     if (a.has("dump-stages") && mkdir(dumper.dir.c_str(), 0755) != 0 && errno != EEXIST)
@@ -111,24 +184,36 @@ int run(int argc, char** argv) {
     job.decoder->run(job.input(), out);
     ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     cfg = job.cfg;
+#ifdef VEDET_HAVE_OPENCV
+    cams.layout = vedet::image_layout(job.rig, cfg.feature_stride);
+    cams.original_h = job.rig.original_h;
+    cams.original_w = job.rig.original_w;
+    for (const vedet::RigCamera& c : job.rig.cameras)
+      cams.cameras.push_back({c.name, vedet::intrinsics_as_used(c.intrinsic, cams.layout), c.cam2lidar});
+#endif
     tokens = job.decoder->tokens();
     what = std::string("float path (") + job.decoder->kernels_name() + " kernels, " +
            std::to_string(job.decoder->threads()) + " threads)";
   }
   vedet::write_detections_json(out_path, int8 ? "int8" : "float", cfg, out.detections);
   if (a.has("dump")) vedet::write_dumps(a.get("dump"), cfg, tokens, out);
-  if (a.has("bev")) {
 #ifdef VEDET_HAVE_OPENCV
+  if (a.has("bev") || a.has("picture")) {
     const std::string score_arg = a.get("min-score", "0.3");
     char* end = nullptr;
     const float min_score = std::strtof(score_arg.c_str(), &end);
     if (score_arg.empty() || *end != '\0') throw vedet::cli::UsageError{"--min-score must be a number"};
-    vedet::write_bev_png(a.get("bev"), cfg, {{&out.detections, int8 ? "int8 path" : "float path", 2, false}},
-                         min_score);
-#else
-    throw vedet::cli::UsageError{"--bev needs a build with OpenCV"};
-#endif
+    const std::vector<vedet::Detection> gt =
+        a.has("gt") ? ground_truth(a.get("gt"), a.get("frame"), cfg) : std::vector<vedet::Detection>{};
+    std::vector<vedet::BevLayer> layers = {{&out.detections, int8 ? "int8 path" : "float path", 2, false}};
+    if (a.has("gt")) layers.push_back({&gt, "ground truth", 1, true, true});
+    if (a.has("picture")) {
+      const std::vector<cv::Mat> images = vedet::load_camera_images(cams, a.all("camera-images"));
+      vedet::write_camera_picture_png(a.get("picture"), cfg, cams, images, layers, min_score);
+    }
+    if (a.has("bev")) vedet::write_bev_png(a.get("bev"), cfg, layers, min_score);
   }
+#endif
   std::fprintf(stderr, "vedet-run: %s: %zu detections in %.1f ms\n", what.c_str(),
                out.detections.size(), ms);
   const size_t show = out.detections.size() < 10 ? out.detections.size() : 10;

@@ -23,6 +23,8 @@ cameras moved by cur_from_past, written as the motion JSON of docs/formats.md.
 
 usage:
   /usr/bin/python3 models/synthetic/generate.py --seed 1000 --preview /tmp/preview.png
+  /usr/bin/python3 models/synthetic/generate.py --seed 1000 --png DIR
+      DIR/<CAMERA_NAME>.png: the first frame's camera images (BGR, network input size)
   /usr/bin/python3 models/synthetic/generate.py --seed 1000 --count 4 --out DIR [--past]
       DIR/gt.json (all frames, vedet-eval's GT format), DIR/<id>/images.npy uint8
       [6, H, W, 3] (BGR), DIR/<id>/prev_images.npy + motion.json with --past
@@ -353,6 +355,17 @@ def preview(images, names, path, gt=None):
     cv2.imwrite(path, np.concatenate(rows, 0))
 
 
+def write_pngs(images, names, directory):
+    """One PNG per camera, DIR/<name>.png, exactly the rendered images (uint8 BGR at the network
+    input size); prints the paths in rig order."""
+    os.makedirs(directory, exist_ok=True)
+    for i, (im, name) in enumerate(zip(images, names)):
+        path = os.path.join(directory, f"{name or f'camera{i}'}.png")
+        if not cv2.imwrite(path, im):
+            raise SystemExit(f"generate.py: cannot write {path}")
+        print(path)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seed", type=int, required=True)
@@ -361,6 +374,8 @@ def main(argv=None):
     p.add_argument("--out", help="directory for images.npy per frame and gt.json")
     p.add_argument("--past", action="store_true", help="also the past frame (0.5 s earlier) and motion.json")
     p.add_argument("--preview", help="PNG mosaic of the first frame's six images")
+    p.add_argument("--png", metavar="DIR",
+                   help="the first frame's camera images as DIR/<CAMERA_NAME>.png (paths printed in rig order)")
     a = p.parse_args(argv)
     rig = ref.Rig(a.rig)
     frames = []
@@ -381,6 +396,8 @@ def main(argv=None):
             if prev is not None:
                 root, ext = os.path.splitext(a.preview)
                 preview(prev, rig.names, root + "_past" + ext)
+        if a.png and k == 0:
+            write_pngs(images, rig.names, a.png)
         counts = {}
         for d in gt:
             counts[d["label"]] = counts.get(d["label"], 0) + 1

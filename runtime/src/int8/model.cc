@@ -163,11 +163,29 @@ bool Model::load(const void* data, size_t size, std::string* error) {
       int64_t(l.pad_w) != int64_t(l.feat_w) * cfg.feature_stride ||
       l.input_h <= 0 || l.input_w <= 0 || l.input_h > l.pad_h || l.input_w > l.pad_w)
     return fail(error, "model rig: image and feature sizes are inconsistent");
-  layout_ = l;
   Rig rig;
   rig.original_h = r->original_h();
   rig.original_w = r->original_w();
+  original_h_ = rig.original_h;
+  original_w_ = rig.original_w;
+  if (rig.original_h > 0 && rig.original_w > 0 && rig.original_h <= 65536 &&
+      rig.original_w <= 65536) {
+    // The resize and crop the converter's rig implied (image_layout's rule, from the sizes).
+    rig.input_h = l.input_h;
+    rig.input_w = l.input_w;
+    const ImageLayout d = image_layout(rig, cfg.feature_stride);
+    if (d.resized_h >= l.input_h && d.resized_w >= l.input_w) {
+      l.scale = d.scale;
+      l.resized_h = d.resized_h;
+      l.resized_w = d.resized_w;
+      l.crop_top = d.crop_top;
+      l.crop_left = d.crop_left;
+    }
+  }
+  layout_ = l;
   cam2lidar_.clear();
+  intrinsics_used_.clear();
+  camera_names_.clear();
   for (const fb::Camera* cam : *r->cameras()) {
     if (!cam || !cam->intrinsic() || cam->intrinsic()->size() != 9 || !cam->cam2lidar() ||
         cam->cam2lidar()->size() != 16)
@@ -175,6 +193,10 @@ bool Model::load(const void* data, size_t size, std::string* error) {
     Mat4 e{};
     for (int i = 0; i < 16; ++i) e[i / 4][i % 4] = cam->cam2lidar()->Get(i);
     cam2lidar_.push_back(e);
+    Mat3 k{};
+    for (int i = 0; i < 9; ++i) k[i / 3][i % 3] = cam->intrinsic()->Get(i);
+    intrinsics_used_.push_back(k);
+    camera_names_.push_back(cam->name() ? cam->name()->str() : std::string());
   }
   rig_name_ = r->name() ? r->name()->str() : std::string();
   {

@@ -156,6 +156,16 @@ class Model {
   const std::string& rig_name() const { return rig_name_; }
   uint64_t rig_hash_value() const { return rig_hash_; }
   const std::vector<Mat4>& cam2lidar() const { return cam2lidar_; }
+  // Per camera: the intrinsics as used (of the network input image, after resize and crop)
+  // and the name, as the file stores them.
+  const std::vector<Mat3>& intrinsics_used() const { return intrinsics_used_; }
+  const std::vector<std::string>& camera_names() const { return camera_names_; }
+  // The camera images' size before the test-time resize and crop. layout() holds the resize
+  // and crop too (scale, resized_*, crop_*), derived from the two sizes as image_layout()
+  // does, when they are consistent (original_h/w > 0 and the resized image covers the
+  // input); otherwise layout().resized_h/w stay 0.
+  int original_h() const { return original_h_; }
+  int original_w() const { return original_w_; }
 
   // Memory plan.
   uint64_t arena_size() const { return arena_size_; }
@@ -193,6 +203,9 @@ class Model {
   std::string rig_name_;
   uint64_t rig_hash_ = 0;
   std::vector<Mat4> cam2lidar_;
+  std::vector<Mat3> intrinsics_used_;
+  std::vector<std::string> camera_names_;
+  int original_h_ = 0, original_w_ = 0;
   uint64_t arena_size_ = 0, lower_bound_ = 0, scratch_size_ = 0;
   uint64_t offsets_[kNumBuffers] = {};
   std::unordered_map<std::string, int> tensor_index_;
