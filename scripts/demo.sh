@@ -1,37 +1,51 @@
 #!/usr/bin/env bash
-# The main job on the bundled sample: the released 2-frame configuration on the real nuScenes
-# rig, with a deterministic random checkpoint, a test frame and calibration frames generated
-# once into build/demo/ (a trained sample model comes with the synthetic-data work).
-# Converts the checkpoint to an int8 model, runs the int8 and the float path on the test frame
-# and prints the drift between them and the detections.
+# The main job on the bundled default model: the VEDet trained on synthetic surround-camera
+# scenes (models/synthetic: checkpoint, configuration, rig, validation and calibration
+# features). Converts the checkpoint to an int8 model (calibrated on 8 frames that are not
+# validation frames), runs the int8 and the float path on a validation frame, prints both
+# evaluations against its ground truth and the int8-against-float drift, and draws the
+# detections on the six camera images and in a bird's-eye view.
+#   scripts/demo.sh [FRAME_ID]     a validation frame, syn0001000 .. syn0001015 (default the first)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/build.sh
-CFG=models/vedet_v299_1600x640_2frame.json
-RIG=models/rigs/nuscenes-scene0061.json
+S=models/synthetic
+CFG=$S/vedet_synthetic.json
+RIG=$S/rig.json
+GT=$S/val/gt.json
 OUT=build/demo
-N=4
-if [ ! -f "$OUT/calib/motion_$((N - 1)).json" ]; then
-  echo "== generating the sample checkpoint (random weights, deterministic), a test frame and $N calibration frames into $OUT"
-  /usr/bin/python3 tests/reference/make_case.py --config "$CFG" --rig "$RIG" --out "$OUT" \
-    --seed 2026 --no-golden --calib-frames "$N"
-fi
-FRAME=(--features "$OUT/features.npy" --prev-features "$OUT/prev_features.npy" --motion "$OUT/motion.json")
-CAL=()
-for i in $(seq 0 $((N - 1))); do CAL+=("$OUT/calib/features_$i.npy"); done
-PREV=(); MOT=()
-for i in $(seq 0 $((N - 1))); do PREV+=("$OUT/calib/prev_features_$i.npy"); MOT+=("$OUT/calib/motion_$i.json"); done
-echo "== converting to int8 (calibration on $N frames)"
-build/bin/vedet-convert --checkpoint "$OUT/checkpoint.pth" --config "$CFG" --rig "$RIG" \
-  --calib "${CAL[@]}" --calib-prev "${PREV[@]}" --calib-motion "${MOT[@]}" --out "$OUT/model.vdet" \
-  | sed -n '1,4p'
-echo "== int8 path"
-build/bin/vedet-run --model "$OUT/model.vdet" "${FRAME[@]}" --out "$OUT/dets_int8.json" \
-  --bev "$OUT/bev_int8.png"
-echo "== float path"
-build/bin/vedet-run --checkpoint "$OUT/checkpoint.pth" --config "$CFG" --rig "$RIG" "${FRAME[@]}" \
-  --out "$OUT/dets_float.json" --bev "$OUT/bev_float.png"
-echo "== drift of int8 against float (report in $OUT/drift)"
-build/bin/vedet-drift --model "$OUT/model.vdet" --checkpoint "$OUT/checkpoint.pth" --config "$CFG" \
-  --rig "$RIG" "${FRAME[@]}" --report "$OUT/drift" | sed -n '1,22p;/^detections/,$p'
-echo "== detections: $OUT/dets_int8.json, $OUT/dets_float.json; pictures: $OUT/bev_int8.png, $OUT/bev_float.png, $OUT/drift/bev.png, $OUT/drift/sqnr.png"
+ID=${1:-syn0001000}
+FEATS=$S/val/features/$ID.npy
+[ -f "$FEATS" ] || { echo "demo.sh: no validation frame $ID ($FEATS)" >&2; exit 1; }
+SEED=$((10#${ID#syn}))
+mkdir -p "$OUT"
+
+echo "== converting $S/checkpoint.pth to int8 (calibration on $S/calib, 8 frames)"
+build/bin/vedet-convert --checkpoint $S/checkpoint.pth --config "$CFG" --rig "$RIG" \
+  --calib $S/calib/features_*.npy --out "$OUT/model.vdet" | sed -n '1,4p'
+
+# The camera images the frame's features were computed from (the scene generator is
+# deterministic from the frame's seed), for the pictures.
+/usr/bin/python3 $S/generate.py --seed "$SEED" --png "$OUT/cameras_$ID" > "$OUT/cameras_$ID.txt"
+mapfile -t IMAGES < <(grep "\.png$" "$OUT/cameras_$ID.txt")
+PICTURE=(--camera-images "${IMAGES[@]}" --gt "$GT" --frame "$ID")
+
+echo "== int8 path on $ID"
+build/bin/vedet-run --model "$OUT/model.vdet" --features "$FEATS" --out "$OUT/dets_int8_$ID.json" \
+  --picture "$OUT/int8_$ID.png" "${PICTURE[@]}" | head -5
+echo "== float path on $ID"
+build/bin/vedet-run --checkpoint $S/checkpoint.pth --config "$CFG" --rig "$RIG" --features "$FEATS" \
+  --out "$OUT/dets_float_$ID.json" --picture "$OUT/float_$ID.png" "${PICTURE[@]}" | head -5
+
+for path in float int8; do
+  echo "== evaluation of the $path path on $ID against its ground truth (nuScenes metric)"
+  build/bin/vedet-eval --pred "$OUT/dets_${path}_$ID.json" --gt "$GT" --frame "$ID"
+done
+
+echo "== drift of int8 against float on $ID (report in $OUT/drift_$ID)"
+build/bin/vedet-drift --model "$OUT/model.vdet" --checkpoint $S/checkpoint.pth --config "$CFG" \
+  --rig "$RIG" --features "$FEATS" --report "$OUT/drift_$ID" | sed -n '1,13p;/^detections/,$p'
+echo "== pictures (six cameras and bird's-eye view, ground truth white dashed):"
+echo "   $OUT/int8_$ID.png, $OUT/float_$ID.png; drift: $OUT/drift_$ID/sqnr.png, $OUT/drift_$ID/bev.png"
+echo "   the whole validation set, float and int8 against PyTorch: the test synthetic.eval_float_int8"
+echo "   (tests/e2e/synthetic_eval.py; docs/quantization.md \"Trained model\")"

@@ -64,3 +64,22 @@ drift_test(tiny ${TINY} ${SMALL_RIG} 21 8 33 0.7)
 drift_test(v299_2frame ${MODELS}/vedet_v299_1600x640_2frame.json
   ${MODELS}/rigs/nuscenes-scene0061.json 11 4 33 0.75)
 set_tests_properties(drift.v299_2frame PROPERTIES RUN_SERIAL ON TIMEOUT 1500)
+
+# The trained synthetic model (models/synthetic) on its 16 validation frames: PyTorch and the
+# C++ float path give the same mAP / NDS (within 0.001); the int8 model, calibrated on frames
+# distinct from those, loses at most 0.2 mAP points; every layer output stays above 28 dB on
+# every frame and 95% of the float detections above 0.3 have an int8 match. Measured (docs/
+# quantization.md "Trained model"): float mAP 0.3127, int8 0.3142 (+0.15 points), worst layer
+# output 29.2 dB, 97.1% matched.
+add_test(NAME synthetic.eval_float_int8
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/synthetic_eval.py --bin $<TARGET_FILE_DIR:vedet-run>
+    --work ${WORK}/synthetic_eval --min-float-map 0.30 --map-tolerance 0.001
+    --max-int8-map-drop 0.002 --min-sqnr 28 --min-matched 0.95)
+set_tests_properties(synthetic.eval_float_int8 PROPERTIES LABELS "e2e;synthetic")
+
+# vedet-run --picture: the boxes projected into the camera images of a synthetic frame, checked
+# against the projection of its ground truth computed in Python (tests/e2e/camera_picture.py).
+add_test(NAME picture.cameras
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/camera_picture.py --vedet-run $<TARGET_FILE:vedet-run>
+    --work ${WORK}/camera_picture)
+set_tests_properties(picture.cameras PROPERTIES LABELS "e2e")
