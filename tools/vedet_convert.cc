@@ -11,15 +11,17 @@ const char kUsage[] =
     "                     [--calib-prev FEATURES.npy... --calib-motion MOTION.json...]\n"
     "                     [--calib-method minmax|percentile[:P]|mse|entropy]\n"
     "                     [--qk-bits 8|13] [--weight-rounding nearest|gptq]\n"
-    "                     [--int16 query-weights|none]\n"
+    "                     [--int16 GROUP,...|none]\n"
     "                     [--softmax-prob-bits 8|16] [--threads N] [--quiet]\n"
     "                     --out MODEL.vdet\n"
     "Calibrates on the float path (one frame per --calib file; 2-frame models take one past\n"
     "frame and one motion file per calibration frame), quantises, plans the arena and writes\n"
     "one model file. Default calibration: mse, weight rounding gptq. --qk-bits:\n"
     "attention queries and keys in int8, or 13-bit in int16 (the default; docs/quantization.md\n"
-    "has the measurements). --int16: tensor groups kept in int16 where int8 loses accuracy\n"
-    "(query-weights: the query-side projections' weights as 12-bit int16; default none).\n";
+    "has the measurements). --int16: the tensor groups kept in int16 where int8 loses\n"
+    "accuracy, replacing the default list: box-hidden (the box branch's hidden activations;\n"
+    "the default), query-weights (the query-side projections' weights as 12-bit int16);\n"
+    "none keeps every group int8.\n";
 
 int run(int argc, char** argv) {
   using vedet::cli::Args;
@@ -56,10 +58,11 @@ int run(int argc, char** argv) {
     for (size_t p = 0; p <= list.size();) {
       const size_t e = std::min(list.find(',', p), list.size());
       const std::string g = list.substr(p, e - p);
-      if (g == "query-weights") o.int16.push_back(g);
+      if (g == "query-weights" || g == "box-hidden") o.int16.push_back(g);
       else if (g != "none" || list != "none")
         throw vedet::cli::UsageError{"--int16: unknown tensor group '" + g +
-                                     "' (a comma-separated list of: query-weights; or none)"};
+                                     "' (a comma-separated list of: box-hidden, query-weights; "
+                                     "or none)"};
       p = e + 1;
     }
   }

@@ -464,11 +464,15 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     if (!mask[i]) valid.push_back(i);
   const int32_t nvalid = static_cast<int32_t>(valid.size());
   for (const std::string& g : opt.int16)
-    if (g != "query-weights")
-      throw Error("--int16: unknown tensor group '" + g + "' (known: query-weights, none)");
+    if (g != "query-weights" && g != "box-hidden")
+      throw Error("--int16: unknown tensor group '" + g + "' (known: box-hidden, query-weights, none)");
+  auto int16_group = [&](const char* g) {
+    return std::find(opt.int16.begin(), opt.int16.end(), g) != opt.int16.end();
+  };
   if (opt.qk_bits != 8 && opt.qk_bits != 13)
     throw Error("--qk-bits: expected 8 or 13, got " + std::to_string(opt.qk_bits));
-  const int8::DecoderDims d = int8::decoder_dims(cfg, cams, layout, nvalid, opt.qk_bits);
+  const int reg_bits = int16_group("box-hidden") ? 16 : 8;
+  const int8::DecoderDims d = int8::decoder_dims(cfg, cams, layout, nvalid, opt.qk_bits, reg_bits);
   const Kind qk_kind = opt.qk_bits == 8 ? Kind::kSymmetric : Kind::kQk13;
   const int C = d.C, M = d.M, L = d.L;
 
@@ -663,7 +667,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   const int prob_one = opt.softmax_prob_one;
   // Weights of a linear with input tensor `input` (its Gram matrix when GPTQ rounding is on).
   // Query-side projections (int16 inputs) with int16 (12-bit) weights when chosen (--int16).
-  const int qw = std::find(opt.int16.begin(), opt.int16.end(), "query-weights") != opt.int16.end() ? 16 : 8;
+  const int qw = int16_group("query-weights") ? 16 : 8;
   auto qlin = [&](const fp::LinearW& lw, int row0, int rows, const std::string& input,
                   int bits = 8) {
     QuantLinear q = quantize_linear(lw, row0, rows, bits);
@@ -749,7 +753,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       if (i + 1 == dl.reg.size()) {
         t.linear_acc(rn, qr, rin);
       } else {
-        const ActQ h = from_stats(n("reg.h") + std::to_string(i), Kind::kRelu);
+        const ActQ h = from_stats(n("reg.h") + std::to_string(i), reg_bits == 16 ? Kind::kRelu16 : Kind::kRelu);
         t.linear(rn, qr, rin, h, true);
         rin = h;
       }
@@ -785,6 +789,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
                                t.int16_weights.end());
   meta.int16_tensors = summary.int16_tensors;
   meta.qk_bits = opt.qk_bits;
+  meta.reg_hidden_bits = reg_bits;
   meta.activations = summary.activations;
   progress("writing " + opt.out);
   summary.file_bytes = writer.write(opt.out, meta);

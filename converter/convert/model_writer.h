@@ -27,6 +27,7 @@ class ModelWriter {
     uint64_t calib_hash = 0;
     std::vector<std::string> int16_tensors;
     int qk_bits = 8;
+    int reg_hidden_bits = 8;
     std::vector<ActivationSummary> activations;
   };
 

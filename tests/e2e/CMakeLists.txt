@@ -61,6 +61,8 @@ function(drift_test name config rig seed frames min_sqnr min_matched)
   set_tests_properties(drift.${name} PROPERTIES LABELS "e2e;drift")
 endfunction()
 drift_test(tiny ${TINY} ${SMALL_RIG} 21 8 33 0.7)
+# Every tensor group int8 (--int16 none: int8 box-branch hidden activations).
+drift_test(tiny_int16_none ${TINY} ${SMALL_RIG} 21 8 33 0.7 --int16 none)
 drift_test(v299_2frame ${MODELS}/vedet_v299_1600x640_2frame.json
   ${MODELS}/rigs/nuscenes-scene0061.json 11 4 33 0.75)
 set_tests_properties(drift.v299_2frame PROPERTIES RUN_SERIAL ON TIMEOUT 1500)
@@ -69,7 +71,7 @@ set_tests_properties(drift.v299_2frame PROPERTIES RUN_SERIAL ON TIMEOUT 1500)
 # C++ float path give the same mAP / NDS (within 0.001); the int8 model, calibrated on frames
 # distinct from those, loses at most 0.2 mAP points; every layer output stays above 28 dB on
 # every frame and 95% of the float detections above 0.3 have an int8 match. Measured (docs/
-# quantization.md "Trained model"): float mAP 0.3127, int8 0.3142 (+0.15 points), worst layer
+# quantization.md "Trained model"): float mAP 0.3127, int8 0.3127 (+0.00 points), worst layer
 # output 29.2 dB, 97.1% matched.
 add_test(NAME synthetic.eval_float_int8
   COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/synthetic_eval.py --bin $<TARGET_FILE_DIR:vedet-run>

@@ -523,12 +523,16 @@ ByteMap map_model(const uint8_t* buf, size_t size) {
 
   if (const fb::Calibration* cal = m->calibration()) {
     using K = fb::Calibration;
-    mark_table(map, cal, "calibration", I,
+    // Read by the runtime: the storage bits of attention Q/K and of the box branch's hidden
+    // activations (so the table's structure is read too); the rest is provenance.
+    mark_table(map, cal, "calibration", S,
                {{K::VT_METHOD, 4, I, "method"},
                 {K::VT_FRAMES, 4, I, "frames"},
                 {K::VT_DATA_HASH, 8, I, "data_hash"},
                 {K::VT_INT16_TENSORS, 4, I, "int16_tensors"},
-                {K::VT_SMOOTHING, 1, I, "smoothing"}});
+                {K::VT_SMOOTHING, 1, I, "smoothing"},
+                {K::VT_QK_BITS, 4, C, "qk_bits"},
+                {K::VT_REG_HIDDEN_BITS, 4, C, "reg_hidden_bits"}});
     mark_string(map, cal->method(), I, I, "calibration.method");
     if (const auto* names = cal->int16_tensors()) {
       mark_vector(map, names, I, I, "calibration.int16_tensors");
@@ -827,6 +831,16 @@ TEST(ModelLoader, CheckedValuesAreRefusedWithTheirReason) {
                      "q misaligned");
     c.expect_refused(c.field(q, fb::ArenaBuffer::VT_SIZE), q->size() + 64, "buffer q",
                      "q larger than the decoder's");
+  }
+  {
+    const fb::Calibration* cal = m->calibration();
+    ASSERT_EQ(cal->reg_hidden_bits(), 16) << "the fixture converts with the default box-hidden";
+    const size_t rb = c.field(cal, fb::Calibration::VT_REG_HIDDEN_BITS);
+    c.expect_refused(rb, int32_t(12), "box-branch hidden activation bits must be 8 or 16",
+                     "reg_hidden_bits 12");
+    c.expect_refused(rb, int32_t(8), "buffer reg_a does not match", "reg_hidden_bits 8");
+    const size_t qb = c.field(cal, fb::Calibration::VT_QK_BITS);
+    c.expect_refused(qb, int32_t(9), "attention query/key bits must be 8 or 13", "qk_bits 9");
   }
   {
     for (const fb::Activation* a : *m->activations())

@@ -48,6 +48,15 @@ CONFIGS = {
     "q13-k13-wq12-wt8-wh8": dict(BASE, q=13, k=13, kself=13, wq=12, wt=8, wh=8),
     "q13-k13-wq16-wt8-wh8": dict(BASE, q=13, k=13, kself=13, wq=16, wt=8, wh=8),
     "q13-k13-wq12-wt8-wh12": dict(BASE, q=13, k=13, kself=13, wq=12, wt=8, wh=12),
+    # Closer to the runtime: the past frame's positional encoding computed in int8 (pe: int8
+    # Fourier input, weights and hidden activations), int8 box-branch hidden activations (regh).
+    "runtime-wq12": dict(BASE, q=13, k=13, kself=13, wq=12, wt=8, wh=8, pe=8, regh=8),
+    "runtime-wq12-pe-exact": dict(BASE, q=13, k=13, kself=13, wq=12, wt=8, wh=8, regh=8),
+    "runtime-wq12-regh-exact": dict(BASE, q=13, k=13, kself=13, wq=12, wt=8, wh=8, pe=8),
+    "runtime-wq12-v16": dict(BASE, q=13, k=13, kself=13, wq=12, wt=8, wh=8, pe=8, regh=8, v=16, vself=16),
+    "runtime-wq12-tok16": dict(BASE, q=13, k=13, kself=13, wq=12, wt=8, wh=8, pe=8, regh=8, tok=16),
+    "runtime-wq12-wt12": dict(BASE, q=13, k=13, kself=13, wq=12, wt=12, wh=8, pe=8, regh=8),
+    "runtime-wq12-wh12": dict(BASE, q=13, k=13, kself=13, wq=12, wt=8, wh=12, pe=8, regh=8),
 }
 
 
@@ -105,6 +114,40 @@ def quantize_weights_(head, query=8, token=8, heads=0):
                     fq_rows_(m.weight.data, heads)
 
 
+def fq_act(t, bits=8, unsigned=False):
+    """Per-tensor rounding with the 99.99th-percentile clip (unsigned: [0, 2^bits - 1])."""
+    T = np.percentile(t.abs().numpy(), 99.99)
+    if unsigned:
+        s = T / (2 ** bits - 1)
+        return (t / s).round().clamp(0, 2 ** bits - 1) * s
+    s = T / (2 ** (bits - 1) - 1)
+    lim = 2 ** (bits - 1) - 1
+    return (t / s).round().clamp(-lim, lim) * s
+
+
+def int8_mlp(mlp, x):
+    """Linear/GELU stack with int8 input, per-row int8 weights and int8 hidden activations."""
+    h = fq_act(x)
+    for m in mlp:
+        if isinstance(m, torch.nn.Linear):
+            w = m.weight.data.clone()
+            fq_rows_(w)
+            h = h @ w.T + m.bias
+        else:
+            h = fq_act(m(h))
+    return h
+
+
+def int8_reg(branch, o):
+    """A box branch with int8 hidden activations (after each ReLU)."""
+    h = o
+    for m in branch:
+        h = m(h)
+        if isinstance(m, torch.nn.ReLU):
+            h = fq_act(h, unsigned=True)
+    return h
+
+
 def evaluate(a, bits, mask):
     global head, dec, X, P, qpos
     head = ref.load_model(f"{a.case}/checkpoint.pth", cfg).double().pts_bbox_head
@@ -114,7 +157,13 @@ def evaluate(a, bits, mask):
         quantize_weights_(head, query=bits.get("wq", 0), token=bits.get("wt", 0),
                           heads=bits.get("wh", 0))
     X = inp["memory"].double()[~mask]
-    P = head.input_ray_encoding(inp["token_encoding"].double())[~mask]
+    P = head.input_ray_encoding(inp["token_encoding"].double())
+    if bits.get("pe") and cfg["frames"] == 2:
+        # The past frame's encoding (the second half of the tokens) through an int8 MLP.
+        half = P.shape[0] // 2
+        P = P.clone()
+        P[half:] = int8_mlp(head.input_ray_encoding.mlp, inp["token_encoding"].double()[half:])
+    P = P[~mask]
     qpos = head.query_pos().double()
     dec = head.det_transformer.det_decoders
     lo, cl, bx, _ = run(bits)
@@ -171,7 +220,8 @@ def run(bits, calib=None):
         outs.append(fq(t+"o", dec.post_norm(x), "x"))
     lo = torch.stack(outs)
     cls = torch.stack([head.cls_branch[l](o) for l, o in enumerate(lo)])
-    reg = torch.stack([head.reg_branch[l](o) for l, o in enumerate(lo)])
+    reg = torch.stack([int8_reg(head.reg_branch[l], o) if bits.get("regh") else head.reg_branch[l](o)
+                       for l, o in enumerate(lo)])
     box = ref.correct_boxes(reg, head.query_points.double(), cfg["pc_range"], inp["mean_dt"])
     return lo, cls, box, rec
 

@@ -20,9 +20,10 @@ int DecoderDims::max_pe_hidden() const {
 }
 
 DecoderDims decoder_dims(const ModelConfig& cfg, int cameras, const ImageLayout& layout,
-                         int valid_cells, int qk_bits) {
+                         int valid_cells, int qk_bits, int reg_hidden_bits) {
   DecoderDims d;
   d.qk_bits = qk_bits;
+  d.reg_hidden_bits = reg_hidden_bits;
   d.C = cfg.embed_dims;
   d.M = cfg.num_query;
   d.L = cfg.num_layers;
@@ -65,8 +66,9 @@ std::vector<BufferSpec> decoder_buffers(const DecoderDims& d) {
   set(kBufQueryIn, "query_in", 2 * M * C, 2, last);
   set(kBufFfnHidden, "ffn_hidden", 2 * M * d.ffn, 2, last);
   set(kBufLayerOut, "layer_out", 2 * M * C, 2, last);
-  set(kBufRegA, "reg_a", M * d.max_reg_hidden(), 2, last);
-  set(kBufRegB, "reg_b", M * d.max_reg_hidden(), 2, last);
+  const uint64_t rb = d.reg_hidden_bytes();
+  set(kBufRegA, "reg_a", rb * M * d.max_reg_hidden(), 2, last);
+  set(kBufRegB, "reg_b", rb * M * d.max_reg_hidden(), 2, last);
   set(kBufClsAcc, "cls_acc", 8 * M * d.classes, 2, last);
   set(kBufBoxAcc, "box_acc", 8 * M * ModelConfig::kCodeSize, 2, last);
   set(kBufClsFloat, "cls_float", 4 * M * d.classes, 2, last);

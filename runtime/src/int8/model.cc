@@ -244,7 +244,11 @@ bool Model::load(const void* data, size_t size, std::string* error) {
       return fail(error, "model: attention query/key bits must be 8 or 13, got " + std::to_string(qk_bits));
     if (qk_bits == 13 && cfg_.head_dim() > kernels::kAttentionMaxHeadDim16)
       return fail(error, "model: 13-bit attention needs a head dimension <= 128");
-    dims_ = decoder_dims(cfg_, static_cast<int>(r->cameras()->size()), l, n, qk_bits);
+    const int reg_bits = m->calibration() ? m->calibration()->reg_hidden_bits() : 8;
+    if (reg_bits != 8 && reg_bits != 16)
+      return fail(error, "model: box-branch hidden activation bits must be 8 or 16, got " +
+                             std::to_string(reg_bits));
+    dims_ = decoder_dims(cfg_, static_cast<int>(r->cameras()->size()), l, n, qk_bits, reg_bits);
     if (int64_t(dims_.tokens()) * dims_.C > (int64_t(1) << 31))
       return fail(error, "model: too many tokens for this runtime");
   }
@@ -633,14 +637,15 @@ bool Model::prepare(std::string* error) {
     t.layernorm(n("post_norm"), C, 16, 16, &o.post_norm);
     t.acc(n("cls"), d.classes, C, 16, &o.cls);
     int in = C;
+    const int rb = d.reg_hidden_bits;
     o.reg_hidden.resize(d.reg_hidden.size());
     for (size_t i = 0; i < d.reg_hidden.size(); ++i) {
       t.linear(n("reg") + std::to_string(i), d.reg_hidden[i], in, true, &o.reg_hidden[i],
-               i == 0 ? 16 : 8);
+               i == 0 ? 16 : rb, rb);
       in = d.reg_hidden[i];
     }
     t.acc(n("reg") + std::to_string(d.reg_hidden.size()), ModelConfig::kCodeSize, in,
-          d.reg_hidden.empty() ? 16 : 8, &o.reg_out);
+          d.reg_hidden.empty() ? 16 : rb, &o.reg_out);
     act(n("o"), &o.layer_out);
   }
   if (!t.ok) {

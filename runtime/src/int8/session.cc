@@ -72,7 +72,7 @@ struct Session::Impl {
   int32_t* cam_bias = nullptr;
   void *q = nullptr, *ks = nullptr, *kc = nullptr;  // int8 or int16 (qk_bits)
   int8_t *vs = nullptr, *vc = nullptr;
-  int8_t *reg_a = nullptr, *reg_b = nullptr;
+  void *reg_a = nullptr, *reg_b = nullptr;  // int8 or int16 (reg_hidden_bits)
   int16_t *ffn_h = nullptr, *att = nullptr, *sub = nullptr, *res = nullptr, *x16 = nullptr, *qin = nullptr,
           *o = nullptr;
   int64_t *cls_acc = nullptr, *box_acc = nullptr;
@@ -436,7 +436,7 @@ void Session::Impl::heads(const LayerOps& ops, float velocity_divisor) {
   });
   rows_acc(o, M, ops.cls, cls_acc, cls_f);
   const void* cur = o;
-  int8_t* bufs[2] = {reg_a, reg_b};
+  void* bufs[2] = {reg_a, reg_b};
   for (size_t i = 0; i < ops.reg_hidden.size(); ++i) {
     const LinearOp& op = ops.reg_hidden[i];
     rows_linear(cur, op.k, M, op, bufs[i % 2], op.n);

@@ -15,10 +15,12 @@ struct ConvertOptions {
   int softmax_prob_one = 32767;             // e_j at the row maximum (quant/softmax.h)
   int qk_bits = 13;                         // attention queries and keys: 8 or 13 (int16)
   std::string weight_rounding = "gptq";     // gptq (output-error-aware rounding) | nearest
-  // Tensor groups stored as int16 (docs/quantization.md): "query-weights" = the query-side
-  // projections' weights as 12-bit values in int16. Off by default: with GPTQ rounding it
-  // measured +0.7 dB at the last layer for 40% more file.
-  std::vector<std::string> int16;
+  // Tensor groups stored as int16 (docs/quantization.md):
+  //   "box-hidden": the box branch's hidden activations (after each ReLU). On by default: the
+  //     box centres are the most sensitive output (docs/quantization.md has the measurement).
+  //   "query-weights": the query-side projections' weights as 12-bit values in int16. Off by
+  //     default: with GPTQ rounding it measured +0.7 dB at the last layer for 40% more file.
+  std::vector<std::string> int16 = {"box-hidden"};
   std::function<void(const std::string&)> progress;  // one line per step (may be empty)
 };
 
