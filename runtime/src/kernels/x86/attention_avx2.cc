@@ -1,91 +1,19 @@
 // Fused streaming attention, AVX2 + FMA. Bit-exact with attention_scalar.cc (see
-// attention_x86.h for the method). Compiled with -mavx2 -mfma; everything here except the four
-// entry points and the test hooks has internal linkage.
-// GCC 12.2's AVX-512 headers trip -Wuninitialized on their own _mm512_undefined_* (GCC bug
-// 105593, fixed in 12.3): silenced for the header only.
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wuninitialized"
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#include <immintrin.h>
-#pragma GCC diagnostic pop
-
+// attention_x86.h for the method). Compiled with -mavx2 -mfma. This file supplies the 8-lane
+// pieces (struct Avx2); the driver, the exactness setup and the scratch layout are
+// attention_x86_impl.h's, instantiated here. Everything except the four entry points and the
+// test hooks has internal linkage (see attention_x86_impl.h for why that matters).
 #include <cstddef>
 #include <cstdint>
 
-#include "../attention.h"
 #include "attention_x86.h"
-#include "vedet/quant/fixed_exp.h"
-#include "vedet/quant/requant.h"
-#include "vedet/quant/softmax.h"
-#include "vedet/quant/tables.h"
+#include "attention_x86_impl.h"
 
 namespace vedet {
 namespace kernels {
 namespace {
 
 using quant::SoftmaxParams;
-namespace qd = quant::detail;
-
-// =============================================================================================
-// Exactness setup (scalar; the same code as in attention_avx512vnni.cc, which explains it)
-// =============================================================================================
-
-bool compute_constants_ok() {
-  const int64_t lo_max = (int64_t(1) << 26) - 1;
-  auto rmul = [lo_max](int64_t a) { return (a * lo_max + (int64_t(1) << 31)) >> 32; };
-  const int64_t c1 = qd::kExp2Poly[0], c2 = qd::kExp2Poly[1], c3 = qd::kExp2Poly[2],
-                c4 = qd::kExp2Poly[3];
-  const int64_t lim = int64_t(1) << 36;
-  if (c4 < 0 || c4 >= (int64_t(1) << 32) || c3 >= (int64_t(1) << 32)) return false;
-  if (c3 - rmul(c4) < 0 || c2 - rmul(c3) < 0 || c1 - rmul(c2) < 0) return false;
-  if (c1 >= lim || c2 >= lim || c3 >= lim || rmul(c1) > lim) return false;
-  if (qd::kExp2Table[0] > (uint32_t(1) << 31)) return false;
-  for (int i = 1; i < 64; ++i)
-    if (qd::kExp2Table[i] >= qd::kExp2Table[i - 1]) return false;
-  return uint64_t(qd::kExp2Table[63]) * 2 >= qd::kExp2Table[0];
-}
-
-// Evaluated per call (some tens of ns): no function-local static, hence no __cxa_guard.
-bool constants_ok() { return compute_constants_ok(); }
-
-bool exp_threshold(const SoftmaxParams& p, int32_t* d0) {
-  if (!constants_ok()) return false;
-  if (p.prob_one < 1 || p.prob_one > 32767 || p.to_exp2.is_zero()) return false;
-  const int n = p.to_exp2.right_shift();
-  if (n < 1 || n > 31) return false;  // 31: the odd lanes' u is moved up by 32 - n
-  const int64_t P = p.prob_one;
-  auto eb = [P](int c) {
-    const int k = c >> 6, hi = c & 63;
-    const uint64_t yb = (uint64_t(qd::kExp2Table[hi]) + (uint64_t(1) << k)) >> (k + 1);
-    return (int64_t(yb) * P + (int64_t(1) << 29)) >> 30;
-  };
-  int lo = 0, hi = 31 * 64;
-  while (lo < hi) {
-    const int mid = (lo + hi) / 2;
-    if (eb(mid) == 0)
-      hi = mid;
-    else
-      lo = mid + 1;
-  }
-  const int64_t u0 = int64_t(lo) << 20;
-  auto u_of = [&p](int64_t d) { return -int64_t(quant::requantize(int32_t(d), p.to_exp2)); };
-  if (u_of(INT32_MIN) < u0) return false;
-  int64_t dlo = INT32_MIN, dhi = 0;
-  while (dhi - dlo > 1) {
-    const int64_t mid = dlo + (dhi - dlo) / 2;
-    if (u_of(mid) < u0)
-      dhi = mid;
-    else
-      dlo = mid;
-  }
-  *d0 = int32_t(dhi);
-  return true;
-}
-
-inline int32_t row_threshold(int32_t row_max, int32_t d0) {
-  const int64_t t = int64_t(row_max) + d0;
-  return t < INT32_MIN ? INT32_MIN : int32_t(t);
-}
 
 // =============================================================================================
 // softmax_exp on 8 lanes: the recipe of exp16 in attention_avx512vnni.cc (see its comment for the
@@ -94,7 +22,7 @@ inline int32_t row_threshold(int32_t row_max, int32_t d0) {
 // exactly; the table lookup is a gather.
 // =============================================================================================
 
-struct ExpConst {
+struct ExpConst256 {
   __m256i mult;       // epi64: M
   __m256i round_n;    // epi64: 2^(n-1) - 1
   __m256i shift_n;    // epi64: n
@@ -102,18 +30,6 @@ struct ExpConst {
   __m256i p_hi;       // epi32: P << 16
   __m256i p_lo;       // epi32: P
 };
-
-ExpConst make_exp_const(const SoftmaxParams& p) {
-  ExpConst c;
-  const int n = p.to_exp2.right_shift();
-  c.mult = _mm256_set1_epi64x(p.to_exp2.multiplier());
-  c.round_n = _mm256_set1_epi64x((int64_t(1) << (n - 1)) - 1);
-  c.shift_n = _mm256_set1_epi64x(n);
-  c.shift_32n = _mm256_set1_epi64x(32 - n);
-  c.p_hi = _mm256_set1_epi32(p.prob_one << 16);
-  c.p_lo = _mm256_set1_epi32(p.prob_one);
-  return c;
-}
 
 #define VEDET_HI_TO_LO(x) _mm256_shuffle_epi32(x, 0xF5)  // dwords 1,1,3,3 per 128 bits
 #define VEDET_RMUL36(x, l)                                                                  \
@@ -176,7 +92,7 @@ ExpConst make_exp_const(const SoftmaxParams& p) {
 // dependency chain of one evaluation is long), on the lanes of valid* (all-ones lanes) with
 // s >= thr, 0 elsewhere; s <= m. *any: some lane is live.
 inline void exp8x2(__m256i sA, __m256i sB, __m256i m, __m256i thr, __m256i validA,
-                   __m256i validB, const ExpConst& c, __m256i* outA, __m256i* outB, bool* any) {
+                   __m256i validB, const ExpConst256& c, __m256i* outA, __m256i* outB, bool* any) {
   const __m256i liveA = _mm256_andnot_si256(_mm256_cmpgt_epi32(thr, sA), validA);
   const __m256i liveB = _mm256_andnot_si256(_mm256_cmpgt_epi32(thr, sB), validB);
   const __m256i both = _mm256_or_si256(liveA, liveB);
@@ -199,11 +115,7 @@ inline void exp8x2(__m256i sA, __m256i sB, __m256i m, __m256i thr, __m256i valid
 // Packing
 // =============================================================================================
 
-constexpr int kTileKeys = kAttentionKeyTile;  // 256 keys per tile
-constexpr int kTileGroups = kTileKeys / 8;    // 8-key groups
-constexpr int kTileBlocks = kTileKeys / 16;   // 16-key blocks (8 e pairs)
-constexpr int kChunkRows = 64;
-constexpr int kRowBlock = 4;
+constexpr int kTileBlocks = kTileKeys / 16;  // 16-key blocks (8 e pairs)
 
 inline __m256i prefix_lanes(int n) {  // all-ones in lanes < n
   return _mm256_cmpgt_epi32(_mm256_set1_epi32(n), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
@@ -249,65 +161,6 @@ inline void transpose8(__m256i (&r)[8]) {
   for (int c = 0; c < 4; ++c) {
     r[c] = _mm256_permute2x128_si256(s[c], s[4 + c], 0x20);
     r[4 + c] = _mm256_permute2x128_si256(s[c], s[4 + c], 0x31);
-  }
-}
-
-// K tile -> kp[g][i][8]: lane j of (g, i) = (k[8g + j][2i], k[8g + j][2i + 1]).
-template <class T>
-void pack_k(const T* k, int ldk, int n, int hd, int hp, int ng, int32_t* kp) {
-  for (int g = 0; g < ng; ++g) {
-    for (int e0 = 0; e0 < hd; e0 += 16) {
-      __m256i r[8];
-#pragma GCC unroll 8
-      for (int j = 0; j < 8; ++j) {
-        const int key = 8 * g + j;
-        r[j] = key < n ? load_elems16(k + static_cast<size_t>(key) * ldk + e0, hd - e0)
-                       : _mm256_setzero_si256();
-      }
-      transpose8(r);
-      // All 8 rows: rows beyond hp land in the next group (written after this one) or in the
-      // slack after the last group (kp has 8 rows of it).
-      int32_t* dst = kp + (static_cast<size_t>(g) * hp + e0 / 2) * 8;
-#pragma GCC unroll 8
-      for (int i = 0; i < 8; ++i)
-        _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst + 8 * i), r[i]);
-    }
-  }
-}
-
-// V tile -> vp[p][hd16], pairs p = 8 b + l of keys (16 b + l, 16 b + 8 + l).
-void pack_v(const int8_t* v, int ldv, int n, int hd, int hd16, int nb, int32_t* vp) {
-  for (int b = 0; b < nb; ++b) {
-    for (int l = 0; l < 8; ++l) {
-      const int j0 = 16 * b + l, j1 = j0 + 8;
-      int32_t* dst = vp + static_cast<size_t>(8 * b + l) * hd16;
-      const int8_t* r0 = v + static_cast<size_t>(j0) * ldv;
-      const int8_t* r1 = v + static_cast<size_t>(j1) * ldv;
-      for (int i0 = 0; i0 < hd16; i0 += 16) {
-        const __m128i a = j0 < n ? load_bytes16(r0 + i0, hd - i0) : _mm_setzero_si128();
-        const __m128i bb = j1 < n ? load_bytes16(r1 + i0, hd - i0) : _mm_setzero_si128();
-        _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst + i0),
-                            _mm256_cvtepi8_epi16(_mm_unpacklo_epi8(a, bb)));
-        _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst + i0 + 8),
-                            _mm256_cvtepi8_epi16(_mm_unpackhi_epi8(a, bb)));
-      }
-    }
-  }
-}
-
-template <class T>
-void pack_q(const T* q, int ldq, int rc, int rows_p, int hd, int hp, int32_t* qp) {
-  for (int r = 0; r < rows_p; ++r) {
-    for (int i = 0; i < hp; ++i) {
-      int32_t lo = 0, hi = 0;
-      if (r < rc) {
-        const T* row = q + static_cast<size_t>(r) * ldq;
-        lo = row[2 * i];
-        if (2 * i + 1 < hd) hi = row[2 * i + 1];
-      }
-      qp[static_cast<size_t>(r) * hp + i] =
-          int32_t(uint32_t(uint16_t(int16_t(lo))) | (uint32_t(uint16_t(int16_t(hi))) << 16));
-    }
   }
 }
 
@@ -393,219 +246,154 @@ void pv4(const int32_t* eb, const int32_t* vp, int hd16, uint32_t bmask, int64_t
   }
 }
 
-// Prefetches rows [r0, r1) (the first `width` elements of each) of the next tile into L1.
-template <class T>
-inline void prefetch_rows(const T* base, int ld, int r0, int r1, int width) {
-  const size_t row_bytes = sizeof(T) * static_cast<size_t>(width);
-  for (int r = r0; r < r1; ++r) {
-    const char* p = reinterpret_cast<const char*>(base + static_cast<size_t>(r) * ld);
-    for (size_t off = 0; off < row_bytes; off += 64) _mm_prefetch(p + off, _MM_HINT_T0);
-    _mm_prefetch(p + row_bytes - 1, _MM_HINT_T0);
+// =============================================================================================
+// The hooks of attention_x86_impl.h
+// =============================================================================================
+
+struct Avx2 {
+  static constexpr int kLanes = 8;       // 8-key groups
+  static constexpr int kQkGroups = 2;    // qk4x2
+  static constexpr bool kPvRows8 = false;  // 16 ymm: no room for 8-row P V blocks
+
+  using ExpConst = ExpConst256;
+  static ExpConst make_exp_const(const SoftmaxParams& p) {
+    ExpConst c;
+    const int n = p.to_exp2.right_shift();
+    c.mult = _mm256_set1_epi64x(p.to_exp2.multiplier());
+    c.round_n = _mm256_set1_epi64x((int64_t(1) << (n - 1)) - 1);
+    c.shift_n = _mm256_set1_epi64x(n);
+    c.shift_32n = _mm256_set1_epi64x(32 - n);
+    c.p_hi = _mm256_set1_epi32(p.prob_one << 16);
+    c.p_lo = _mm256_set1_epi32(p.prob_one);
+    return c;
   }
-}
 
-// =============================================================================================
-// Scratch layout
-// =============================================================================================
+  // K tile -> kp[g][i][8]: lane j of (g, i) = (k[8g + j][2i], k[8g + j][2i + 1]).
+  template <class T>
+  static void pack_k(const T* k, int ldk, int n, int hd, int hp, int ng, int32_t* kp) {
+    for (int g = 0; g < ng; ++g) {
+      for (int e0 = 0; e0 < hd; e0 += 16) {
+        __m256i r[8];
+#pragma GCC unroll 8
+        for (int j = 0; j < 8; ++j) {
+          const int key = 8 * g + j;
+          r[j] = key < n ? load_elems16(k + static_cast<size_t>(key) * ldk + e0, hd - e0)
+                         : _mm256_setzero_si256();
+        }
+        transpose8(r);
+        // All 8 rows: rows beyond hp land in the next group (written after this one) or in the
+        // slack after the last group (kp has 8 rows of it).
+        int32_t* dst = kp + (static_cast<size_t>(g) * hp + e0 / 2) * 8;
+#pragma GCC unroll 8
+        for (int i = 0; i < 8; ++i)
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst + 8 * i), r[i]);
+      }
+    }
+  }
 
-inline size_t up64(size_t n) { return (n + 63) / 64 * 64; }
-
-struct Layout {
-  int64_t* acc;      // [rows_p][hd16]
-  int32_t* ebuf;     // [rows_p][128]
-  int32_t* lanemax;  // [rows_p][8]
-  int32_t* rmax;     // [rows_p]
-  int32_t* thr;      // [rows_p]
-  uint32_t* nz;      // [rows_p]
-  int64_t* sum;      // [rows_p]
-  int32_t* qp;       // [rows_p][hp]
-  int32_t* kp;       // [32][hp][8] + 8 rows of slack
-  int32_t* vp;       // [128][hd16]
-  int32_t* sbuf;     // [8][8]: scores of 4 rows x 16 keys
-  size_t bytes;
-};
-
-Layout carve(void* base, int rows_p, int hd16, int hp) {
-  char* p = static_cast<char*>(base);
-  size_t off = 0;
-  auto take = [&](size_t bytes) {
-    char* q = p + off;
-    off += up64(bytes);
-    return q;
-  };
-  const size_t rp = static_cast<size_t>(rows_p);
-  Layout l;
-  l.acc = reinterpret_cast<int64_t*>(take(sizeof(int64_t) * rp * hd16));
-  l.ebuf = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * kTileBlocks * 8));
-  l.lanemax = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * 8));
-  l.rmax = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp));
-  l.thr = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp));
-  l.nz = reinterpret_cast<uint32_t*>(take(sizeof(uint32_t) * rp));
-  l.sum = reinterpret_cast<int64_t*>(take(sizeof(int64_t) * rp));
-  l.qp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * hp));
-  l.kp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * (kTileGroups * hp + 8) * 8));
-  l.vp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * (kTileKeys / 2) * hd16));
-  l.sbuf = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * 8 * 8));
-  l.bytes = off;
-  return l;
-}
-
-// =============================================================================================
-// The kernel
-// =============================================================================================
-
-template <class T>
-void chunk(const T* q, int ldq, int rc, const T* k, int ldk, const int8_t* v, int ldv,
-           int tokens, int hd, const AttentionParams& p, int32_t d0, const ExpConst& ec,
-           int16_t* out, int ldo, const Layout& L) {
-  const int hd16 = (hd + 15) / 16 * 16;
-  const int hp = (hd + 1) / 2;
-  const int rows_p = (rc + kRowBlock - 1) / kRowBlock * kRowBlock;
-  pack_q(q, ldq, rc, rows_p, hd, hp, L.qp);
-  __m256i* lanemax = reinterpret_cast<__m256i*>(L.lanemax);
-
-  // Pass 1: the exact row maxima.
-  for (int r = 0; r < rows_p; ++r) _mm256_storeu_si256(lanemax + r, _mm256_set1_epi32(INT32_MIN));
-  for (int t0 = 0; t0 < tokens; t0 += kTileKeys) {
-    const int n = tokens - t0 < kTileKeys ? tokens - t0 : kTileKeys;
-    const int ng = (n + 7) / 8;
-    const int ng2 = (ng + 1) / 2 * 2;
-    pack_k(k + static_cast<size_t>(t0) * ldk, ldk, n, hd, hp, ng2, L.kp);
-    const int next = tokens - t0 - n < kTileKeys ? tokens - t0 - n : kTileKeys;  // keys of t + 1
-    const T* knext = k + static_cast<size_t>(t0 + n) * ldk;
-    const int nrb = rows_p / 4;
-    for (int r0 = 0; r0 < rows_p; r0 += 4) {
-      const int rb = r0 / 4;
-      prefetch_rows(knext, ldk, next * rb / nrb, next * (rb + 1) / nrb, hd);
-      for (int g0 = 0; g0 < ng; g0 += 2) {
-        qk4x2(L.qp + static_cast<size_t>(r0) * hp, hp, L.kp + static_cast<size_t>(g0) * hp * 8,
-              L.sbuf);
-        const __m256i lowest = _mm256_set1_epi32(INT32_MIN);
-        for (int g = 0; g < 2; ++g) {
-          const __m256i valid = prefix_lanes(n - 8 * (g0 + g));
-          for (int r = 0; r < 4; ++r) {
-            const __m256i sc =
-                _mm256_loadu_si256(reinterpret_cast<const __m256i*>(L.sbuf + (2 * r + g) * 8));
-            _mm256_storeu_si256(lanemax + r0 + r,
-                                _mm256_max_epi32(_mm256_loadu_si256(lanemax + r0 + r),
-                                                 _mm256_blendv_epi8(lowest, sc, valid)));
-          }
+  // V tile -> vp[p][hd16], pairs p = 8 b + l of keys (16 b + l, 16 b + 8 + l).
+  static void pack_v(const int8_t* v, int ldv, int n, int hd, int hd16, int nb, int32_t* vp) {
+    for (int b = 0; b < nb; ++b) {
+      for (int l = 0; l < 8; ++l) {
+        const int j0 = 16 * b + l, j1 = j0 + 8;
+        int32_t* dst = vp + static_cast<size_t>(8 * b + l) * hd16;
+        const int8_t* r0 = v + static_cast<size_t>(j0) * ldv;
+        const int8_t* r1 = v + static_cast<size_t>(j1) * ldv;
+        for (int i0 = 0; i0 < hd16; i0 += 16) {
+          const __m128i a = j0 < n ? load_bytes16(r0 + i0, hd - i0) : _mm_setzero_si128();
+          const __m128i bb = j1 < n ? load_bytes16(r1 + i0, hd - i0) : _mm_setzero_si128();
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst + i0),
+                              _mm256_cvtepi8_epi16(_mm_unpacklo_epi8(a, bb)));
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst + i0 + 8),
+                              _mm256_cvtepi8_epi16(_mm_unpackhi_epi8(a, bb)));
         }
       }
     }
   }
-  for (int r = 0; r < rows_p; ++r) {
-    alignas(32) int32_t lm[8];
-    _mm256_store_si256(reinterpret_cast<__m256i*>(lm), _mm256_loadu_si256(lanemax + r));
-    int32_t m = lm[0];
-    for (int i = 1; i < 8; ++i) m = lm[i] > m ? lm[i] : m;
-    L.rmax[r] = m;
-    L.thr[r] = row_threshold(m, d0);
-    L.sum[r] = 0;
-  }
-  for (size_t i = 0; i < static_cast<size_t>(rows_p) * hd16; ++i) L.acc[i] = 0;
 
-  // Pass 2.
-  const int estride = kTileBlocks * 8;  // int32 e pairs per row
-  for (int t0 = 0; t0 < tokens; t0 += kTileKeys) {
-    const int n = tokens - t0 < kTileKeys ? tokens - t0 : kTileKeys;
+  // Pass 1 for 4 query rows and one tile of n keys: lanemax[r][lane] = max(lanemax, scores).
+  static void max_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, int32_t* lanemax,
+                        int32_t* sbuf) {
     const int ng = (n + 7) / 8;
-    const int ng2 = (ng + 1) / 2 * 2;
-    const int nb = (n + 15) / 16;
-    pack_k(k + static_cast<size_t>(t0) * ldk, ldk, n, hd, hp, ng2, L.kp);
-    pack_v(v + static_cast<size_t>(t0) * ldv, ldv, n, hd, hd16, nb, L.vp);
-    const int next = tokens - t0 - n < kTileKeys ? tokens - t0 - n : kTileKeys;
-    const T* knext = k + static_cast<size_t>(t0 + n) * ldk;
-    const int8_t* vnext = v + static_cast<size_t>(t0 + n) * ldv;
-    const int nrb = rows_p / 4;
-    for (int r0 = 0; r0 < rows_p; r0 += 4) {
-      const int rb = r0 / 4;
-      prefetch_rows(knext, ldk, next * rb / nrb, next * (rb + 1) / nrb, hd);
-      prefetch_rows(vnext, ldv, next * rb / nrb, next * (rb + 1) / nrb, hd);
-      __m256i sv[4];
-      uint32_t nzm[4] = {0, 0, 0, 0};
-      for (int r = 0; r < 4; ++r) sv[r] = _mm256_setzero_si256();
-      for (int b = 0; b < nb; ++b) {
-        qk4x2(L.qp + static_cast<size_t>(r0) * hp, hp, L.kp + static_cast<size_t>(2 * b) * hp * 8,
-              L.sbuf);
-        const __m256i va = prefix_lanes(n - 16 * b), vb = prefix_lanes(n - 16 * b - 8);
+    __m256i* lm = reinterpret_cast<__m256i*>(lanemax);
+    const __m256i lowest = _mm256_set1_epi32(INT32_MIN);
+    for (int g0 = 0; g0 < ng; g0 += 2) {
+      qk4x2(qp, hp, kp + static_cast<size_t>(g0) * hp * 8, sbuf);
+      for (int g = 0; g < 2; ++g) {
+        const __m256i valid = prefix_lanes(n - 8 * (g0 + g));
         for (int r = 0; r < 4; ++r) {
-          bool any;
-          __m256i ea, eb;
-          exp8x2(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(L.sbuf + 16 * r)),
-                 _mm256_loadu_si256(reinterpret_cast<const __m256i*>(L.sbuf + 16 * r + 8)),
-                 _mm256_set1_epi32(L.rmax[r0 + r]), _mm256_set1_epi32(L.thr[r0 + r]), va, vb, ec,
-                 &ea, &eb, &any);
-          sv[r] = _mm256_add_epi32(sv[r], _mm256_add_epi32(ea, eb));
-          _mm256_storeu_si256(
-              reinterpret_cast<__m256i*>(L.ebuf + static_cast<size_t>(r0 + r) * estride + 8 * b),
-              _mm256_or_si256(ea, _mm256_slli_epi32(eb, 16)));
-          if (any) nzm[r] |= 1u << b;
+          const __m256i sc =
+              _mm256_loadu_si256(reinterpret_cast<const __m256i*>(sbuf + (2 * r + g) * 8));
+          _mm256_storeu_si256(lm + r, _mm256_max_epi32(_mm256_loadu_si256(lm + r),
+                                                       _mm256_blendv_epi8(lowest, sc, valid)));
         }
       }
+    }
+  }
+
+  static int32_t lanes_max(const int32_t* lanemax) {
+    int32_t m = lanemax[0];
+    for (int i = 1; i < 8; ++i) m = lanemax[i] > m ? lanemax[i] : m;
+    return m;
+  }
+
+  // Pass 2 (e_j) for 4 query rows and one tile of n keys: the e pairs of every 16-key block into
+  // ebuf[r][8 b + l] (low half key 16 b + l, high half key 16 b + 8 + l), the sums of e added to
+  // sum[r], the blocks with live keys (some e_j may be nonzero) in nz[r].
+  static void exp_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, const int32_t* rmax,
+                        const int32_t* thr, const ExpConst& ec, int32_t* ebuf, int64_t* sum,
+                        uint32_t* nz, int32_t* sbuf) {
+    const int nb = (n + 15) / 16;
+    __m256i sv[4];
+    uint32_t nzm[4] = {0, 0, 0, 0};
+    for (int r = 0; r < 4; ++r) sv[r] = _mm256_setzero_si256();
+    for (int b = 0; b < nb; ++b) {
+      qk4x2(qp, hp, kp + static_cast<size_t>(2 * b) * hp * 8, sbuf);
+      const __m256i va = prefix_lanes(n - 16 * b), vb = prefix_lanes(n - 16 * b - 8);
       for (int r = 0; r < 4; ++r) {
-        alignas(32) int32_t sl[8];
-        _mm256_store_si256(reinterpret_cast<__m256i*>(sl), sv[r]);
-        int64_t sum = 0;
-        for (int i = 0; i < 8; ++i) sum += sl[i];
-        L.sum[r0 + r] += sum;
-        L.nz[r0 + r] = nzm[r];
+        bool any;
+        __m256i ea, eb;
+        exp8x2(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(sbuf + 16 * r)),
+               _mm256_loadu_si256(reinterpret_cast<const __m256i*>(sbuf + 16 * r + 8)),
+               _mm256_set1_epi32(rmax[r]), _mm256_set1_epi32(thr[r]), va, vb, ec, &ea, &eb,
+               &any);
+        sv[r] = _mm256_add_epi32(sv[r], _mm256_add_epi32(ea, eb));
+        _mm256_storeu_si256(
+            reinterpret_cast<__m256i*>(ebuf + static_cast<size_t>(r) * (kTileBlocks * 8) + 8 * b),
+            _mm256_or_si256(ea, _mm256_slli_epi32(eb, 16)));
+        if (any) nzm[r] |= 1u << b;
       }
     }
-    for (int r0 = 0; r0 < rows_p; r0 += 4) {
-      uint32_t bm = 0;
-      for (int r = 0; r < 4; ++r) bm |= L.nz[r0 + r];
-      if (bm != 0)
-        pv4(L.ebuf + static_cast<size_t>(r0) * estride, L.vp, hd16, bm,
-            L.acc + static_cast<size_t>(r0) * hd16);
+    for (int r = 0; r < 4; ++r) {
+      alignas(32) int32_t sl[8];
+      _mm256_store_si256(reinterpret_cast<__m256i*>(sl), sv[r]);
+      int64_t s = 0;
+      for (int i = 0; i < 8; ++i) s += sl[i];
+      sum[r] += s;
+      nz[r] = nzm[r];
     }
   }
 
-  for (int r = 0; r < rc; ++r) {
-    const quant::QuantMultiplier m = quant::softmax_output_multiplier(L.sum[r], p.out_base);
-    const int64_t* a = L.acc + static_cast<size_t>(r) * hd16;
-    int16_t* o = out + static_cast<size_t>(r) * ldo;
-    for (int i = 0; i < hd; ++i)
-      o[i] = static_cast<int16_t>(quant::clamp_i64(
-          int64_t(quant::requantize_i64(a[i], m)) + p.out_zero_point, -32768, 32767));
+  // rows8 is never set (kPvRows8).
+  static void pv_rows(bool /*rows8*/, const int32_t* eb, const int32_t* vp, int hd16,
+                      uint32_t bmask, int64_t* acc) {
+    pv4(eb, vp, hd16, bmask, acc);
   }
-}
-
-template <class T>
-bool attention_impl(const T* q, int ldq, int rows, const T* k, int ldk, const int8_t* v, int ldv,
-                    int tokens, int hd, const AttentionParams& p, int16_t* out, int ldo,
-                    void* scratch) {
-  int32_t d0 = 0;
-  if (hd < 1 || !exp_threshold(p.softmax, &d0)) return false;
-  if (rows <= 0) return true;
-  if (tokens < 0) tokens = 0;
-  const int hd16 = (hd + 15) / 16 * 16;
-  const int hp = (hd + 1) / 2;
-  const int rc_max = rows < kChunkRows ? rows : kChunkRows;
-  const Layout L = carve(scratch, (rc_max + kRowBlock - 1) / kRowBlock * kRowBlock, hd16, hp);
-  if (L.bytes > attention_scratch_bytes(rows, hd)) return false;  // cannot happen
-  const ExpConst ec = make_exp_const(p.softmax);
-  for (int r0 = 0; r0 < rows; r0 += kChunkRows) {
-    const int rc = rows - r0 < kChunkRows ? rows - r0 : kChunkRows;
-    chunk(q + static_cast<size_t>(r0) * ldq, ldq, rc, k, ldk, v, ldv, tokens, hd, p, d0, ec,
-          out + static_cast<size_t>(r0) * ldo, ldo, L);
-  }
-  return true;
-}
+};
 
 }  // namespace
 
 void attention_s8_avx2(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
                        const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
                        int16_t* out, int ldo, void* scratch) {
-  if (!attention_impl(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch))
+  if (!attention_impl<Avx2>(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch))
     attention_s8_scalar(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch);
 }
 
 void attention_s16_avx2(const int16_t* q, int ldq, int rows, const int16_t* k, int ldk,
                         const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
                         int16_t* out, int ldo, void* scratch) {
-  if (!attention_impl(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch))
+  if (!attention_impl<Avx2>(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch))
     attention_s16_scalar(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch);
 }
 
@@ -616,7 +404,7 @@ bool softmax_exp_avx2(const int32_t* scores, int n, int32_t row_max,
     for (int j = 0; j < n; ++j) e[j] = quant::softmax_exp(scores[j], row_max, p);
     return false;
   }
-  const ExpConst ec = make_exp_const(p);
+  const Avx2::ExpConst ec = Avx2::make_exp_const(p);
   const __m256i m = _mm256_set1_epi32(row_max);
   const __m256i thr = _mm256_set1_epi32(row_threshold(row_max, d0));
   for (int j = 0; j < n; j += 16) {

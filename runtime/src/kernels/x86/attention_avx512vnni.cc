@@ -1,114 +1,26 @@
 // Fused streaming attention, AVX-512 (F, BW, DQ, VL) + VNNI. Bit-exact with
 // attention_scalar.cc (see attention_x86.h for the method). Compiled with
-// -mavx512f -mavx512bw -mavx512dq -mavx512vl -mavx512vnni -mavx2 -mfma; everything here except
-// the four entry points and the test hooks has internal linkage.
-// GCC 12.2's AVX-512 headers trip -Wuninitialized on their own _mm512_undefined_* (GCC bug
-// 105593, fixed in 12.3): silenced for the header only.
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wuninitialized"
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#include <immintrin.h>
-#pragma GCC diagnostic pop
-
+// -mavx512f -mavx512bw -mavx512dq -mavx512vl -mavx512vnni -mavx2 -mfma. This file supplies the
+// 16-lane pieces (struct Avx512Vnni); the driver, the exactness setup and the scratch layout are
+// attention_x86_impl.h's, instantiated here. Everything except the four entry points and the
+// test hooks has internal linkage (see attention_x86_impl.h for why that matters).
 #include <cstddef>
 #include <cstdint>
 
-#include "../attention.h"
 #include "attention_x86.h"
-#include "vedet/quant/fixed_exp.h"
-#include "vedet/quant/requant.h"
-#include "vedet/quant/softmax.h"
-#include "vedet/quant/tables.h"
+#include "attention_x86_impl.h"
 
 namespace vedet {
 namespace kernels {
 namespace {
 
 using quant::SoftmaxParams;
-namespace qd = quant::detail;
-
-// =============================================================================================
-// Exactness setup (scalar; the same code as in attention_avx2.cc)
-// =============================================================================================
-//
-// The vector evaluation of softmax_exp (exp16x4 below) follows the recipe of fixed_exp.h step by
-// step; it relies on these properties of the constants (checked once):
-//   * every Horner value a (c4, then c_i - round(a lo / 2^32)) is in [0, 2^36) for every
-//     lo < 2^26, so the products a lo are exact in 64 bits and the rounding shifts are the
-//     reference's (non-negative operands: logical = arithmetic shifts); c4 and c3 < 2^32 (they
-//     are multiplied as 32-bit operands);
-//   * the table is decreasing with 2 T[63] >= T[0] and T[0] <= 2^31 (used by the zero bound).
-// Zero bound: p32 <= 2^32, so y = round(T[hi] p32 / 2^(33+k)) <= yb(k, hi) = round(T[hi] /
-// 2^(k+1)) and e = round(y P / 2^30) <= eb(k, hi) = round(yb P / 2^30). eb is non-increasing in
-// c = 64 k + hi (the table properties above), so with c0 = the smallest c with eb(c) = 0 (or
-// 31 * 64: k >= 31 is 0 by the recipe), every u = -t >= u0 = c0 2^20 gives e = 0. t is a
-// non-decreasing function of d (requantize), so d0 = the smallest d with -t(d) < u0 (binary
-// search with the scalar requantize) has: d < d0 => e = 0 exactly; d >= d0 => 0 <= u < u0 <=
-// 31 * 2^26 (no clamp of t, k <= 30), which is what the vector code assumes on its live lanes.
-
-bool compute_constants_ok() {
-  const int64_t lo_max = (int64_t(1) << 26) - 1;
-  auto rmul = [lo_max](int64_t a) { return (a * lo_max + (int64_t(1) << 31)) >> 32; };
-  const int64_t c1 = qd::kExp2Poly[0], c2 = qd::kExp2Poly[1], c3 = qd::kExp2Poly[2],
-                c4 = qd::kExp2Poly[3];
-  const int64_t lim = int64_t(1) << 36;
-  if (c4 < 0 || c4 >= (int64_t(1) << 32) || c3 >= (int64_t(1) << 32)) return false;
-  // a_{i} <= c_i (the subtracted term is >= 0) and a_{i} >= c_i - rmul(c_{i+1}).
-  if (c3 - rmul(c4) < 0 || c2 - rmul(c3) < 0 || c1 - rmul(c2) < 0) return false;
-  if (c1 >= lim || c2 >= lim || c3 >= lim || rmul(c1) > lim) return false;
-  if (qd::kExp2Table[0] > (uint32_t(1) << 31)) return false;
-  for (int i = 1; i < 64; ++i)
-    if (qd::kExp2Table[i] >= qd::kExp2Table[i - 1]) return false;
-  return uint64_t(qd::kExp2Table[63]) * 2 >= qd::kExp2Table[0];
-}
-
-// Evaluated per call (some tens of ns): no function-local static, hence no __cxa_guard.
-bool constants_ok() { return compute_constants_ok(); }
-
-bool exp_threshold(const SoftmaxParams& p, int32_t* d0) {
-  if (!constants_ok()) return false;
-  if (p.prob_one < 1 || p.prob_one > 32767 || p.to_exp2.is_zero()) return false;
-  const int n = p.to_exp2.right_shift();
-  if (n < 1 || n > 31) return false;  // 31: the odd lanes' u is moved up by 32 - n
-  const int64_t P = p.prob_one;
-  auto eb = [P](int c) {
-    const int k = c >> 6, hi = c & 63;
-    const uint64_t yb = (uint64_t(qd::kExp2Table[hi]) + (uint64_t(1) << k)) >> (k + 1);
-    return (int64_t(yb) * P + (int64_t(1) << 29)) >> 30;
-  };
-  int lo = 0, hi = 31 * 64;  // eb(31 * 64) := 0
-  while (lo < hi) {
-    const int mid = (lo + hi) / 2;
-    if (eb(mid) == 0)
-      hi = mid;
-    else
-      lo = mid + 1;
-  }
-  const int64_t u0 = int64_t(lo) << 20;
-  auto u_of = [&p](int64_t d) { return -int64_t(quant::requantize(int32_t(d), p.to_exp2)); };
-  if (u_of(INT32_MIN) < u0) return false;  // never with prepare_softmax's range (scale >= 1)
-  int64_t dlo = INT32_MIN, dhi = 0;  // u(dlo) >= u0 > u(dhi) (u(0) = 0)
-  while (dhi - dlo > 1) {
-    const int64_t mid = dlo + (dhi - dlo) / 2;
-    if (u_of(mid) < u0)
-      dhi = mid;
-    else
-      dlo = mid;
-  }
-  *d0 = int32_t(dhi);
-  return true;
-}
-
-inline int32_t row_threshold(int32_t row_max, int32_t d0) {
-  const int64_t t = int64_t(row_max) + d0;
-  return t < INT32_MIN ? INT32_MIN : int32_t(t);
-}
 
 // =============================================================================================
 // softmax_exp on 16 lanes
 // =============================================================================================
 
-struct ExpConst {
+struct ExpConst512 {
   __m512i mult;     // epi64: M of to_exp2
   __m512i round_n;  // epi64: 2^(n-1) - 1
   __m512i shift_n;  // epi64: n
@@ -117,22 +29,6 @@ struct ExpConst {
   __m512i p_hi;     // epi32: P << 16 (vpmaddwd: (y >> 16) P)
   __m512i p_lo;     // epi32: P (vpmulhuw: ((y mod 2^16) P) >> 16)
 };
-
-ExpConst make_exp_const(const SoftmaxParams& p) {
-  ExpConst c;
-  const int n = p.to_exp2.right_shift();
-  c.mult = _mm512_set1_epi64(p.to_exp2.multiplier());
-  c.round_n = _mm512_set1_epi64((int64_t(1) << (n - 1)) - 1);
-  c.shift_n = _mm512_set1_epi64(n);
-  c.shift_32n = _mm512_set1_epi64(32 - n);
-  c.t0 = _mm512_loadu_si512(qd::kExp2Table);
-  c.t1 = _mm512_loadu_si512(qd::kExp2Table + 16);
-  c.t2 = _mm512_loadu_si512(qd::kExp2Table + 32);
-  c.t3 = _mm512_loadu_si512(qd::kExp2Table + 48);
-  c.p_hi = _mm512_set1_epi32(p.prob_one << 16);
-  c.p_lo = _mm512_set1_epi32(p.prob_one);
-  return c;
-}
 
 // e = softmax_exp(s, m) on the lanes of `valid` with s >= thr = row_threshold(m, d0) ("live"),
 // 0 elsewhere (exact: below thr e = 0 by the bound). m is the row maximum broadcast and s <= m
@@ -217,7 +113,7 @@ ExpConst make_exp_const(const SoftmaxParams& p) {
 
 // Four vectors of one row at once (64 keys; lanes outside each group's valid mask are 0).
 inline void exp16x4(const int32_t* sp, __m512i m, __m512i thr, const __mmask16* valid,
-                    const ExpConst& c, __m512i* out, __mmask16* live_out) {
+                    const ExpConst512& c, __m512i* out, __mmask16* live_out) {
   const __m512i sA = _mm512_loadu_si512(sp), sB = _mm512_loadu_si512(sp + 16),
                 sC = _mm512_loadu_si512(sp + 32), sD = _mm512_loadu_si512(sp + 48);
   const __mmask16 liveA = _mm512_mask_cmpge_epi32_mask(valid[0], sA, thr);
@@ -250,11 +146,7 @@ inline void exp16x4(const int32_t* sp, __m512i m, __m512i thr, const __mmask16* 
 // Packing
 // =============================================================================================
 
-constexpr int kTileKeys = kAttentionKeyTile;   // 256 keys per tile
-constexpr int kTileGroups = kTileKeys / 16;    // 16-key groups
-constexpr int kTileBlocks = kTileKeys / 32;    // 32-key blocks (16 e pairs)
-constexpr int kChunkRows = 64;                 // query rows per chunk
-constexpr int kRowBlock = 4;                   // rows are padded to a multiple of this
+constexpr int kTileBlocks = kTileKeys / 32;  // 32-key blocks (16 e pairs)
 
 inline __mmask32 prefix_mask32(int n) {
   return n >= 32 ? ~__mmask32(0) : n <= 0 ? __mmask32(0) : __mmask32((1u << n) - 1);
@@ -298,66 +190,6 @@ inline void transpose16(__m512i (&r)[16]) {
     r[4 + c] = _mm512_shuffle_i32x4(u0, u2, 0xdd);
     r[8 + c] = _mm512_shuffle_i32x4(u1, u3, 0x88);
     r[12 + c] = _mm512_shuffle_i32x4(u1, u3, 0xdd);
-  }
-}
-
-// K tile -> kp[g][i][16]: lane j of (g, i) = (k[16g + j][2i], k[16g + j][2i + 1]) as int16, zero
-// beyond the n keys and the hd elements; ng groups written.
-template <class T>
-void pack_k(const T* k, int ldk, int n, int hd, int hp, int ng, int32_t* kp) {
-  for (int g = 0; g < ng; ++g) {
-    for (int e0 = 0; e0 < hd; e0 += 32) {
-      __m512i r[16];
-#pragma GCC unroll 16
-      for (int j = 0; j < 16; ++j) {
-        const int key = 16 * g + j;
-        r[j] = key < n ? load_elems32(k + static_cast<size_t>(key) * ldk + e0, hd - e0)
-                       : _mm512_setzero_si512();
-      }
-      transpose16(r);
-      // All 16 rows: rows beyond hp land in the next group (written after this one) or in the
-      // slack after the last group (kp has 16 rows of it).
-      int32_t* dst = kp + (static_cast<size_t>(g) * hp + e0 / 2) * 16;
-#pragma GCC unroll 16
-      for (int i = 0; i < 16; ++i) _mm512_storeu_si512(dst + 16 * i, r[i]);
-    }
-  }
-}
-
-// V tile -> vp[p][hd16] for pairs p = 16 b + l of keys (32 b + l, 32 b + 16 + l): element i is
-// (v[key0][i], v[key1][i]) as int16; zero beyond n keys and hd. nb blocks written.
-void pack_v(const int8_t* v, int ldv, int n, int hd, int hd16, int nb, int32_t* vp) {
-  for (int b = 0; b < nb; ++b) {
-    for (int l = 0; l < 16; ++l) {
-      const int j0 = 32 * b + l, j1 = j0 + 16;
-      int32_t* dst = vp + static_cast<size_t>(16 * b + l) * hd16;
-      const int8_t* r0 = v + static_cast<size_t>(j0) * ldv;
-      const int8_t* r1 = v + static_cast<size_t>(j1) * ldv;
-      for (int i0 = 0; i0 < hd16; i0 += 16) {
-        const __mmask16 m = prefix_mask16(hd - i0);
-        const __m128i a = j0 < n ? _mm_maskz_loadu_epi8(m, r0 + i0) : _mm_setzero_si128();
-        const __m128i bb = j1 < n ? _mm_maskz_loadu_epi8(m, r1 + i0) : _mm_setzero_si128();
-        const __m256i ab =
-            _mm256_set_m128i(_mm_unpackhi_epi8(a, bb), _mm_unpacklo_epi8(a, bb));
-        _mm512_storeu_si512(dst + i0, _mm512_cvtepi8_epi16(ab));
-      }
-    }
-  }
-}
-
-template <class T>
-void pack_q(const T* q, int ldq, int rc, int rows_p, int hd, int hp, int32_t* qp) {
-  for (int r = 0; r < rows_p; ++r) {
-    for (int i = 0; i < hp; ++i) {
-      int32_t lo = 0, hi = 0;
-      if (r < rc) {  // rows rc..rows_p-1 are zero padding
-        const T* row = q + static_cast<size_t>(r) * ldq;
-        lo = row[2 * i];
-        if (2 * i + 1 < hd) hi = row[2 * i + 1];
-      }
-      qp[static_cast<size_t>(r) * hp + i] =
-          int32_t(uint32_t(uint16_t(int16_t(lo))) | (uint32_t(uint16_t(int16_t(hi))) << 16));
-    }
   }
 }
 
@@ -408,23 +240,6 @@ inline void add_to_i64(int64_t* acc, __m512i s) {
   const __m512i hi = _mm512_cvtepi32_epi64(_mm512_extracti64x4_epi64(s, 1));
   _mm512_storeu_si512(acc, _mm512_add_epi64(_mm512_loadu_si512(acc), lo));
   _mm512_storeu_si512(acc + 8, _mm512_add_epi64(_mm512_loadu_si512(acc + 8), hi));
-}
-
-// Pass 1 for 4 query rows and one tile of n keys: lanemax[r][lane] = max(lanemax, scores).
-void max_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, int32_t* lanemax,
-               int32_t* sbuf) {
-  const int ng = (n + 15) / 16;
-  for (int g0 = 0; g0 < ng; g0 += 4) {
-    qk4x4(qp, hp, kp + static_cast<size_t>(g0) * hp * 16, sbuf);
-    for (int r = 0; r < 4; ++r) {
-      __m512i mx = _mm512_loadu_si512(lanemax + 16 * r);
-      for (int g = 0; g < 4; ++g) {
-        const __mmask16 valid = prefix_mask16(n - 16 * (g0 + g));
-        mx = _mm512_mask_max_epi32(mx, valid, mx, _mm512_loadu_si512(sbuf + (4 * r + g) * 16));
-      }
-      _mm512_storeu_si512(lanemax + 16 * r, mx);
-    }
-  }
 }
 
 // P V for R rows (e pairs at eb[r * 128 + p]) and D 16-dimension vectors from dimension d0
@@ -484,257 +299,179 @@ VEDET_DEFINE_PV(pv4x1, VEDET_ROWS4, 4, 1)
 VEDET_DEFINE_PV(pv4x2, VEDET_ROWS4, 4, 2)
 VEDET_DEFINE_PV(pv4x4, VEDET_ROWS4, 4, 4)
 
-// All hd16 / 16 dimension vectors of 8 (rows8; hd16 <= 32) or 4 rows.
-void pv_rows(bool rows8, const int32_t* eb, const int32_t* vp, int hd16, uint32_t bmask,
-             int64_t* acc) {
-  const int nd = hd16 / 16;
-  if (rows8) {
-    if (nd == 2)
-      pv8x2(eb, vp, hd16, 0, bmask, acc);
-    else
-      pv8x1(eb, vp, hd16, 0, bmask, acc);
-    return;
-  }
-  int d = 0;
-  for (; d + 4 <= nd; d += 4) pv4x4(eb, vp, hd16, 16 * d, bmask, acc);
-  if (nd - d >= 2) {
-    pv4x2(eb, vp, hd16, 16 * d, bmask, acc);
-    d += 2;
-  }
-  if (nd - d == 1) pv4x1(eb, vp, hd16, 16 * d, bmask, acc);
-}
-
-// Pass 2 (e_j) for 4 query rows and one tile of n keys: the e pairs of every 32-key block into
-// ebuf[r][16 b + l] (low half key 32 b + l, high half key 32 b + 16 + l), the sums of e added to
-// sum[r], the blocks with live keys (some e_j may be nonzero) in nz[r].
-void exp_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, const int32_t* rmax,
-               const int32_t* thr, const ExpConst& ec, int32_t* ebuf, int64_t* sum,
-               uint32_t* nz, int32_t* sbuf) {
-  const int ng = (n + 15) / 16;
-  uint32_t nz0 = 0, nz1 = 0, nz2 = 0, nz3 = 0;
-  __m512i sv0 = _mm512_setzero_si512(), sv1 = sv0, sv2 = sv0, sv3 = sv0;
-  const __m512i m0 = _mm512_set1_epi32(rmax[0]), m1 = _mm512_set1_epi32(rmax[1]),
-                m2 = _mm512_set1_epi32(rmax[2]), m3 = _mm512_set1_epi32(rmax[3]);
-  const __m512i t0 = _mm512_set1_epi32(thr[0]), t1 = _mm512_set1_epi32(thr[1]),
-                t2 = _mm512_set1_epi32(thr[2]), t3 = _mm512_set1_epi32(thr[3]);
-  for (int g0 = 0; g0 < ng; g0 += 4) {
-    qk4x4(qp, hp, kp + static_cast<size_t>(g0) * hp * 16, sbuf);
-    __mmask16 valid[4];
-    for (int g = 0; g < 4; ++g) valid[g] = prefix_mask16(n - 16 * (g0 + g));
-    const int b0 = g0 / 2;  // the step's two 32-key blocks: b0, b0 + 1
-#pragma GCC unroll 4
-    for (int r = 0; r < 4; ++r) {
-      const __m512i mv = r == 0 ? m0 : r == 1 ? m1 : r == 2 ? m2 : m3;
-      const __m512i tv = r == 0 ? t0 : r == 1 ? t1 : r == 2 ? t2 : t3;
-      __mmask16 lv[4];
-      __m512i e[4];
-      exp16x4(sbuf + 4 * r * 16, mv, tv, valid, ec, e, lv);
-      const __m512i es =
-          _mm512_add_epi32(_mm512_add_epi32(e[0], e[1]), _mm512_add_epi32(e[2], e[3]));
-      const uint32_t bits =
-          ((lv[0] | lv[1]) != 0 ? 1u << b0 : 0u) | ((lv[2] | lv[3]) != 0 ? 2u << b0 : 0u);
-      if (r == 0) sv0 = _mm512_add_epi32(sv0, es), nz0 |= bits;
-      if (r == 1) sv1 = _mm512_add_epi32(sv1, es), nz1 |= bits;
-      if (r == 2) sv2 = _mm512_add_epi32(sv2, es), nz2 |= bits;
-      if (r == 3) sv3 = _mm512_add_epi32(sv3, es), nz3 |= bits;
-      int32_t* eb = ebuf + static_cast<size_t>(r) * (kTileBlocks * 16) + 16 * b0;
-      _mm512_storeu_si512(eb, _mm512_or_si512(e[0], _mm512_slli_epi32(e[1], 16)));
-      _mm512_storeu_si512(eb + 16, _mm512_or_si512(e[2], _mm512_slli_epi32(e[3], 16)));
-    }
-  }
-  nz[0] = nz0;
-  nz[1] = nz1;
-  nz[2] = nz2;
-  nz[3] = nz3;
-  sum[0] += _mm512_reduce_add_epi32(sv0);
-  sum[1] += _mm512_reduce_add_epi32(sv1);
-  sum[2] += _mm512_reduce_add_epi32(sv2);
-  sum[3] += _mm512_reduce_add_epi32(sv3);
-}
-
-// Prefetches rows [r0, r1) (the first `width` elements of each; row stride ld elements) into L1:
-// the next tile, spread over the row blocks of the current one.
-template <class T>
-inline void prefetch_rows(const T* base, int ld, int r0, int r1, int width) {
-  const size_t row_bytes = sizeof(T) * static_cast<size_t>(width);
-  for (int r = r0; r < r1; ++r) {
-    const char* p = reinterpret_cast<const char*>(base + static_cast<size_t>(r) * ld);
-    for (size_t off = 0; off < row_bytes; off += 64) _mm_prefetch(p + off, _MM_HINT_T0);
-    _mm_prefetch(p + row_bytes - 1, _MM_HINT_T0);
-  }
-}
-
 // =============================================================================================
-// Scratch layout (offsets from the base; every region a multiple of 64 bytes)
+// The hooks of attention_x86_impl.h
 // =============================================================================================
 
-inline size_t up64(size_t n) { return (n + 63) / 64 * 64; }
+struct Avx512Vnni {
+  static constexpr int kLanes = 16;      // 16-key groups
+  static constexpr int kQkGroups = 4;    // qk4x4
+  static constexpr bool kPvRows8 = true;  // 32 zmm: pv8x1 / pv8x2
 
-struct Layout {
-  int64_t* acc;      // [rows_p][hd16]
-  int32_t* ebuf;     // [rows_p][128]: e pairs of the current tile
-  uint32_t* nz;      // [rows_p]: 32-key blocks of the tile with live keys
-  int32_t* lanemax;  // [rows_p][16]: pass-1 running maxima per lane
-  int32_t* rmax;     // [rows_p]
-  int32_t* thr;      // [rows_p]
-  int64_t* sum;      // [rows_p]
-  int32_t* qp;       // [rows_p][hp]
-  int32_t* kp;       // [16][hp][16] + 16 rows of slack
-  int32_t* vp;       // [128][hd16]
-  int32_t* sbuf;     // [16][16]: scores of 4 rows x 64 keys
-  size_t bytes;
-};
-
-Layout carve(void* base, int rows_p, int hd16, int hp) {
-  char* p = static_cast<char*>(base);
-  size_t off = 0;
-  auto take = [&](size_t bytes) {
-    char* q = p + off;
-    off += up64(bytes);
-    return q;
-  };
-  const size_t rp = static_cast<size_t>(rows_p);
-  Layout l;
-  l.acc = reinterpret_cast<int64_t*>(take(sizeof(int64_t) * rp * hd16));
-  l.ebuf = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * kTileBlocks * 16));
-  l.nz = reinterpret_cast<uint32_t*>(take(sizeof(uint32_t) * rp));
-  l.lanemax = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * 16));
-  l.rmax = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp));
-  l.thr = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp));
-  l.sum = reinterpret_cast<int64_t*>(take(sizeof(int64_t) * rp));
-  l.qp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * hp));
-  l.kp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * (kTileGroups * hp + 16) * 16));
-  l.vp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * (kTileKeys / 2) * hd16));
-  l.sbuf = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * 16 * 16));
-  l.bytes = off;
-  return l;
-}
-
-// =============================================================================================
-// The kernel
-// =============================================================================================
-
-template <class T>
-void chunk(const T* q, int ldq, int rc, const T* k, int ldk, const int8_t* v, int ldv,
-           int tokens, int hd, const AttentionParams& p, int32_t d0, const ExpConst& ec,
-           int16_t* out, int ldo, const Layout& L) {
-  const int hd16 = (hd + 15) / 16 * 16;
-  const int hp = (hd + 1) / 2;
-  const int rows_p = (rc + kRowBlock - 1) / kRowBlock * kRowBlock;
-  pack_q(q, ldq, rc, rows_p, hd, hp, L.qp);
-
-  // Pass 1: the exact row maxima.
-  for (int r = 0; r < rows_p; ++r)
-    _mm512_storeu_si512(L.lanemax + 16 * r, _mm512_set1_epi32(INT32_MIN));
-  for (int t0 = 0; t0 < tokens; t0 += kTileKeys) {
-    const int n = tokens - t0 < kTileKeys ? tokens - t0 : kTileKeys;
-    const int ng = (n + 15) / 16;
-    const int ng4 = (ng + 3) / 4 * 4;
-    pack_k(k + static_cast<size_t>(t0) * ldk, ldk, n, hd, hp, ng4, L.kp);
-    const int next = tokens - t0 - n < kTileKeys ? tokens - t0 - n : kTileKeys;  // keys of t + 1
-    const T* knext = k + static_cast<size_t>(t0 + n) * ldk;
-    const int nrb = rows_p / 4;
-    for (int r0 = 0; r0 < rows_p; r0 += 4) {
-      const int rb = r0 / 4;
-      prefetch_rows(knext, ldk, next * rb / nrb, next * (rb + 1) / nrb, hd);
-      max_rows4(L.qp + static_cast<size_t>(r0) * hp, hp, L.kp, n, L.lanemax + 16 * r0, L.sbuf);
-    }
+  using ExpConst = ExpConst512;
+  static ExpConst make_exp_const(const SoftmaxParams& p) {
+    ExpConst c;
+    const int n = p.to_exp2.right_shift();
+    c.mult = _mm512_set1_epi64(p.to_exp2.multiplier());
+    c.round_n = _mm512_set1_epi64((int64_t(1) << (n - 1)) - 1);
+    c.shift_n = _mm512_set1_epi64(n);
+    c.shift_32n = _mm512_set1_epi64(32 - n);
+    c.t0 = _mm512_loadu_si512(qd::kExp2Table);
+    c.t1 = _mm512_loadu_si512(qd::kExp2Table + 16);
+    c.t2 = _mm512_loadu_si512(qd::kExp2Table + 32);
+    c.t3 = _mm512_loadu_si512(qd::kExp2Table + 48);
+    c.p_hi = _mm512_set1_epi32(p.prob_one << 16);
+    c.p_lo = _mm512_set1_epi32(p.prob_one);
+    return c;
   }
-  for (int r = 0; r < rows_p; ++r) {
-    const int32_t m = _mm512_reduce_max_epi32(_mm512_loadu_si512(L.lanemax + 16 * r));
-    L.rmax[r] = m;
-    L.thr[r] = row_threshold(m, d0);
-    L.sum[r] = 0;
-  }
-  for (size_t i = 0; i < static_cast<size_t>(rows_p) * hd16; ++i) L.acc[i] = 0;
 
-  // Pass 2: e_j, l and sum_j e_j v_j.
-  for (int t0 = 0; t0 < tokens; t0 += kTileKeys) {
-    const int n = tokens - t0 < kTileKeys ? tokens - t0 : kTileKeys;
-    const int ng = (n + 15) / 16;
-    const int ng4 = (ng + 3) / 4 * 4;
-    const int nb = (n + 31) / 32;
-    pack_k(k + static_cast<size_t>(t0) * ldk, ldk, n, hd, hp, ng4, L.kp);
-    pack_v(v + static_cast<size_t>(t0) * ldv, ldv, n, hd, hd16, nb, L.vp);
-    const int next = tokens - t0 - n < kTileKeys ? tokens - t0 - n : kTileKeys;
-    const T* knext = k + static_cast<size_t>(t0 + n) * ldk;
-    const int8_t* vnext = v + static_cast<size_t>(t0 + n) * ldv;
-    const int nrb = rows_p / 4;
-    for (int r0 = 0; r0 < rows_p; r0 += 4) {
-      const int rb = r0 / 4;
-      prefetch_rows(knext, ldk, next * rb / nrb, next * (rb + 1) / nrb, hd);
-      prefetch_rows(vnext, ldv, next * rb / nrb, next * (rb + 1) / nrb, hd);
-      exp_rows4(L.qp + static_cast<size_t>(r0) * hp, hp, L.kp, n, L.rmax + r0, L.thr + r0, ec,
-                L.ebuf + static_cast<size_t>(r0) * (kTileBlocks * 16), L.sum + r0, L.nz + r0,
-                L.sbuf);
-    }
-    // P V: 8-row blocks for up to 2 dimension vectors, else 4-row blocks; blocks of 32 keys
-    // without live keys in any row of a register block are skipped.
-    int r0 = 0;
-    if (hd16 <= 32) {
-      for (; r0 + 8 <= rows_p; r0 += 8) {
-        uint32_t bm = 0;
-        for (int r = 0; r < 8; ++r) bm |= L.nz[r0 + r];
-        if (bm != 0)
-          pv_rows(true, L.ebuf + static_cast<size_t>(r0) * (kTileBlocks * 16), L.vp, hd16, bm,
-                  L.acc + static_cast<size_t>(r0) * hd16);
+  // K tile -> kp[g][i][16]: lane j of (g, i) = (k[16g + j][2i], k[16g + j][2i + 1]) as int16, zero
+  // beyond the n keys and the hd elements; ng groups written.
+  template <class T>
+  static void pack_k(const T* k, int ldk, int n, int hd, int hp, int ng, int32_t* kp) {
+    for (int g = 0; g < ng; ++g) {
+      for (int e0 = 0; e0 < hd; e0 += 32) {
+        __m512i r[16];
+#pragma GCC unroll 16
+        for (int j = 0; j < 16; ++j) {
+          const int key = 16 * g + j;
+          r[j] = key < n ? load_elems32(k + static_cast<size_t>(key) * ldk + e0, hd - e0)
+                         : _mm512_setzero_si512();
+        }
+        transpose16(r);
+        // All 16 rows: rows beyond hp land in the next group (written after this one) or in the
+        // slack after the last group (kp has 16 rows of it).
+        int32_t* dst = kp + (static_cast<size_t>(g) * hp + e0 / 2) * 16;
+#pragma GCC unroll 16
+        for (int i = 0; i < 16; ++i) _mm512_storeu_si512(dst + 16 * i, r[i]);
       }
     }
-    for (; r0 < rows_p; r0 += 4) {
-      uint32_t bm = 0;
-      for (int r = 0; r < 4; ++r) bm |= L.nz[r0 + r];
-      if (bm != 0)
-        pv_rows(false, L.ebuf + static_cast<size_t>(r0) * (kTileBlocks * 16), L.vp, hd16, bm,
-                L.acc + static_cast<size_t>(r0) * hd16);
+  }
+
+  // V tile -> vp[p][hd16] for pairs p = 16 b + l of keys (32 b + l, 32 b + 16 + l): element i is
+  // (v[key0][i], v[key1][i]) as int16; zero beyond n keys and hd. nb blocks written.
+  static void pack_v(const int8_t* v, int ldv, int n, int hd, int hd16, int nb, int32_t* vp) {
+    for (int b = 0; b < nb; ++b) {
+      for (int l = 0; l < 16; ++l) {
+        const int j0 = 32 * b + l, j1 = j0 + 16;
+        int32_t* dst = vp + static_cast<size_t>(16 * b + l) * hd16;
+        const int8_t* r0 = v + static_cast<size_t>(j0) * ldv;
+        const int8_t* r1 = v + static_cast<size_t>(j1) * ldv;
+        for (int i0 = 0; i0 < hd16; i0 += 16) {
+          const __mmask16 m = prefix_mask16(hd - i0);
+          const __m128i a = j0 < n ? _mm_maskz_loadu_epi8(m, r0 + i0) : _mm_setzero_si128();
+          const __m128i bb = j1 < n ? _mm_maskz_loadu_epi8(m, r1 + i0) : _mm_setzero_si128();
+          const __m256i ab =
+              _mm256_set_m128i(_mm_unpackhi_epi8(a, bb), _mm_unpacklo_epi8(a, bb));
+          _mm512_storeu_si512(dst + i0, _mm512_cvtepi8_epi16(ab));
+        }
+      }
     }
   }
 
-  // Output (scalar, as the reference).
-  for (int r = 0; r < rc; ++r) {
-    const quant::QuantMultiplier m = quant::softmax_output_multiplier(L.sum[r], p.out_base);
-    const int64_t* a = L.acc + static_cast<size_t>(r) * hd16;
-    int16_t* o = out + static_cast<size_t>(r) * ldo;
-    for (int i = 0; i < hd; ++i)
-      o[i] = static_cast<int16_t>(quant::clamp_i64(
-          int64_t(quant::requantize_i64(a[i], m)) + p.out_zero_point, -32768, 32767));
+  // Pass 1 for 4 query rows and one tile of n keys: lanemax[r][lane] = max(lanemax, scores).
+  static void max_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, int32_t* lanemax,
+                        int32_t* sbuf) {
+    const int ng = (n + 15) / 16;
+    for (int g0 = 0; g0 < ng; g0 += 4) {
+      qk4x4(qp, hp, kp + static_cast<size_t>(g0) * hp * 16, sbuf);
+      for (int r = 0; r < 4; ++r) {
+        __m512i mx = _mm512_loadu_si512(lanemax + 16 * r);
+        for (int g = 0; g < 4; ++g) {
+          const __mmask16 valid = prefix_mask16(n - 16 * (g0 + g));
+          mx = _mm512_mask_max_epi32(mx, valid, mx, _mm512_loadu_si512(sbuf + (4 * r + g) * 16));
+        }
+        _mm512_storeu_si512(lanemax + 16 * r, mx);
+      }
+    }
   }
-}
 
-template <class T>
-bool attention_impl(const T* q, int ldq, int rows, const T* k, int ldk, const int8_t* v, int ldv,
-                    int tokens, int hd, const AttentionParams& p, int16_t* out, int ldo,
-                    void* scratch) {
-  int32_t d0 = 0;
-  if (hd < 1 || !exp_threshold(p.softmax, &d0)) return false;
-  if (rows <= 0) return true;
-  if (tokens < 0) tokens = 0;
-  const int hd16 = (hd + 15) / 16 * 16;
-  const int hp = (hd + 1) / 2;
-  const int rc_max = rows < kChunkRows ? rows : kChunkRows;
-  const Layout L = carve(scratch, (rc_max + kRowBlock - 1) / kRowBlock * kRowBlock, hd16, hp);
-  if (L.bytes > attention_scratch_bytes(rows, hd)) return false;  // cannot happen (see .h)
-  const ExpConst ec = make_exp_const(p.softmax);
-  for (int r0 = 0; r0 < rows; r0 += kChunkRows) {
-    const int rc = rows - r0 < kChunkRows ? rows - r0 : kChunkRows;
-    chunk(q + static_cast<size_t>(r0) * ldq, ldq, rc, k, ldk, v, ldv, tokens, hd, p, d0, ec,
-          out + static_cast<size_t>(r0) * ldo, ldo, L);
+  static int32_t lanes_max(const int32_t* lanemax) {
+    return _mm512_reduce_max_epi32(_mm512_loadu_si512(lanemax));
   }
-  return true;
-}
+
+  // All hd16 / 16 dimension vectors of 8 (rows8; hd16 <= 32) or 4 rows.
+  static void pv_rows(bool rows8, const int32_t* eb, const int32_t* vp, int hd16, uint32_t bmask,
+                      int64_t* acc) {
+    const int nd = hd16 / 16;
+    if (rows8) {
+      if (nd == 2)
+        pv8x2(eb, vp, hd16, 0, bmask, acc);
+      else
+        pv8x1(eb, vp, hd16, 0, bmask, acc);
+      return;
+    }
+    int d = 0;
+    for (; d + 4 <= nd; d += 4) pv4x4(eb, vp, hd16, 16 * d, bmask, acc);
+    if (nd - d >= 2) {
+      pv4x2(eb, vp, hd16, 16 * d, bmask, acc);
+      d += 2;
+    }
+    if (nd - d == 1) pv4x1(eb, vp, hd16, 16 * d, bmask, acc);
+  }
+
+  // Pass 2 (e_j) for 4 query rows and one tile of n keys: the e pairs of every 32-key block into
+  // ebuf[r][16 b + l] (low half key 32 b + l, high half key 32 b + 16 + l), the sums of e added to
+  // sum[r], the blocks with live keys (some e_j may be nonzero) in nz[r].
+  static void exp_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, const int32_t* rmax,
+                        const int32_t* thr, const ExpConst& ec, int32_t* ebuf, int64_t* sum,
+                        uint32_t* nz, int32_t* sbuf) {
+    const int ng = (n + 15) / 16;
+    uint32_t nz0 = 0, nz1 = 0, nz2 = 0, nz3 = 0;
+    __m512i sv0 = _mm512_setzero_si512(), sv1 = sv0, sv2 = sv0, sv3 = sv0;
+    const __m512i m0 = _mm512_set1_epi32(rmax[0]), m1 = _mm512_set1_epi32(rmax[1]),
+                  m2 = _mm512_set1_epi32(rmax[2]), m3 = _mm512_set1_epi32(rmax[3]);
+    const __m512i t0 = _mm512_set1_epi32(thr[0]), t1 = _mm512_set1_epi32(thr[1]),
+                  t2 = _mm512_set1_epi32(thr[2]), t3 = _mm512_set1_epi32(thr[3]);
+    for (int g0 = 0; g0 < ng; g0 += 4) {
+      qk4x4(qp, hp, kp + static_cast<size_t>(g0) * hp * 16, sbuf);
+      __mmask16 valid[4];
+      for (int g = 0; g < 4; ++g) valid[g] = prefix_mask16(n - 16 * (g0 + g));
+      const int b0 = g0 / 2;  // the step's two 32-key blocks: b0, b0 + 1
+#pragma GCC unroll 4
+      for (int r = 0; r < 4; ++r) {
+        const __m512i mv = r == 0 ? m0 : r == 1 ? m1 : r == 2 ? m2 : m3;
+        const __m512i tv = r == 0 ? t0 : r == 1 ? t1 : r == 2 ? t2 : t3;
+        __mmask16 lv[4];
+        __m512i e[4];
+        exp16x4(sbuf + 4 * r * 16, mv, tv, valid, ec, e, lv);
+        const __m512i es =
+            _mm512_add_epi32(_mm512_add_epi32(e[0], e[1]), _mm512_add_epi32(e[2], e[3]));
+        const uint32_t bits =
+            ((lv[0] | lv[1]) != 0 ? 1u << b0 : 0u) | ((lv[2] | lv[3]) != 0 ? 2u << b0 : 0u);
+        if (r == 0) sv0 = _mm512_add_epi32(sv0, es), nz0 |= bits;
+        if (r == 1) sv1 = _mm512_add_epi32(sv1, es), nz1 |= bits;
+        if (r == 2) sv2 = _mm512_add_epi32(sv2, es), nz2 |= bits;
+        if (r == 3) sv3 = _mm512_add_epi32(sv3, es), nz3 |= bits;
+        int32_t* eb = ebuf + static_cast<size_t>(r) * (kTileBlocks * 16) + 16 * b0;
+        _mm512_storeu_si512(eb, _mm512_or_si512(e[0], _mm512_slli_epi32(e[1], 16)));
+        _mm512_storeu_si512(eb + 16, _mm512_or_si512(e[2], _mm512_slli_epi32(e[3], 16)));
+      }
+    }
+    nz[0] = nz0;
+    nz[1] = nz1;
+    nz[2] = nz2;
+    nz[3] = nz3;
+    sum[0] += _mm512_reduce_add_epi32(sv0);
+    sum[1] += _mm512_reduce_add_epi32(sv1);
+    sum[2] += _mm512_reduce_add_epi32(sv2);
+    sum[3] += _mm512_reduce_add_epi32(sv3);
+  }
+};
 
 }  // namespace
 
 void attention_s8_avx512vnni(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
                              const int8_t* v, int ldv, int tokens, int hd,
                              const AttentionParams& p, int16_t* out, int ldo, void* scratch) {
-  if (!attention_impl(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch))
+  if (!attention_impl<Avx512Vnni>(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch))
     attention_s8_scalar(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch);
 }
 
 void attention_s16_avx512vnni(const int16_t* q, int ldq, int rows, const int16_t* k, int ldk,
                               const int8_t* v, int ldv, int tokens, int hd,
                               const AttentionParams& p, int16_t* out, int ldo, void* scratch) {
-  if (!attention_impl(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch))
+  if (!attention_impl<Avx512Vnni>(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch))
     attention_s16_scalar(q, ldq, rows, k, ldk, v, ldv, tokens, hd, p, out, ldo, scratch);
 }
 
@@ -745,7 +482,7 @@ bool softmax_exp_avx512vnni(const int32_t* scores, int n, int32_t row_max,
     for (int j = 0; j < n; ++j) e[j] = quant::softmax_exp(scores[j], row_max, p);
     return false;
   }
-  const ExpConst ec = make_exp_const(p);
+  const Avx512Vnni::ExpConst ec = Avx512Vnni::make_exp_const(p);
   const __m512i m = _mm512_set1_epi32(row_max);
   const __m512i thr = _mm512_set1_epi32(row_threshold(row_max, d0));
   alignas(64) int32_t s[64];

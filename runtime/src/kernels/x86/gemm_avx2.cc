@@ -21,7 +21,7 @@ VEDET_ALWAYS_INLINE __m256i bcast_a8(const int8_t* p) {
   return _mm256_cvtepi8_epi16(_mm_broadcastd_epi32(_mm_cvtsi32_si128(load_s32(p))));
 }
 
-struct IsaAvx2 {
+struct IsaAvx2 : Vec256 {
   static constexpr bool kFlip = false;
   // Tiles: 4 rows x 8 channels (8 pair accumulators + 2 weight vectors + broadcast + product),
   // dual 2 rows x 8 channels, s16s8 4 rows x 8 channels.
@@ -29,8 +29,8 @@ struct IsaAvx2 {
   // s16s16: 6 rows x 16 channels (12 accumulators + 2 weight vectors + broadcast + product).
   static constexpr int kRowsW16 = 6;
 
-  // int16 x int16 pairs (|w| <= 2047: vpmaddwd's only overflow, -32768 * -32768 twice, cannot
-  // occur).
+  // int16 x int16 pairs (the weights are int8 or |w| <= 2047: vpmaddwd's only overflow,
+  // -32768 * -32768 twice, cannot occur).
   VEDET_ALWAYS_INLINE static void dp16(__m256i& acc, __m256i a, __m256i b) { madd_acc(acc, a, b); }
 
   // Pair lanes: the weights of 4 channels sign-extended to int16 per vector (lane 2o + j holds
@@ -91,37 +91,6 @@ struct IsaAvx2 {
     }
   }
 
-  template <int R>
-  VEDET_ALWAYS_INLINE static void dot_s16(const int16_t* const* rows, int kg0, int kg1, int k,
-                                          const int8_t* w, __m256i (&acc)[R][2]) {
-    const int kfull = min_int(kg1, k / kPackK);
-    for (int kg = kg0; kg < kfull; ++kg) {
-      const int8_t* wk = w + kg * 64;
-      const __m256i w0 =
-          _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wk)));
-      const __m256i w1 =
-          _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wk + 16)));
-      VEDET_UNROLL
-      for (int r = 0; r < R; ++r) {
-        const __m256i av = _mm256_set1_epi64x(load_s64(rows[r] + 4 * kg));
-        madd_acc(acc[r][0], av, w0);
-        madd_acc(acc[r][1], av, w1);
-      }
-    }
-    if (kfull < kg1) {
-      const int8_t* wk = w + kfull * 64;
-      const __m256i w0 =
-          _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wk)));
-      const __m256i w1 =
-          _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wk + 16)));
-      VEDET_UNROLL
-      for (int r = 0; r < R; ++r) {
-        const __m256i av = _mm256_set1_epi64x(load_tail_s16(rows[r] + 4 * kfull, k % kPackK));
-        madd_acc(acc[r][0], av, w0);
-        madd_acc(acc[r][1], av, w1);
-      }
-    }
-  }
 };
 
 using Isa = IsaAvx2;

@@ -246,36 +246,35 @@ VEDET_ALWAYS_INLINE void dot_s8_512(const int8_t* const* rows, int k, const int8
   }
 }
 
-// corr: the rows' corrections (row_sums_512).
-template <int R, int C, int kMode, class Out>
-VEDET_NOINLINE void tile_s8_512(const int8_t* a, size_t lda, const int32_t* corr, int k,
-                                const int8_t* const* w, const GroupConsts& g, const Clamp512& cl,
-                                Out* c, size_t ldc, int ncols) {
-  const bool fast = g.all_n32 && cl.fits32;
-  const int8_t* rows[R];
-  VEDET_UNROLL
-  for (int r = 0; r < R; ++r) rows[r] = a + r * lda;
-  __m512i acc[R][C];
-  VEDET_UNROLL
-  for (int j = 0; j < C; ++j) {
-    const __m512i init = load512(g.init + 16 * j);
-    VEDET_UNROLL
-    for (int r = 0; r < R; ++r) acc[r][j] = _mm512_sub_epi32(init, _mm512_set1_epi32(corr[r]));
+// The hooks of tile_s8 / tile_dual (gemm_x86_impl.h): 16 int32 lanes, vpdpbusd on flipped
+// weights (the accumulators start at bias - corr).
+struct IsaAvx512Vnni {
+  using Vec = __m512i;
+  using Clamp = Clamp512;
+  static constexpr int kLanes = 16;
+  static constexpr bool kFlip = true;
+  VEDET_ALWAYS_INLINE static __m512i load(const int32_t* p) { return load512(p); }
+  VEDET_ALWAYS_INLINE static __m512i sub_bcast(__m512i v, int32_t s) {
+    return _mm512_sub_epi32(v, _mm512_set1_epi32(s));
   }
-  dot_s8_512<R, C>(rows, k, w, acc);
-  VEDET_UNROLL
-  for (int r = 0; r < R; ++r) {
-    VEDET_UNROLL
-    for (int j = 0; j < C; ++j) {
-      if (16 * j >= ncols) continue;
-      Out* dst = c + r * ldc + 16 * j;
-      if constexpr (kMode == kOutRaw)
-        store16(dst, acc[r][j], ncols - 16 * j);
-      else
-        store16(dst, requant_512(acc[r][j], g, 16 * j, cl, fast), ncols - 16 * j);
-    }
+  template <int R, int C>
+  VEDET_ALWAYS_INLINE static void dot_s8(const int8_t* const* rows, int k, const int8_t* const* w,
+                                         __m512i (&acc)[R][C]) {
+    dot_s8_512<R, C>(rows, k, w, acc);
   }
-}
+  VEDET_ALWAYS_INLINE static __m512i requant(__m512i x, const GroupConsts& g, int s,
+                                             const Clamp512& cl, bool fast) {
+    return requant_512(x, g, s, cl, fast);
+  }
+  VEDET_ALWAYS_INLINE static __m512i requant_dual(__m512i xa, __m512i xb, const GroupConsts& g,
+                                                  int s, const Clamp512& cl, bool fast) {
+    return requant_dual_512(xa, xb, g, s, cl, fast);
+  }
+  template <class Out>
+  VEDET_ALWAYS_INLINE static void store(Out* dst, __m512i v, int count) {
+    store16(dst, v, count);
+  }
+};
 
 template <int kMode, class Out>
 void run_s8_512(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
@@ -305,9 +304,10 @@ void run_s8_512(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, 
         pr = panel_rows(rows - r0, kRowsS8);
         auto f = [&](auto rr) {
           constexpr int RR = decltype(rr)::value;
-          tile_s8_512<RR, CC, kMode>(ar + static_cast<size_t>(r0) * lda, size_t(lda), corr + r0, k,
-                                     w, g, cl, c + static_cast<size_t>(rc + r0) * ldc + o0,
-                                     size_t(ldc), ncols);
+          tile_s8<IsaAvx512Vnni, RR, CC, kMode>(ar + static_cast<size_t>(r0) * lda, size_t(lda),
+                                                corr + r0, k, w, g, cl,
+                                                c + static_cast<size_t>(rc + r0) * ldc + o0,
+                                                size_t(ldc), ncols);
         };
         RowDispatch<kRowsS8>::run(pr, f);
       }
@@ -323,40 +323,6 @@ void run_s8_512(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, 
 }
 
 // ---- int8 x int8, two inputs through the same weights ----
-
-template <int R, int C, class Out>
-VEDET_NOINLINE void tile_dual_512(const int8_t* a, size_t lda, const int8_t* b, size_t ldb,
-                                  const int32_t* corr_a, const int32_t* corr_b, int k,
-                                  const int8_t* const* w, const GroupConsts& g, const Clamp512& cl,
-                                  Out* c, size_t ldc, int ncols) {
-  const bool fast = g.all_n32 && cl.fits32;
-  // Rows 0..R-1 are a's, R..2R-1 b's: one 2R-row inner product.
-  const int8_t* rows[2 * R];
-  VEDET_UNROLL
-  for (int r = 0; r < R; ++r) {
-    rows[r] = a + r * lda;
-    rows[R + r] = b + r * ldb;
-  }
-  __m512i acc[2 * R][C];
-  VEDET_UNROLL
-  for (int j = 0; j < C; ++j) {
-    const __m512i ia = load512(g.init + 16 * j), ib = load512(g.init_b + 16 * j);
-    VEDET_UNROLL
-    for (int r = 0; r < R; ++r) {
-      acc[r][j] = _mm512_sub_epi32(ia, _mm512_set1_epi32(corr_a[r]));
-      acc[R + r][j] = _mm512_sub_epi32(ib, _mm512_set1_epi32(corr_b[r]));
-    }
-  }
-  dot_s8_512<2 * R, C>(rows, k, w, acc);
-  VEDET_UNROLL
-  for (int r = 0; r < R; ++r) {
-    VEDET_UNROLL
-    for (int j = 0; j < C; ++j)
-      if (16 * j < ncols)
-        store16(c + r * ldc + 16 * j,
-                requant_dual_512(acc[r][j], acc[R + r][j], g, 16 * j, cl, fast), ncols - 16 * j);
-  }
-}
 
 template <class Out>
 void run_dual_512(const int8_t* a, int lda, const int8_t* b, int ldb, int m, int k,
@@ -385,10 +351,11 @@ void run_dual_512(const int8_t* a, int lda, const int8_t* b, int ldb, int m, int
         pr = panel_rows(rows - r0, kRowsDual);
         auto f = [&](auto rr) {
           constexpr int RR = decltype(rr)::value;
-          tile_dual_512<RR, CC>(ar + static_cast<size_t>(r0) * lda, size_t(lda),
-                                br + static_cast<size_t>(r0) * ldb, size_t(ldb), corr_a + r0,
-                                corr_b + r0, k, w, g, cl,
-                                c + static_cast<size_t>(rc + r0) * ldc + o0, size_t(ldc), ncols);
+          tile_dual<IsaAvx512Vnni, RR, CC>(ar + static_cast<size_t>(r0) * lda, size_t(lda),
+                                           br + static_cast<size_t>(r0) * ldb, size_t(ldb),
+                                           corr_a + r0, corr_b + r0, k, w, g, cl,
+                                           c + static_cast<size_t>(rc + r0) * ldc + o0,
+                                           size_t(ldc), ncols);
         };
         RowDispatch<kRowsDual>::run(pr, f);
       }

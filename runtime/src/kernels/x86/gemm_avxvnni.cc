@@ -18,7 +18,7 @@ VEDET_ALWAYS_INLINE void dpwssd(__m256i& acc, __m256i a, __m256i b) {
   __asm__("%{vex%} vpdpwssd %2, %1, %0" : "+x"(acc) : "x"(a), "x"(b));
 }
 
-struct IsaAvxVnni {
+struct IsaAvxVnni : Vec256 {
   // vpdpbusd multiplies u8 x s8: the weights go in as W ^ 0x80 = W + 128 and the accumulators
   // start at bias - 128 sum_i a[r][i] (exact: the int32 sums wrap modulo 2^32 and the final
   // value fits int32 by the kernels' preconditions).
@@ -61,40 +61,6 @@ struct IsaAvxVnni {
         const __m256i av = _mm256_set1_epi32(load_tail_s8(rows[r] + 4 * kfull, k % kPackK));
         VEDET_UNROLL
         for (int v = 0; v < V; ++v) dpbusd(acc[r][v], wv[v], av);
-      }
-    }
-  }
-
-  // int16 pairs: the 4 int16 activations of a k-group broadcast as one 64-bit value against
-  // the sign-extended weights of 4 channels per vector (pair lanes).
-  template <int R>
-  VEDET_ALWAYS_INLINE static void dot_s16(const int16_t* const* rows, int kg0, int kg1, int k,
-                                          const int8_t* w, __m256i (&acc)[R][2]) {
-    const int kfull = min_int(kg1, k / kPackK);
-    for (int kg = kg0; kg < kfull; ++kg) {
-      const int8_t* wk = w + kg * 64;
-      const __m256i w0 =
-          _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wk)));
-      const __m256i w1 =
-          _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wk + 16)));
-      VEDET_UNROLL
-      for (int r = 0; r < R; ++r) {
-        const __m256i av = _mm256_set1_epi64x(load_s64(rows[r] + 4 * kg));
-        dpwssd(acc[r][0], av, w0);
-        dpwssd(acc[r][1], av, w1);
-      }
-    }
-    if (kfull < kg1) {
-      const int8_t* wk = w + kfull * 64;
-      const __m256i w0 =
-          _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wk)));
-      const __m256i w1 =
-          _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wk + 16)));
-      VEDET_UNROLL
-      for (int r = 0; r < R; ++r) {
-        const __m256i av = _mm256_set1_epi64x(load_tail_s16(rows[r] + 4 * kfull, k % kPackK));
-        dpwssd(acc[r][0], av, w0);
-        dpwssd(acc[r][1], av, w1);
       }
     }
   }

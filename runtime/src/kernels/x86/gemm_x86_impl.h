@@ -3,11 +3,12 @@
 // translation unit gets its own copy compiled with its own instruction-set flags and no
 // instantiation can be shared between units built for different CPUs.
 //
-// The scalar part (always): per-channel requantisation constants of a group of output channels,
-// clamp bounds, partial loads and the loop helpers. The 256-bit part (when VEDET_GEMM_X86_256 is
-// defined before the include: AVX2 and AVX-VNNI): the epilogues, the loops and the residual add
-// shared by both, parameterised by the instruction set's inner products (a policy class `Isa`
-// defined in gemm_avx2.cc and gemm_avxvnni.cc).
+// The width-independent part (always): per-channel requantisation constants of a group of
+// output channels, clamp bounds, partial loads, the loop helpers and the int8 x int8 register
+// tiles (tile_s8, tile_dual; gemm_avx512vnni.cc uses them too). The 256-bit part (when
+// VEDET_GEMM_X86_256 is defined before the include: AVX2 and AVX-VNNI): the epilogues, the loops
+// and the residual add shared by both, parameterised by the instruction set's inner products (a
+// policy class `Isa` defined in gemm_avx2.cc and gemm_avxvnni.cc).
 #pragma once
 // GCC 12.2's AVX-512 headers trip -Wuninitialized on their own _mm512_undefined_* (GCC bug
 // 105593, fixed in 12.3): silenced for the header only.
@@ -202,21 +203,102 @@ struct RowDispatch<0> {
 // Output kinds of the kernels (template parameter kMode).
 enum : int { kOutRaw = 0, kOutRequant = 1 };
 
+// ---------------------------------------------------------------------------------------------
+// int8 x int8 register tiles, any vector width
+// ---------------------------------------------------------------------------------------------
+// R rows x V vectors of W = Isa::kLanes int32 channel lanes (the group's channels from w[0]).
+// Besides kFlip and dot_s8<R, V> (see the 256-bit part), Isa supplies the vector width: Vec,
+// kLanes, Clamp, load(p), sub_bcast(v, s) = v - s in every lane, requant(x, g, s, cl, fast),
+// requant_dual(xa, xb, g, s, cl, fast) and store(dst, v, count) (Vec256 below, IsaAvx512Vnni in
+// gemm_avx512vnni.cc).
+
+// corr: the rows' corrections (row sums times 128) when kFlip.
+template <class Isa, int R, int V, int kMode, class Out>
+VEDET_NOINLINE void tile_s8(const int8_t* a, size_t lda, const int32_t* corr, int k,
+                            const int8_t* const* w, const GroupConsts& g,
+                            const typename Isa::Clamp& cl, Out* c, size_t ldc, int ncols) {
+  using Vec = typename Isa::Vec;
+  constexpr int W = Isa::kLanes;
+  const bool fast = g.all_n32 && cl.fits32;
+  const int8_t* rows[R];
+  VEDET_UNROLL
+  for (int r = 0; r < R; ++r) rows[r] = a + r * lda;
+  Vec acc[R][V];
+  VEDET_UNROLL
+  for (int v = 0; v < V; ++v) {
+    const Vec init = Isa::load(g.init + W * v);
+    VEDET_UNROLL
+    for (int r = 0; r < R; ++r) acc[r][v] = Isa::kFlip ? Isa::sub_bcast(init, corr[r]) : init;
+  }
+  Isa::template dot_s8<R, V>(rows, k, w, acc);
+  VEDET_UNROLL
+  for (int r = 0; r < R; ++r) {
+    VEDET_UNROLL
+    for (int v = 0; v < V; ++v) {
+      if (W * v >= ncols) continue;
+      Out* dst = c + r * ldc + W * v;
+      const int count = min_int(W, ncols - W * v);
+      if constexpr (kMode == kOutRaw)
+        Isa::store(dst, acc[r][v], count);
+      else
+        Isa::store(dst, Isa::requant(acc[r][v], g, W * v, cl, fast), count);
+    }
+  }
+}
+
+// Two inputs through the same weights.
+template <class Isa, int R, int V, class Out>
+VEDET_NOINLINE void tile_dual(const int8_t* a, size_t lda, const int8_t* b, size_t ldb,
+                              const int32_t* corr_a, const int32_t* corr_b, int k,
+                              const int8_t* const* w, const GroupConsts& g,
+                              const typename Isa::Clamp& cl, Out* c, size_t ldc, int ncols) {
+  using Vec = typename Isa::Vec;
+  constexpr int W = Isa::kLanes;
+  const bool fast = g.all_n32 && cl.fits32;
+  // Rows 0..R-1 are a's, R..2R-1 b's: one 2R-row inner product.
+  const int8_t* rows[2 * R];
+  VEDET_UNROLL
+  for (int r = 0; r < R; ++r) {
+    rows[r] = a + r * lda;
+    rows[R + r] = b + r * ldb;
+  }
+  Vec acc[2 * R][V];
+  VEDET_UNROLL
+  for (int v = 0; v < V; ++v) {
+    const Vec ia = Isa::load(g.init + W * v), ib = Isa::load(g.init_b + W * v);
+    VEDET_UNROLL
+    for (int r = 0; r < R; ++r) {
+      acc[r][v] = Isa::kFlip ? Isa::sub_bcast(ia, corr_a[r]) : ia;
+      acc[R + r][v] = Isa::kFlip ? Isa::sub_bcast(ib, corr_b[r]) : ib;
+    }
+  }
+  Isa::template dot_s8<2 * R, V>(rows, k, w, acc);
+  VEDET_UNROLL
+  for (int r = 0; r < R; ++r) {
+    VEDET_UNROLL
+    for (int v = 0; v < V; ++v)
+      if (W * v < ncols)
+        Isa::store(c + r * ldc + W * v,
+                   Isa::requant_dual(acc[r][v], acc[R + r][v], g, W * v, cl, fast),
+                   min_int(W, ncols - W * v));
+  }
+}
+
 #if defined(VEDET_GEMM_X86_256)
 // ---------------------------------------------------------------------------------------------
 // 256-bit part (AVX2 and AVX-VNNI)
 // ---------------------------------------------------------------------------------------------
 // Tiles are R rows x 8 V output channels (V vectors of 8 int32 channel lanes). The policy class
-// Isa supplies the inner products (see gemm_avx2.cc / gemm_avxvnni.cc):
+// Isa derives from Vec256 (the vector width of tile_s8 / tile_dual) and supplies the inner
+// products (see gemm_avx2.cc / gemm_avxvnni.cc):
 //   kFlip: the int8 products use vpdpbusd on W ^ 0x80 = W + 128 (u8) x a (s8), the accumulators
 //          then start at bias - 128 sum_i a[r][i];
 //   kRowsS8, kVecS8, kRowsDual, kVecDual, kRowsS16 (s16s8 tiles are R x 8 channels);
 //   dot_s8<R, V>(rows, k, w, acc)      acc[r][v] += sum a x W over the whole k, channel lanes;
-//   dot_s16<R>(rows, kg0, kg1, k, w, acc)  pair lanes: lane 2o + j of acc[r][h] holds the
-//          products of channel 4h + o with the int16 pair j of each k-group in [kg0, kg1);
 //   kRowsW16 (s16s16 tiles are R x 16 channels, one packed block);
 //   dp16(acc, a, b)                    acc += the int16 pair products of a and b (vpdpwssd, or
-//          vpmaddwd + vpaddd), per int32 lane.
+//          vpmaddwd + vpaddd), per int32 lane (the s16s8 and s16s16 inner products,
+//          dot_s16_256 and dot_w16_256, are written once here on top of it).
 
 // Arithmetic right shift of int64 lanes by per-lane counts in [0, 62], for values x with
 // x + 2^62 in [0, 2^64) as an unsigned number: (x + 2^62) >> n is then floor(x / 2^n) + 2^(62-n)
@@ -467,6 +549,30 @@ inline __m256i pair_sum_64(__m256i p) {
   return _mm256_add_epi64(even, odd);
 }
 
+// The vector-width hooks of tile_s8 / tile_dual for 8 int32 lanes: IsaAvx2 and IsaAvxVnni
+// derive from this.
+struct Vec256 {
+  using Vec = __m256i;
+  using Clamp = Clamp256;
+  static constexpr int kLanes = 8;
+  VEDET_ALWAYS_INLINE static __m256i load(const int32_t* p) { return load256(p); }
+  VEDET_ALWAYS_INLINE static __m256i sub_bcast(__m256i v, int32_t s) {
+    return _mm256_sub_epi32(v, _mm256_set1_epi32(s));
+  }
+  VEDET_ALWAYS_INLINE static __m256i requant(__m256i x, const GroupConsts& g, int s,
+                                             const Clamp256& cl, bool fast) {
+    return requant_256(x, g, s, cl, fast);
+  }
+  VEDET_ALWAYS_INLINE static __m256i requant_dual(__m256i xa, __m256i xb, const GroupConsts& g,
+                                                  int s, const Clamp256& cl, bool fast) {
+    return requant_dual_256(xa, xb, g, s, cl, fast);
+  }
+  template <class Out>
+  VEDET_ALWAYS_INLINE static void store(Out* dst, __m256i v, int count) {
+    store8(dst, v, count);
+  }
+};
+
 // Weight pointer of the 8 channels starting at o (o a multiple of 8) in the canonical packing.
 inline const int8_t* weights_at(const int8_t* packed_w, size_t block_bytes, int o) {
   return packed_w + static_cast<size_t>(o / kPackN) * block_bytes + (o % kPackN) * kPackK;
@@ -501,38 +607,6 @@ inline void row_sums_256(const int8_t* a, size_t lda, int rows, int k, int32_t* 
   }
 }
 
-template <class Isa, int R, int V, int kMode, class Out>
-VEDET_NOINLINE void tile_s8_256(const int8_t* a, size_t lda, const int32_t* corr, int k,
-                                const int8_t* const* w, const GroupConsts& g, const Clamp256& cl,
-                                Out* c, size_t ldc, int ncols) {
-  const bool fast = g.all_n32 && cl.fits32;
-  const int8_t* rows[R];
-  VEDET_UNROLL
-  for (int r = 0; r < R; ++r) rows[r] = a + r * lda;
-  __m256i acc[R][V];
-  VEDET_UNROLL
-  for (int v = 0; v < V; ++v) {
-    const __m256i init = load256(g.init + 8 * v);
-    VEDET_UNROLL
-    for (int r = 0; r < R; ++r)
-      acc[r][v] = Isa::kFlip ? _mm256_sub_epi32(init, _mm256_set1_epi32(corr[r])) : init;
-  }
-  Isa::template dot_s8<R, V>(rows, k, w, acc);
-  VEDET_UNROLL
-  for (int r = 0; r < R; ++r) {
-    VEDET_UNROLL
-    for (int v = 0; v < V; ++v) {
-      if (8 * v >= ncols) continue;
-      Out* dst = c + r * ldc + 8 * v;
-      const int count = min_int(8, ncols - 8 * v);
-      if constexpr (kMode == kOutRaw)
-        store8(dst, acc[r][v], count);
-      else
-        store8(dst, requant_256(acc[r][v], g, 8 * v, cl, fast), count);
-    }
-  }
-}
-
 template <class Isa, int kMode, class Out>
 void run_s8_256(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
                 const int32_t* bias, const quant::QuantMultiplier* mult, const OutClamp& oc, Out* c,
@@ -558,9 +632,9 @@ void run_s8_256(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, 
         pr = panel_rows(rows - r0, R);
         auto f = [&](auto rr) {
           constexpr int RR = decltype(rr)::value;
-          tile_s8_256<Isa, RR, V, kMode>(ar + static_cast<size_t>(r0) * lda, size_t(lda), corr + r0,
-                                         k, w, g, cl, c + static_cast<size_t>(rc + r0) * ldc + o0,
-                                         size_t(ldc), ncols);
+          tile_s8<Isa, RR, V, kMode>(ar + static_cast<size_t>(r0) * lda, size_t(lda), corr + r0, k,
+                                     w, g, cl, c + static_cast<size_t>(rc + r0) * ldc + o0,
+                                     size_t(ldc), ncols);
         };
         RowDispatch<R>::run(pr, f);
       }
@@ -569,40 +643,6 @@ void run_s8_256(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, 
 }
 
 // ---- int8 x int8, two inputs through the same weights ----
-
-template <class Isa, int R, int V, class Out>
-VEDET_NOINLINE void tile_dual_256(const int8_t* a, size_t lda, const int8_t* b, size_t ldb,
-                                  const int32_t* corr_a, const int32_t* corr_b, int k,
-                                  const int8_t* const* w, const GroupConsts& g, const Clamp256& cl,
-                                  Out* c, size_t ldc, int ncols) {
-  const bool fast = g.all_n32 && cl.fits32;
-  // Rows 0..R-1 are a's, R..2R-1 b's: one 2R-row inner product.
-  const int8_t* rows[2 * R];
-  VEDET_UNROLL
-  for (int r = 0; r < R; ++r) {
-    rows[r] = a + r * lda;
-    rows[R + r] = b + r * ldb;
-  }
-  __m256i acc[2 * R][V];
-  VEDET_UNROLL
-  for (int v = 0; v < V; ++v) {
-    const __m256i ia = load256(g.init + 8 * v), ib = load256(g.init_b + 8 * v);
-    VEDET_UNROLL
-    for (int r = 0; r < R; ++r) {
-      acc[r][v] = Isa::kFlip ? _mm256_sub_epi32(ia, _mm256_set1_epi32(corr_a[r])) : ia;
-      acc[R + r][v] = Isa::kFlip ? _mm256_sub_epi32(ib, _mm256_set1_epi32(corr_b[r])) : ib;
-    }
-  }
-  Isa::template dot_s8<2 * R, V>(rows, k, w, acc);
-  VEDET_UNROLL
-  for (int r = 0; r < R; ++r) {
-    VEDET_UNROLL
-    for (int v = 0; v < V; ++v)
-      if (8 * v < ncols)
-        store8(c + r * ldc + 8 * v, requant_dual_256(acc[r][v], acc[R + r][v], g, 8 * v, cl, fast),
-               min_int(8, ncols - 8 * v));
-  }
-}
 
 template <class Isa, class Out>
 void run_dual_256(const int8_t* a, int lda, const int8_t* b, int ldb, int m, int k,
@@ -632,7 +672,7 @@ void run_dual_256(const int8_t* a, int lda, const int8_t* b, int ldb, int m, int
         pr = panel_rows(rows - r0, R);
         auto f = [&](auto rr) {
           constexpr int RR = decltype(rr)::value;
-          tile_dual_256<Isa, RR, V>(
+          tile_dual<Isa, RR, V>(
               ar + static_cast<size_t>(r0) * lda, size_t(lda), br + static_cast<size_t>(r0) * ldb,
               size_t(ldb), corr_a + r0, corr_b + r0, k, w, g, cl,
               c + static_cast<size_t>(rc + r0) * ldc + o0, size_t(ldc), ncols);
@@ -645,6 +685,39 @@ void run_dual_256(const int8_t* a, int lda, const int8_t* b, int ldb, int m, int
 
 // ---- int16 x int8 (int64 accumulators) ----
 
+// Pair lanes: lane 2o + j of acc[r][h] gets the products of channel 4h + o with the int16 pair j
+// of each k-group in [kg0, kg1): the 4 int16 activations of a k-group broadcast as one 64-bit
+// value against the sign-extended weights of 4 channels per vector.
+template <class Isa, int R>
+VEDET_ALWAYS_INLINE void dot_s16_256(const int16_t* const* rows, int kg0, int kg1, int k,
+                                     const int8_t* w, __m256i (&acc)[R][2]) {
+  const int kfull = min_int(kg1, k / kPackK);
+  for (int kg = kg0; kg < kfull; ++kg) {
+    const int8_t* wk = w + kg * 64;
+    const __m256i w0 = _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wk)));
+    const __m256i w1 =
+        _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wk + 16)));
+    VEDET_UNROLL
+    for (int r = 0; r < R; ++r) {
+      const __m256i av = _mm256_set1_epi64x(load_s64(rows[r] + 4 * kg));
+      Isa::dp16(acc[r][0], av, w0);
+      Isa::dp16(acc[r][1], av, w1);
+    }
+  }
+  if (kfull < kg1) {
+    const int8_t* wk = w + kfull * 64;
+    const __m256i w0 = _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wk)));
+    const __m256i w1 =
+        _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wk + 16)));
+    VEDET_UNROLL
+    for (int r = 0; r < R; ++r) {
+      const __m256i av = _mm256_set1_epi64x(load_tail_s16(rows[r] + 4 * kfull, k % kPackK));
+      Isa::dp16(acc[r][0], av, w0);
+      Isa::dp16(acc[r][1], av, w1);
+    }
+  }
+}
+
 // One chunk of k-groups [kg0, kg1) into the int64 sums t[R][8] (stored at kg0 = 0, added after),
 // from int32 pair accumulators that cannot overflow within a chunk.
 template <class Isa, int R>
@@ -653,7 +726,7 @@ VEDET_NOINLINE void chunk_s16_256(const int16_t* const* rows, int kg0, int kg1, 
   __m256i acc[R][2];
   VEDET_UNROLL
   for (int r = 0; r < R; ++r) acc[r][0] = acc[r][1] = _mm256_setzero_si256();
-  Isa::template dot_s16<R>(rows, kg0, kg1, k, w, acc);
+  dot_s16_256<Isa, R>(rows, kg0, kg1, k, w, acc);
   VEDET_UNROLL
   for (int r = 0; r < R; ++r) {
     VEDET_UNROLL

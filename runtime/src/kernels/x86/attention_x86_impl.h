@@ -1,0 +1,325 @@
+// The instruction-set-independent part of the x86 fused attention (attention_avx2.cc,
+// attention_avx512vnni.cc; method in attention_x86.h): the exactness setup (scalar), Q packing,
+// the scratch layout and the two-pass chunk driver, templated on an ISA struct that the .cc
+// defines:
+//   kLanes      int32 lanes per vector = keys per packed key group (8 or 16)
+//   kQkGroups   key groups per Q K^T register tile of 4 rows (qk4x2 / qk4x4)
+//   kPvRows8    P V may use 8-row register blocks (when hd16 <= 32)
+//   ExpConst, make_exp_const(p)           the vector constants of softmax_exp
+//   pack_k<T>(k, ldk, n, hd, hp, ng, kp)  K tile -> ng groups of int16 pairs (kp)
+//   pack_v(v, ldv, n, hd, hd16, nb, vp)   V tile -> nb blocks of 2 kLanes keys as int16 pairs
+//   max_rows4(qp, hp, kp, n, lanemax, sbuf)  pass 1 of 4 rows over one tile
+//   exp_rows4(qp, hp, kp, n, rmax, thr, ec, ebuf, sum, nz, sbuf)  pass 2's e_j of 4 rows
+//   pv_rows(rows8, eb, vp, hd16, bmask, acc)  acc += P V of 4 (8) rows
+//   lanes_max(lanemax)                    the maximum of one row's kLanes lane maxima
+//
+// Linkage: everything here is in an anonymous namespace, and so are the ISA structs, so every
+// instantiation has internal linkage and lives in the translation unit that makes it, compiled
+// with that unit's -m flags. With external linkage the linker would keep one copy of, say,
+// chunk<int8_t> (or of an inline helper) and could hand the AVX-512 build of it to the AVX2
+// entry points, which then fault on a CPU without AVX-512.
+#pragma once
+// GCC 12.2's AVX-512 headers trip -Wuninitialized on their own _mm512_undefined_* (GCC bug
+// 105593, fixed in 12.3): silenced for the header only.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#include <immintrin.h>
+#pragma GCC diagnostic pop
+
+#include <cstddef>
+#include <cstdint>
+
+#include "../attention.h"
+#include "vedet/quant/fixed_exp.h"
+#include "vedet/quant/requant.h"
+#include "vedet/quant/softmax.h"
+#include "vedet/quant/tables.h"
+
+namespace vedet {
+namespace kernels {
+namespace {
+
+namespace qd = quant::detail;
+
+constexpr int kTileKeys = kAttentionKeyTile;  // 256 keys per tile
+constexpr int kChunkRows = 64;                // query rows per chunk
+constexpr int kRowBlock = 4;                  // rows are padded to a multiple of this
+
+// =============================================================================================
+// Exactness setup (scalar)
+// =============================================================================================
+//
+// The vector evaluation of softmax_exp (exp8x2 / exp16x4) follows the recipe of fixed_exp.h
+// step by step; it relies on these properties of the constants (checked per call):
+//   * every Horner value a (c4, then c_i - round(a lo / 2^32)) is in [0, 2^36) for every
+//     lo < 2^26, so the products a lo are exact in 64 bits and the rounding shifts are the
+//     reference's (non-negative operands: logical = arithmetic shifts); c4 and c3 < 2^32 (they
+//     are multiplied as 32-bit operands);
+//   * the table is decreasing with 2 T[63] >= T[0] and T[0] <= 2^31 (used by the zero bound).
+// Zero bound: p32 <= 2^32, so y = round(T[hi] p32 / 2^(33+k)) <= yb(k, hi) = round(T[hi] /
+// 2^(k+1)) and e = round(y P / 2^30) <= eb(k, hi) = round(yb P / 2^30). eb is non-increasing in
+// c = 64 k + hi (the table properties above), so with c0 = the smallest c with eb(c) = 0 (or
+// 31 * 64: k >= 31 is 0 by the recipe), every u = -t >= u0 = c0 2^20 gives e = 0. t is a
+// non-decreasing function of d (requantize), so d0 = the smallest d with -t(d) < u0 (binary
+// search with the scalar requantize) has: d < d0 => e = 0 exactly; d >= d0 => 0 <= u < u0 <=
+// 31 * 2^26 (no clamp of t, k <= 30), which is what the vector code assumes on its live lanes.
+
+inline bool compute_constants_ok() {
+  const int64_t lo_max = (int64_t(1) << 26) - 1;
+  auto rmul = [lo_max](int64_t a) { return (a * lo_max + (int64_t(1) << 31)) >> 32; };
+  const int64_t c1 = qd::kExp2Poly[0], c2 = qd::kExp2Poly[1], c3 = qd::kExp2Poly[2],
+                c4 = qd::kExp2Poly[3];
+  const int64_t lim = int64_t(1) << 36;
+  if (c4 < 0 || c4 >= (int64_t(1) << 32) || c3 >= (int64_t(1) << 32)) return false;
+  // a_{i} <= c_i (the subtracted term is >= 0) and a_{i} >= c_i - rmul(c_{i+1}).
+  if (c3 - rmul(c4) < 0 || c2 - rmul(c3) < 0 || c1 - rmul(c2) < 0) return false;
+  if (c1 >= lim || c2 >= lim || c3 >= lim || rmul(c1) > lim) return false;
+  if (qd::kExp2Table[0] > (uint32_t(1) << 31)) return false;
+  for (int i = 1; i < 64; ++i)
+    if (qd::kExp2Table[i] >= qd::kExp2Table[i - 1]) return false;
+  return uint64_t(qd::kExp2Table[63]) * 2 >= qd::kExp2Table[0];
+}
+
+// Evaluated per call (some tens of ns): no function-local static, hence no __cxa_guard.
+inline bool constants_ok() { return compute_constants_ok(); }
+
+inline bool exp_threshold(const quant::SoftmaxParams& p, int32_t* d0) {
+  if (!constants_ok()) return false;
+  if (p.prob_one < 1 || p.prob_one > 32767 || p.to_exp2.is_zero()) return false;
+  const int n = p.to_exp2.right_shift();
+  if (n < 1 || n > 31) return false;  // 31: the odd lanes' u is moved up by 32 - n
+  const int64_t P = p.prob_one;
+  auto eb = [P](int c) {
+    const int k = c >> 6, hi = c & 63;
+    const uint64_t yb = (uint64_t(qd::kExp2Table[hi]) + (uint64_t(1) << k)) >> (k + 1);
+    return (int64_t(yb) * P + (int64_t(1) << 29)) >> 30;
+  };
+  int lo = 0, hi = 31 * 64;  // eb(31 * 64) := 0
+  while (lo < hi) {
+    const int mid = (lo + hi) / 2;
+    if (eb(mid) == 0)
+      hi = mid;
+    else
+      lo = mid + 1;
+  }
+  const int64_t u0 = int64_t(lo) << 20;
+  auto u_of = [&p](int64_t d) { return -int64_t(quant::requantize(int32_t(d), p.to_exp2)); };
+  if (u_of(INT32_MIN) < u0) return false;  // never with prepare_softmax's range (scale >= 1)
+  int64_t dlo = INT32_MIN, dhi = 0;  // u(dlo) >= u0 > u(dhi) (u(0) = 0)
+  while (dhi - dlo > 1) {
+    const int64_t mid = dlo + (dhi - dlo) / 2;
+    if (u_of(mid) < u0)
+      dhi = mid;
+    else
+      dlo = mid;
+  }
+  *d0 = int32_t(dhi);
+  return true;
+}
+
+inline int32_t row_threshold(int32_t row_max, int32_t d0) {
+  const int64_t t = int64_t(row_max) + d0;
+  return t < INT32_MIN ? INT32_MIN : int32_t(t);
+}
+
+// =============================================================================================
+// Q packing, prefetch
+// =============================================================================================
+
+// Q rows -> qp[r][i] = (q[r][2i], q[r][2i + 1]) as int16 pairs; rows rc..rows_p-1 and the odd
+// element past hd are zero.
+template <class T>
+void pack_q(const T* q, int ldq, int rc, int rows_p, int hd, int hp, int32_t* qp) {
+  for (int r = 0; r < rows_p; ++r) {
+    for (int i = 0; i < hp; ++i) {
+      int32_t lo = 0, hi = 0;
+      if (r < rc) {
+        const T* row = q + static_cast<size_t>(r) * ldq;
+        lo = row[2 * i];
+        if (2 * i + 1 < hd) hi = row[2 * i + 1];
+      }
+      qp[static_cast<size_t>(r) * hp + i] =
+          int32_t(uint32_t(uint16_t(int16_t(lo))) | (uint32_t(uint16_t(int16_t(hi))) << 16));
+    }
+  }
+}
+
+// Prefetches rows [r0, r1) (the first `width` elements of each; row stride ld elements) into L1:
+// the next tile, spread over the row blocks of the current one.
+template <class T>
+inline void prefetch_rows(const T* base, int ld, int r0, int r1, int width) {
+  const size_t row_bytes = sizeof(T) * static_cast<size_t>(width);
+  for (int r = r0; r < r1; ++r) {
+    const char* p = reinterpret_cast<const char*>(base + static_cast<size_t>(r) * ld);
+    for (size_t off = 0; off < row_bytes; off += 64) _mm_prefetch(p + off, _MM_HINT_T0);
+    _mm_prefetch(p + row_bytes - 1, _MM_HINT_T0);
+  }
+}
+
+// =============================================================================================
+// Scratch layout (offsets from the base; every region a multiple of 64 bytes). W = kLanes.
+// =============================================================================================
+
+inline size_t up64(size_t n) { return (n + 63) / 64 * 64; }
+
+struct Layout {
+  int64_t* acc;      // [rows_p][hd16]
+  int32_t* ebuf;     // [rows_p][128]: e pairs of the current tile
+  uint32_t* nz;      // [rows_p]: 2W-key blocks of the tile with live keys
+  int32_t* lanemax;  // [rows_p][W]: pass-1 running maxima per lane
+  int32_t* rmax;     // [rows_p]
+  int32_t* thr;      // [rows_p]
+  int64_t* sum;      // [rows_p]
+  int32_t* qp;       // [rows_p][hp]
+  int32_t* kp;       // [256 / W][hp][W] + W rows of slack
+  int32_t* vp;       // [128][hd16]
+  int32_t* sbuf;     // scores of 4 rows x kQkGroups W keys
+  size_t bytes;
+};
+
+template <class Isa>
+Layout carve(void* base, int rows_p, int hd16, int hp) {
+  constexpr int W = Isa::kLanes;
+  char* p = static_cast<char*>(base);
+  size_t off = 0;
+  auto take = [&](size_t bytes) {
+    char* q = p + off;
+    off += up64(bytes);
+    return q;
+  };
+  const size_t rp = static_cast<size_t>(rows_p);
+  Layout l;
+  l.acc = reinterpret_cast<int64_t*>(take(sizeof(int64_t) * rp * hd16));
+  l.ebuf = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * (kTileKeys / 2)));
+  l.nz = reinterpret_cast<uint32_t*>(take(sizeof(uint32_t) * rp));
+  l.lanemax = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * W));
+  l.rmax = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp));
+  l.thr = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp));
+  l.sum = reinterpret_cast<int64_t*>(take(sizeof(int64_t) * rp));
+  l.qp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * hp));
+  l.kp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * ((kTileKeys / W) * hp + W) * W));
+  l.vp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * (kTileKeys / 2) * hd16));
+  l.sbuf = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * 4 * Isa::kQkGroups * W));
+  l.bytes = off;
+  return l;
+}
+
+// =============================================================================================
+// The kernel
+// =============================================================================================
+
+// One chunk of rc <= kChunkRows query rows against every key.
+template <class Isa, class T>
+void chunk(const T* q, int ldq, int rc, const T* k, int ldk, const int8_t* v, int ldv,
+           int tokens, int hd, const AttentionParams& p, int32_t d0,
+           const typename Isa::ExpConst& ec, int16_t* out, int ldo, const Layout& L) {
+  constexpr int W = Isa::kLanes, G = Isa::kQkGroups;
+  constexpr int estride = kTileKeys / 2;  // int32 e pairs per row of ebuf
+  const int hd16 = (hd + 15) / 16 * 16;
+  const int hp = (hd + 1) / 2;
+  const int rows_p = (rc + kRowBlock - 1) / kRowBlock * kRowBlock;
+  const int nrb = rows_p / 4;
+  pack_q(q, ldq, rc, rows_p, hd, hp, L.qp);
+
+  // Pass 1: the exact row maxima.
+  for (size_t i = 0; i < static_cast<size_t>(rows_p) * W; ++i) L.lanemax[i] = INT32_MIN;
+  for (int t0 = 0; t0 < tokens; t0 += kTileKeys) {
+    const int n = tokens - t0 < kTileKeys ? tokens - t0 : kTileKeys;
+    const int ng = (n + W - 1) / W;
+    // Whole Q K^T tiles are read: the groups past n are packed as zeros.
+    Isa::pack_k(k + static_cast<size_t>(t0) * ldk, ldk, n, hd, hp, (ng + G - 1) / G * G, L.kp);
+    const int next = tokens - t0 - n < kTileKeys ? tokens - t0 - n : kTileKeys;  // keys of t + 1
+    const T* knext = k + static_cast<size_t>(t0 + n) * ldk;
+    for (int r0 = 0; r0 < rows_p; r0 += 4) {
+      const int rb = r0 / 4;
+      prefetch_rows(knext, ldk, next * rb / nrb, next * (rb + 1) / nrb, hd);
+      Isa::max_rows4(L.qp + static_cast<size_t>(r0) * hp, hp, L.kp, n,
+                     L.lanemax + static_cast<size_t>(r0) * W, L.sbuf);
+    }
+  }
+  for (int r = 0; r < rows_p; ++r) {
+    const int32_t m = Isa::lanes_max(L.lanemax + static_cast<size_t>(r) * W);
+    L.rmax[r] = m;
+    L.thr[r] = row_threshold(m, d0);
+    L.sum[r] = 0;
+  }
+  for (size_t i = 0; i < static_cast<size_t>(rows_p) * hd16; ++i) L.acc[i] = 0;
+
+  // Pass 2: e_j, l and sum_j e_j v_j.
+  for (int t0 = 0; t0 < tokens; t0 += kTileKeys) {
+    const int n = tokens - t0 < kTileKeys ? tokens - t0 : kTileKeys;
+    const int ng = (n + W - 1) / W;
+    const int nb = (n + 2 * W - 1) / (2 * W);  // blocks of 2W keys (one e pair per lane)
+    Isa::pack_k(k + static_cast<size_t>(t0) * ldk, ldk, n, hd, hp, (ng + G - 1) / G * G, L.kp);
+    Isa::pack_v(v + static_cast<size_t>(t0) * ldv, ldv, n, hd, hd16, nb, L.vp);
+    const int next = tokens - t0 - n < kTileKeys ? tokens - t0 - n : kTileKeys;
+    const T* knext = k + static_cast<size_t>(t0 + n) * ldk;
+    const int8_t* vnext = v + static_cast<size_t>(t0 + n) * ldv;
+    for (int r0 = 0; r0 < rows_p; r0 += 4) {
+      const int rb = r0 / 4;
+      prefetch_rows(knext, ldk, next * rb / nrb, next * (rb + 1) / nrb, hd);
+      prefetch_rows(vnext, ldv, next * rb / nrb, next * (rb + 1) / nrb, hd);
+      Isa::exp_rows4(L.qp + static_cast<size_t>(r0) * hp, hp, L.kp, n, L.rmax + r0, L.thr + r0,
+                     ec, L.ebuf + static_cast<size_t>(r0) * estride, L.sum + r0, L.nz + r0,
+                     L.sbuf);
+    }
+    // P V: 8-row blocks where the ISA has the registers for them, else 4-row blocks; blocks of
+    // 2W keys without live keys in any row of a register block are skipped.
+    int r0 = 0;
+    if (Isa::kPvRows8 && hd16 <= 32) {
+      for (; r0 + 8 <= rows_p; r0 += 8) {
+        uint32_t bm = 0;
+        for (int r = 0; r < 8; ++r) bm |= L.nz[r0 + r];
+        if (bm != 0)
+          Isa::pv_rows(true, L.ebuf + static_cast<size_t>(r0) * estride, L.vp, hd16, bm,
+                       L.acc + static_cast<size_t>(r0) * hd16);
+      }
+    }
+    for (; r0 < rows_p; r0 += 4) {
+      uint32_t bm = 0;
+      for (int r = 0; r < 4; ++r) bm |= L.nz[r0 + r];
+      if (bm != 0)
+        Isa::pv_rows(false, L.ebuf + static_cast<size_t>(r0) * estride, L.vp, hd16, bm,
+                     L.acc + static_cast<size_t>(r0) * hd16);
+    }
+  }
+
+  // Output (scalar, as the reference).
+  for (int r = 0; r < rc; ++r) {
+    const quant::QuantMultiplier m = quant::softmax_output_multiplier(L.sum[r], p.out_base);
+    const int64_t* a = L.acc + static_cast<size_t>(r) * hd16;
+    int16_t* o = out + static_cast<size_t>(r) * ldo;
+    for (int i = 0; i < hd; ++i)
+      o[i] = static_cast<int16_t>(quant::clamp_i64(
+          int64_t(quant::requantize_i64(a[i], m)) + p.out_zero_point, -32768, 32767));
+  }
+}
+
+// False: the parameters are outside the vector path (the caller runs the scalar kernel).
+template <class Isa, class T>
+bool attention_impl(const T* q, int ldq, int rows, const T* k, int ldk, const int8_t* v, int ldv,
+                    int tokens, int hd, const AttentionParams& p, int16_t* out, int ldo,
+                    void* scratch) {
+  int32_t d0 = 0;
+  if (hd < 1 || !exp_threshold(p.softmax, &d0)) return false;
+  if (rows <= 0) return true;
+  if (tokens < 0) tokens = 0;
+  const int hd16 = (hd + 15) / 16 * 16;
+  const int hp = (hd + 1) / 2;
+  const int rc_max = rows < kChunkRows ? rows : kChunkRows;
+  const Layout L =
+      carve<Isa>(scratch, (rc_max + kRowBlock - 1) / kRowBlock * kRowBlock, hd16, hp);
+  if (L.bytes > attention_scratch_bytes(rows, hd)) return false;  // cannot happen (see .h)
+  const typename Isa::ExpConst ec = Isa::make_exp_const(p.softmax);
+  for (int r0 = 0; r0 < rows; r0 += kChunkRows) {
+    const int rc = rows - r0 < kChunkRows ? rows - r0 : kChunkRows;
+    chunk<Isa>(q + static_cast<size_t>(r0) * ldq, ldq, rc, k, ldk, v, ldv, tokens, hd, p, d0, ec,
+               out + static_cast<size_t>(r0) * ldo, ldo, L);
+  }
+  return true;
+}
+
+}  // namespace
+}  // namespace kernels
+}  // namespace vedet
