@@ -150,6 +150,8 @@ def main():
     for what, m, ok in rows:
         p(f"| {what} | {m} | {'-' if ok is None else ('yes' if ok else '**no**')} |")
     p("")
+    p("What stands in the way of the unmet targets, measured: docs/performance-analysis.md.")
+    p("")
 
     # ---- peaks
     p("## Integer peak per backend (one thread)")
