@@ -11,6 +11,9 @@ import sys
 import numpy as np
 import torch
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from tool_check import check_error  # noqa: E402
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 CONFIG = os.path.join(ROOT, "models", "vedet_tiny_test.json")
@@ -20,15 +23,7 @@ failures = []
 
 
 def check(name, args, want_rc, needles, work, exe):
-    r = subprocess.run([exe] + args, capture_output=True, text=True, timeout=300)
-    err = r.stderr.strip()
-    first = err.splitlines()[0] if err else ""
-    ok = r.returncode == want_rc and all(n in first for n in needles)
-    if want_rc == 1:
-        ok = ok and len(err.splitlines()) == 1
-    print(f"{'ok  ' if ok else 'FAIL'} {name}: exit {r.returncode}: {first}")
-    if not ok:
-        failures.append(name)
+    check_error(failures, name, exe, args, want_rc, needles)
 
 
 def main():

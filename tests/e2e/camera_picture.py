@@ -21,6 +21,8 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 SYN = os.path.join(ROOT, "models", "synthetic")
 sys.path.insert(0, os.path.join(ROOT, "tests", "reference"))
 import vedet_ref as ref  # noqa: E402
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import tool_check  # noqa: E402
 
 RIG = os.path.join(SYN, "rig.json")
 GT = os.path.join(SYN, "val", "gt.json")
@@ -46,15 +48,7 @@ def run(exe, args, timeout=300):
 
 
 def check_error(name, exe, args, want_rc, needles):
-    r = run(exe, args)
-    err = r.stderr.strip()
-    first = err.splitlines()[0] if err else ""
-    ok = r.returncode == want_rc and all(n in first for n in needles)
-    if want_rc == 1:
-        ok = ok and len(err.splitlines()) == 1
-    print(f"{'ok  ' if ok else 'FAIL'} {name}: exit {r.returncode}: {first}")
-    if not ok:
-        failures.append(name)
+    tool_check.check_error(failures, name, exe, args, want_rc, needles)
 
 
 def corners(d):
