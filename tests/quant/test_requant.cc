@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <limits>
+#include <random>
 
 #include "test_util.h"
 #include "vedet/quant/requant.h"
@@ -293,6 +294,38 @@ TEST(HostRounding, RoundHalfUp) {
   EXPECT_EQ(quantize_value(-0.25, 0.5, 3, -128, 127), 3);   // -0.5 -> 0, + 3
   EXPECT_EQ(quantize_value(1e9, 0.5, 0, kWeightMin, kWeightMax), 127);
   EXPECT_EQ(quantize_value(-1e9, 0.5, 0, kWeightMin, kWeightMax), -127);
+}
+
+// The runtime's inline int8 quantiser equals quantize_value on every finite input: random
+// values over many magnitudes, exact half-way points and their neighbours, the clamp edges,
+// infinities of the quotient's range, and zero points across the int8 range.
+TEST(Quantize, Int8InlineEqualsQuantizeValue) {
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  const double scales[] = {1.0, 0.5, 0.0308501, 1e-3, 3.7, 1e-30, 1e30, 0.1};
+  size_t checked = 0;
+  for (double s : scales)
+    for (int zp : {-128, -127, -5, 0, 3, 126, 127}) {
+      auto check = [&](double x) {
+        ASSERT_EQ(int(quantize_to_int8(x, s, zp)), quantize_value(x, s, zp, -128, 127))
+            << "x " << x << " scale " << s << " zp " << zp;
+        ++checked;
+      };
+      for (int i = 0; i < 4000; ++i) check(unit(rng) * std::ldexp(1.0, int(rng() % 24) - 8) * 200 * s);
+      for (int k = -300; k <= 300; ++k) {
+        const double h = (k + 0.5) * s;  // a half-way point (up to the product's rounding)
+        for (double x : {h, std::nextafter(h, 1e300), std::nextafter(h, -1e300), double(k) * s})
+          check(x);
+      }
+      for (double x : {0.0, -0.0, 1e300, -1e300, 1023.5 * s, -1024.5 * s, 1024.5 * s,
+                       std::numeric_limits<double>::max(), -std::numeric_limits<double>::max(),
+                       std::numeric_limits<double>::denorm_min()})
+        check(x);
+    }
+  EXPECT_GT(checked, 200000u);
+  // Non-finite: any value in range, no undefined behaviour (the caller rejects the frame).
+  (void)quantize_to_int8(std::nan(""), 0.5, 0);
+  (void)quantize_to_int8(HUGE_VAL, 0.5, 0);
 }
 
 }  // namespace

@@ -206,8 +206,7 @@ const char* Session::Impl::quantize_features(const FrameInput& in) {
       for (int i = 0; i < nv; ++i) {
         const float v = plane[valid[i]];
         if (!std::isfinite(v)) local_bad = true;
-        dst[static_cast<size_t>(i) * C + c] =
-            static_cast<int8_t>(quant::quantize_value(v, fq.scale, fq.zero_point, -128, 127));
+        dst[static_cast<size_t>(i) * C + c] = quant::quantize_to_int8(v, fq.scale, fq.zero_point);
       }
     }
     if (local_bad) __atomic_store_n(&bad, f, __ATOMIC_RELAXED);

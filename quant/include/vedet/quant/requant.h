@@ -16,6 +16,7 @@
 #pragma once
 
 #include <cassert>
+#include <cmath>
 #include <cstdint>
 
 namespace vedet::quant {
@@ -232,5 +233,20 @@ int64_t round_half_up(double x);
 
 // clamp(round_half_up(x / scale) + zero_point, lo, hi): quantise one real value.
 int32_t quantize_value(double x, double scale, int32_t zero_point, int32_t lo, int32_t hi);
+
+// The same into [-128, 127], inline for the runtime's per-frame feature quantisation (a
+// frame's features are about 12 M values at full size): for every finite x, scale > 0 and
+// zero_point in [-128, 127] it equals quantize_value(x, scale, zero_point, -128, 127)
+// (tests/quant/test_requant.cc). Non-finite x gives some value in range (the caller
+// rejects the frame).
+inline int8_t quantize_to_int8(double x, double scale, int32_t zero_point) {
+  double q = x / scale;  // the same IEEE division as quantize_value
+  // Beyond +-1024 every result clamps: bounding first keeps the conversion defined (NaN -> -1024).
+  q = q > 1024.0 ? 1024.0 : q;
+  q = q >= -1024.0 ? q : -1024.0;
+  const double f = std::floor(q);  // exact
+  const int32_t r = static_cast<int32_t>(f) + (q - f >= 0.5 ? 1 : 0) + zero_point;
+  return static_cast<int8_t>(r < -128 ? -128 : (r > 127 ? 127 : r));
+}
 
 }  // namespace vedet::quant
