@@ -731,6 +731,20 @@ def train(a):
             last_save = time.time()
             print(f"saved {state_path} at step {step}", flush=True)
 
+    def head_loss(memory, targets, step):
+        """The head's Hungarian detection loss (and the denoising queries' loss when enabled) on
+        one batch of flattened image features; both stages train the head with it."""
+        dn_pts, dn_idx, dn_group = make_denoising(targets, a.dn_groups, pc_range,
+                                                  np.random.default_rng([a.seed, 7, step]), a.dn_xy, a.dn_z)
+        cls, reg = head_forward_batched(head, memory, token_encoding, kpm, dn_pts, dn_group)
+        M = cfg["num_query"]
+        box = ref.correct_boxes(reg[:, :, :M], head.query_points, pc_range)
+        loss, stats = detection_loss(cls[:, :, :M], box, targets, code_weights)
+        if dn_pts is not None:
+            loss = loss + denoising_loss(cls[:, :, M:], correct_boxes_at(reg[:, :, M:], dn_pts, pc_range),
+                                         targets, dn_idx, code_weights)
+        return loss, stats
+
     # ---- stage 1: backbone, neck, head and the auxiliary dense head together, live frames
     if step < a.steps:
         model.train()
@@ -743,16 +757,7 @@ def train(a):
             for g in opt1.param_groups:
                 g["lr"] = lr
             feats = model.image_features(prepare_images(images, rig))
-            dn_pts, dn_idx, dn_group = make_denoising(targets, a.dn_groups, pc_range,
-                                                      np.random.default_rng([a.seed, 7, step]), a.dn_xy, a.dn_z)
-            cls, reg = head_forward_batched(head, flatten_memory(feats, len(targets)), token_encoding, kpm,
-                                            dn_pts, dn_group)
-            M = cfg["num_query"]
-            box = ref.correct_boxes(reg[:, :, :M], head.query_points, pc_range)
-            loss, stats = detection_loss(cls[:, :, :M], box, targets, code_weights)
-            if dn_pts is not None:
-                loss = loss + denoising_loss(cls[:, :, M:], correct_boxes_at(reg[:, :, M:], dn_pts, pc_range),
-                                             targets, dn_idx, code_weights)
+            loss, stats = head_loss(flatten_memory(feats, len(targets)), targets, step)
             heat, abox = aux(feats)
             l_heat, l_abox = dense_loss(heat, abox, heat_t, peaks)
             loss = loss + a.aux_weight * (l_heat + l_abox)
@@ -795,15 +800,7 @@ def train(a):
             f = feats_all[torch.from_numpy(idx)].float()
             memory = flatten_memory(f.flatten(0, 1), len(idx))
             targets = [targets_all[i] for i in idx]
-            dn_pts, dn_idx, dn_group = make_denoising(targets, a.dn_groups, pc_range,
-                                                      np.random.default_rng([a.seed, 7, step]), a.dn_xy, a.dn_z)
-            cls, reg = head_forward_batched(head, memory, token_encoding, kpm, dn_pts, dn_group)
-            M = cfg["num_query"]
-            box = ref.correct_boxes(reg[:, :, :M], head.query_points, pc_range)
-            loss, stats = detection_loss(cls[:, :, :M], box, targets, code_weights)
-            if dn_pts is not None:
-                loss = loss + denoising_loss(cls[:, :, M:], correct_boxes_at(reg[:, :, M:], dn_pts, pc_range),
-                                             targets, dn_idx, code_weights)
+            loss, stats = head_loss(memory, targets, step)
             opt2.zero_grad(set_to_none=True)
             loss.backward()
             gnorm = torch.nn.utils.clip_grad_norm_(head.parameters(), a.clip).item()
