@@ -20,8 +20,10 @@ const char kUsage[] =
     "attention queries and keys in int8, or 13-bit in int16 (the default; docs/quantization.md\n"
     "has the measurements). --int16: the tensor groups kept in int16 where int8 loses\n"
     "accuracy, replacing the default list: box-hidden (the box branch's hidden activations;\n"
-    "the default), query-weights (the query-side projections' weights as 12-bit int16);\n"
-    "none keeps every group int8.\n";
+    "the default), query-weights (the query-side projections' weights as 12-bit int16),\n"
+    "token-weights (the cross-attention key and value weights as 12-bit int16; the token rows\n"
+    "are widened to int16 for those GEMMs), head-weights (the class and box heads' weights\n"
+    "where their input is int16); none keeps every group int8.\n";
 
 int run(int argc, char** argv) {
   using vedet::cli::Args;
@@ -58,10 +60,12 @@ int run(int argc, char** argv) {
     for (size_t p = 0; p <= list.size();) {
       const size_t e = std::min(list.find(',', p), list.size());
       const std::string g = list.substr(p, e - p);
-      if (g == "query-weights" || g == "box-hidden") o.int16.push_back(g);
+      if (g == "query-weights" || g == "box-hidden" || g == "token-weights" || g == "head-weights")
+        o.int16.push_back(g);
       else if (g != "none" || list != "none")
         throw vedet::cli::UsageError{"--int16: unknown tensor group '" + g +
-                                     "' (a comma-separated list of: box-hidden, query-weights; "
+                                     "' (a comma-separated list of: box-hidden, query-weights, "
+                                     "token-weights, head-weights; "
                                      "or none)"};
       p = e + 1;
     }

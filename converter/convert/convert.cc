@@ -246,6 +246,50 @@ void apply_gptq(const fp::LinearW& lw, int row0, const InputGram* gram, QuantLin
     q->w = std::move(r);
 }
 
+// The cross-attention key with int16 (12-bit) token weights, as one linear over the row
+// [X | P] (K = 2C): acc = sum_i X_i A_oi + sum_i P_i B_oi must be in one unit s_acc[o] =
+// s_x sa[o] = s_p sb[o], so A = W / sa and B = W / sb with sb = sa s_x / s_p; sa is the
+// smallest per-channel scale that keeps both halves within +-2047 (the input with the larger
+// scale gets the full 12 bits, the other loses log2 of the scale ratio). Returned with
+// w_scale = sa, so that the plain linear writer (input scale s_x) gives bias and multipliers.
+// GPTQ (when gram is given) rounds the feature half against the features' Gram matrix.
+QuantLinear concat_key(const fp::LinearW& lw, int row0, int n, const ActQ& x, const ActQ& p,
+                       const InputGram* gram) {
+  const int k = lw.in;
+  const double ratio = p.scale / x.scale;
+  QuantLinear a;  // the feature half with the scales sa
+  a.bits = 16;
+  a.n = n;
+  a.k = k;
+  a.w.resize(static_cast<size_t>(n) * k);
+  a.w_scale.resize(n);
+  a.bias.assign(lw.b.begin() + row0, lw.b.begin() + row0 + n);
+  const int32_t qmax = kernels::kWeight16Max;
+  for (int o = 0; o < n; ++o) {
+    const float* wr = &lw.w[static_cast<size_t>(row0 + o) * lw.in];
+    double mx = 0;
+    for (int i = 0; i < k; ++i) mx = std::max(mx, static_cast<double>(std::fabs(wr[i])));
+    a.w_scale[o] = mx > 0 ? mx * std::max(1.0, ratio) / qmax : 1.0;
+    for (int i = 0; i < k; ++i)
+      a.w[static_cast<size_t>(o) * k + i] =
+          static_cast<int16_t>(quant::quantize_value(wr[i], a.w_scale[o], 0, -qmax, qmax));
+  }
+  apply_gptq(lw, row0, gram, &a);
+  QuantLinear c = a;
+  c.k = 2 * k;
+  c.w.assign(static_cast<size_t>(n) * 2 * k, 0);
+  for (int o = 0; o < n; ++o) {
+    const float* wr = &lw.w[static_cast<size_t>(row0 + o) * lw.in];
+    const double sb = a.w_scale[o] / ratio;
+    for (int i = 0; i < k; ++i) {
+      c.w[static_cast<size_t>(o) * 2 * k + i] = a.w[static_cast<size_t>(o) * k + i];
+      c.w[static_cast<size_t>(o) * 2 * k + k + i] =
+          static_cast<int16_t>(quant::quantize_value(wr[i], sb, 0, -qmax, qmax));
+    }
+  }
+  return c;
+}
+
 // Columns cols of a quantised linear (same per-channel scales).
 QuantLinear select_columns(const QuantLinear& q, const std::vector<int>& cols) {
   QuantLinear r;
@@ -464,15 +508,18 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     if (!mask[i]) valid.push_back(i);
   const int32_t nvalid = static_cast<int32_t>(valid.size());
   for (const std::string& g : opt.int16)
-    if (g != "query-weights" && g != "box-hidden")
-      throw Error("--int16: unknown tensor group '" + g + "' (known: box-hidden, query-weights, none)");
+    if (g != "query-weights" && g != "box-hidden" && g != "token-weights" && g != "head-weights")
+      throw Error("--int16: unknown tensor group '" + g +
+                  "' (known: box-hidden, query-weights, token-weights, head-weights, none)");
   auto int16_group = [&](const char* g) {
     return std::find(opt.int16.begin(), opt.int16.end(), g) != opt.int16.end();
   };
   if (opt.qk_bits != 8 && opt.qk_bits != 13)
     throw Error("--qk-bits: expected 8 or 13, got " + std::to_string(opt.qk_bits));
   const int reg_bits = int16_group("box-hidden") ? 16 : 8;
-  const int8::DecoderDims d = int8::decoder_dims(cfg, cams, layout, nvalid, opt.qk_bits, reg_bits);
+  const int token_bits = int16_group("token-weights") ? 16 : 8;
+  const int8::DecoderDims d =
+      int8::decoder_dims(cfg, cams, layout, nvalid, opt.qk_bits, reg_bits, token_bits);
   const Kind qk_kind = opt.qk_bits == 8 ? Kind::kSymmetric : Kind::kQk13;
   const int C = d.C, M = d.M, L = d.L;
 
@@ -668,6 +715,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   // Weights of a linear with input tensor `input` (its Gram matrix when GPTQ rounding is on).
   // Query-side projections (int16 inputs) with int16 (12-bit) weights when chosen (--int16).
   const int qw = int16_group("query-weights") ? 16 : 8;
+  const int hw = int16_group("head-weights") ? 16 : 8;
   auto qlin = [&](const fp::LinearW& lw, int row0, int rows, const std::string& input,
                   int bits = 8) {
     QuantLinear q = quantize_linear(lw, row0, rows, bits);
@@ -727,8 +775,22 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     const ActQ x1 = from_stats(n("x1"), Kind::kResidual16);
     std::vector<std::pair<std::string, ActQ>> kpos = {{"", q_kpc}};
     if (two) kpos.push_back({"_past", q_kpp});
-    t.dual_linear(n("cross.k"), qlin(dl.cross_attn.in_proj, C, C, "tokens_xp"), q_feat, kpos, ck);
-    t.linear(n("cross.v"), qlin(dl.cross_attn.in_proj, 2 * C, C, "features"), q_feat, cv, false);
+    if (token_bits == 16) {
+      // K = W_a X + W_b P as one s16s16 GEMM over [X | P] (widened to int16 at run time):
+      // per frame, the two halves of the weights carry the inputs' scales (see concat_key).
+      for (const auto& [suffix, b] : kpos) {
+        const QuantLinear qc = concat_key(dl.cross_attn.in_proj, C, C, q_feat, b,
+                                          gptq ? observer.gram("features") : nullptr);
+        t.linear(n("cross.k.cat") + suffix, qc, ActQ{q_feat.scale, 0, 16}, ck, false);
+      }
+      t.linear(n("cross.v"), qlin(dl.cross_attn.in_proj, 2 * C, C, "features", 16), q_feat, cv,
+               false);
+    } else {
+      t.dual_linear(n("cross.k"), qlin(dl.cross_attn.in_proj, C, C, "tokens_xp"), q_feat, kpos,
+                    ck);
+      t.linear(n("cross.v"), qlin(dl.cross_attn.in_proj, 2 * C, C, "features"), q_feat, cv,
+               false);
+    }
     t.softmax(n("cross.softmax"), cq, ck, cv, catt, d.hd, prob_one, d.tokens());
     t.linear(n("cross.out"), qlin(dl.cross_attn.out_proj, 0, C, n("cross.att"), qw), catt, cout, false);
     t.add(n("add1"), x0, cout, r1);
@@ -745,11 +807,15 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     // post norm and heads
     const ActQ o = from_stats(n("o"), Kind::kResidual16);
     t.layernorm(n("post_norm"), w.post_norm, x2, o);
-    t.linear_acc(n("cls"), qlin(dl.cls, 0, dl.cls.out, n("o")), o);
+    // Head weights in int16 (--int16 head-weights) where the input is int16: the class head and
+    // the box branch's first layer always, the later ones with int16 hidden activations.
+    t.linear_acc(n("cls"), qlin(dl.cls, 0, dl.cls.out, n("o"), hw), o);
     ActQ rin = o;
     for (size_t i = 0; i < dl.reg.size(); ++i) {
       const std::string rn = n("reg") + std::to_string(i);
-      const QuantLinear qr = qlin(dl.reg[i], 0, dl.reg[i].out, i == 0 ? n("o") : n("reg.h") + std::to_string(i - 1));
+      const QuantLinear qr = qlin(dl.reg[i], 0, dl.reg[i].out,
+                                  i == 0 ? n("o") : n("reg.h") + std::to_string(i - 1),
+                                  i == 0 || reg_bits == 16 ? hw : 8);
       if (i + 1 == dl.reg.size()) {
         t.linear_acc(rn, qr, rin);
       } else {
@@ -790,6 +856,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   meta.int16_tensors = summary.int16_tensors;
   meta.qk_bits = opt.qk_bits;
   meta.reg_hidden_bits = reg_bits;
+  meta.token_weight_bits = token_bits;
   meta.activations = summary.activations;
   progress("writing " + opt.out);
   summary.file_bytes = writer.write(opt.out, meta);

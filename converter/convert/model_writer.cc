@@ -68,7 +68,7 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
   for (const std::string& s : m.int16_tensors) i16.push_back(b.CreateString(s));
   const auto calib = fb::CreateCalibration(b, b.CreateString(m.calib_method), m.calib_frames,
                                            m.calib_hash, b.CreateVector(i16), false, m.qk_bits,
-                                           m.reg_hidden_bits);
+                                           m.reg_hidden_bits, m.token_weight_bits);
 
   std::vector<flatbuffers::Offset<fb::Activation>> acts;
   for (const ActivationSummary& a : m.activations)

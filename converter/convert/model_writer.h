@@ -28,6 +28,7 @@ class ModelWriter {
     std::vector<std::string> int16_tensors;
     int qk_bits = 8;
     int reg_hidden_bits = 8;
+    int token_weight_bits = 8;
     std::vector<ActivationSummary> activations;
   };
 

@@ -60,12 +60,23 @@ function(drift_test name config rig seed frames min_sqnr min_matched)
       --calib-frames ${frames} --min-sqnr ${min_sqnr} --min-matched ${min_matched} ${ARGN})
   set_tests_properties(drift.${name} PROPERTIES LABELS "e2e;drift")
 endfunction()
-drift_test(tiny ${TINY} ${SMALL_RIG} 21 8 33 0.7)
-# Every tensor group int8 (--int16 none: int8 box-branch hidden activations).
-drift_test(tiny_int16_none ${TINY} ${SMALL_RIG} 21 8 33 0.7 --int16 none)
+# The defaults (int16 box-branch hidden activations): measured 37.8 dB, 89.4% matched.
+drift_test(tiny ${TINY} ${SMALL_RIG} 21 8 33 0.85)
+# Every tensor group int8 (--int16 none: int8 box-branch hidden activations): 37.8 dB, 85.1%.
+drift_test(tiny_int16_none ${TINY} ${SMALL_RIG} 21 8 33 0.8 --int16 none)
+# The agreement profile: 12-bit token-side and head weights as well (docs/quantization.md):
+# measured 38.6 dB and 97.9% on the tiny model, 39.6 dB and 96.3% on the released one.
+set(AGREEMENT --int16 box-hidden,token-weights,head-weights)
+drift_test(tiny_agreement ${TINY} ${SMALL_RIG} 21 8 35 0.95 ${AGREEMENT})
+# The released 2-frame configuration at full size, with the defaults (36.9 dB, 89.7%) and with
+# the agreement profile; one generated case for both (they run serially).
+set(V299_CASE --case ${WORK}/case_v299_seed11)
 drift_test(v299_2frame ${MODELS}/vedet_v299_1600x640_2frame.json
-  ${MODELS}/rigs/nuscenes-scene0061.json 11 4 33 0.75)
-set_tests_properties(drift.v299_2frame PROPERTIES RUN_SERIAL ON TIMEOUT 1500)
+  ${MODELS}/rigs/nuscenes-scene0061.json 11 4 33 0.85 ${V299_CASE})
+drift_test(v299_2frame_agreement ${MODELS}/vedet_v299_1600x640_2frame.json
+  ${MODELS}/rigs/nuscenes-scene0061.json 11 4 36 0.95 ${AGREEMENT} ${V299_CASE})
+set_tests_properties(drift.v299_2frame drift.v299_2frame_agreement PROPERTIES RUN_SERIAL ON
+  TIMEOUT 1500)
 
 # The trained synthetic model (models/synthetic) on its 16 validation frames: PyTorch and the
 # C++ float path give the same mAP / NDS (within 0.001); the int8 model, calibrated on frames

@@ -21,7 +21,9 @@ REF = os.path.join(ROOT, "tests", "reference")
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", required=True, help="directory with vedet-convert and vedet-drift")
-    ap.add_argument("--work", required=True)
+    ap.add_argument("--work", required=True, help="the model and report go here")
+    ap.add_argument("--case", default=None,
+                    help="the generated case (default: --work); tests that share a case run serially")
     ap.add_argument("--config", required=True)
     ap.add_argument("--rig", required=True)
     ap.add_argument("--seed", type=int, default=0)
@@ -32,18 +34,20 @@ def main():
     ap.add_argument("--min-matched", type=float, required=True)
     ap.add_argument("--threads", type=int, default=0)
     a = ap.parse_args()
+    case = a.case or a.work
+    os.makedirs(a.work, exist_ok=True)
 
     make = [sys.executable, os.path.join(REF, "make_case.py"), "--config", a.config, "--rig", a.rig,
-            "--out", a.work, "--seed", str(a.seed), "--no-golden", "--calib-frames", str(a.calib_frames)]
-    stamp = os.path.join(a.work, "made_with.json")
+            "--out", case, "--seed", str(a.seed), "--no-golden", "--calib-frames", str(a.calib_frames)]
+    stamp = os.path.join(case, "made_with.json")
     if not (os.path.exists(stamp) and json.load(open(stamp)) == make[1:]):
         subprocess.run(make, check=True)
         json.dump(make[1:], open(stamp, "w"))
     two = json.load(open(a.config)).get("frames", 1) == 2
-    calib = os.path.join(a.work, "calib")
+    calib = os.path.join(case, "calib")
     n = a.calib_frames
     model = os.path.join(a.work, "model.vdet")
-    conv = [os.path.join(a.bin, "vedet-convert"), "--checkpoint", os.path.join(a.work, "checkpoint.pth"),
+    conv = [os.path.join(a.bin, "vedet-convert"), "--checkpoint", os.path.join(case, "checkpoint.pth"),
             "--config", a.config, "--rig", a.rig, "--out", model,
             "--calib"] + [os.path.join(calib, f"features_{i}.npy") for i in range(n)]
     if a.calib_method:
@@ -58,13 +62,13 @@ def main():
     print(" ".join(conv), flush=True)
     subprocess.run(conv, check=True, stdout=subprocess.DEVNULL)
     drift = [os.path.join(a.bin, "vedet-drift"), "--model", model,
-             "--checkpoint", os.path.join(a.work, "checkpoint.pth"), "--config", a.config, "--rig", a.rig,
-             "--features", os.path.join(a.work, "features.npy"),
+             "--checkpoint", os.path.join(case, "checkpoint.pth"), "--config", a.config, "--rig", a.rig,
+             "--features", os.path.join(case, "features.npy"),
              "--report", os.path.join(a.work, "report"),
              "--fail-below-sqnr", str(a.min_sqnr), "--min-matched", str(a.min_matched)]
     if two:
-        drift += ["--prev-features", os.path.join(a.work, "prev_features.npy"),
-                  "--motion", os.path.join(a.work, "motion.json")]
+        drift += ["--prev-features", os.path.join(case, "prev_features.npy"),
+                  "--motion", os.path.join(case, "motion.json")]
     if a.threads:
         drift += ["--threads", str(a.threads)]
     print(" ".join(drift), flush=True)

@@ -52,10 +52,11 @@ def make(a):
     model = os.path.join(w, "tiny.vdet")
     tmp = model + ".tmp"
     # Converted every time: the converter may have changed since the last run. With every int16
-    # group (int16 query-side weights and box-branch hidden activations), so that the loader
-    # tests and the ARM / x86 byte-identity check cover both weight types; the int8 forms are
-    # covered by the drift tests (tests/e2e/CMakeLists.txt).
-    subprocess.run([a.vedet_convert, "--quiet", "--int16", "box-hidden,query-weights",
+    # group (int16 query-side, token-side and head weights, box-branch hidden activations), so
+    # that the loader tests and the ARM / x86 byte-identity check cover both weight types; the
+    # int8 forms are covered by the drift tests (tests/e2e/CMakeLists.txt).
+    subprocess.run([a.vedet_convert, "--quiet", "--int16",
+                    "box-hidden,query-weights,token-weights,head-weights",
                     "--checkpoint", os.path.join(case, "checkpoint.pth"),
                     "--config", CONFIG, "--rig", RIG,
                     "--calib"] + [os.path.join(calib, f"features_{i}.npy") for i in frames] +

@@ -532,7 +532,8 @@ ByteMap map_model(const uint8_t* buf, size_t size) {
                 {K::VT_INT16_TENSORS, 4, I, "int16_tensors"},
                 {K::VT_SMOOTHING, 1, I, "smoothing"},
                 {K::VT_QK_BITS, 4, C, "qk_bits"},
-                {K::VT_REG_HIDDEN_BITS, 4, C, "reg_hidden_bits"}});
+                {K::VT_REG_HIDDEN_BITS, 4, C, "reg_hidden_bits"},
+                {K::VT_TOKEN_WEIGHT_BITS, 4, C, "token_weight_bits"}});
     mark_string(map, cal->method(), I, I, "calibration.method");
     if (const auto* names = cal->int16_tensors()) {
       mark_vector(map, names, I, I, "calibration.int16_tensors");
@@ -801,7 +802,7 @@ TEST(ModelLoader, CheckedValuesAreRefusedWithTheirReason) {
     c.expect_refused(c.field(bias, fb::Tensor::VT_DTYPE), fb::DType::Float32,
                      "is float32, expected int32", "a bias stored as float32");
     // Weight ranges the SIMD kernels' exact int32 partial sums rely on.
-    const fb::Tensor* w8 = c.tensor("l0.cross.v.w");
+    const fb::Tensor* w8 = c.tensor("pe.l1.w");
     ASSERT_TRUE(w8);
     ASSERT_EQ(w8->dtype(), fb::DType::Int8);
     c.expect_refused(c.at(w8->data()->Data()) + 5, int8_t(-128), "int8 weight -128",
@@ -839,6 +840,10 @@ TEST(ModelLoader, CheckedValuesAreRefusedWithTheirReason) {
     c.expect_refused(rb, int32_t(12), "box-branch hidden activation bits must be 8 or 16",
                      "reg_hidden_bits 12");
     c.expect_refused(rb, int32_t(8), "buffer reg_a does not match", "reg_hidden_bits 8");
+    ASSERT_EQ(cal->token_weight_bits(), 16) << "the fixture converts with --int16 token-weights";
+    const size_t tb = c.field(cal, fb::Calibration::VT_TOKEN_WEIGHT_BITS);
+    c.expect_refused(tb, int32_t(12), "token weight bits must be 8 or 16", "token_weight_bits 12");
+    c.expect_refused(tb, int32_t(8), "lacks tensor l0.cross.k.w", "token_weight_bits 8");
     const size_t qb = c.field(cal, fb::Calibration::VT_QK_BITS);
     c.expect_refused(qb, int32_t(9), "attention query/key bits must be 8 or 13", "qk_bits 9");
   }

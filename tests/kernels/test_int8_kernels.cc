@@ -705,6 +705,35 @@ TEST(PackWeightsS16, LayoutAndZeroPadding) {
     }
 }
 
+TEST(GemmS16S16Scalar, Int64AccumulatorsEqualPlainLoops) {
+  std::mt19937_64 g(215);
+  std::uniform_int_distribution<int> wd(-kWeight16Max, kWeight16Max);
+  for (int k : {1, 2, 3, 17, 64, 65, 512, 4096})
+    for (int n : {1, 10, 16, 17, 33}) {
+      const int m = 3, lda = k + 2, ldc = n + 1;
+      std::vector<int16_t> a(static_cast<size_t>(m) * lda);
+      std::vector<int16_t> w(static_cast<size_t>(n) * k);
+      for (auto& x : a) x = k == 4096 ? int16_t(-32768) : rand_input<int16_t>(g);
+      for (auto& x : w) x = k == 4096 ? int16_t(-kWeight16Max) : int16_t(wd(g));
+      std::vector<int16_t> packed(packed_weight16_elems(n, k));
+      pack_weights_s16(w.data(), n, k, packed.data());
+      std::vector<int64_t> out(static_cast<size_t>(m) * ldc, -5);
+      gemm_s16s16_s64_scalar(a.data(), m, k, lda, packed.data(), n, out.data(), ldc);
+      for (int r = 0; r < m; ++r) {
+        for (int o = 0; o < n; ++o) {
+          int64_t acc = 0;
+          for (int i = 0; i < k; ++i)
+            acc += int64_t(a[static_cast<size_t>(r) * lda + i]) * w[static_cast<size_t>(o) * k + i];
+          ASSERT_EQ(out[static_cast<size_t>(r) * ldc + o], acc) << "k " << k << " n " << n;
+        }
+        for (int o = n; o < ldc; ++o) ASSERT_EQ(out[static_cast<size_t>(r) * ldc + o], -5);
+      }
+      if (k == 4096) {
+        EXPECT_EQ(out[0], int64_t(4096) * 32768 * kWeight16Max);  // > 2^31: needs int64
+      }
+    }
+}
+
 TEST(GemmS16S8Scalar, Int64AccumulatorsEqualPlainLoops) {
   std::mt19937_64 g(214);
   for (int k : {1, 3, 4, 5, 17, 64, 65, 257, 4096})

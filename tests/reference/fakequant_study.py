@@ -57,6 +57,11 @@ CONFIGS = {
     "runtime-wq12-tok16": dict(BASE, q=13, k=13, kself=13, wq=12, wt=8, wh=8, pe=8, regh=8, tok=16),
     "runtime-wq12-wt12": dict(BASE, q=13, k=13, kself=13, wq=12, wt=12, wh=8, pe=8, regh=8),
     "runtime-wq12-wh12": dict(BASE, q=13, k=13, kself=13, wq=12, wt=8, wh=12, pe=8, regh=8),
+    # What the int16 options could reach together: 12-bit weights everywhere, int16 box hidden
+    # (regh exact), and with 16-bit X and P.
+    "runtime-w12-regh16": dict(BASE, q=13, k=13, kself=13, wq=12, wt=12, wh=12, pe=8),
+    "runtime-w12-regh16-tok16": dict(BASE, q=13, k=13, kself=13, wq=12, wt=12, wh=12, pe=8, tok=16),
+    "runtime-wq12-wt12-regh16": dict(BASE, q=13, k=13, kself=13, wq=12, wt=12, wh=8, pe=8),
 }
 
 

@@ -20,8 +20,10 @@ int DecoderDims::max_pe_hidden() const {
 }
 
 DecoderDims decoder_dims(const ModelConfig& cfg, int cameras, const ImageLayout& layout,
-                         int valid_cells, int qk_bits, int reg_hidden_bits) {
+                         int valid_cells, int qk_bits, int reg_hidden_bits,
+                         int token_weight_bits) {
   DecoderDims d;
+  d.token_weight_bits = token_weight_bits;
   d.qk_bits = qk_bits;
   d.reg_hidden_bits = reg_hidden_bits;
   d.C = cfg.embed_dims;
@@ -91,7 +93,10 @@ uint64_t worker_scratch_bytes(const DecoderDims& d) {
          align64(d.camera_fourier());
   }
   // Token projections of the cross-attention: a row block before its head-major scatter.
-  const uint64_t proj = align64(uint64_t(kTokenRowBlock) * d.C * d.qk_bytes());
+  // With int16 token weights, followed by the row block widened to int16: [X | P] for the
+  // keys (2C values per row), X for the values.
+  uint64_t proj = align64(uint64_t(kTokenRowBlock) * d.C * d.qk_bytes());
+  if (d.token_weight_bits == 16) proj += align64(uint64_t(kTokenRowBlock) * 2 * d.C * 2);
   return std::max<uint64_t>(std::max(att, pe), proj);
 }
 

@@ -248,7 +248,12 @@ bool Model::load(const void* data, size_t size, std::string* error) {
     if (reg_bits != 8 && reg_bits != 16)
       return fail(error, "model: box-branch hidden activation bits must be 8 or 16, got " +
                              std::to_string(reg_bits));
-    dims_ = decoder_dims(cfg_, static_cast<int>(r->cameras()->size()), l, n, qk_bits, reg_bits);
+    const int tw_bits = m->calibration() ? m->calibration()->token_weight_bits() : 8;
+    if (tw_bits != 8 && tw_bits != 16)
+      return fail(error, "model: cross-attention token weight bits must be 8 or 16, got " +
+                             std::to_string(tw_bits));
+    dims_ = decoder_dims(cfg_, static_cast<int>(r->cameras()->size()), l, n, qk_bits, reg_bits,
+                         tw_bits);
     if (int64_t(dims_.tokens()) * dims_.C > (int64_t(1) << 31))
       return fail(error, "model: too many tokens for this runtime");
   }
@@ -261,7 +266,9 @@ bool Model::load(const void* data, size_t size, std::string* error) {
       if (!(a->scale() > 0) || !std::isfinite(a->scale()) || a->zero_point() < -32768 ||
           a->zero_point() > 32767)
         return fail(error, "activation " + a->name()->str() + " has an invalid scale or zero point");
-      activations_[a->name()->str()] = ActQuant{a->scale(), a->zero_point()};
+      // A second entry of one name would silently replace the first one's scale.
+      if (!activations_.emplace(a->name()->str(), ActQuant{a->scale(), a->zero_point()}).second)
+        return fail(error, "activation " + a->name()->str() + " is listed twice");
     }
 
   // ---- memory plan ----
@@ -442,7 +449,12 @@ struct Model::TensorRef {
     op->n = n;
     op->k = k;
     op->input_bits = input_bits;
-    op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, 8));
+    if (input_bits == 16 && dtype_of(name + ".w") == fb::DType::Int16) {
+      op->weight_bits = 16;
+      op->w16 = static_cast<const int16_t*>(get(name + ".w", fb::DType::Int16, {n, k}, 16));
+    } else {
+      op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, 8));
+    }
     op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
     op->scale = static_cast<const float*>(get(name + ".scale", fb::DType::Float32, {n}));
     if (!ok) return;
@@ -623,9 +635,25 @@ bool Model::prepare(std::string* error) {
       t.linear(n("cross.q"), C, C, false, &o.cross_q, 16, qk_out);
       if (qk_out == 16) t.require_qk13(n("cross.q"), o.cross_q.out_min, o.cross_q.out_max);
     }
-    t.dual(n("cross.k"), C, C, d.frames == 2, &o.cross_k, qk_out);
-    if (qk_out == 16) t.require_qk13(n("cross.k"), o.cross_k.out_min, o.cross_k.out_max);
-    t.linear(n("cross.v"), C, C, false, &o.cross_v);
+    if (d.token_weight_bits == 16) {
+      // The token rows are widened to int16 for these GEMMs (input_bits 16); their weights
+      // must then be the int16 ones.
+      o.cross_k.output_bits = qk_out;
+      for (int f = 0; f < d.frames && t.ok; ++f) {
+        const std::string cn = n(f == 0 ? "cross.k.cat" : "cross.k.cat_past");
+        t.linear(cn, C, 2 * C, false, &o.cross_k.cat[f], 16, qk_out);
+        if (t.ok && o.cross_k.cat[f].weight_bits != 16)
+          t.bad("tensor " + cn + ".w: int16 weights expected (token_weight_bits 16)");
+        if (qk_out == 16) t.require_qk13(cn, o.cross_k.cat[f].out_min, o.cross_k.cat[f].out_max);
+      }
+      t.linear(n("cross.v"), C, C, false, &o.cross_v, 16);
+      if (t.ok && o.cross_v.weight_bits != 16)
+        t.bad("tensor " + n("cross.v") + ".w: int16 weights expected (token_weight_bits 16)");
+    } else {
+      t.dual(n("cross.k"), C, C, d.frames == 2, &o.cross_k, qk_out);
+      if (qk_out == 16) t.require_qk13(n("cross.k"), o.cross_k.out_min, o.cross_k.out_max);
+      t.linear(n("cross.v"), C, C, false, &o.cross_v);
+    }
     t.softmax(n("cross.softmax"), d.tokens(), &o.cross_softmax);
     t.linear(n("cross.out"), C, C, false, &o.cross_out, 16, 16);
     t.add(n("add1"), &o.add1);

@@ -335,7 +335,10 @@ void Session::Impl::rows_acc(const void* a, int rows, const AccLinearOp& op, int
   for_row_blocks(rows, kQueryRowBlock, [&](int r0, int n, int) {
     int64_t* ar = acc + static_cast<size_t>(r0) * op.n;
     const size_t off = static_cast<size_t>(r0) * op.k;
-    if (op.input_bits == 16) {
+    if (op.weight_bits == 16) {
+      kernels::gemm_s16s16_s64_scalar(static_cast<const int16_t*>(a) + off, n, op.k, op.k,
+                                      op.w16, op.n, ar, op.n);
+    } else if (op.input_bits == 16) {
       k->gemm_s16s8_s64(static_cast<const int16_t*>(a) + off, n, op.k, op.k, op.w,
                                      op.n, ar, op.n);
     } else {
@@ -366,10 +369,33 @@ void Session::Impl::tokens_head_major(const int8_t* a, const int8_t* b, int fram
   const kernels::DualRequantParams dp = dual_params(ops.cross_k, frame == 1);
   const kernels::RequantParams vp = requant_params(ops.cross_v);
   const bool k16 = key && ops.cross_k.output_bits == 16;
+  const bool w16 = d.token_weight_bits == 16;
+  const LinearOp& cat = ops.cross_k.cat[frame];
+  // int16 token weights: the rows widened to int16 after the projection's output block.
+  const size_t wide_off = (static_cast<size_t>(kTokenRowBlock) * C * d.qk_bytes() + 63) / 64 * 64;
   for_row_blocks(T1, kTokenRowBlock, [&](int r0, int n, int worker) {
     uint8_t* tmp = worker_scratch(worker);
     const int8_t* ar = a + (t0 + r0) * C;
-    if (k16)
+    if (w16) {
+      int16_t* wide = reinterpret_cast<int16_t*>(tmp + wide_off);
+      const int wk = key ? 2 * C : C;
+      const int8_t* br = key ? b + static_cast<size_t>(r0) * C : nullptr;
+      for (int i = 0; i < n; ++i) {
+        int16_t* row = wide + static_cast<size_t>(i) * wk;
+        const int8_t* x = ar + static_cast<size_t>(i) * C;
+        for (int c = 0; c < C; ++c) row[c] = x[c];
+        if (key) {
+          const int8_t* pr = br + static_cast<size_t>(i) * C;
+          for (int c = 0; c < C; ++c) row[C + c] = pr[c];
+        }
+      }
+      const LinearOp& op = key ? cat : ops.cross_v;
+      const kernels::RequantParams p = requant_params(op);
+      if (k16)
+        k->gemm_s16s16_requant_s16(wide, n, wk, wk, op.w16, C, p, reinterpret_cast<int16_t*>(tmp), C);
+      else
+        k->gemm_s16s16_requant(wide, n, wk, wk, op.w16, C, p, reinterpret_cast<int8_t*>(tmp), C);
+    } else if (k16)
       k->gemm_dual_s8s8_requant_s16(ar, C, b + static_cast<size_t>(r0) * C, C, n, C,
                                                  ops.cross_k.w, C, dp,
                                                  reinterpret_cast<int16_t*>(tmp), C);

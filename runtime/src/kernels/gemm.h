@@ -121,6 +121,11 @@ void gemm_s16s16_requant_s16_scalar(const int16_t* a, int m, int k, int lda,
 // int64 accumulators of int16 x int8, no requantisation (heads leaving the integer domain).
 void gemm_s16s8_s64_scalar(const int16_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
                            int64_t* c, int ldc);
+// The same with int16 (12-bit) weights: the heads' last layers under --int16 head-weights.
+// Not in the per-backend table: the session calls this one kernel on every backend (the two
+// heads' last layers have 10 output channels each, about 0.1% of the decoder's multiply-adds).
+void gemm_s16s16_s64_scalar(const int16_t* a, int m, int k, int lda, const int16_t* packed_w,
+                            int n, int64_t* c, int ldc);
 
 }  // namespace kernels
 }  // namespace vedet

@@ -25,6 +25,9 @@ struct DecoderDims {
   int qk_bytes() const { return qk_bits == 8 ? 1 : 2; }
   int reg_hidden_bits = 8;  // the box branch's hidden activations: 8, or 16 (int16)
   int reg_hidden_bytes() const { return reg_hidden_bits == 8 ? 1 : 2; }
+  // Cross-attention key/value projection weights: 8, or 16 (12-bit in int16; the token rows
+  // are widened to int16 in the worker's scratch and run through the s16s16 GEMMs).
+  int token_weight_bits = 8;
   int tokens_per_frame() const { return cameras * valid_cells; }
   int tokens() const { return frames * tokens_per_frame(); }
   int camera_fourier() const { return 2 * ModelConfig::kCameraGeomDims * bands; }
@@ -37,7 +40,8 @@ struct DecoderDims {
 
 // valid_cells: the number of unmasked cells per camera (padding_mask of the rig's layout).
 DecoderDims decoder_dims(const ModelConfig& cfg, int cameras, const ImageLayout& layout,
-                         int valid_cells, int qk_bits, int reg_hidden_bits = 8);
+                         int valid_cells, int qk_bits, int reg_hidden_bits = 8,
+                         int token_weight_bits = 8);
 
 // Rows per task of the run-time positional-encoding MLP and of the token projections, and
 // query rows per attention task. Fixed, so that results never depend on the thread count.

@@ -75,13 +75,19 @@ struct DualLinearOp {
   std::vector<quant::DualMultiplier> mult_past;  // b = the past frame's encoding (cross.k only)
   int32_t zero_point = 0, out_min = -128, out_max = 127;
   int output_bits = 8;
+  // int16 (12-bit) token weights (DecoderDims::token_weight_bits 16): the key is one s16s16
+  // GEMM over the row [X | P] widened to int16, K = 2C, with the inputs' scales folded into the
+  // two halves of the weights, so each frame has its own weights, bias and multipliers:
+  // cat[0] for the current frame (P = the table), cat[1] for the past frame (w above unused).
+  LinearOp cat[2];
 };
 
 // The accumulator leaves the integer domain: value = (acc + bias) * scale[o].
 struct AccLinearOp {
   const int8_t* w = nullptr;
+  const int16_t* w16 = nullptr;  // int16 (12-bit) weights, int16 input (weight_bits 16)
   int n = 0, k = 0;
-  int input_bits = 8;
+  int input_bits = 8, weight_bits = 8;
   const int32_t* bias = nullptr;
   const float* scale = nullptr;
 };

@@ -186,5 +186,16 @@ void gemm_s16s8_s64_scalar(const int16_t* a, int m, int k, int lda, const int8_t
   }
 }
 
+void gemm_s16s16_s64_scalar(const int16_t* a, int m, int k, int lda, const int16_t* packed_w,
+                            int n, int64_t* c, int ldc) {
+  const size_t block_elems = static_cast<size_t>(kPackN) * packed_k16(k);
+  for (int r = 0; r < m; ++r) {
+    const int16_t* ar = a + static_cast<size_t>(r) * lda;
+    for (int o = 0; o < n; ++o)
+      c[static_cast<size_t>(r) * ldc + o] =
+          dot_packed16(ar, k, packed_w + (o / kPackN) * block_elems, o % kPackN);
+  }
+}
+
 }  // namespace kernels
 }  // namespace vedet
