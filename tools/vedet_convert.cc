@@ -1,5 +1,6 @@
 // vedet-convert: checkpoint + configuration + rig + calibration frames -> int8 model file.
 #include <cstdio>
+#include <cstdlib>
 
 #include "cli.h"
 #include "vedet/host/convert.h"
@@ -11,7 +12,7 @@ const char kUsage[] =
     "                     [--calib-prev FEATURES.npy... --calib-motion MOTION.json...]\n"
     "                     [--calib-method minmax|percentile[:P]|mse|entropy]\n"
     "                     [--qk-bits 8|13] [--weight-rounding nearest|gptq]\n"
-    "                     [--int16 GROUP,...|none]\n"
+    "                     [--int16 GROUP,...|none] [--smooth ALPHA]\n"
     "                     [--softmax-prob-bits 8|16] [--threads N] [--quiet]\n"
     "                     --out MODEL.vdet\n"
     "Calibrates on the float path (one frame per --calib file; 2-frame models take one past\n"
@@ -23,13 +24,15 @@ const char kUsage[] =
     "the default), query-weights (the query-side projections' weights as 12-bit int16),\n"
     "token-weights (the cross-attention key and value weights as 12-bit int16; the token rows\n"
     "are widened to int16 for those GEMMs), head-weights (the class and box heads' weights\n"
-    "where their input is int16); none keeps every group int8.\n";
+    "where their input is int16); none keeps every group int8. --smooth ALPHA (0 < ALPHA < 1,\n"
+    "off by default): SmoothQuant-style migration of the features' per-channel ranges into the\n"
+    "cross-attention key and value weights.\n";
 
 int run(int argc, char** argv) {
   using vedet::cli::Args;
   const Args a(argc, argv,
                {"checkpoint", "config", "rig", "out", "calib-method", "threads",
-                "softmax-prob-bits", "qk-bits", "weight-rounding", "int16"},
+                "softmax-prob-bits", "qk-bits", "weight-rounding", "int16", "smooth"},
                {"calib", "calib-prev", "calib-motion"}, {"quiet"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
@@ -69,6 +72,13 @@ int run(int argc, char** argv) {
                                      "or none)"};
       p = e + 1;
     }
+  }
+  if (a.has("smooth")) {
+    const std::string v = a.get("smooth");
+    char* end = nullptr;
+    o.smooth_alpha = std::strtod(v.c_str(), &end);
+    if (v.empty() || *end != '\0' || !(o.smooth_alpha > 0 && o.smooth_alpha < 1))
+      throw vedet::cli::UsageError{"--smooth: expected a number between 0 and 1, got '" + v + "'"};
   }
   if (!a.has("quiet"))
     o.progress = [](const std::string& line) { std::fprintf(stderr, "vedet-convert: %s\n", line.c_str()); };

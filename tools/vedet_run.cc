@@ -56,7 +56,7 @@ void dump_stage(void* ctx, const vedet::int8::StageTensor& t) {
   for (size_t i = 0; i < t.count; ++i) {
     const int x = t.bits == 16 ? static_cast<const int16_t*>(t.data)[i]
                                : static_cast<const int8_t*>(t.data)[i];
-    v[i] = static_cast<float>(q->scale * (x - q->zero_point));
+    v[i] = static_cast<float>(q->scale * (x - q->zero_point) * d.model->stage_unsmooth(name, i));
   }
   vedet::save_npy(d.dir + "/" + name + ".npy", v.data(), {static_cast<int64_t>(t.count)});
 }

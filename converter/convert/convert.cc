@@ -82,8 +82,19 @@ class CalibrationObserver : public fp::TensorObserver {
     auto it = grams_.find(name);
     return it == grams_.end() || it->second.rows() == 0 ? nullptr : &it->second;
   }
+  // Observations of `name` (rows of div.size() channels) are divided channel by channel first:
+  // the smoothed token-side tensors are calibrated as they will be stored.
+  void divide_channels(const std::string& name, std::vector<float> div) {
+    divisors_[name] = std::move(div);
+  }
   void observe(const std::string& name, const float* data, size_t n) override {
     std::lock_guard<std::mutex> lock(mu_);
+    if (auto d = divisors_.find(name); d != divisors_.end()) {
+      const std::vector<float>& s = d->second;
+      scaled_.resize(n);
+      for (size_t i = 0; i < n; ++i) scaled_[i] = data[i] / s[i % s.size()];
+      data = scaled_.data();
+    }
     auto it = stats_.find(name);
     if (it == stats_.end()) {
       auto s = std::make_unique<TensorStats>();
@@ -117,6 +128,8 @@ class CalibrationObserver : public fp::TensorObserver {
   std::map<std::string, std::unique_ptr<TensorStats>> stats_;
   std::map<std::string, std::vector<float>> constants_;
   std::map<std::string, InputGram> grams_;
+  std::map<std::string, std::vector<float>> divisors_;
+  std::vector<float> scaled_;
 };
 
 // Fraction of the histogram's |x| above t (bin resolution).
@@ -544,6 +557,43 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
         observer.keep_gram(n("reg.h" + std::to_string(i)), cfg.reg_hidden_dims[i]);
     }
   }
+  // ---- token-side smoothing factors (before calibration: the smoothed tensors are calibrated) ----
+  const bool smooth = opt.smooth_alpha > 0;
+  if (smooth && !(opt.smooth_alpha < 1))
+    throw Error("--smooth: alpha must be in (0, 1), got " + std::to_string(opt.smooth_alpha));
+  std::vector<float> smooth_s;
+  if (smooth) {
+    progress("smoothing: per-channel ranges of the calibration features");
+    std::vector<double> xmax(C, 0.0), wmax(C, 0.0);
+    std::vector<std::string> files = opt.calib;
+    files.insert(files.end(), opt.calib_prev.begin(), opt.calib_prev.end());
+    for (const std::string& file : files) {
+      const NpyArray feat = load_npy(file);
+      check_features(file, feat, cams, C, layout.feat_h, layout.feat_w);
+      const size_t cells = static_cast<size_t>(layout.feat_h) * layout.feat_w;
+      for (int cam = 0; cam < cams; ++cam)
+        for (int c = 0; c < C; ++c) {
+          const float* plane = feat.data.data() + (static_cast<size_t>(cam) * C + c) * cells;
+          for (int32_t cell : valid)
+            xmax[c] = std::max(xmax[c], static_cast<double>(std::fabs(plane[cell])));
+        }
+    }
+    for (const fp::DecoderLayerW& dl : w.layers)
+      for (int o = C; o < 3 * C; ++o)
+        for (int c = 0; c < C; ++c)
+          wmax[c] = std::max(wmax[c], static_cast<double>(std::fabs(
+                                          dl.cross_attn.in_proj.w[static_cast<size_t>(o) * C + c])));
+    smooth_s.resize(C);
+    for (int c = 0; c < C; ++c) {
+      const double s = xmax[c] > 0 && wmax[c] > 0
+                           ? std::pow(xmax[c], opt.smooth_alpha) / std::pow(wmax[c], 1 - opt.smooth_alpha)
+                           : 1.0;
+      smooth_s[c] = static_cast<float>(std::min(1e4, std::max(1e-4, s)));
+    }
+    for (const char* name : {"features", "tokens_xp", "key_pos_past"})
+      observer.divide_channels(name, smooth_s);
+  }
+
   fp::FloatOptions fo;
   fo.threads = opt.threads;
   fo.observer = &observer;
@@ -610,6 +660,8 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     for (int i = 0; i < nvalid; ++i)
       std::copy_n(&first.key_pos[(static_cast<size_t>(cam) * d.cells + valid[i]) * C], C,
                   &kp_cur[(static_cast<size_t>(cam) * nvalid + i) * C]);
+  if (smooth)
+    for (size_t i = 0; i < kp_cur.size(); ++i) kp_cur[i] /= smooth_s[i % C];
   ActivationSummary ts;
   const ActQ q_kpc = choose_table(kp_cur, method, &ts);
   add_act("key_pos_cur", q_kpc, ts);
@@ -648,6 +700,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       sin_table[i] = static_cast<int8_t>(quant::round_half_up(
           127.0 * std::sin(2.0 * M_PI * i / kernels::kSinTableSize)));
     t.values("valid_cells", fb::DType::Int32, {nvalid}, valid);
+    if (smooth) t.values("token_smooth", fb::DType::Float32, {C}, smooth_s);
     t.values("key_pos_cur", fb::DType::Int8, {d.tokens_per_frame(), C},
              quantize_values(kp_cur, q_kpc));
     {
@@ -699,7 +752,13 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       t.lut("pe.gelu0", q_pe_pre[0], q_pe_h[0]);
       for (size_t i = 1; i < w.input_pe.size(); ++i) {
         const bool last = i + 1 == w.input_pe.size();
-        const QuantLinear qi = quantize_linear(w.input_pe[i], 0, w.input_pe[i].out);
+        fp::LinearW li = w.input_pe[i];
+        if (last && smooth)  // the past frame's P, stored divided by s like the table
+          for (int o = 0; o < li.out; ++o) {
+            for (int j = 0; j < li.in; ++j) li.w[static_cast<size_t>(o) * li.in + j] /= smooth_s[o];
+            li.b[o] /= smooth_s[o];
+          }
+        const QuantLinear qi = quantize_linear(li, 0, li.out);
         t.linear("pe.l" + std::to_string(i), qi, q_pe_h[i - 1], last ? q_kpp : q_pe_pre[i],
                  false);
         if (!last) t.lut("pe.gelu" + std::to_string(i), q_pe_pre[i], q_pe_h[i]);
@@ -766,7 +825,12 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       t.add(n("cross.qin"), x0, q_qp, cqin);
       t.linear(n("cross.q"), qlin(dl.cross_attn.in_proj, 0, C, n("cross.qin"), qw), cqin, cq, false);
     }
-    // cross-attention: key = X + key_pos, value = X
+    // cross-attention: key = X + key_pos, value = X (with smoothing: the columns of W_k and
+    // W_v times s, their inputs divided by it)
+    fp::LinearW cross_in = dl.cross_attn.in_proj;
+    if (smooth)
+      for (int o = C; o < 3 * C; ++o)
+        for (int c = 0; c < C; ++c) cross_in.w[static_cast<size_t>(o) * C + c] *= smooth_s[c];
     const ActQ ck = from_stats(n("cross.k"), qk_kind);
     const ActQ cv = from_stats(n("cross.v"), Kind::kSymmetric);
     const ActQ catt = from_stats(n("cross.att"), Kind::kResidual16);
@@ -779,16 +843,16 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       // K = W_a X + W_b P as one s16s16 GEMM over [X | P] (widened to int16 at run time):
       // per frame, the two halves of the weights carry the inputs' scales (see concat_key).
       for (const auto& [suffix, b] : kpos) {
-        const QuantLinear qc = concat_key(dl.cross_attn.in_proj, C, C, q_feat, b,
+        const QuantLinear qc = concat_key(cross_in, C, C, q_feat, b,
                                           gptq ? observer.gram("features") : nullptr);
         t.linear(n("cross.k.cat") + suffix, qc, ActQ{q_feat.scale, 0, 16}, ck, false);
       }
-      t.linear(n("cross.v"), qlin(dl.cross_attn.in_proj, 2 * C, C, "features", 16), q_feat, cv,
+      t.linear(n("cross.v"), qlin(cross_in, 2 * C, C, "features", 16), q_feat, cv,
                false);
     } else {
-      t.dual_linear(n("cross.k"), qlin(dl.cross_attn.in_proj, C, C, "tokens_xp"), q_feat, kpos,
+      t.dual_linear(n("cross.k"), qlin(cross_in, C, C, "tokens_xp"), q_feat, kpos,
                     ck);
-      t.linear(n("cross.v"), qlin(dl.cross_attn.in_proj, 2 * C, C, "features"), q_feat, cv,
+      t.linear(n("cross.v"), qlin(cross_in, 2 * C, C, "features"), q_feat, cv,
                false);
     }
     t.softmax(n("cross.softmax"), cq, ck, cv, catt, d.hd, prob_one, d.tokens());
@@ -857,6 +921,13 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   meta.qk_bits = opt.qk_bits;
   meta.reg_hidden_bits = reg_bits;
   meta.token_weight_bits = token_bits;
+  meta.smoothing = smooth;
+  if (smooth) {
+    summary.smooth_alpha = opt.smooth_alpha;
+    summary.smooth_min = *std::min_element(smooth_s.begin(), smooth_s.end());
+    summary.smooth_max = *std::max_element(smooth_s.begin(), smooth_s.end());
+  }
+  meta.smoothing_alpha = opt.smooth_alpha;
   meta.activations = summary.activations;
   progress("writing " + opt.out);
   summary.file_bytes = writer.write(opt.out, meta);
@@ -890,6 +961,12 @@ std::string format_summary(const ConvertSummary& s) {
   if (s.int16_tensors.empty()) o << "none";
   for (size_t i = 0; i < s.int16_tensors.size(); ++i) o << (i ? ", " : "") << s.int16_tensors[i];
   o << " (plus the int16 softmax probabilities of every attention)\n";
+  if (s.smooth_alpha > 0) {
+    std::snprintf(line, sizeof line,
+                  "token-side smoothing: alpha %.2f, channel factors %.4g .. %.4g\n",
+                  s.smooth_alpha, s.smooth_min, s.smooth_max);
+    o << line;
+  }
   return o.str();
 }
 

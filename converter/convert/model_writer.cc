@@ -67,8 +67,9 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
   std::vector<flatbuffers::Offset<flatbuffers::String>> i16;
   for (const std::string& s : m.int16_tensors) i16.push_back(b.CreateString(s));
   const auto calib = fb::CreateCalibration(b, b.CreateString(m.calib_method), m.calib_frames,
-                                           m.calib_hash, b.CreateVector(i16), false, m.qk_bits,
-                                           m.reg_hidden_bits, m.token_weight_bits);
+                                           m.calib_hash, b.CreateVector(i16), m.smoothing,
+                                           m.qk_bits, m.reg_hidden_bits, m.token_weight_bits,
+                                           m.smoothing_alpha);
 
   std::vector<flatbuffers::Offset<fb::Activation>> acts;
   for (const ActivationSummary& a : m.activations)

@@ -29,6 +29,8 @@ class ModelWriter {
     int qk_bits = 8;
     int reg_hidden_bits = 8;
     int token_weight_bits = 8;
+    bool smoothing = false;  // tensor token_smooth present
+    double smoothing_alpha = 0;
     std::vector<ActivationSummary> activations;
   };
 

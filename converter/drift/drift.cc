@@ -123,7 +123,10 @@ class StageComparer : public fp::TensorObserver {
     const size_t total = s.bits == 16 ? s.d16.size() : s.d8.size();
     for (size_t i = 0; i < n && e.offset < total; ++i, ++e.offset) {
       const int v = s.bits == 16 ? s.d16[e.offset] : s.d8[e.offset];
-      e.stats.add(data[i], q->scale * (v - q->zero_point), q->scale);
+      // Smoothed token-side stages are stored divided by s per channel: compared in float units,
+      // with the channel's step.
+      const double u = model_.stage_unsmooth(name, e.offset);
+      e.stats.add(data[i], q->scale * (v - q->zero_point) * u, q->scale * u);
     }
   }
   std::vector<TensorDrift> results(int layers) const {

@@ -79,7 +79,8 @@ void scatter_tokens(const int8::Model& m, const int8_t* q, const int8::ActQuant&
       const int8_t* src = q + (static_cast<size_t>(cam) * d.valid_cells + i) * d.C;
       float* row = dst + (static_cast<size_t>(cam) * d.cells + m.valid_cells()[i]) * d.C;
       for (int c = 0; c < d.C; ++c)
-        row[c] = static_cast<float>(aq.scale * (src[c] - aq.zero_point));
+        row[c] = static_cast<float>(aq.scale * (src[c] - aq.zero_point) *
+                                    m.stage_unsmooth("key_pos_cur", static_cast<size_t>(c)));
     }
 }
 

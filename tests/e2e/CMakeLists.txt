@@ -68,6 +68,8 @@ drift_test(tiny_int16_none ${TINY} ${SMALL_RIG} 21 8 33 0.8 --int16 none)
 # measured 38.6 dB and 97.9% on the tiny model, 39.6 dB and 96.3% on the released one.
 set(AGREEMENT --int16 box-hidden,token-weights,head-weights)
 drift_test(tiny_agreement ${TINY} ${SMALL_RIG} 21 8 35 0.95 ${AGREEMENT})
+# Token-side smoothing (--smooth 0.5; off by default, docs/quantization.md): 37.5 dB, 93.6%.
+drift_test(tiny_smooth ${TINY} ${SMALL_RIG} 21 8 33 0.85 --smooth 0.5)
 # The released 2-frame configuration at full size, with the defaults (36.9 dB, 89.7%) and with
 # the agreement profile; one generated case for both (they run serially).
 set(V299_CASE --case ${WORK}/case_v299_seed11)

@@ -30,6 +30,7 @@ def main():
     ap.add_argument("--calib-frames", type=int, default=8)
     ap.add_argument("--calib-method", default=None, help="default: vedet-convert's")
     ap.add_argument("--int16", default=None, help="vedet-convert --int16 (default: vedet-convert's)")
+    ap.add_argument("--smooth", default=None, help="vedet-convert --smooth ALPHA")
     ap.add_argument("--min-sqnr", type=float, required=True)
     ap.add_argument("--min-matched", type=float, required=True)
     ap.add_argument("--threads", type=int, default=0)
@@ -54,6 +55,8 @@ def main():
         conv += ["--calib-method", a.calib_method]
     if a.int16:
         conv += ["--int16", a.int16]
+    if a.smooth:
+        conv += ["--smooth", a.smooth]
     if two:
         conv += ["--calib-prev"] + [os.path.join(calib, f"prev_features_{i}.npy") for i in range(n)]
         conv += ["--calib-motion"] + [os.path.join(calib, f"motion_{i}.json") for i in range(n)]

@@ -52,11 +52,12 @@ def make(a):
     model = os.path.join(w, "tiny.vdet")
     tmp = model + ".tmp"
     # Converted every time: the converter may have changed since the last run. With every int16
-    # group (int16 query-side, token-side and head weights, box-branch hidden activations), so
-    # that the loader tests and the ARM / x86 byte-identity check cover both weight types; the
-    # int8 forms are covered by the drift tests (tests/e2e/CMakeLists.txt).
+    # group (int16 query-side, token-side and head weights, box-branch hidden activations) and
+    # token-side smoothing, so that the loader tests and the ARM / x86 byte-identity check cover
+    # both weight types and the smoothed entry; the int8 forms and the unsmoothed entry are
+    # covered by the drift tests (tests/e2e/CMakeLists.txt).
     subprocess.run([a.vedet_convert, "--quiet", "--int16",
-                    "box-hidden,query-weights,token-weights,head-weights",
+                    "box-hidden,query-weights,token-weights,head-weights", "--smooth", "0.5",
                     "--checkpoint", os.path.join(case, "checkpoint.pth"),
                     "--config", CONFIG, "--rig", RIG,
                     "--calib"] + [os.path.join(calib, f"features_{i}.npy") for i in frames] +

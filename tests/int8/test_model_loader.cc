@@ -530,10 +530,11 @@ ByteMap map_model(const uint8_t* buf, size_t size) {
                 {K::VT_FRAMES, 4, I, "frames"},
                 {K::VT_DATA_HASH, 8, I, "data_hash"},
                 {K::VT_INT16_TENSORS, 4, I, "int16_tensors"},
-                {K::VT_SMOOTHING, 1, I, "smoothing"},
+                {K::VT_SMOOTHING, 1, V, "smoothing"},
                 {K::VT_QK_BITS, 4, C, "qk_bits"},
                 {K::VT_REG_HIDDEN_BITS, 4, C, "reg_hidden_bits"},
-                {K::VT_TOKEN_WEIGHT_BITS, 4, C, "token_weight_bits"}});
+                {K::VT_TOKEN_WEIGHT_BITS, 4, C, "token_weight_bits"},
+                {K::VT_SMOOTHING_ALPHA, 8, I, "smoothing_alpha"}});
     mark_string(map, cal->method(), I, I, "calibration.method");
     if (const auto* names = cal->int16_tensors()) {
       mark_vector(map, names, I, I, "calibration.int16_tensors");
@@ -844,6 +845,13 @@ TEST(ModelLoader, CheckedValuesAreRefusedWithTheirReason) {
     const size_t tb = c.field(cal, fb::Calibration::VT_TOKEN_WEIGHT_BITS);
     c.expect_refused(tb, int32_t(12), "token weight bits must be 8 or 16", "token_weight_bits 12");
     c.expect_refused(tb, int32_t(8), "lacks tensor l0.cross.k.w", "token_weight_bits 8");
+    ASSERT_TRUE(cal->smoothing()) << "the fixture converts with --smooth";
+    const fb::Tensor* sm = c.tensor("token_smooth");
+    ASSERT_TRUE(sm);
+    c.expect_refused(c.at(sm->data()->Data()) + 4 * 3, 0.0f, "token_smooth: factor outside",
+                     "a smoothing factor of 0");
+    c.expect_refused(c.at(sm->data()->Data()) + 4 * 5, std::numeric_limits<float>::quiet_NaN(),
+                     "token_smooth: factor outside", "a NaN smoothing factor");
     const size_t qb = c.field(cal, fb::Calibration::VT_QK_BITS);
     c.expect_refused(qb, int32_t(9), "attention query/key bits must be 8 or 13", "qk_bits 9");
   }

@@ -83,6 +83,12 @@ bool Model::fail(std::string* error, const std::string& what) {
   return false;
 }
 
+double Model::stage_unsmooth(const std::string& stage, size_t i) const {
+  if (!token_smooth_ || (stage != "features" && stage != "key_pos_cur" && stage != "key_pos_past"))
+    return 1.0;
+  return token_smooth_[i % static_cast<size_t>(dims_.C)];
+}
+
 const ActQuant* Model::activation(const std::string& name) const {
   auto it = activations_.find(name);
   return it == activations_.end() ? nullptr : &it->second;
@@ -566,6 +572,18 @@ bool Model::prepare(std::string* error) {
   if (t.ok)
     for (int i = 0; i < 3 * M; ++i)
       if (!std::isfinite(query_points_[i])) t.bad("tensor query_points: non-finite value");
+  // Token-side smoothing: positive finite factors that keep every channel's entry scale in the
+  // range the quantiser handles.
+  token_smooth_ = nullptr;
+  if (root_->calibration() && root_->calibration()->smoothing()) {
+    token_smooth_ = static_cast<const float*>(t.get("token_smooth", fb::DType::Float32, {C}));
+    if (t.ok)
+      for (int c = 0; c < C; ++c)
+        if (!(token_smooth_[c] >= 1e-4f && token_smooth_[c] <= 1e4f)) {
+          t.bad("tensor token_smooth: factor outside [1e-4, 1e4] at channel " + std::to_string(c));
+          break;
+        }
+  }
 
   pe_ = PastEncodingOps();
   if (d.frames == 2) {

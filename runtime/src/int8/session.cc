@@ -201,12 +201,16 @@ const char* Session::Impl::quantize_features(const FrameInput& in) {
     const float* src = (f == 0 ? in.features : in.prev_features) + static_cast<size_t>(cam) * C * cells;
     int8_t* dst = feat + static_cast<size_t>(fc) * nv * C;
     bool local_bad = false;
+    const float* smooth = model->token_smoothing();
     for (int c = 0; c < C; ++c) {
       const float* plane = src + static_cast<size_t>(c) * cells;
+      // Smoothed: x / s[c] quantised at the tensor's scale, i.e. x at the channel's scale
+      // scale * s[c] (one IEEE product, then the quantiser's division).
+      const double scale = smooth ? fq.scale * static_cast<double>(smooth[c]) : fq.scale;
       for (int i = 0; i < nv; ++i) {
         const float v = plane[valid[i]];
         if (!std::isfinite(v)) local_bad = true;
-        dst[static_cast<size_t>(i) * C + c] = quant::quantize_to_int8(v, fq.scale, fq.zero_point);
+        dst[static_cast<size_t>(i) * C + c] = quant::quantize_to_int8(v, scale, fq.zero_point);
       }
     }
     if (local_bad) __atomic_store_n(&bad, f, __ATOMIC_RELAXED);

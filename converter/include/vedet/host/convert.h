@@ -20,7 +20,16 @@ struct ConvertOptions {
   //     box centres are the most sensitive output (docs/quantization.md has the measurement).
   //   "query-weights": the query-side projections' weights as 12-bit values in int16. Off by
   //     default: with GPTQ rounding it measured +0.7 dB at the last layer for 40% more file.
+  //   "token-weights": the cross-attention key and value weights as 12-bit int16 (the token
+  //     rows widened to int16 per row block). "head-weights": the heads' weights, where their
+  //     input is int16. Off by default: +2.7 dB and 95% agreement on random-weight models, no
+  //     gain on the trained model, 8% more time per frame.
   std::vector<std::string> int16 = {"box-hidden"};
+  // SmoothQuant-style migration on the token side (--smooth ALPHA; 0: off, the default): per
+  // feature channel c, s[c] = max|X_c|^alpha / max|W_c|^(1 - alpha) over the calibration
+  // features and the columns of every layer's W_k, W_v; X and P are stored divided by s, the
+  // columns of W_k, W_v multiplied by it (docs/quantization.md).
+  double smooth_alpha = 0;
   std::function<void(const std::string&)> progress;  // one line per step (may be empty)
 };
 
@@ -44,6 +53,8 @@ struct ConvertSummary {
   std::string method;
   std::vector<ActivationSummary> activations;
   std::vector<std::string> int16_tensors;
+  double smooth_alpha = 0;              // 0: no smoothing
+  double smooth_min = 1, smooth_max = 1;  // the range of the factors s[c]
   double seconds = 0;
 };
 

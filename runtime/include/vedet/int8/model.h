@@ -193,6 +193,12 @@ class Model {
   const int16_t* query_pos() const { return query_pos_; }     // [M x C]
   const float* query_points() const { return query_points_; }  // [M x 3]
   const int32_t* valid_cells() const { return valid_cells_; }   // [valid cells]
+  // Token-side smoothing (vedet-convert --smooth): per channel c the features and the token
+  // positional encodings are stored as x / s[c]; nullptr for a model without it.
+  const float* token_smoothing() const { return token_smooth_; }
+  // The factor that turns element i of a dequantised stage back into the float path's units:
+  // s[i mod C] for "features", "key_pos_cur" and "key_pos_past" of a smoothed model, else 1.
+  double stage_unsmooth(const std::string& stage, size_t i) const;
 
   std::string calibration_method() const { return calib_method_; }
   int calibration_frames() const { return calib_frames_; }
@@ -223,6 +229,7 @@ class Model {
   const int16_t* query_pos_ = nullptr;
   const float* query_points_ = nullptr;
   const int32_t* valid_cells_ = nullptr;
+  const float* token_smooth_ = nullptr;
   std::string calib_method_;
   int calib_frames_ = 0;
 };
