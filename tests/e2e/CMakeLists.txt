@@ -62,15 +62,15 @@ function(drift_test name config rig seed frames min_sqnr min_matched)
 endfunction()
 # The defaults (int16 box-branch hidden activations): measured 37.8 dB, 89.4% matched.
 drift_test(tiny ${TINY} ${SMALL_RIG} 21 8 33 0.85)
-# Every tensor group int8 (--int16 none: int8 box-branch hidden activations): 37.8 dB, 85.1%.
+# Every tensor group int8 (--int16 none: int8 box-branch hidden activations): 37.8 dB, 87.2%.
 drift_test(tiny_int16_none ${TINY} ${SMALL_RIG} 21 8 33 0.8 --int16 none)
 # The agreement profile: 12-bit token-side and head weights as well (docs/quantization.md):
-# measured 38.6 dB and 97.9% on the tiny model, 39.6 dB and 96.3% on the released one.
+# measured 38.6 dB and 97.9% on the tiny model, 39.6 dB and 96.7% on the released one.
 set(AGREEMENT --int16 box-hidden,token-weights,head-weights)
 drift_test(tiny_agreement ${TINY} ${SMALL_RIG} 21 8 35 0.95 ${AGREEMENT})
 # Token-side smoothing (--smooth 0.5; off by default, docs/quantization.md): 37.5 dB, 93.6%.
 drift_test(tiny_smooth ${TINY} ${SMALL_RIG} 21 8 33 0.85 --smooth 0.5)
-# The released 2-frame configuration at full size, with the defaults (36.9 dB, 89.7%) and with
+# The released 2-frame configuration at full size, with the defaults (36.9 dB, 88.0%) and with
 # the agreement profile; one generated case for both (they run serially).
 set(V299_CASE --case ${WORK}/case_v299_seed11)
 drift_test(v299_2frame ${MODELS}/vedet_v299_1600x640_2frame.json
@@ -84,7 +84,7 @@ set_tests_properties(drift.v299_2frame drift.v299_2frame_agreement PROPERTIES RU
 # C++ float path give the same mAP / NDS (within 0.001); the int8 model, calibrated on frames
 # distinct from those, loses at most 0.2 mAP points; every layer output stays above 28 dB on
 # every frame and 95% of the float detections above 0.3 have an int8 match. Measured (docs/
-# quantization.md "Trained model"): float mAP 0.3127, int8 0.3127 (+0.00 points), worst layer
+# quantization.md "Trained model"): float mAP 0.3127, int8 0.3131 (+0.04 points), worst layer
 # output 29.2 dB, 97.1% matched.
 add_test(NAME synthetic.eval_float_int8
   COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/synthetic_eval.py --bin $<TARGET_FILE_DIR:vedet-run>

@@ -208,15 +208,17 @@ TEST_P(AttentionX86, SkipThresholdIsSoundAndTight) {
       ASSERT_EQ(quant::softmax_exp(int32_t(d), 0, p), 0) << "d " << d << " d0 " << d0;
     for (int64_t d = int64_t(d0) - 1; d >= INT32_MIN; d -= 9973)
       ASSERT_EQ(quant::softmax_exp(int32_t(d), 0, p), 0) << "d " << d << " d0 " << d0;
-    // Tight: the last nonzero difference is within 1/64 octave (+ rounding) of d0.
+    // Tight: the last nonzero difference is within 1/32 octave (+ rounding) of d0.
     int64_t last_nonzero = 0;
     const int64_t step = std::max<int64_t>(1, -int64_t(d0) / 200000);
     for (int64_t d = 0; d >= int64_t(d0); d -= step)
       if (quant::softmax_exp(int32_t(d), 0, p) != 0) last_nonzero = d;
-    // 1/64 octave of the exponent (the bound's granularity), the sampling step and the
+    // 1/32 octave of the exponent (the bound's granularity: one entry of softmax_exp2's
+    // table; to_exp2 maps one score unit to R / 2^26 octaves), the sampling step and the
     // integer granularity of d.
     const double slack = double(last_nonzero - d0);
-    EXPECT_LE(slack, 0.02 * double(-int64_t(d0)) + double(step) + 2.0)
+    const double cell = std::ldexp(1.0, 21) / quant::multiplier_to_double(p.to_exp2);
+    EXPECT_LE(slack, cell + double(step) + 2.0)
         << "d0 " << d0 << " last nonzero " << last_nonzero << " P " << p.prob_one;
     if (d0 < -1000) worst_gap = std::max(worst_gap, slack / double(-int64_t(d0)));
   }

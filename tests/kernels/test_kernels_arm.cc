@@ -880,44 +880,36 @@ INSTANTIATE_TEST_SUITE_P(Arm, AddS16, testing::Values(Isa::kNeon), isa_param_nam
 // softmax_exp (the attention driver's vectorised version)
 // ---------------------------------------------------------------------------------------------
 
-TEST(ArmSoftmaxExp, PolynomialConstantsFitTheVectorSplit) {
-  // attention_neon.cc's exact split: c2, c3 < 2^32 (32-bit Horner steps), c0, c1 < 2^36.
-  using quant::detail::kExp2Poly;
-  EXPECT_GT(kExp2Poly[3], 0);
-  EXPECT_LT(kExp2Poly[3], int64_t(1) << 32);
-  EXPECT_LT(kExp2Poly[2], int64_t(1) << 32);
-  EXPECT_LT(kExp2Poly[1], int64_t(1) << 36);
-  EXPECT_LT(kExp2Poly[0], int64_t(1) << 36);
-  EXPECT_GT(kExp2Poly[2], kExp2Poly[3]);
-}
-
 TEST(ArmSoftmaxExp, Exp2EqualsScalarOnSweeps) {
-  // The Q1.30 exp2 before the scaling by P: an intermediate off by one shows here far more often
-  // than in the 15-bit e_j. Dense near 0, every exponent (2^26) and table (2^20) step with the
-  // rounding edges of the polynomial's fraction around them, random values, a strided sweep of
-  // [INT32_MIN, 0] and positive inputs (clamped to 0).
+  // The exponential before the score conversion, for several P: dense near 0, every octave
+  // (2^26) and table entry (2^21) with the rounding edges of r (2^5) and of the polynomial
+  // around them, random values and a strided sweep of [0, 2^31].
   REQUIRE_ISA(Isa::kNeon);
-  std::vector<int32_t> t;
-  for (int64_t x = 0; x >= -200000; --x) t.push_back(int32_t(x));
+  std::vector<uint32_t> u;
+  for (uint32_t x = 0; x <= 200000; ++x) u.push_back(x);
   for (int64_t kk = 0; kk <= 32; ++kk)
-    for (int64_t h = 0; h < 64; ++h)
+    for (int64_t h = 0; h < 32; ++h)
       for (int64_t d = -70; d <= 70; ++d) {
-        const int64_t u = kk * (int64_t(1) << 26) + h * (int64_t(1) << 20) + d;
-        if (u >= 0 && u <= (int64_t(1) << 31)) t.push_back(int32_t(-u));
+        const int64_t v = kk * (int64_t(1) << 26) + h * (int64_t(1) << 21) + d;
+        if (v >= 0 && v <= (int64_t(1) << 31)) u.push_back(uint32_t(v));
       }
   std::mt19937_64 g(4002);
-  for (int i = 0; i < 2000000; ++i) t.push_back(int32_t(rand_range(g, INT32_MIN, 0)));
-  for (int64_t x = 0; x >= INT32_MIN; x -= 509) t.push_back(int32_t(x));
-  for (int32_t x : {INT32_MIN, INT32_MIN + 1, 1, 2, 1000, INT32_MAX}) t.push_back(x);
-  std::vector<int32_t> y(t.size() + 3, -1);
-  arm_detail::exp2_neg_q26_neon(t.data(), int(t.size()), y.data());
-  int64_t nonzero = 0;
-  for (size_t i = 0; i < t.size(); ++i) {
-    ASSERT_EQ(y[i], quant::exp2_neg_q26(t[i])) << "t " << t[i];
-    nonzero += y[i] != 0;
+  for (int i = 0; i < 2000000; ++i) u.push_back(uint32_t(rand_range(g, 0, int64_t(1) << 31)));
+  for (int64_t x = 0; x <= (int64_t(1) << 31); x += 509) u.push_back(uint32_t(x));
+  u.push_back(uint32_t(1) << 31);
+  for (int32_t one : {1, 127, 255, 20000, 32767}) {
+    std::vector<int32_t> e(u.size() + 3, -1);
+    arm_detail::softmax_exp2_neon(u.data(), int(u.size()), one, e.data());
+    int64_t nonzero = 0;
+    for (size_t i = 0; i < u.size(); ++i) {
+      ASSERT_EQ(e[i], quant::softmax_exp2(u[i], one)) << "u " << u[i] << " P " << one;
+      nonzero += e[i] != 0;
+    }
+    for (size_t i = u.size(); i < e.size(); ++i) ASSERT_EQ(e[i], -1) << "written past n";
+    if (one > 127) {
+      EXPECT_GT(nonzero, int64_t(u.size()) / 4);
+    }
   }
-  for (size_t i = t.size(); i < y.size(); ++i) ASSERT_EQ(y[i], -1) << "written past n";
-  EXPECT_GT(nonzero, int64_t(t.size()) / 2);
 }
 
 void check_exp(const std::vector<int32_t>& scores, int32_t row_max, const quant::SoftmaxParams& p,
@@ -939,9 +931,9 @@ void check_exp(const std::vector<int32_t>& scores, int32_t row_max, const quant:
 
 TEST(ArmSoftmaxExp, EqualsScalarOnExponentSweeps) {
   REQUIRE_ISA(Isa::kNeon);
-  // to_exp2 = 2^30 * 2^-30 (t = d): every 2^26 exponent step, every 2^20 table step and the
-  // rounding edges of the polynomial's 2^-32 fraction around them, a dense run near 0 and a
-  // strided sweep of the whole range [INT32_MIN, 0].
+  // to_exp2 = 2^30 * 2^-30 (t = d): every 2^26 octave, every 2^20 step (the table's 2^21 and
+  // the midpoints) and the rounding edges around them, a dense run near 0 and a strided sweep
+  // of the whole range [INT32_MIN, 0].
   quant::SoftmaxParams unit;
   unit.to_exp2 = qm(int32_t(1) << 30, 30);
   std::vector<int32_t> s;

@@ -4,13 +4,17 @@
 //     round_half_up(2^61 / a); every input reduces to one of these, so this covers all inputs.
 //   * fixed_rsqrt: every Q2.30 mantissa A (x in [2^30, 2^32)): max |mantissa - 2^e / sqrt(x)|.
 //   * fixed_exp_q26 / exp2_neg_q26: every int32 input <= 0 against double exp / exp2.
+//   * softmax_exp2 (the softmax's exponential): every u in [0, 2^31] for P = 32767 and 127,
+//     against P 2^(-u / 2^26) in double, with softmax.h's bound 1/2 + 2^-b + 4e-6 P.
 // Prints the measured maxima and fails if a documented bound is exceeded.
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <initializer_list>
 
 #include "vedet/quant/fixed_exp.h"
 #include "vedet/quant/fixed_recip.h"
+#include "vedet/quant/softmax.h"
 
 using namespace vedet::quant;
 
@@ -51,5 +55,17 @@ int main() {
   std::printf("fixed_exp_q26, all int32 <= 0: max error %.6f lsb of Q1.30 (bound 1)\n", exp_worst);
   std::printf("exp2_neg_q26, all int32 <= 0: max error %.6f lsb of Q1.30 (bound 1)\n", exp2_worst);
   failures += !(exp_worst < 1.0) + !(exp2_worst < 1.0);
+
+  for (int32_t one : {32767, 127}) {
+    double worst = 0.0;
+    for (uint64_t u = 0; u <= (uint64_t(1) << 31); ++u) {
+      const double ref = one * std::exp2(-std::ldexp(double(u), -26));
+      worst = std::fmax(worst, std::fabs(softmax_exp2(uint32_t(u), one) - ref));
+    }
+    const double bound = 0.5 + std::ldexp(1.0, -softmax_table_shift(one)) + 4e-6 * one;
+    std::printf("softmax_exp2 P=%d, every u in [0, 2^31]: max |e - P 2^-x| %.6f (bound %.6f)\n",
+                one, worst, bound);
+    failures += !(worst <= bound);
+  }
   return failures == 0 ? 0 : 1;
 }

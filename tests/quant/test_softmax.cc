@@ -17,9 +17,12 @@ SoftmaxParams make_params(double score_scale, int32_t prob_one = 127) {
   return p;
 }
 
-// |e - P exp(s d)| <= 1/2 + kExpSlack: e is the correctly rounded value except within
-// kExpSlack of a tie (the slack covers the multiplier, Q5.26 and Q1.30 errors: < 1e-6 P).
-constexpr double kExpSlack = 1e-4;
+// |e - P exp(s d)| <= exp_bound(P) = 1/2 + 2^-b + 4e-6 P (softmax.h): the final rounding, the
+// table's and p16's roundings (half a unit each, 2^-(b+1) in e units), the truncated
+// polynomial and the Q5.26 exponent (relative < 3.2e-6), and the score multiplier.
+double exp_bound(int32_t prob_one) {
+  return 0.5 + std::ldexp(1.0, -softmax_table_shift(prob_one)) + 4e-6 * prob_one;
+}
 
 TEST(Softmax, PerElementAgainstDoubleExp) {
   for (double s : {1.0 / 64, 0.001, 0.37, 5.0}) {
@@ -34,15 +37,40 @@ TEST(Softmax, PerElementAgainstDoubleExp) {
         const double ref = one * std::exp(s * double(d));
         const double err = std::fabs(e - ref);
         worst = std::fmax(worst, err);
-        ASSERT_LE(err, 0.5 + kExpSlack) << "s " << s << " P " << one << " d " << d;
+        ASSERT_LE(err, exp_bound(one)) << "s " << s << " P " << one << " d " << d;
         ASSERT_GE(e, 0);
         ASSERT_LE(e, one);
       }
       EXPECT_EQ(softmax_exp(12345, 12345, p), one);  // the maximum gets exactly P
       EXPECT_EQ(softmax_exp(INT32_MIN, INT32_MAX, p), 0);
       EXPECT_EQ(softmax_exp(INT32_MAX, INT32_MAX, p), one);
-      EXPECT_LE(worst, 0.5 + kExpSlack);
+      EXPECT_LE(worst, exp_bound(one));
+      qtest::report(("softmax_exp P=" + std::to_string(one) + " s=" + std::to_string(s) +
+                     ": max |e - P exp(s d)|").c_str(), worst);
     }
+  }
+}
+
+// The exponential itself on every table entry and rounding edge: u = c 2^21 + r for every cell
+// c of the first 17 octaves and r at the cell's edges plus a dense random sample.
+TEST(Softmax, Exp2AgainstDoubleOnEveryCell) {
+  std::mt19937_64 g(2026);
+  for (int32_t one : {1, 2, 3, 127, 255, 4096, 20000, 32767}) {
+    double worst = 0.0;
+    for (uint32_t c = 0; c < 17 * 32; ++c) {
+      std::vector<uint32_t> rs = {0, 1, 31, 32, (1u << 21) - 1, (1u << 21) - 32, 1u << 20};
+      for (int i = 0; i < 300; ++i) rs.push_back(uint32_t(g() % (1u << 21)));
+      for (uint32_t r : rs) {
+        const uint32_t u = (c << 21) + r;
+        const double ref = one * std::exp2(-std::ldexp(double(u), -26));
+        const int32_t e = softmax_exp2(u, one);
+        worst = std::fmax(worst, std::fabs(e - ref));
+        ASSERT_LE(std::fabs(e - ref), exp_bound(one)) << "P " << one << " u " << u;
+      }
+    }
+    EXPECT_EQ(softmax_exp2(0, one), one);
+    EXPECT_EQ(softmax_exp2(1u << 31, one), 0);
+    qtest::report(("softmax_exp2 P=" + std::to_string(one) + ": max |e - P 2^-x|").c_str(), worst);
   }
 }
 
@@ -142,14 +170,14 @@ TEST(Softmax, AgainstFloatSoftmax) {
           for (auto& vi : v) vi = int8_t(int(rng() % 255) - 127);
           std::vector<int16_t> e(static_cast<size_t>(n));
           const SoftmaxRowResult r = softmax_row_full(x.data(), n, p, e.data());
-          // Double softmax and the bound |e_j/l - p_j| <= (h (L + u_j n)) / (l L), h = 1/2 + slack.
+          // Double softmax and the bound |e_j/l - p_j| <= (h (L + u_j n)) / (l L), h = exp_bound(P).
           std::vector<double> u(static_cast<size_t>(n));
           double L = 0.0;
           for (int64_t j = 0; j < n; ++j) {
             u[size_t(j)] = one * std::exp(s * (double(x[size_t(j)]) - r.max));
             L += u[size_t(j)];
           }
-          const double h = 0.5 + kExpSlack;
+          const double h = exp_bound(one);
           double o_float = 0.0, o_e = 0.0, dev = 0.0, lost = 0.0;
           int64_t acc = 0;  // int64: with P = 32767 an int32 holds only 512 products
           for (int64_t j = 0; j < n; ++j) {

@@ -4,7 +4,7 @@
 //   scores    x_j : int32 in score units, real value s * x_j (s = score_scale, the Q*K^T
 //                   accumulator scale times 1/sqrt(head_dim), as the caller defines it)
 //   max       m   = max_j x_j over the whole row
-//   e_j           = round_half_up(P * exp2_neg_q26(t_j) / 2^30)   in [0, P], P = prob_one
+//   e_j           = softmax_exp2(-t_j, P)  (P 2^(t_j / 2^26) rounded, below)  in [0, P]
 //                   t_j = requantize(clamp(x_j - m, INT32_MIN, 0), to_exp2)  (Q5.26, base 2)
 //                   to_exp2 = quantize_multiplier(s * log2(e) * 2^26)
 //                 so e_j ~= P * exp(s (x_j - m)); the row maximum gets exactly P.
@@ -58,12 +58,50 @@ struct SoftmaxParams {
 // Host side: builds the parameters; false when score_scale or prob_one is out of range.
 bool prepare_softmax(double score_scale, int32_t prob_one, SoftmaxParams* out);
 
+// ---- The softmax's exponential: P 2^-x in 32-bit lanes (normative) --------------------------
+// For u in [0, 2^31] (x = u / 2^26: Q5.26, base 2) and P in [1, 32767]:
+//   k = u >> 26, j = (u >> 21) & 31, r = (u >> 5) & 0xffff      (x = k + j / 32 + r / 2^21)
+//   lin = (r * kSoftmaxLn2Q16) >> 7          r ln2 / 2^21 in Q.30 (the product < 2^32, unsigned)
+//   p30 = 2^30 - lin + (((lin >> 14)^2) >> 3)   2^(-r / 2^21) = 1 - y + y^2 / 2 - ..., y < 0.022
+//   p16 = (p30 + 2^13) >> 14                 Q.16, <= 2^16
+//   prod = TP[j] * p16                       TP[j] = round(P 2^b 2^(-j/32)) < 2^16,
+//                                            b = 16 - bit length of P; prod < 2^32
+//   s = 15 + b + k;  e = s >= 32 ? 0 : ((prod >> s) + 1) >> 1     (= round(prod / 2^(s+1)))
+// Every product fits an unsigned 32-bit lane (AVX2 / AVX-512 vpmulld, NEON mul), the table
+// has 32 entries of 16 bits (one vpermi2d, or one NEON tbl on bytes), the shift is per lane.
+// e(0) = P exactly. Error (tests/quant/test_softmax.cc, Exp2*; every u in
+// tests/quant/exhaustive_main.cc): |e - P 2^-x| <= 1.05 for P = 32767 (well under one lsb on
+// average), and e = 0 wherever P 2^-x < 1/2 - 0.05.
+constexpr uint32_t kSoftmaxLn2Q16 = 45426;  // round(ln 2 * 2^16)
+
+// b: P 2^b in [2^15, 2^16).
+inline int softmax_table_shift(int32_t prob_one) {
+  return 16 - (highest_bit(static_cast<uint64_t>(prob_one)) + 1);
+}
+// TP[j] = round(P 2^b 2^(-j/32)) = round_half_up(P 2^b kExp2Table[2 j] / 2^31), j in [0, 32).
+inline uint32_t softmax_table_entry(int32_t prob_one, int j) {
+  const uint64_t pb = uint64_t(prob_one) << softmax_table_shift(prob_one);
+  return uint32_t((pb * detail::kExp2Table[2 * j] + (uint64_t(1) << 30)) >> 31);
+}
+
+// e = P 2^(-u / 2^26), the recipe above.
+inline int32_t softmax_exp2(uint32_t u, int32_t prob_one) {
+  const uint32_t k = u >> 26, j = (u >> 21) & 31, r = (u >> 5) & 0xffff;
+  const uint32_t lin = (r * kSoftmaxLn2Q16) >> 7;
+  const uint32_t l16 = lin >> 14;
+  const uint32_t p30 = (uint32_t(1) << 30) - lin + ((l16 * l16) >> 3);
+  const uint32_t p16 = (p30 + (uint32_t(1) << 13)) >> 14;
+  const uint32_t prod = softmax_table_entry(prob_one, int(j)) * p16;
+  const uint32_t s = 15 + uint32_t(softmax_table_shift(prob_one)) + k;
+  return s >= 32 ? 0 : int32_t(((prod >> s) + 1) >> 1);
+}
+
 // The normative per-element function: e_j for score x given the row's final maximum.
+//   d = clamp(x - m, INT32_MIN, 0), t = requantize(d, to_exp2) (<= 0), e = softmax_exp2(-t, P)
 inline int32_t softmax_exp(int32_t score, int32_t row_max, const SoftmaxParams& p) {
   const int64_t d = clamp_i64(int64_t(score) - row_max, INT32_MIN, 0);
   const int32_t t = requantize(int32_t(d), p.to_exp2);  // <= 0
-  const int64_t e = exp2_neg_q26(t);                     // Q1.30
-  return int32_t(rounding_shift_right(e * p.prob_one, kExpOutputFracBits));
+  return softmax_exp2(uint32_t(-int64_t(t)), p.prob_one);
 }
 
 struct SoftmaxRowResult {

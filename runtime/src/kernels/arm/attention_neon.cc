@@ -21,23 +21,16 @@
 // [key][hd8]; per 8 keys, 8 dims: one load and smlal / smlal2 by element with e_j; groups of
 // 8 keys whose e_j are all 0 are skipped (exact).
 //
-// softmax_exp, vectorised exactly (4 keys per step, 64-bit lanes where the scalar uses int64):
+// softmax_exp, vectorised exactly (4 keys per step):
 //   d = min(sqsub(s, m), 0) = clamp(s - m, INT32_MIN, 0); t = sqxtn(srshl(smull(d, M), -n))
-//   u = -t (u32, <= 2^31), k = u >> 26, hi = (u >> 20) & 63, lo = (u & (2^20 - 1)) << 6
-//   Horner with a = c3, c2 - t1, c1 - t2, c0 - t3 and t_i = rsr(a lo, 32) (a lo >= 0):
-//     t1 = rshrn(umull(lo, c3), 32), t2 = rshrn(umull(c2 - t1, lo), 32) (c2, c3 < 2^32);
-//     c1, c0 need 36 bits: with c = ch 2^32 + cl, (c - t) lo = ch lo 2^32 + (cl - t) lo and
-//     rsr(., 32) = ch lo + srshrn(umull(cl, lo) - umull(t, lo), 32) (the difference is a signed
-//     64-bit value below 2^58 in magnitude; the floor of a sum with a multiple of 2^32 splits).
-//   p32 = rsr(2^36 - t4, 4) = 2^32 - ((t4 + 7) >> 4) = 2^32 - q
-//   prod = T[hi] p32 = (T << 32) - T q (<= 2^63), y = urshl(prod, -(33 + k)), 0 where k >= 31
-//   e = rshrn(umull(y, P), 30)
-// Groups of 4 keys with k >= 31 everywhere (more than 31 binary orders below the maximum) are
-// 0 without the polynomial. About 24 instructions per key (the scalar function: ~40 with 7
-// 64-bit multiplies). tests/kernels/test_kernels_arm.cc compares the exp2 part with
-// quant::exp2_neg_q26 and the whole with quant::softmax_exp on sweeps of every exponent, table
-// index and rounding edge; the exp2 part was also checked once against exp2_neg_q26 for every
-// int32 t <= 0 (2^31 values, under qemu: 0 differences).
+//   (the score-to-exponent requantisation in 64-bit lanes), u = -t (u32, <= 2^31), then
+//   quant::softmax_exp2 in 32-bit lanes: k, j, r by shifts and masks, TP[j] by one tbl on the
+//   table's bytes, lin / p30 / p16 by mul and shifts (p16 = urshr(p30, 14)), prod = TP[j] p16,
+//   e = urshl(prod, -(16 + b + k)).
+// Groups of 4 keys with k >= 17 - b everywhere are 0 without the polynomial (the recipe's
+// s >= 32). About 20 instructions per 4 keys. tests/kernels/test_kernels_arm.cc compares the
+// exp2 part with quant::softmax_exp2 and the whole with quant::softmax_exp on sweeps of every
+// octave, table entry and rounding edge.
 #include <arm_neon.h>
 
 #include <cstring>
@@ -71,68 +64,44 @@ struct ExpCtx {
   int32x4_t row_max;
   int32x4_t mult;
   int64x2_t neg_n;
-  uint32x4_t c3, c2, c1l, c1h, c0l, c0h, p;
-  const uint32_t* table;
+  uint8x16x4_t tp;  // the 32 entries TP[j] of quant::softmax_exp2 as little-endian uint16
+  int32x4_t neg_sb;  // -(16 + b): the rounding shift right by 16 + b + k is urshl by neg_sb - k
+  uint32_t kzero;    // 17 - b: from this octave on, e = 0 (15 + b + k >= 32)
 };
 
 ExpCtx make_exp_ctx(int32_t row_max, const quant::SoftmaxParams& sp) {
-  using quant::detail::kExp2Poly;
   ExpCtx c;
   c.row_max = vdupq_n_s32(row_max);
   c.mult = vdupq_n_s32(sp.to_exp2.multiplier());
   c.neg_n = vdupq_n_s64(-int64_t(sp.to_exp2.right_shift()));
-  c.c3 = vdupq_n_u32(uint32_t(kExp2Poly[3]));
-  c.c2 = vdupq_n_u32(uint32_t(kExp2Poly[2]));
-  c.c1l = vdupq_n_u32(uint32_t(uint64_t(kExp2Poly[1]) & 0xffffffffu));
-  c.c1h = vdupq_n_u32(uint32_t(uint64_t(kExp2Poly[1]) >> 32));
-  c.c0l = vdupq_n_u32(uint32_t(uint64_t(kExp2Poly[0]) & 0xffffffffu));
-  c.c0h = vdupq_n_u32(uint32_t(uint64_t(kExp2Poly[0]) >> 32));
-  c.p = vdupq_n_u32(uint32_t(sp.prob_one));
-  c.table = quant::detail::kExp2Table;
+  uint16_t tp[32];
+  for (int j = 0; j < 32; ++j) tp[j] = uint16_t(quant::softmax_table_entry(sp.prob_one, j));
+  uint8_t bytes[64];
+  std::memcpy(bytes, tp, sizeof bytes);  // aarch64 Linux is little-endian
+  c.tp = vld1q_u8_x4(bytes);
+  const int b = quant::softmax_table_shift(sp.prob_one);
+  c.neg_sb = vdupq_n_s32(-(16 + b));
+  c.kzero = uint32_t(17 - b);
   return c;
 }
 
-// rsr((c - t) lo, 32) for c = ch 2^32 + cl, c - t > 0, lo < 2^26 (see the file comment).
-inline uint32x4_t horner_wide(uint32x4_t t, uint32x4_t lo, uint32x4_t cl, uint32x4_t ch) {
-  const uint64x2_t y0 =
-      vmlsl_u32(vmull_u32(vget_low_u32(lo), vget_low_u32(cl)), vget_low_u32(t), vget_low_u32(lo));
-  const uint64x2_t y1 = vmlsl_high_u32(vmull_high_u32(lo, cl), t, lo);
-  const int32x4_t r =
-      vrshrn_high_n_s64(vrshrn_n_s64(vreinterpretq_s64_u64(y0), 32), vreinterpretq_s64_u64(y1), 32);
-  return vmlaq_u32(vreinterpretq_u32_s32(r), lo, ch);
-}
-
-// exp2_neg_q26 of four t <= 0 (Q5.26 base-2 exponents): Q1.30 values (u32, <= 2^30).
-inline uint32x4_t exp2_4(int32x4_t t, const ExpCtx& c) {
-  const uint32x4_t u = vreinterpretq_u32_s32(vnegq_s32(t));  // [0, 2^31]
+// quant::softmax_exp2 of four u (u32, <= 2^31): e (u32, <= P). The table read is one tbl on
+// bytes: lane j gets bytes 2j, 2j + 1 and two out-of-range indices (0xff: zero), and the final
+// ((prod >> s) + 1) >> 1 is urshl by -(s + 1) (0 for s + 1 > 32, as the recipe's s >= 32).
+inline uint32x4_t exp2p_4(uint32x4_t u, const ExpCtx& c) {
   const uint32x4_t k = vshrq_n_u32(u, 26);
-  if (vminvq_u32(k) >= 31) return vdupq_n_u32(0);
-  const uint32x4_t hi = vandq_u32(vshrq_n_u32(u, 20), vdupq_n_u32(63));
-  const uint32x4_t lo = vshlq_n_u32(vandq_u32(u, vdupq_n_u32(0xfffff)), 6);
-  const uint32x2_t lo_l = vget_low_u32(lo);
-  const uint32x4_t t1 = vrshrn_high_n_u64(vrshrn_n_u64(vmull_u32(lo_l, vget_low_u32(c.c3)), 32),
-                                          vmull_high_u32(lo, c.c3), 32);
-  const uint32x4_t a2 = vsubq_u32(c.c2, t1);
-  const uint32x4_t t2 = vrshrn_high_n_u64(vrshrn_n_u64(vmull_u32(vget_low_u32(a2), lo_l), 32),
-                                          vmull_high_u32(a2, lo), 32);
-  const uint32x4_t t3 = horner_wide(t2, lo, c.c1l, c.c1h);
-  const uint32x4_t t4 = horner_wide(t3, lo, c.c0l, c.c0h);
-  const uint32x4_t q = vshrq_n_u32(vaddq_u32(t4, vdupq_n_u32(7)), 4);
-  uint32_t h[4];
-  vst1q_u32(h, hi);
-  uint32x4_t tab = vdupq_n_u32(0);
-  tab = vld1q_lane_u32(c.table + h[0], tab, 0);
-  tab = vld1q_lane_u32(c.table + h[1], tab, 1);
-  tab = vld1q_lane_u32(c.table + h[2], tab, 2);
-  tab = vld1q_lane_u32(c.table + h[3], tab, 3);
-  uint64x2_t pr0 =
-      vmlsl_u32(vshll_n_u32(vget_low_u32(tab), 32), vget_low_u32(tab), vget_low_u32(q));
-  uint64x2_t pr1 = vmlsl_high_u32(vshll_high_n_u32(tab, 32), tab, q);
-  const int32x4_t sh = vnegq_s32(vreinterpretq_s32_u32(vaddq_u32(k, vdupq_n_u32(33))));
-  pr0 = vrshlq_u64(pr0, vmovl_s32(vget_low_s32(sh)));
-  pr1 = vrshlq_u64(pr1, vmovl_high_s32(sh));
-  const uint32x4_t y = vmovn_high_u64(vmovn_u64(pr0), pr1);
-  return vandq_u32(y, vcltq_u32(k, vdupq_n_u32(31)));
+  if (vminvq_u32(k) >= c.kzero) return vdupq_n_u32(0);
+  const uint32x4_t j = vandq_u32(vshrq_n_u32(u, 21), vdupq_n_u32(31));
+  const uint32x4_t idx = vmlaq_u32(vdupq_n_u32(0xffff0100u), j, vdupq_n_u32(0x0202u));
+  const uint32x4_t tp = vreinterpretq_u32_u8(vqtbl4q_u8(c.tp, vreinterpretq_u8_u32(idx)));
+  const uint32x4_t r = vandq_u32(vshrq_n_u32(u, 5), vdupq_n_u32(0xffff));
+  const uint32x4_t lin = vshrq_n_u32(vmulq_u32(r, vdupq_n_u32(quant::kSoftmaxLn2Q16)), 7);
+  const uint32x4_t l16 = vshrq_n_u32(lin, 14);
+  const uint32x4_t p30 = vaddq_u32(vsubq_u32(vdupq_n_u32(1u << 30), lin),
+                                   vshrq_n_u32(vmulq_u32(l16, l16), 3));
+  const uint32x4_t p16 = vrshrq_n_u32(p30, 14);
+  const int32x4_t cnt = vsubq_s32(c.neg_sb, vreinterpretq_s32_u32(k));
+  return vrshlq_u32(vmulq_u32(tp, p16), cnt);
 }
 
 // e_j of four scores (u32, <= P).
@@ -141,9 +110,7 @@ inline uint32x4_t exp4(int32x4_t s, const ExpCtx& c) {
   const int64x2_t p0 = vrshlq_s64(vmull_s32(vget_low_s32(d), vget_low_s32(c.mult)), c.neg_n);
   const int64x2_t p1 = vrshlq_s64(vmull_high_s32(d, c.mult), c.neg_n);
   const int32x4_t t = vqmovn_high_s64(vqmovn_s64(p0), p1);  // <= 0: d M <= 0
-  const uint32x4_t y = exp2_4(t, c);
-  return vrshrn_high_n_u64(vrshrn_n_u64(vmull_u32(vget_low_u32(y), vget_low_u32(c.p)), 30),
-                           vmull_high_u32(y, c.p), 30);
+  return exp2p_4(vreinterpretq_u32_s32(vnegq_s32(t)), c);   // -INT32_MIN wraps to 2^31
 }
 
 // e[0, n4) from scores[0, n4) (n4 a multiple of 4, the scores readable); returns nothing, the
@@ -309,16 +276,17 @@ struct RowState {
 
 }  // namespace
 
-void exp2_neg_q26_neon(const int32_t* t, int n, int32_t* y) {
-  quant::SoftmaxParams unused;
-  const ExpCtx c = make_exp_ctx(0, unused);
-  int32_t tb[4], yb[4];
+void softmax_exp2_neon(const uint32_t* u, int n, int32_t prob_one, int32_t* e) {
+  quant::SoftmaxParams p;
+  p.prob_one = prob_one;
+  const ExpCtx c = make_exp_ctx(0, p);
+  uint32_t ub[4];
+  int32_t eb[4];
   for (int j = 0; j < n; j += 4) {
     const int cnt = n - j < 4 ? n - j : 4;
-    for (int i = 0; i < 4; ++i) tb[i] = i < cnt ? t[j + i] : 0;
-    const int32x4_t tv = vminq_s32(vld1q_s32(tb), vdupq_n_s32(0));  // t > 0 is clamped to 0
-    vst1q_s32(yb, vreinterpretq_s32_u32(exp2_4(tv, c)));
-    for (int i = 0; i < cnt; ++i) y[j + i] = yb[i];
+    for (int i = 0; i < 4; ++i) ub[i] = i < cnt ? u[j + i] : 0;
+    vst1q_s32(eb, vreinterpretq_s32_u32(exp2p_4(vld1q_u32(ub), c)));
+    for (int i = 0; i < cnt; ++i) e[j + i] = eb[i];
   }
 }
 

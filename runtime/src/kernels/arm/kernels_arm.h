@@ -168,10 +168,10 @@ void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k
                       const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
                       int16_t* out, int ldo, void* scratch, const AttentionScoreOps& ops);
 
-// Test hooks of the driver's vectorised exp: y[j] = quant::exp2_neg_q26(t[j]) (the Q1.30 value
-// before the scaling by P, where every intermediate error shows), and
-// e[j] = quant::softmax_exp(scores[j], row_max, p) for j in [0, n), returning sum_j e[j].
-void exp2_neg_q26_neon(const int32_t* t, int n, int32_t* y);
+// Test hooks of the driver's vectorised exp: e[j] = quant::softmax_exp2(u[j], prob_one) (the
+// exponential itself, on any u), and e[j] = quant::softmax_exp(scores[j], row_max, p) for j in
+// [0, n), returning sum_j e[j].
+void softmax_exp2_neon(const uint32_t* u, int n, int32_t prob_one, int32_t* e);
 int64_t softmax_exp_row_neon(const int32_t* scores, int n, int32_t row_max,
                              const quant::SoftmaxParams& p, int16_t* e);
 

@@ -16,10 +16,9 @@ namespace {
 using quant::SoftmaxParams;
 
 // =============================================================================================
-// softmax_exp on 8 lanes: the recipe of exp16 in attention_avx512vnni.cc (see its comment for the
-// identities used). AVX2 has no 64-bit multiply: a lo for a < 2^36 is (a >> 32) lo 2^32 +
-// (a mod 2^32) lo, and its rounding shift by 32 is (a >> 32) lo + (((a mod 2^32) lo + 2^31) >> 32)
-// exactly; the table lookup is a gather.
+// softmax_exp on 8 lanes: the steps of exp16x4 in attention_avx512vnni.cc (see its comment):
+// u from the 64-bit products of the even and odd lanes, then quant::softmax_exp2 in 32-bit
+// lanes; the 32-entry table TP is read with a gather (AVX2 has no two-register permute).
 // =============================================================================================
 
 struct ExpConst256 {
@@ -27,14 +26,11 @@ struct ExpConst256 {
   __m256i round_n;    // epi64: 2^(n-1) - 1
   __m256i shift_n;    // epi64: n
   __m256i shift_32n;  // epi64: 32 - n
-  __m256i p_hi;       // epi32: P << 16
-  __m256i p_lo;       // epi32: P
+  __m256i sb;         // epi32: 15 + b
+  alignas(32) int32_t tp[32];  // TP[j] of quant::softmax_exp2 for this P
 };
 
 #define VEDET_HI_TO_LO(x) _mm256_shuffle_epi32(x, 0xF5)  // dwords 1,1,3,3 per 128 bits
-#define VEDET_RMUL36(x, l)                                                                  \
-  _mm256_add_epi64(_mm256_mul_epu32(_mm256_srli_epi64(x, 32), l),                          \
-                   _mm256_srli_epi64(_mm256_add_epi64(_mm256_mul_epu32(x, l), half), 32))
 #define VEDET_EXP_A(X)                                                                      \
   const __m256i a##X = _mm256_sub_epi32(m##X, s##X);                                        \
   const __m256i ue##X = _mm256_srlv_epi64(                                                  \
@@ -43,50 +39,29 @@ struct ExpConst256 {
       _mm256_add_epi64(_mm256_mul_epu32(VEDET_HI_TO_LO(a##X), c.mult), c.round_n),          \
       c.shift_32n);                                                                         \
   const __m256i u##X = _mm256_blend_epi32(ue##X, uh##X, 0xAA);                              \
-  const __m256i k##X = _mm256_srli_epi32(u##X, 26);                                         \
-  const __m256i t##X = _mm256_i32gather_epi32(                                              \
-      table, _mm256_and_si256(_mm256_srli_epi32(u##X, 20), mask6), 4);                     \
-  const __m256i l32##X = _mm256_srli_epi32(_mm256_slli_epi32(u##X, 12), 6);                 \
-  const __m256i le##X = _mm256_and_si256(l32##X, low32);                                    \
-  const __m256i lo##X = _mm256_srli_epi64(l32##X, 32);
+  const __m256i tp##X = _mm256_i32gather_epi32(                                             \
+      c.tp, _mm256_and_si256(_mm256_srli_epi32(u##X, 21), mask5), 4);                       \
+  const __m256i r##X = _mm256_and_si256(_mm256_srli_epi32(u##X, 5), mask16);                \
+  const __m256i lin##X = _mm256_srli_epi32(_mm256_mullo_epi32(r##X, ln2), 7);
 #define VEDET_EXP_B(X)                                                                      \
-  const __m256i a3e##X = VEDET_HI_TO_LO(_mm256_sub_epi64(c3p, _mm256_mul_epu32(c4, le##X))); \
-  const __m256i a3o##X = VEDET_HI_TO_LO(_mm256_sub_epi64(c3p, _mm256_mul_epu32(c4, lo##X))); \
-  const __m256i a2e##X = _mm256_sub_epi64(                                                  \
-      c2, _mm256_srli_epi64(_mm256_add_epi64(_mm256_mul_epu32(a3e##X, le##X), half), 32));  \
-  const __m256i a2o##X = _mm256_sub_epi64(                                                  \
-      c2, _mm256_srli_epi64(_mm256_add_epi64(_mm256_mul_epu32(a3o##X, lo##X), half), 32));  \
-  const __m256i a1e##X = _mm256_sub_epi64(c1, VEDET_RMUL36(a2e##X, le##X));                 \
-  const __m256i a1o##X = _mm256_sub_epi64(c1, VEDET_RMUL36(a2o##X, lo##X));                 \
-  const __m256i qe##X =                                                                     \
-      _mm256_srli_epi64(_mm256_add_epi64(VEDET_RMUL36(a1e##X, le##X), seven), 4);           \
-  const __m256i qo##X =                                                                     \
-      _mm256_srli_epi64(_mm256_add_epi64(VEDET_RMUL36(a1o##X, lo##X), seven), 4);
+  const __m256i l16##X = _mm256_srli_epi32(lin##X, 14);                                     \
+  const __m256i p30##X = _mm256_add_epi32(_mm256_sub_epi32(one30, lin##X),                  \
+                                          _mm256_srli_epi32(_mm256_mullo_epi32(l16##X, l16##X), 3)); \
+  const __m256i p16##X = _mm256_srli_epi32(_mm256_add_epi32(p30##X, round13), 14);
 #define VEDET_EXP_C(X)                                                                      \
-  const __m256i we##X = _mm256_add_epi64(_mm256_mul_epu32(t##X, qe##X), low32);             \
-  const __m256i wo##X = _mm256_add_epi64(_mm256_mul_epu32(VEDET_HI_TO_LO(t##X), qo##X), low32); \
-  const __m256i d##X =                                                                      \
-      _mm256_sub_epi32(t##X, _mm256_blend_epi32(VEDET_HI_TO_LO(we##X), wo##X, 0xAA));       \
-  const __m256i y##X = _mm256_and_si256(                                                    \
-      _mm256_srli_epi32(_mm256_add_epi32(_mm256_srlv_epi32(d##X, k##X), one32), 1), live##X); \
-  e##X = _mm256_srli_epi32(                                                                 \
-      _mm256_add_epi32(_mm256_add_epi32(_mm256_madd_epi16(y##X, c.p_hi),                    \
-                                        _mm256_mulhi_epu16(y##X, c.p_lo)),                  \
-                       round13),                                                            \
-      14);
+  const __m256i sh##X = _mm256_add_epi32(_mm256_srli_epi32(u##X, 26), c.sb);                \
+  e##X = _mm256_and_si256(                                                                  \
+      _mm256_srli_epi32(                                                                    \
+          _mm256_add_epi32(_mm256_srlv_epi32(_mm256_mullo_epi32(tp##X, p16##X), sh##X), one32), \
+          1),                                                                               \
+      live##X);
 #define VEDET_EXP_CONSTS                                                                    \
-  const int* table = reinterpret_cast<const int*>(qd::kExp2Table);                          \
-  const __m256i half = _mm256_set1_epi64x(int64_t(1) << 31);                                \
-  const __m256i mask6 = _mm256_set1_epi32(63);                                              \
-  const __m256i one32 = _mm256_set1_epi32(1);                                               \
+  const __m256i mask5 = _mm256_set1_epi32(31);                                              \
+  const __m256i mask16 = _mm256_set1_epi32(0xffff);                                         \
+  const __m256i ln2 = _mm256_set1_epi32(int32_t(quant::kSoftmaxLn2Q16));                    \
+  const __m256i one30 = _mm256_set1_epi32(1 << 30);                                         \
   const __m256i round13 = _mm256_set1_epi32(1 << 13);                                       \
-  const __m256i low32 = _mm256_set1_epi64x(0xffffffff);                                     \
-  const __m256i seven = _mm256_set1_epi64x(7);                                              \
-  const __m256i c4 = _mm256_set1_epi64x(qd::kExp2Poly[3]);                                  \
-  const __m256i c3p = _mm256_set1_epi64x(                                                   \
-      int64_t((uint64_t(qd::kExp2Poly[2]) << 32) + (uint64_t(1) << 31) - 1));               \
-  const __m256i c2 = _mm256_set1_epi64x(qd::kExp2Poly[1]);                                  \
-  const __m256i c1 = _mm256_set1_epi64x(qd::kExp2Poly[0]);
+  const __m256i one32 = _mm256_set1_epi32(1);
 
 // e = softmax_exp(s, m) for the two 8-key groups of a 16-key block of one row (interleaved: the
 // dependency chain of one evaluation is long), on the lanes of valid* (all-ones lanes) with
@@ -263,8 +238,8 @@ struct Avx2 {
     c.round_n = _mm256_set1_epi64x((int64_t(1) << (n - 1)) - 1);
     c.shift_n = _mm256_set1_epi64x(n);
     c.shift_32n = _mm256_set1_epi64x(32 - n);
-    c.p_hi = _mm256_set1_epi32(p.prob_one << 16);
-    c.p_lo = _mm256_set1_epi32(p.prob_one);
+    c.sb = _mm256_set1_epi32(15 + quant::softmax_table_shift(p.prob_one));
+    for (int j = 0; j < 32; ++j) c.tp[j] = int32_t(quant::softmax_table_entry(p.prob_one, j));
     return c;
   }
 

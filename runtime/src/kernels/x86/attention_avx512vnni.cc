@@ -25,31 +25,22 @@ struct ExpConst512 {
   __m512i round_n;  // epi64: 2^(n-1) - 1
   __m512i shift_n;  // epi64: n
   __m512i shift_32n;  // epi64: 32 - n
-  __m512i t0, t1, t2, t3;  // kExp2Table
-  __m512i p_hi;     // epi32: P << 16 (vpmaddwd: (y >> 16) P)
-  __m512i p_lo;     // epi32: P (vpmulhuw: ((y mod 2^16) P) >> 16)
+  __m512i tp0, tp1;  // epi32: the 32 entries TP[j] of quant::softmax_exp2 (for this P)
+  __m512i sb;       // epi32: 15 + b (b = softmax_table_shift(P))
 };
 
 // e = softmax_exp(s, m) on the lanes of `valid` with s >= thr = row_threshold(m, d0) ("live"),
 // 0 elsewhere (exact: below thr e = 0 by the bound). m is the row maximum broadcast and s <= m
-// (the kernel's m is the exact row maximum; the test hook clamps). Lanes hold 32-bit values;
-// 64-bit products are formed for the even lanes (low dwords) and the odd lanes (moved down)
-// separately ("e" / "o" values, 64-bit; vpmuludq reads only the low dword of each qword).
-// Per live lane, with a = m - s in [0, -d0] (< 2^31):
+// (the kernel's m is the exact row maximum; the test hook clamps). Per live lane, with
+// a = m - s in [0, -d0] (< 2^31):
 //   u  = -requantize(-a, to_exp2) = (a M + 2^(n-1) - 1) >> n   (floor((h - aM) / 2^n), negated);
-//        the odd lanes' u lands in the high dword by << (32 - n) instead (n <= 31; u < 2^31)
-//   k  = u >> 26, hi = (u >> 20) & 63, lo = (u & (2^20 - 1)) << 6   (fixed_exp.h's k, hi, lo)
-//   Horner, exactly the reference's int64 steps a <- c_i - ((a lo + 2^31) >> 32):
-//     a3 = ((c3 2^32 + 2^31 - 1) - c4 lo) >> 32   (c - floor(z / 2^32) = floor((c 2^32 - z +
-//          2^32 - 1) / 2^32); < 2^32, kept in the low dword)
-//     a2, a1 as written (64-bit), q = (a1 lo + 2^31 + 7 2^32) >> 36 = (r4 + 7) >> 4, so that
-//     p32 = round(p36 / 16) = 2^32 - q
-//   D  = floor(T p32 / 2^32) = T - ceil(T q / 2^32)
-//   y  = (T p32 + 2^(32+k)) >> (33+k) = (D + 2^k) >> (k+1) = ((D >> k) + 1) >> 1  (nested floors)
-//   e  = (y P + 2^29) >> 30 = ((y >> 16) P + (((y mod 2^16) P) >> 16) + 2^13) >> 14
-//        (y <= 2^30: vpmaddwd for the high half, vpmulhuw for the low half, no 64-bit product)
-// The macros evaluate one step for the suffix X, so that exp16x4 can interleave four vectors
-// (the dependency chain of one evaluation is ~80 cycles; independent ones fill the pipes).
+//        64-bit products for the even lanes (low dwords) and the odd lanes (moved down); the
+//        odd lanes' u lands in the high dword by << (32 - n) instead (n <= 31; u < 2^31)
+//   then quant::softmax_exp2 step by step in 32-bit lanes: k, j (vpermi2d reads only the low
+//   5 bits of the index, so u >> 21 indexes the 32 entries directly), r, lin, p30, p16,
+//   prod = TP[j] p16, e = ((prod >> (15 + b + k)) + 1) >> 1 (vpsrlvd gives 0 for counts >= 32,
+//   as the recipe's s >= 32 case).
+// The macros evaluate one step for the suffix X, so that exp16x4 can interleave four vectors.
 #define VEDET_HI_TO_LO(x) _mm512_shuffle_epi32(x, _MM_PERM_DDBB)  // dwords 1,1,3,3,...
 #define VEDET_EXP_A(X)                                                                      \
   const __m512i a##X = _mm512_sub_epi32(m##X, s##X);                                        \
@@ -60,56 +51,24 @@ struct ExpConst512 {
       c.shift_32n);                                                                         \
   const __m512i u##X = _mm512_mask_blend_epi32(0xAAAA, ue##X, uh##X);
 #define VEDET_EXP_B(X)                                                                      \
-  const __m512i k##X = _mm512_srli_epi32(u##X, 26);                                         \
-  const __m512i idx##X = _mm512_srli_epi32(u##X, 20);                                       \
-  const __m512i t##X = _mm512_mask_blend_epi32(                                             \
-      _mm512_test_epi32_mask(idx##X, bit5), _mm512_permutex2var_epi32(c.t0, idx##X, c.t1),  \
-      _mm512_permutex2var_epi32(c.t2, idx##X, c.t3));                                       \
-  const __m512i l32##X = _mm512_srli_epi32(_mm512_slli_epi32(u##X, 12), 6);                 \
-  const __m512i le##X = _mm512_and_si512(l32##X, low32);                                    \
-  const __m512i lo##X = _mm512_srli_epi64(l32##X, 32);
+  const __m512i tp##X = _mm512_permutex2var_epi32(c.tp0, _mm512_srli_epi32(u##X, 21), c.tp1); \
+  const __m512i r##X = _mm512_and_si512(_mm512_srli_epi32(u##X, 5), mask16);                \
+  const __m512i lin##X = _mm512_srli_epi32(_mm512_mullo_epi32(r##X, ln2), 7);               \
+  const __m512i l16##X = _mm512_srli_epi32(lin##X, 14);                                     \
+  const __m512i p30##X = _mm512_add_epi32(_mm512_sub_epi32(one30, lin##X),                  \
+                                          _mm512_srli_epi32(_mm512_mullo_epi32(l16##X, l16##X), 3));
 #define VEDET_EXP_C(X)                                                                      \
-  const __m512i a3e##X = VEDET_HI_TO_LO(_mm512_sub_epi64(c3p, _mm512_mul_epu32(c4, le##X))); \
-  const __m512i a3o##X = VEDET_HI_TO_LO(_mm512_sub_epi64(c3p, _mm512_mul_epu32(c4, lo##X))); \
-  const __m512i a2e##X = _mm512_sub_epi64(                                                  \
-      c2, _mm512_srli_epi64(_mm512_add_epi64(_mm512_mul_epu32(a3e##X, le##X), half), 32));  \
-  const __m512i a2o##X = _mm512_sub_epi64(                                                  \
-      c2, _mm512_srli_epi64(_mm512_add_epi64(_mm512_mul_epu32(a3o##X, lo##X), half), 32));
-#define VEDET_EXP_D(X)                                                                      \
-  const __m512i a1e##X = _mm512_sub_epi64(                                                  \
-      c1, _mm512_srli_epi64(_mm512_add_epi64(_mm512_mullo_epi64(a2e##X, le##X), half), 32)); \
-  const __m512i a1o##X = _mm512_sub_epi64(                                                  \
-      c1, _mm512_srli_epi64(_mm512_add_epi64(_mm512_mullo_epi64(a2o##X, lo##X), half), 32)); \
-  const __m512i qe##X =                                                                     \
-      _mm512_srli_epi64(_mm512_add_epi64(_mm512_mullo_epi64(a1e##X, le##X), q_round), 36);  \
-  const __m512i qo##X =                                                                     \
-      _mm512_srli_epi64(_mm512_add_epi64(_mm512_mullo_epi64(a1o##X, lo##X), q_round), 36);
-#define VEDET_EXP_E(X)                                                                      \
-  const __m512i we##X = _mm512_add_epi64(_mm512_mul_epu32(t##X, qe##X), ones32);            \
-  const __m512i wo##X =                                                                     \
-      _mm512_add_epi64(_mm512_mul_epu32(VEDET_HI_TO_LO(t##X), qo##X), ones32);              \
-  const __m512i d##X = _mm512_sub_epi32(                                                    \
-      t##X, _mm512_mask_blend_epi32(0xAAAA, VEDET_HI_TO_LO(we##X), wo##X));                 \
-  const __m512i y##X = _mm512_maskz_srli_epi32(                                             \
-      live##X, _mm512_add_epi32(_mm512_srlv_epi32(d##X, k##X), one32), 1);                 \
-  e##X = _mm512_srli_epi32(                                                                 \
-      _mm512_add_epi32(_mm512_add_epi32(_mm512_madd_epi16(y##X, c.p_hi),                    \
-                                        _mm512_mulhi_epu16(y##X, c.p_lo)),                  \
-                       round13),                                                            \
-      14);
+  const __m512i p16##X = _mm512_srli_epi32(_mm512_add_epi32(p30##X, round13), 14);          \
+  const __m512i sh##X = _mm512_add_epi32(_mm512_srli_epi32(u##X, 26), c.sb);                \
+  e##X = _mm512_maskz_srli_epi32(                                                           \
+      live##X,                                                                              \
+      _mm512_add_epi32(_mm512_srlv_epi32(_mm512_mullo_epi32(tp##X, p16##X), sh##X), one32), 1);
 #define VEDET_EXP_CONSTS                                                                    \
-  const __m512i half = _mm512_set1_epi64(int64_t(1) << 31);                                 \
-  const __m512i bit5 = _mm512_set1_epi32(32);                                               \
-  const __m512i one32 = _mm512_set1_epi32(1);                                               \
+  const __m512i mask16 = _mm512_set1_epi32(0xffff);                                         \
+  const __m512i ln2 = _mm512_set1_epi32(int32_t(quant::kSoftmaxLn2Q16));                    \
+  const __m512i one30 = _mm512_set1_epi32(1 << 30);                                         \
   const __m512i round13 = _mm512_set1_epi32(1 << 13);                                       \
-  const __m512i low32 = _mm512_set1_epi64(0xffffffff);                                      \
-  const __m512i c4 = _mm512_set1_epi64(qd::kExp2Poly[3]);                                   \
-  const __m512i c3p = _mm512_set1_epi64(                                                    \
-      int64_t((uint64_t(qd::kExp2Poly[2]) << 32) + (uint64_t(1) << 31) - 1));               \
-  const __m512i c2 = _mm512_set1_epi64(qd::kExp2Poly[1]);                                   \
-  const __m512i c1 = _mm512_set1_epi64(qd::kExp2Poly[0]);                                   \
-  const __m512i q_round = _mm512_set1_epi64((int64_t(1) << 31) + (int64_t(7) << 32));       \
-  const __m512i ones32 = low32;
+  const __m512i one32 = _mm512_set1_epi32(1);
 
 // Four vectors of one row at once (64 keys; lanes outside each group's valid mask are 0).
 inline void exp16x4(const int32_t* sp, __m512i m, __m512i thr, const __mmask16* valid,
@@ -134,8 +93,6 @@ inline void exp16x4(const int32_t* sp, __m512i m, __m512i thr, const __mmask16* 
   VEDET_EXP_A(A) VEDET_EXP_A(B) VEDET_EXP_A(C) VEDET_EXP_A(D)
   VEDET_EXP_B(A) VEDET_EXP_B(B) VEDET_EXP_B(C) VEDET_EXP_B(D)
   VEDET_EXP_C(A) VEDET_EXP_C(B) VEDET_EXP_C(C) VEDET_EXP_C(D)
-  VEDET_EXP_D(A) VEDET_EXP_D(B) VEDET_EXP_D(C) VEDET_EXP_D(D)
-  VEDET_EXP_E(A) VEDET_EXP_E(B) VEDET_EXP_E(C) VEDET_EXP_E(D)
   out[0] = eA;
   out[1] = eB;
   out[2] = eC;
@@ -316,12 +273,11 @@ struct Avx512Vnni {
     c.round_n = _mm512_set1_epi64((int64_t(1) << (n - 1)) - 1);
     c.shift_n = _mm512_set1_epi64(n);
     c.shift_32n = _mm512_set1_epi64(32 - n);
-    c.t0 = _mm512_loadu_si512(qd::kExp2Table);
-    c.t1 = _mm512_loadu_si512(qd::kExp2Table + 16);
-    c.t2 = _mm512_loadu_si512(qd::kExp2Table + 32);
-    c.t3 = _mm512_loadu_si512(qd::kExp2Table + 48);
-    c.p_hi = _mm512_set1_epi32(p.prob_one << 16);
-    c.p_lo = _mm512_set1_epi32(p.prob_one);
+    alignas(64) uint32_t tp[32];
+    for (int j = 0; j < 32; ++j) tp[j] = quant::softmax_table_entry(p.prob_one, j);
+    c.tp0 = _mm512_load_si512(tp);
+    c.tp1 = _mm512_load_si512(tp + 16);
+    c.sb = _mm512_set1_epi32(15 + quant::softmax_table_shift(p.prob_one));
     return c;
   }
 

@@ -17,8 +17,9 @@
 //   * Q K^T is a register-blocked GEMM (4 rows x 4 groups with vpdpwssd, 4 rows x 2 groups with
 //     vpmaddwd + vpaddd), exact in int32 like the reference's loop.
 //   * pass 1 keeps the exact row maximum; pass 2 recomputes the scores and evaluates
-//     quant::softmax_exp exactly as fixed_exp.h's recipe (32- and 64-bit lanes; AVX2 emulates
-//     the 64-bit products with vpmuludq), four (AVX-512) or two (AVX2) vectors interleaved.
+//     quant::softmax_exp exactly (the score-to-exponent requantisation from 64-bit vpmuludq
+//     products, then softmax_exp2's recipe in 32-bit lanes), four (AVX-512) or two (AVX2)
+//     vectors interleaved.
 //   * P V is a second register-blocked GEMM over int16 e_j pairs (8 or 4 rows x 16..64
 //     dimensions) with int32 partial sums per tile (<= 256 keys), added into int64.
 //   * Keys whose score difference d = s - max is below a threshold d0 have e_j = 0 by proof

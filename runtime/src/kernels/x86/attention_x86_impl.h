@@ -31,7 +31,6 @@
 #include <cstdint>
 
 #include "../attention.h"
-#include "vedet/quant/fixed_exp.h"
 #include "vedet/quant/requant.h"
 #include "vedet/quant/softmax.h"
 #include "vedet/quant/tables.h"
@@ -50,52 +49,31 @@ constexpr int kRowBlock = 4;                  // rows are padded to a multiple o
 // Exactness setup (scalar)
 // =============================================================================================
 //
-// The vector evaluation of softmax_exp (exp8x2 / exp16x4) follows the recipe of fixed_exp.h
-// step by step; it relies on these properties of the constants (checked per call):
-//   * every Horner value a (c4, then c_i - round(a lo / 2^32)) is in [0, 2^36) for every
-//     lo < 2^26, so the products a lo are exact in 64 bits and the rounding shifts are the
-//     reference's (non-negative operands: logical = arithmetic shifts); c4 and c3 < 2^32 (they
-//     are multiplied as 32-bit operands);
-//   * the table is decreasing with 2 T[63] >= T[0] and T[0] <= 2^31 (used by the zero bound).
-// Zero bound: p32 <= 2^32, so y = round(T[hi] p32 / 2^(33+k)) <= yb(k, hi) = round(T[hi] /
-// 2^(k+1)) and e = round(y P / 2^30) <= eb(k, hi) = round(yb P / 2^30). eb is non-increasing in
-// c = 64 k + hi (the table properties above), so with c0 = the smallest c with eb(c) = 0 (or
-// 31 * 64: k >= 31 is 0 by the recipe), every u = -t >= u0 = c0 2^20 gives e = 0. t is a
-// non-decreasing function of d (requantize), so d0 = the smallest d with -t(d) < u0 (binary
-// search with the scalar requantize) has: d < d0 => e = 0 exactly; d >= d0 => 0 <= u < u0 <=
-// 31 * 2^26 (no clamp of t, k <= 30), which is what the vector code assumes on its live lanes.
-
-inline bool compute_constants_ok() {
-  const int64_t lo_max = (int64_t(1) << 26) - 1;
-  auto rmul = [lo_max](int64_t a) { return (a * lo_max + (int64_t(1) << 31)) >> 32; };
-  const int64_t c1 = qd::kExp2Poly[0], c2 = qd::kExp2Poly[1], c3 = qd::kExp2Poly[2],
-                c4 = qd::kExp2Poly[3];
-  const int64_t lim = int64_t(1) << 36;
-  if (c4 < 0 || c4 >= (int64_t(1) << 32) || c3 >= (int64_t(1) << 32)) return false;
-  // a_{i} <= c_i (the subtracted term is >= 0) and a_{i} >= c_i - rmul(c_{i+1}).
-  if (c3 - rmul(c4) < 0 || c2 - rmul(c3) < 0 || c1 - rmul(c2) < 0) return false;
-  if (c1 >= lim || c2 >= lim || c3 >= lim || rmul(c1) > lim) return false;
-  if (qd::kExp2Table[0] > (uint32_t(1) << 31)) return false;
-  for (int i = 1; i < 64; ++i)
-    if (qd::kExp2Table[i] >= qd::kExp2Table[i - 1]) return false;
-  return uint64_t(qd::kExp2Table[63]) * 2 >= qd::kExp2Table[0];
-}
-
-// Evaluated per call (some tens of ns): no function-local static, hence no __cxa_guard.
-inline bool constants_ok() { return compute_constants_ok(); }
+// The vector evaluation of softmax_exp (exp8x2 / exp16x4) follows quant::softmax_exp2 step by
+// step in 32-bit lanes (every product fits by construction of the recipe). The zero bound, so
+// that whole blocks of keys whose e_j are all 0 can be skipped exactly: p16 <= 2^16, so
+// e <= eb(k, j) = ((TP[j] 2^16 >> s) + 1) >> 1 with s = 15 + b + k (0 when s >= 32). eb is
+// non-increasing in c = 32 k + j when TP decreases in j and TP[0] <= 2 TP[31] (checked per
+// call), so with c0 = the smallest c with eb(c) = 0, every u >= u0 = c0 2^21 gives e = 0. t is
+// a non-decreasing function of d (requantize), so d0 = the smallest d with -t(d) < u0 (binary
+// search with the scalar requantize) has: d < d0 => e = 0 exactly.
 
 inline bool exp_threshold(const quant::SoftmaxParams& p, int32_t* d0) {
-  if (!constants_ok()) return false;
   if (p.prob_one < 1 || p.prob_one > 32767 || p.to_exp2.is_zero()) return false;
   const int n = p.to_exp2.right_shift();
   if (n < 1 || n > 31) return false;  // 31: the odd lanes' u is moved up by 32 - n
-  const int64_t P = p.prob_one;
-  auto eb = [P](int c) {
-    const int k = c >> 6, hi = c & 63;
-    const uint64_t yb = (uint64_t(qd::kExp2Table[hi]) + (uint64_t(1) << k)) >> (k + 1);
-    return (int64_t(yb) * P + (int64_t(1) << 29)) >> 30;
+  uint32_t tp[32];
+  for (int j = 0; j < 32; ++j) tp[j] = quant::softmax_table_entry(p.prob_one, j);
+  if (tp[0] >= (1u << 16) || tp[0] > 2 * tp[31]) return false;
+  for (int j = 1; j < 32; ++j)
+    if (tp[j] >= tp[j - 1]) return false;
+  const int b = quant::softmax_table_shift(p.prob_one);
+  auto eb = [&](int c) {
+    const int s = 15 + b + (c >> 5);
+    if (s >= 32) return uint64_t(0);
+    return ((uint64_t(tp[c & 31]) << 16 >> s) + 1) >> 1;
   };
-  int lo = 0, hi = 31 * 64;  // eb(31 * 64) := 0
+  int lo = 0, hi = 33 * 32;  // eb(33 * 32) := 0 (u <= 2^31: k <= 32)
   while (lo < hi) {
     const int mid = (lo + hi) / 2;
     if (eb(mid) == 0)
@@ -103,7 +81,7 @@ inline bool exp_threshold(const quant::SoftmaxParams& p, int32_t* d0) {
     else
       lo = mid + 1;
   }
-  const int64_t u0 = int64_t(lo) << 20;
+  const int64_t u0 = int64_t(lo) << 21;
   auto u_of = [&p](int64_t d) { return -int64_t(quant::requantize(int32_t(d), p.to_exp2)); };
   if (u_of(INT32_MIN) < u0) return false;  // never with prepare_softmax's range (scale >= 1)
   int64_t dlo = INT32_MIN, dhi = 0;  // u(dlo) >= u0 > u(dhi) (u(0) = 0)
