@@ -30,23 +30,28 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
     --config models/vedet_r50_1056x384.json --rig models/rigs/nuscenes-scene0061-1056x384.json \
     --seed 7 --dtype fp16
   # The int8 path is integer-only from the quantised features to the head accumulators: the
-  # aarch64 build must give the x86 build's dumps and detections byte for byte (the tiny model
-  # converted by the host tests).
-  int8_args=(--model build/int8/tiny.vdet --features build/int8/case/features.npy
-    --prev-features build/int8/case/prev_features.npy --motion build/int8/case/motion.json)
-  build/bin/vedet-run "${int8_args[@]}" --out build-aarch64/e2e/int8_x86.json \
-    --dump build-aarch64/e2e/int8_x86 > /dev/null
-  "$qrun" "${int8_args[@]}" --out build-aarch64/e2e/int8_arm.json \
-    --dump build-aarch64/e2e/int8_arm > /dev/null
-  cmp build-aarch64/e2e/int8_x86.json build-aarch64/e2e/int8_arm.json
-  for f in key_pos query_pos layer_out head_cls head_box; do
-    cmp "build-aarch64/e2e/int8_x86/$f.npy" "build-aarch64/e2e/int8_arm/$f.npy"
+  # aarch64 build must give the x86 build's dumps and detections byte for byte (the tiny models
+  # converted by the host tests: every int16 group and smoothing, and the converter's defaults).
+  for model in tiny tiny_defaults; do
+    int8_args=(--model build/int8/$model.vdet --features build/int8/case/features.npy
+      --prev-features build/int8/case/prev_features.npy --motion build/int8/case/motion.json)
+    build/bin/vedet-run "${int8_args[@]}" --out build-aarch64/e2e/int8_x86.json \
+      --dump build-aarch64/e2e/int8_x86 > /dev/null
+    "$qrun" "${int8_args[@]}" --out build-aarch64/e2e/int8_arm.json \
+      --dump build-aarch64/e2e/int8_arm > /dev/null
+    cmp build-aarch64/e2e/int8_x86.json build-aarch64/e2e/int8_arm.json
+    for f in key_pos query_pos layer_out head_cls head_box; do
+      cmp "build-aarch64/e2e/int8_x86/$f.npy" "build-aarch64/e2e/int8_arm/$f.npy"
+    done
+    echo "int8 $model model: aarch64 dumps and detections equal the x86 ones byte for byte"
   done
-  echo "int8 tiny model: aarch64 dumps and detections equal the x86 ones byte for byte"
   # Every ARM backend each emulated core runs, at 1 and 2 threads, against the scalar kernels.
   for cpu in max cortex-a76 cortex-a53; do
-    QEMU_CPU=$cpu /usr/bin/python3 tests/int8/backends_identical.py --vedet-run build-aarch64/bin/vedet-run \
-      --work build/int8 --emulator "qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib"
+    for model in tiny.vdet tiny_defaults.vdet; do
+      QEMU_CPU=$cpu /usr/bin/python3 tests/int8/backends_identical.py --vedet-run build-aarch64/bin/vedet-run \
+        --work build/int8 --model $model \
+        --emulator "qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib"
+    done
   done
   # The same binary on three emulated cores: the run-time detection must see exactly what each
   # core has (qemu's default core is "max": dotprod and i8mm).

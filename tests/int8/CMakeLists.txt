@@ -23,12 +23,16 @@ add_test(NAME int8.make_model
 set_tests_properties(int8.make_model PROPERTIES FIXTURES_SETUP vedet_int8_model
   LABELS "int8" TIMEOUT 300)
 
-# Every backend the CPU runs against the scalar kernels on the whole model (1 and 2 threads).
+# Every backend the CPU runs against the scalar kernels on the whole model (1 and 2 threads):
+# the fixture with every int16 group and smoothing, and the one with the converter's defaults.
 add_test(NAME int8.backends_identical
   COMMAND ${VEDET_INT8_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/backends_identical.py
     --vedet-run $<TARGET_FILE:vedet-run> --work ${WORK})
-set_tests_properties(int8.backends_identical PROPERTIES FIXTURES_REQUIRED vedet_int8_model
-  LABELS "int8;kernels" TIMEOUT 300)
+add_test(NAME int8.backends_identical_defaults
+  COMMAND ${VEDET_INT8_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/backends_identical.py
+    --vedet-run $<TARGET_FILE:vedet-run> --work ${WORK} --model tiny_defaults.vdet)
+set_tests_properties(int8.backends_identical int8.backends_identical_defaults PROPERTIES
+  FIXTURES_REQUIRED vedet_int8_model LABELS "int8;kernels" TIMEOUT 300)
 
 # gtest_discover_tests with the prefix int8., the model fixture, the inputs' environment and
 # several labels (set again from an include file: see vedet_discover_gtests).

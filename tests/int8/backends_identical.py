@@ -2,7 +2,10 @@
 """Every int8 backend this CPU runs gives the scalar kernels' dumps and detections byte for byte,
 at 1 and 2 threads, on the fixture model (tests/int8/bad_model_inputs.py make).
 
-    backends_identical.py --vedet-run EXE --work DIR [--emulator 'qemu-aarch64 -L ...']
+    backends_identical.py --vedet-run EXE --work DIR [--model NAME] [--emulator 'qemu-aarch64 -L ...']
+
+NAME: the fixture model in DIR (tiny.vdet: every int16 group and smoothing; tiny_defaults.vdet:
+the converter's defaults).
 
 Exit 1 on the first difference (naming the backend, thread count and file); prints which
 backends ran and which were skipped (not on this CPU). A backend the CPU lacks, and an unknown
@@ -22,10 +25,11 @@ def main():
     p.add_argument("--vedet-run", required=True)
     p.add_argument("--work", required=True)
     p.add_argument("--emulator", default="")
+    p.add_argument("--model", default="tiny.vdet")
     a = p.parse_args()
     run = shlex.split(a.emulator) + [a.vedet_run]
     case = os.path.join(a.work, "case")
-    args = ["--model", os.path.join(a.work, "tiny.vdet"), "--features", os.path.join(case, "features.npy"),
+    args = ["--model", os.path.join(a.work, a.model), "--features", os.path.join(case, "features.npy"),
             "--prev-features", os.path.join(case, "prev_features.npy"),
             "--motion", os.path.join(case, "motion.json")]
     listing = subprocess.run(run + ["--list-backends"], check=True, capture_output=True, text=True).stdout
@@ -33,7 +37,7 @@ def main():
     skipped = [l.split()[0] for l in listing.splitlines() if l.strip() and "runs on this CPU" not in l]
     if "scalar" not in here:
         sys.exit("backends_identical: the scalar backend is missing from --list-backends")
-    out = os.path.join(a.work, "backends")
+    out = os.path.join(a.work, "backends_" + os.path.splitext(a.model)[0])
     ref = None
     for be in ["scalar"] + [b for b in here if b != "scalar"]:
         for t in (1, 2):
@@ -58,7 +62,7 @@ def main():
         if r.returncode != 1 or len(lines) != 1 or be not in lines[0] or "--backend" not in lines[0]:
             sys.exit(f"backends_identical: --backend {be} on this CPU: expected exit 1 and one line naming it, "
                      f"got exit {r.returncode}: {r.stderr.strip()!r}")
-    print(f"int8 backends byte-identical to scalar at 1 and 2 threads: {', '.join(here)}"
+    print(f"int8 backends byte-identical to scalar at 1 and 2 threads ({a.model}): {', '.join(here)}"
           + (f"; not on this CPU (skipped): {', '.join(skipped)}" if skipped else ""))
 
 

@@ -51,18 +51,22 @@ def make(a):
     frames = range(CALIB_FRAMES)
     model = os.path.join(w, "tiny.vdet")
     tmp = model + ".tmp"
-    # Converted every time: the converter may have changed since the last run. With every int16
-    # group (int16 query-side, token-side and head weights, box-branch hidden activations) and
-    # token-side smoothing, so that the loader tests and the ARM / x86 byte-identity check cover
-    # both weight types and the smoothed entry; the int8 forms and the unsmoothed entry are
-    # covered by the drift tests (tests/e2e/CMakeLists.txt).
+    # Converted every time: the converter may have changed since the last run. tiny.vdet with
+    # every int16 group (int16 query-side, token-side and head weights, box-branch hidden
+    # activations) and token-side smoothing, so that the loader tests and the ARM / x86
+    # byte-identity checks cover both weight types and the smoothed entry; tiny_defaults.vdet with
+    # vedet-convert's defaults (int8 token side: the dual K GEMM, unsmoothed entry) for the same
+    # byte-identity checks.
+    common = ["--checkpoint", os.path.join(case, "checkpoint.pth"), "--config", CONFIG, "--rig", RIG,
+              "--calib"] + [os.path.join(calib, f"features_{i}.npy") for i in frames] + \
+             ["--calib-prev"] + [os.path.join(calib, f"prev_features_{i}.npy") for i in frames] + \
+             ["--calib-motion"] + [os.path.join(calib, f"motion_{i}.json") for i in frames]
+    defaults = os.path.join(w, "tiny_defaults.vdet")
+    subprocess.run([a.vedet_convert, "--quiet"] + common + ["--out", defaults + ".tmp"], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.replace(defaults + ".tmp", defaults)
     subprocess.run([a.vedet_convert, "--quiet", "--int16",
-                    "box-hidden,query-weights,token-weights,head-weights", "--smooth", "0.5",
-                    "--checkpoint", os.path.join(case, "checkpoint.pth"),
-                    "--config", CONFIG, "--rig", RIG,
-                    "--calib"] + [os.path.join(calib, f"features_{i}.npy") for i in frames] +
-                   ["--calib-prev"] + [os.path.join(calib, f"prev_features_{i}.npy") for i in frames] +
-                   ["--calib-motion"] + [os.path.join(calib, f"motion_{i}.json") for i in frames] +
+                    "box-hidden,query-weights,token-weights,head-weights", "--smooth", "0.5"] + common +
                    ["--out", tmp], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     os.replace(tmp, model)
     data = open(model, "rb").read()

@@ -22,8 +22,8 @@ struct ConvertOptions {
   //     default: with GPTQ rounding it measured +0.7 dB at the last layer for 40% more file.
   //   "token-weights": the cross-attention key and value weights as 12-bit int16 (the token
   //     rows widened to int16 per row block). "head-weights": the heads' weights, where their
-  //     input is int16. Off by default: +2.7 dB and 95% agreement on random-weight models, no
-  //     gain on the trained model, 8% more time per frame.
+  //     input is int16. Off by default: +2.7 dB and 95% agreement on the tests' random-weight
+  //     cases (not on every seed), no gain on the trained model, 8% more time per frame.
   std::vector<std::string> int16 = {"box-hidden"};
   // SmoothQuant-style migration on the token side (--smooth ALPHA; 0: off, the default): per
   // feature channel c, s[c] = max|X_c|^alpha / max|W_c|^(1 - alpha) over the calibration

@@ -69,9 +69,9 @@ bool prepare_softmax(double score_scale, int32_t prob_one, SoftmaxParams* out);
 //   s = 15 + b + k;  e = s >= 32 ? 0 : ((prod >> s) + 1) >> 1     (= round(prod / 2^(s+1)))
 // Every product fits an unsigned 32-bit lane (AVX2 / AVX-512 vpmulld, NEON mul), the table
 // has 32 entries of 16 bits (one vpermi2d, or one NEON tbl on bytes), the shift is per lane.
-// e(0) = P exactly. Error (tests/quant/test_softmax.cc, Exp2*; every u in
-// tests/quant/exhaustive_main.cc): |e - P 2^-x| <= 1.05 for P = 32767 (well under one lsb on
-// average), and e = 0 wherever P 2^-x < 1/2 - 0.05.
+// e(0) = P exactly. Error bound (asserted by tests/quant/test_softmax.cc, Exp2*, and over every
+// u by tests/quant/exhaustive_main.cc): |e - P 2^-x| <= 1/2 + 2^-b + 4e-6 P (1.131 for
+// P = 32767; measured 0.992), and e = 0 wherever P 2^-x < 0.45.
 constexpr uint32_t kSoftmaxLn2Q16 = 45426;  // round(ln 2 * 2^16)
 
 // b: P 2^b in [2^15, 2^16).
