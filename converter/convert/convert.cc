@@ -227,8 +227,10 @@ struct QuantLinear {
 
 int32_t weight_qmax(int bits) { return bits == 16 ? kernels::kWeight16Max : quant::kWeightMax; }
 
-// Symmetric per output channel, [-qmax, qmax] (127, or 2047 for int16 weights).
-QuantLinear quantize_linear(const fp::LinearW& lw, int row0, int rows, int bits = 8) {
+// Symmetric per output channel, [-qmax, qmax] (127, or 2047 for int16 weights); the row's scale
+// is max|w| * range / qmax (range > 1 leaves headroom, see concat_key).
+QuantLinear quantize_linear(const fp::LinearW& lw, int row0, int rows, int bits = 8,
+                            double range = 1.0) {
   QuantLinear q;
   q.bits = bits;
   const int32_t qmax = weight_qmax(bits);
@@ -241,7 +243,7 @@ QuantLinear quantize_linear(const fp::LinearW& lw, int row0, int rows, int bits 
     const float* wr = &lw.w[static_cast<size_t>(row0 + o) * lw.in];
     double mx = 0;
     for (int i = 0; i < lw.in; ++i) mx = std::max(mx, static_cast<double>(std::fabs(wr[i])));
-    const double s = mx > 0 ? mx / qmax : 1.0;
+    const double s = mx > 0 ? mx * range / qmax : 1.0;
     q.w_scale[o] = s;
     for (int i = 0; i < lw.in; ++i)
       q.w[static_cast<size_t>(o) * lw.in + i] =
@@ -270,23 +272,8 @@ QuantLinear concat_key(const fp::LinearW& lw, int row0, int n, const ActQ& x, co
                        const InputGram* gram) {
   const int k = lw.in;
   const double ratio = p.scale / x.scale;
-  QuantLinear a;  // the feature half with the scales sa
-  a.bits = 16;
-  a.n = n;
-  a.k = k;
-  a.w.resize(static_cast<size_t>(n) * k);
-  a.w_scale.resize(n);
-  a.bias.assign(lw.b.begin() + row0, lw.b.begin() + row0 + n);
   const int32_t qmax = kernels::kWeight16Max;
-  for (int o = 0; o < n; ++o) {
-    const float* wr = &lw.w[static_cast<size_t>(row0 + o) * lw.in];
-    double mx = 0;
-    for (int i = 0; i < k; ++i) mx = std::max(mx, static_cast<double>(std::fabs(wr[i])));
-    a.w_scale[o] = mx > 0 ? mx * std::max(1.0, ratio) / qmax : 1.0;
-    for (int i = 0; i < k; ++i)
-      a.w[static_cast<size_t>(o) * k + i] =
-          static_cast<int16_t>(quant::quantize_value(wr[i], a.w_scale[o], 0, -qmax, qmax));
-  }
+  QuantLinear a = quantize_linear(lw, row0, n, 16, std::max(1.0, ratio));  // the feature half
   apply_gptq(lw, row0, gram, &a);
   QuantLinear c = a;
   c.k = 2 * k;
