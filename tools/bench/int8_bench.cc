@@ -1,5 +1,6 @@
 // vedet-bench, int8 part: per backend the GEMMs and the fused attention on the decoder's shapes
-// (GOPS and the fraction of the backend's measured peak), the peak loops themselves, and, given
+// (GOPS and the fraction of the backend's measured peak), the residual add with LayerNorm, the
+// peak loops themselves, and, given
 // a converted model (--model), the whole int8 decoder per frame with the time of every stage.
 #include "int8_bench.h"
 
@@ -18,6 +19,7 @@
 #include "peak.h"
 #include "vedet/int8/model.h"
 #include "vedet/int8/session.h"
+#include "vedet/quant/layernorm.h"
 #include "vedet/quant/requant.h"
 #include "vedet/quant/softmax.h"
 
@@ -209,6 +211,48 @@ void register_attention(const Int8BenchShapes& s) {
     }
 }
 
+// x = LN(x + sub) on the query side, the runtime's add_norm: the residual add and the LayerNorm
+// of 900 rows of C int16 channels in 64-row blocks (parameters from prepare_layernorm).
+void register_add_norm(const Int8BenchShapes& s) {
+  for (const Int8Kernels* k : backends_here()) {
+    const std::string name = std::string("BM_Int8AddNorm/") + k->name + "/" +
+                             std::to_string(s.queries) + "x" + std::to_string(s.C);
+    const int rows = s.queries, c = s.C;
+    benchmark::RegisterBenchmark(name.c_str(), [k, rows, c](benchmark::State& st) {
+      const size_t n = static_cast<size_t>(rows) * c;
+      const std::vector<int16_t> x = random_values<int16_t>(n, -6000, 6000, 11);
+      const std::vector<int16_t> sub = random_values<int16_t>(n, -6000, 6000, 12);
+      std::vector<int16_t> res(n), out(n);
+      std::vector<float> gamma(static_cast<size_t>(c), 1.1f), beta(static_cast<size_t>(c), 0.05f);
+      quant::LayerNormQuantized lq;
+      kernels::AddParams ap;
+      if (!quant::prepare_layernorm(gamma.data(), beta.data(), c, 1.0 / 2048, 4.0 / 32767, 0, 16,
+                                    1e-5, &lq) ||
+          !quant::try_quantize_dual_multiplier(0.5, 0.5, &ap.multiplier)) {
+        st.SkipWithError("parameters");
+        return;
+      }
+      const quant::LayerNormParams lp = lq.params();
+      auto once = [&] {
+        for (int r0 = 0; r0 < rows; r0 += 64) {
+          const int m = rows - r0 < 64 ? rows - r0 : 64;
+          const size_t off = static_cast<size_t>(r0) * c, len = static_cast<size_t>(m) * c;
+          k->add_s16s16_s16(x.data() + off, sub.data() + off, len, ap, res.data() + off);
+          k->layernorm_s16s16(res.data() + off, m, lp, out.data() + off);
+        }
+      };
+      once();
+      for (auto _ : st) {
+        once();
+        benchmark::ClobberMemory();
+      }
+      st.counters["ns_per_row"] = benchmark::Counter(
+          static_cast<double>(rows) * st.iterations(),
+          benchmark::Counter::kIsRate | benchmark::Counter::kInvert, benchmark::Counter::kIs1000);
+    })->Unit(benchmark::kMicrosecond)->UseRealTime();
+  }
+}
+
 void register_peaks() {
   for (const PeakLoop& l : peak_loops()) {
     const std::string name = std::string("BM_Int8Peak/") + l.backend;
@@ -334,6 +378,7 @@ void register_int8_benchmarks(const Int8BenchShapes& shapes, const std::string& 
   register_peaks();
   register_gemms(shapes);
   register_attention(shapes);
+  register_add_norm(shapes);
   if (!model_path.empty()) register_decoder(model_path);
 }
 

@@ -16,8 +16,6 @@ void layernorm_row(const In* in, Out* out, const LayerNormParams& p, int32_t out
   assert(sizeof(In) == 1 ? p.channels <= kLayerNormMaxChannelsInt8
                          : (p.input_bits == 16 && p.channels <= kLayerNormMaxChannelsInt16));
   const int64_t c = p.channels;
-
-  // Mean and variance in int64: S1, S2, D = C S2 - S1^2 >= 0 (Cauchy-Schwarz).
   int64_t s1 = 0;
   int64_t s2 = 0;
   for (int64_t i = 0; i < c; ++i) {
@@ -25,27 +23,24 @@ void layernorm_row(const In* in, Out* out, const LayerNormParams& p, int32_t out
     s1 += q;
     s2 += q * q;
   }
-  const int64_t d = c * s2 - s1 * s1;
-  int64_t v = (d << kLayerNormVarFracBits) + p.eps_term;
-  if (v < 1) v = 1;  // constant row with E = 0: C q_i - S1 = 0 anyway
-
-  // Row multiplier: z = (C q - S1) * 2^(4 + 23) / sqrt(V) = (C q - S1) * m * 2^-(e - 27).
-  const FixedPoint r = fixed_rsqrt(v);  // e in [30, 62] -> n in [3, 35]
-  const int n = r.exponent - (kLayerNormZFracBits + kLayerNormVarFracBits / 2);
-  const QuantMultiplier row = QuantMultiplier::make_unchecked(r.mantissa, 31 - n);
-
-  const int out_shift = kLayerNormZFracBits + p.gamma_shift;  // [23, 46]
-  const int beta_shift = out_shift - kLayerNormBetaFracBits;   // [7, 30]
-  for (int64_t i = 0; i < c; ++i) {
-    const int32_t centred = int32_t(c * in[i] - s1);
-    const int64_t z = requantize(centred, row);
-    const int64_t acc = z * p.gamma[i] + int64_t(p.beta[i]) * (int64_t(1) << beta_shift);
-    const int64_t o = rounding_shift_right(acc, out_shift) + p.out_zero_point;
-    out[i] = Out(clamp_i64(o, out_min, out_max));
-  }
+  const QuantMultiplier row = layernorm_row_multiplier(s1, s2, p);
+  for (int64_t i = 0; i < c; ++i)
+    out[i] = Out(clamp_i64(layernorm_value(in[i], s1, row, p.gamma[i], p.beta[i], p), out_min,
+                           out_max));
 }
 
 }  // namespace
+
+QuantMultiplier layernorm_row_multiplier(int64_t s1, int64_t s2, const LayerNormParams& p) {
+  // D = C S2 - S1^2 >= 0 (Cauchy-Schwarz), V = max(1, D 2^8 + E).
+  const int64_t d = int64_t(p.channels) * s2 - s1 * s1;
+  int64_t v = (d << kLayerNormVarFracBits) + p.eps_term;
+  if (v < 1) v = 1;  // constant row with E = 0: C q_i - S1 = 0 anyway
+  // z = (C q - S1) * 2^(4 + 23) / sqrt(V) = (C q - S1) * m * 2^-(e - 27).
+  const FixedPoint r = fixed_rsqrt(v);  // e in [30, 62] -> n in [3, 35]
+  const int n = r.exponent - (kLayerNormZFracBits + kLayerNormVarFracBits / 2);
+  return QuantMultiplier::make_unchecked(r.mantissa, 31 - n);
+}
 
 void layernorm(const int8_t* in, int8_t* out, const LayerNormParams& p) {
   layernorm_row(in, out, p, -128, 127);

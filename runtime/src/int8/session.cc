@@ -452,16 +452,15 @@ void Session::Impl::add_norm(const AddOp& a, const quant::LayerNormParams& ln) {
     const size_t off = static_cast<size_t>(r0) * C;
     const size_t len = static_cast<size_t>(n) * C;
     k->add_s16s16_s16(x16 + off, sub + off, len, p, res + off);
-    for (int i = 0; i < n; ++i)
-      quant::layernorm(res + off + static_cast<size_t>(i) * C, x16 + off + static_cast<size_t>(i) * C, ln);
+    k->layernorm_s16s16(res + off, n, ln, x16 + off);
   });
 }
 
 void Session::Impl::heads(const LayerOps& ops, float velocity_divisor) {
   const int C = d.C, M = d.M;
   for_row_blocks(M, kQueryRowBlock, [&](int r0, int n, int) {
-    for (int i = r0; i < r0 + n; ++i)
-      quant::layernorm(x16 + static_cast<size_t>(i) * C, o + static_cast<size_t>(i) * C, ops.post_norm);
+    const size_t off = static_cast<size_t>(r0) * C;
+    k->layernorm_s16s16(x16 + off, n, ops.post_norm, o + off);
   });
   rows_acc(o, M, ops.cls, cls_acc, cls_f);
   const void* cur = o;

@@ -3,6 +3,7 @@
 #include <cstddef>
 #include <cstdint>
 
+#include "vedet/quant/layernorm.h"
 #include "vedet/quant/requant.h"
 
 namespace vedet {
@@ -19,6 +20,13 @@ struct AddParams {
 void add_s16s16_s16_scalar(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
                            int16_t* out);
 
+// Integer LayerNorm of `rows` contiguous rows of p.channels int16 values into int16: every row
+// by quant::layernorm's recipe (quant/layernorm.h), which defines the result. The SIMD versions
+// vectorise S1, S2 and the per-element part; the per-row rsqrt stays the scalar
+// quant::layernorm_row_multiplier. Preconditions: p.input_bits == 16, channels in [1, 2048];
+// out may equal in (each element is read before it is written).
+void layernorm_s16s16_scalar(const int16_t* in, int rows, const quant::LayerNormParams& p,
+                             int16_t* out);
 
 // Integer Fourier encoding (vedet-inference.md section 3): for d input values g_j (fixed point
 // Q.30 in int64, |g_j| < 8) and bands frequencies f_k (fixed point Q.24 in int64, f_k < 64),

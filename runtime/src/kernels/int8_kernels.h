@@ -47,6 +47,8 @@ struct Int8Kernels {
                         int16_t* out, int ldo, void* scratch);
   void (*add_s16s16_s16)(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
                          int16_t* out);
+  void (*layernorm_s16s16)(const int16_t* in, int rows, const quant::LayerNormParams& p,
+                           int16_t* out);
 };
 
 // The reference table (always available).

@@ -39,6 +39,7 @@ const Int8Kernels& int8_kernels_scalar() {
       attention_s8_scalar,
       attention_s16_scalar,
       add_s16s16_s16_scalar,
+      layernorm_s16s16_scalar,
   };
   return t;
 }
@@ -62,6 +63,7 @@ const Int8Kernels* avx2_table() {
       attention_s8_avx2,
       attention_s16_avx2,
       add_s16s16_s16_avx2,
+      layernorm_s16s16_avx2,
   };
   return &t;
 }
@@ -83,6 +85,7 @@ const Int8Kernels* avxvnni_table() {
       attention_s8_avx2,
       attention_s16_avx2,
       add_s16s16_s16_avxvnni,
+      layernorm_s16s16_avxvnni,
   };
   return &t;
 }
@@ -102,6 +105,7 @@ const Int8Kernels* avx512vnni_table() {
       attention_s8_avx512vnni,
       attention_s16_avx512vnni,
       add_s16s16_s16_avx512vnni,
+      layernorm_s16s16_avx512vnni,
   };
   return &t;
 }
@@ -131,6 +135,7 @@ const Int8Kernels* neon_table() {
       attention_s8_neon,
       attention_s16_neon,
       add_s16s16_s16_neon,
+      layernorm_s16s16_neon,
   };
   return &t;
 }

@@ -29,6 +29,8 @@
 #include <cstdint>
 #include <vector>
 
+#include "vedet/quant/requant.h"
+
 namespace vedet::quant {
 
 constexpr int kLayerNormZFracBits = 23;  // z_i in Q8.23
@@ -55,6 +57,24 @@ void layernorm(const int8_t* in, int8_t* out, const LayerNormParams& p);
 void layernorm(const int8_t* in, int16_t* out, const LayerNormParams& p);
 void layernorm(const int16_t* in, int8_t* out, const LayerNormParams& p);
 void layernorm(const int16_t* in, int16_t* out, const LayerNormParams& p);
+
+// The recipe's two steps, shared by the reference above and the SIMD kernels (runtime
+// kernels/elementwise.h), which compute S1 and S2 and the per-element part vectorised.
+//   layernorm_row_multiplier: R = fixed_rsqrt(V) as the multiplier of z (right shift e - 27,
+//     in [3, 35]) from the row's S1 = sum q_i and S2 = sum q_i^2.
+//   layernorm_value: out_i before the clamp, from q_i (C q_i - S1 < 2^27 in magnitude).
+QuantMultiplier layernorm_row_multiplier(int64_t s1, int64_t s2, const LayerNormParams& p);
+
+inline int64_t layernorm_value(int32_t q, int64_t s1, QuantMultiplier row, int32_t gamma,
+                               int32_t beta, const LayerNormParams& p) {
+  const int out_shift = kLayerNormZFracBits + p.gamma_shift;  // [23, 46]
+  const int beta_shift = out_shift - kLayerNormBetaFracBits;   // [7, 30]
+  const int32_t centred = int32_t(int64_t(p.channels) * q - s1);
+  // Q8.23; |x - mean| / std <= sqrt(C - 1), so below 2^29 for int16 inputs (C <= 2048).
+  const int64_t z = requantize(centred, row);
+  const int64_t acc = z * gamma + int64_t(beta) * (int64_t(1) << beta_shift);
+  return rounding_shift_right(acc, out_shift) + p.out_zero_point;
+}
 
 // Host side: owns the integer arrays.
 struct LayerNormQuantized {

@@ -84,6 +84,8 @@ void attention_s16_neon(const int16_t* q, int ldq, int rows, const int16_t* k, i
                         int16_t* out, int ldo, void* scratch);
 void add_s16s16_s16_neon(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
                          int16_t* out);
+void layernorm_s16s16_neon(const int16_t* in, int rows, const quant::LayerNormParams& p,
+                           int16_t* out);
 
 // ---- dotprod (armv8.2 sdot) ----
 void gemm_s8s8_s32_dotprod(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, int n,

@@ -12,6 +12,12 @@ void add_s16s16_s16_scalar(const int16_t* a, const int16_t* b, size_t n, const A
         p.out_zero_point, -32768, 32767));
 }
 
+void layernorm_s16s16_scalar(const int16_t* in, int rows, const quant::LayerNormParams& p,
+                             int16_t* out) {
+  const size_t c = static_cast<size_t>(p.channels);
+  for (int r = 0; r < rows; ++r) quant::layernorm(in + r * c, out + r * c, p);
+}
+
 void fourier_s8_scalar(const int64_t* g, int d, const int64_t* freq, int bands,
                        const int8_t* sin_table, int8_t* out) {
   constexpr uint32_t kMask = kSinTableSize - 1;

@@ -702,5 +702,68 @@ void add_s16s16_s16_avx512vnni(const int16_t* a, const int16_t* b, size_t n, con
   }
 }
 
+// Integer LayerNorm rows, bit-exact with quant::layernorm (the same steps as layernorm_s16_256
+// in gemm_x86_impl.h, 16 channels per step, with masked loads and stores for the row's tail and
+// the native 64-bit arithmetic shift): S1 and S2 by vpmaddwd (S2's pair sums as unsigned dwords,
+// widened), z = requantize(C q - S1, row) saturated to int32, acc = z G + B 2^beta_shift, the
+// rounding shift, + zp, clamp.
+void layernorm_s16s16_avx512vnni(const int16_t* in, int rows, const quant::LayerNormParams& p,
+                                 int16_t* out) {
+  const int c = p.channels;
+  const int out_shift = quant::kLayerNormZFracBits + p.gamma_shift;   // [23, 46]
+  const int beta_shift = out_shift - quant::kLayerNormBetaFracBits;  // [7, 30]
+  const __m512i cvec = _mm512_set1_epi32(c);
+  const __m512i ones = _mm512_set1_epi16(1);
+  const __m512i lo_dwords = _mm512_set1_epi64(0xffffffff);
+  const __m512i beta_mul = _mm512_set1_epi64(int64_t(1) << beta_shift);
+  const __m512i rnd_out = _mm512_set1_epi64(int64_t(1) << (out_shift - 1));
+  const __m128i cnt_out = _mm_cvtsi32_si128(out_shift);
+  const __m512i i32min = _mm512_set1_epi64(INT32_MIN), i32max = _mm512_set1_epi64(INT32_MAX);
+  const Clamp512 cl(make_clamp(p.out_zero_point, -32768, 32767));
+  for (int r = 0; r < rows; ++r) {
+    const int16_t* x = in + static_cast<size_t>(r) * c;
+    int16_t* y = out + static_cast<size_t>(r) * c;
+    __m512i s1v = _mm512_setzero_si512(), s2v = _mm512_setzero_si512();
+    for (int i = 0; i < c; i += 32) {
+      const int left = c - i;
+      const __mmask32 mk = left >= 32 ? __mmask32(0xFFFFFFFFu) : __mmask32((1u << left) - 1);
+      const __m512i v = _mm512_maskz_loadu_epi16(mk, x + i);
+      s1v = _mm512_add_epi32(s1v, _mm512_madd_epi16(v, ones));
+      const __m512i sq = _mm512_madd_epi16(v, v);
+      s2v = _mm512_add_epi64(s2v, _mm512_and_si512(sq, lo_dwords));
+      s2v = _mm512_add_epi64(s2v, _mm512_srli_epi64(sq, 32));
+    }
+    const int64_t s1 = _mm512_reduce_add_epi32(s1v);
+    const int64_t s2 = _mm512_reduce_add_epi64(s2v);
+
+    const quant::QuantMultiplier row = quant::layernorm_row_multiplier(s1, s2, p);
+    const __m512i m = _mm512_set1_epi64(row.multiplier());
+    const __m512i rnd_z = _mm512_set1_epi64(int64_t(1) << (row.right_shift() - 1));
+    const __m128i cnt_z = _mm_cvtsi32_si128(row.right_shift());
+    const __m512i s1vec = _mm512_set1_epi32(int32_t(s1));
+    for (int i = 0; i < c; i += 16) {
+      const __mmask16 mk = mask16(c - i);
+      const __m512i q = _mm512_cvtepi16_epi32(_mm256_maskz_loadu_epi16(mk, x + i));
+      const __m512i cen = _mm512_sub_epi32(_mm512_mullo_epi32(q, cvec), s1vec);
+      __m512i ze = _mm512_sra_epi64(_mm512_add_epi64(_mm512_mul_epi32(cen, m), rnd_z), cnt_z);
+      __m512i zo = _mm512_sra_epi64(
+          _mm512_add_epi64(_mm512_mul_epi32(_mm512_srli_epi64(cen, 32), m), rnd_z), cnt_z);
+      ze = _mm512_min_epi64(_mm512_max_epi64(ze, i32min), i32max);
+      zo = _mm512_min_epi64(_mm512_max_epi64(zo, i32min), i32max);
+      const __m512i g = _mm512_maskz_loadu_epi32(mk, p.gamma + i);
+      const __m512i b = _mm512_maskz_loadu_epi32(mk, p.beta + i);
+      const __m512i ae =
+          _mm512_add_epi64(_mm512_mul_epi32(ze, g), _mm512_mul_epi32(b, beta_mul));
+      const __m512i ao =
+          _mm512_add_epi64(_mm512_mul_epi32(zo, _mm512_srli_epi64(g, 32)),
+                           _mm512_mul_epi32(_mm512_srli_epi64(b, 32), beta_mul));
+      const __m512i v = clamp_merge_512(_mm512_sra_epi64(_mm512_add_epi64(ae, rnd_out), cnt_out),
+                                        _mm512_sra_epi64(_mm512_add_epi64(ao, rnd_out), cnt_out),
+                                        cl);
+      _mm256_mask_storeu_epi16(y + i, mk, _mm512_cvtepi32_epi16(v));
+    }
+  }
+}
+
 }  // namespace kernels
 }  // namespace vedet

@@ -131,5 +131,10 @@ void add_s16s16_s16_avxvnni(const int16_t* a, const int16_t* b, size_t n, const 
   add_s16_256(a, b, n, p, out);
 }
 
+void layernorm_s16s16_avxvnni(const int16_t* in, int rows, const quant::LayerNormParams& p,
+                            int16_t* out) {
+  layernorm_s16_256(in, rows, p, out);
+}
+
 }  // namespace kernels
 }  // namespace vedet

@@ -1,4 +1,4 @@
-// x86 SIMD versions of the int8 GEMMs and the residual add: one set per instruction set, each
+// x86 SIMD versions of the int8 GEMMs, the residual add and the LayerNorm: one set per instruction set, each
 // with exactly the signature of its scalar reference (gemm.h, elementwise.h) and the same bytes
 // on every input satisfying its preconditions. Callers check cpu_features() first; the
 // definitions live in gemm_avx2.cc, gemm_avxvnni.cc and gemm_avx512vnni.cc, each compiled with
@@ -38,6 +38,8 @@ void gemm_s16s16_requant_s16_avx2(const int16_t* a, int m, int k, int lda, const
                                   int n, const RequantParams& p, int16_t* c, int ldc);
 void add_s16s16_s16_avx2(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
                          int16_t* out);
+void layernorm_s16s16_avx2(const int16_t* in, int rows, const quant::LayerNormParams& p,
+                           int16_t* out);
 
 // AVX-VNNI (VEX vpdpbusd / vpdpwssd on ymm).
 void gemm_s8s8_s32_avxvnni(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
@@ -65,6 +67,8 @@ void gemm_s16s16_requant_s16_avxvnni(const int16_t* a, int m, int k, int lda,
                                      int16_t* c, int ldc);
 void add_s16s16_s16_avxvnni(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
                             int16_t* out);
+void layernorm_s16s16_avxvnni(const int16_t* in, int rows, const quant::LayerNormParams& p,
+                              int16_t* out);
 
 // AVX-512 F/BW/DQ/VL + VNNI (vpdpbusd / vpdpwssd on zmm).
 void gemm_s8s8_s32_avx512vnni(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
@@ -95,6 +99,8 @@ void gemm_s16s16_requant_s16_avx512vnni(const int16_t* a, int m, int k, int lda,
                                         int16_t* c, int ldc);
 void add_s16s16_s16_avx512vnni(const int16_t* a, const int16_t* b, size_t n, const AddParams& p,
                                int16_t* out);
+void layernorm_s16s16_avx512vnni(const int16_t* in, int rows, const quant::LayerNormParams& p,
+                                 int16_t* out);
 
 }  // namespace kernels
 }  // namespace vedet

@@ -7,7 +7,7 @@
 // output channels, clamp bounds, partial loads, the loop helpers and the int8 x int8 register
 // tiles (tile_s8, tile_dual; gemm_avx512vnni.cc uses them too). The 256-bit part (when
 // VEDET_GEMM_X86_256 is defined before the include: AVX2 and AVX-VNNI): the epilogues, the loops
-// and the residual add shared by both, parameterised by the instruction set's inner products (a
+// and the residual add and LayerNorm shared by both, parameterised by the instruction set's inner products (a
 // policy class `Isa` defined in gemm_avx2.cc and gemm_avxvnni.cc).
 #pragma once
 // GCC 12.2's AVX-512 headers trip -Wuninitialized on their own _mm512_undefined_* (GCC bug
@@ -938,6 +938,96 @@ inline void add_s16_256(const int16_t* a, const int16_t* b, size_t n, const AddP
     std::memcpy(ta, a + i, static_cast<size_t>(rest) * sizeof(int16_t));
     std::memcpy(tb, b + i, static_cast<size_t>(rest) * sizeof(int16_t));
     step(ta, tb, out + i, rest);
+  }
+}
+
+// Integer LayerNorm rows (layernorm_s16s16_scalar), bit-exact with quant::layernorm:
+//   S1 by vpmaddwd with ones (int32 lanes, |S1| < 2^27), S2 by vpmaddwd of the row with itself:
+//   a pair sum q0^2 + q1^2 is in [0, 2^31], exact as an unsigned dword (it wraps as a signed one
+//   only for two -32768), widened to 64-bit lanes before it is summed;
+//   per element, 8 channels per step in even/odd int64 lanes: z = requantize(C q - S1, row)
+//   (vpmuldq, the offset shift, saturated to int32 like the scalar), acc = z G + B 2^beta_shift
+//   (|acc| < 2^62, so acc + 2^62 stays below 2^64 for the offset shift), + zp, clamp.
+// The rows' rsqrt is the scalar quant::layernorm_row_multiplier.
+inline void layernorm_s16_256(const int16_t* in, int rows, const quant::LayerNormParams& p,
+                              int16_t* out) {
+  const int c = p.channels;
+  const int out_shift = quant::kLayerNormZFracBits + p.gamma_shift;   // [23, 46]
+  const int beta_shift = out_shift - quant::kLayerNormBetaFracBits;  // [7, 30]
+  const __m256i cvec = _mm256_set1_epi32(c);
+  const __m256i ones = _mm256_set1_epi16(1);
+  const __m256i lo_dwords = _mm256_set1_epi64x(0xffffffff);
+  const __m256i beta_mul = _mm256_set1_epi64x(int64_t(1) << beta_shift);
+  const __m256i rndo_out =
+      _mm256_set1_epi64x((int64_t(1) << (out_shift - 1)) + (int64_t(1) << 62));
+  const __m256i off_out = _mm256_set1_epi64x(int64_t(1) << (62 - out_shift));
+  const __m128i cnt_out = _mm_cvtsi32_si128(out_shift);
+  const __m256i i32min = _mm256_set1_epi64x(INT32_MIN), i32max = _mm256_set1_epi64x(INT32_MAX);
+  const Clamp256 cl(make_clamp(p.out_zero_point, -32768, 32767));
+  for (int r = 0; r < rows; ++r) {
+    const int16_t* x = in + static_cast<size_t>(r) * c;
+    int16_t* y = out + static_cast<size_t>(r) * c;
+    __m256i s1v = _mm256_setzero_si256(), s2v = _mm256_setzero_si256();
+    int i = 0;
+    for (; i + 16 <= c; i += 16) {
+      const __m256i v = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(x + i));
+      s1v = _mm256_add_epi32(s1v, _mm256_madd_epi16(v, ones));
+      const __m256i sq = _mm256_madd_epi16(v, v);
+      s2v = _mm256_add_epi64(s2v, _mm256_and_si256(sq, lo_dwords));
+      s2v = _mm256_add_epi64(s2v, _mm256_srli_epi64(sq, 32));
+    }
+    alignas(32) int32_t l1[8];
+    alignas(32) int64_t l2[4];
+    _mm256_store_si256(reinterpret_cast<__m256i*>(l1), s1v);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(l2), s2v);
+    int64_t s1 = 0, s2 = l2[0] + l2[1] + l2[2] + l2[3];
+    for (int j = 0; j < 8; ++j) s1 += l1[j];
+    for (; i < c; ++i) {
+      s1 += x[i];
+      s2 += int64_t(x[i]) * x[i];
+    }
+
+    const quant::QuantMultiplier row = quant::layernorm_row_multiplier(s1, s2, p);
+    const int zs = row.right_shift();  // [3, 35]
+    const __m256i m = _mm256_set1_epi64x(row.multiplier());
+    const __m256i rndo_z = _mm256_set1_epi64x((int64_t(1) << (zs - 1)) + (int64_t(1) << 62));
+    const __m256i off_z = _mm256_set1_epi64x(int64_t(1) << (62 - zs));
+    const __m128i cnt_z = _mm_cvtsi32_si128(zs);
+    const __m256i s1vec = _mm256_set1_epi32(int32_t(s1));
+    auto step = [&](const int16_t* px, const int32_t* pg, const int32_t* pb, int16_t* py,
+                    int count) {
+      const __m256i q =
+          _mm256_cvtepi16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(px)));
+      const __m256i cen = _mm256_sub_epi32(_mm256_mullo_epi32(q, cvec), s1vec);
+      __m256i ze = _mm256_mul_epi32(cen, m);
+      __m256i zo = _mm256_mul_epi32(_mm256_srli_epi64(cen, 32), m);
+      ze = _mm256_sub_epi64(_mm256_srl_epi64(_mm256_add_epi64(ze, rndo_z), cnt_z), off_z);
+      zo = _mm256_sub_epi64(_mm256_srl_epi64(_mm256_add_epi64(zo, rndo_z), cnt_z), off_z);
+      ze = clamp_epi64_256(ze, i32min, i32max);
+      zo = clamp_epi64_256(zo, i32min, i32max);
+      const __m256i g = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(pg));
+      const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(pb));
+      __m256i ae = _mm256_add_epi64(_mm256_mul_epi32(ze, g), _mm256_mul_epi32(b, beta_mul));
+      __m256i ao = _mm256_add_epi64(_mm256_mul_epi32(zo, _mm256_srli_epi64(g, 32)),
+                                    _mm256_mul_epi32(_mm256_srli_epi64(b, 32), beta_mul));
+      ae = _mm256_sub_epi64(_mm256_srl_epi64(_mm256_add_epi64(ae, rndo_out), cnt_out), off_out);
+      ao = _mm256_sub_epi64(_mm256_srl_epi64(_mm256_add_epi64(ao, rndo_out), cnt_out), off_out);
+      ae = clamp_epi64_256(ae, cl.lo, cl.hi);
+      ao = clamp_epi64_256(ao, cl.lo, cl.hi);
+      store8(py, _mm256_add_epi32(merge_even_odd_256(ae, ao), cl.zp32), count);
+    };
+    i = 0;
+    for (; i + 8 <= c; i += 8) step(x + i, p.gamma + i, p.beta + i, y + i, 8);
+    if (i < c) {
+      // The tail through zero-padded copies (never reads past the row or the parameters).
+      alignas(16) int16_t tx[8] = {0};
+      alignas(32) int32_t tg[8] = {0}, tb[8] = {0};
+      const size_t rest = static_cast<size_t>(c - i);
+      std::memcpy(tx, x + i, rest * sizeof(int16_t));
+      std::memcpy(tg, p.gamma + i, rest * sizeof(int32_t));
+      std::memcpy(tb, p.beta + i, rest * sizeof(int32_t));
+      step(tx, tg, tb, y + i, static_cast<int>(rest));
+    }
   }
 }
 
