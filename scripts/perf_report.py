@@ -226,6 +226,26 @@ def main():
               f"{b['GFLOPS'] / 1e9:.1f} GFLOP/s | - | - |")
     p("")
 
+    # ---- residual add + LayerNorm
+    norm = {n.split("/")[1]: b for n, b in B.items() if n.startswith("BM_Int8AddNorm/")}
+    if norm:
+        shape = next(n for n in B if n.startswith("BM_Int8AddNorm/")).split("/")[2]
+        p(f"## Residual add and LayerNorm ({shape}, one thread)")
+        p("")
+        p("The query side's `x = LN(x + sub)` as the decoder calls it (64-row blocks, int16 in "
+          "and out); the scalar kernel is the reference.")
+        p("")
+        p("| backend | us | ns per row | vs scalar |")
+        p("|---|---|---|---|")
+        base = norm.get("scalar")
+        for be in cols:
+            if be in norm:
+                b = norm[be]
+                t = 1e3 * ms_of(b)
+                p(f"| {be} | {t:.0f} | {1e9 * b['ns_per_row']:.0f} | "
+                  f"{(ms_of(base) / ms_of(b)) if base else 0:.1f}x |")
+        p("")
+
     # ---- whole decoder
     p("## The whole decoder per frame")
     p("")
