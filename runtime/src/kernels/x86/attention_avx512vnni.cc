@@ -21,57 +21,67 @@ using quant::SoftmaxParams;
 // =============================================================================================
 
 struct ExpConst512 {
-  __m512i mult;     // epi64: M of to_exp2
-  __m512i round_n;  // epi64: 2^(n-1) - 1
-  __m512i shift_n;  // epi64: n
+  __m512i mult;       // epi64: M of to_exp2 (0 <= M < 2^31)
+  __m512i shift_n;    // epi64: n
   __m512i shift_32n;  // epi64: 32 - n
-  __m512i tp0, tp1;  // epi32: the 32 entries TP[j] of quant::softmax_exp2 (for this P)
-  __m512i sb;       // epi32: 15 + b (b = softmax_table_shift(P))
+  __m512i tp0, tp1;   // epi32: the 32 entries TP[j] of quant::softmax_exp2 (for this P)
+  int64_t m_mult;     // M
+  uint64_t bias;      // 2^(n-1) - 1 + (15 + b) 2^(26 + n)
 };
 
+// The per-row constant of exp16x4: epi64 m M + bias (mod 2^64; the lanes' values are exact).
+inline int64_t exp_row_const_s(int32_t m, const ExpConst512& c) {
+  return int64_t(uint64_t(int64_t(m) * c.m_mult) + c.bias);
+}
+inline __m512i exp_row_const(int32_t m, const ExpConst512& c) {
+  return _mm512_set1_epi64(exp_row_const_s(m, c));
+}
+
 // e = softmax_exp(s, m) on the lanes of `valid` with s >= thr = row_threshold(m, d0) ("live"),
-// 0 elsewhere (exact: below thr e = 0 by the bound). m is the row maximum broadcast and s <= m
-// (the kernel's m is the exact row maximum; the test hook clamps). Per live lane, with
-// a = m - s in [0, -d0] (< 2^31):
+// 0 elsewhere (exact: below thr e = 0 by the bound). m is the row maximum (given as
+// cm = exp_row_const(m)) and s <= m (the kernel's m is the exact row maximum; the test hook
+// clamps). Per live lane, with a = m - s in [0, -d0] (< 2^31):
 //   u  = -requantize(-a, to_exp2) = (a M + 2^(n-1) - 1) >> n   (floor((h - aM) / 2^n), negated);
-//        64-bit products for the even lanes (low dwords) and the odd lanes (moved down); the
-//        odd lanes' u lands in the high dword by << (32 - n) instead (n <= 31; u < 2^31)
-//   then quant::softmax_exp2 step by step in 32-bit lanes: k, j (vpermi2d reads only the low
-//   5 bits of the index, so u >> 21 indexes the 32 entries directly), r, lin, p30, p16,
-//   prod = TP[j] p16, e = ((prod >> (15 + b + k)) + 1) >> 1 (vpsrlvd gives 0 for counts >= 32,
-//   as the recipe's s >= 32 case).
+//        live lanes have u < (17 - b) 2^26 (e = 0 from k >= 17 - b; b >= 1 as P <= 32767), so
+//        u' = u + (15 + b) 2^26 < 2^31 carries the final shift count 15 + b + k in its top bits.
+//        u' = (cm - s M) >> n (cm - s M = a M + bias exactly) with 64-bit products for the
+//        even lanes (low dwords) and the odd lanes (moved down); the odd lanes' u' lands in the
+//        high dword by << (32 - n) instead (n <= 31)
+//   then quant::softmax_exp2 step by step in 32-bit lanes: j (vpermi2d reads only the low 5
+//   bits of the index: u' rotated left by 11), r (its top 16 bits), lin, p30 + 2^13, p16,
+//   prod = TP[j] p16, e = ((prod >> sh) + 1) >> 1 with sh = u' >> 26 (vpsrlvd gives 0 for
+//   counts >= 32, as the recipe's s >= 32 case; prod >> sh < 2^16 as sh >= 16, so vpavgw with
+//   0 rounds the low word and leaves the high word 0).
 // The macros evaluate one step for the suffix X, so that exp16x4 can interleave four vectors.
 #define VEDET_HI_TO_LO(x) _mm512_shuffle_epi32(x, _MM_PERM_DDBB)  // dwords 1,1,3,3,...
 #define VEDET_EXP_A(X)                                                                      \
-  const __m512i a##X = _mm512_sub_epi32(m##X, s##X);                                        \
-  const __m512i ue##X = _mm512_srlv_epi64(                                                  \
-      _mm512_add_epi64(_mm512_mul_epu32(a##X, c.mult), c.round_n), c.shift_n);              \
+  const __m512i ue##X =                                                                     \
+      _mm512_srlv_epi64(_mm512_sub_epi64(cm##X, _mm512_mul_epi32(s##X, c.mult)), c.shift_n); \
   const __m512i uh##X = _mm512_sllv_epi64(                                                  \
-      _mm512_add_epi64(_mm512_mul_epu32(VEDET_HI_TO_LO(a##X), c.mult), c.round_n),          \
-      c.shift_32n);                                                                         \
+      _mm512_sub_epi64(cm##X, _mm512_mul_epi32(VEDET_HI_TO_LO(s##X), c.mult)), c.shift_32n); \
   const __m512i u##X = _mm512_mask_blend_epi32(0xAAAA, ue##X, uh##X);
+// l16 * l16 < 2^24 with a zero high word: vpmaddwd (cheaper than vpmulld on Intel).
 #define VEDET_EXP_B(X)                                                                      \
-  const __m512i tp##X = _mm512_permutex2var_epi32(c.tp0, _mm512_srli_epi32(u##X, 21), c.tp1); \
-  const __m512i r##X = _mm512_and_si512(_mm512_srli_epi32(u##X, 5), mask16);                \
+  const __m512i ur##X = _mm512_rol_epi32(u##X, 11);                                         \
+  const __m512i tp##X = _mm512_permutex2var_epi32(c.tp0, ur##X, c.tp1);                     \
+  const __m512i r##X = _mm512_srli_epi32(ur##X, 16);                                        \
   const __m512i lin##X = _mm512_srli_epi32(_mm512_mullo_epi32(r##X, ln2), 7);               \
   const __m512i l16##X = _mm512_srli_epi32(lin##X, 14);                                     \
-  const __m512i p30##X = _mm512_add_epi32(_mm512_sub_epi32(one30, lin##X),                  \
-                                          _mm512_srli_epi32(_mm512_mullo_epi32(l16##X, l16##X), 3));
+  const __m512i p30##X = _mm512_add_epi32(_mm512_sub_epi32(one30r, lin##X),                 \
+                                          _mm512_srli_epi32(_mm512_madd_epi16(l16##X, l16##X), 3));
 #define VEDET_EXP_C(X)                                                                      \
-  const __m512i p16##X = _mm512_srli_epi32(_mm512_add_epi32(p30##X, round13), 14);          \
-  const __m512i sh##X = _mm512_add_epi32(_mm512_srli_epi32(u##X, 26), c.sb);                \
-  e##X = _mm512_maskz_srli_epi32(                                                           \
-      live##X,                                                                              \
-      _mm512_add_epi32(_mm512_srlv_epi32(_mm512_mullo_epi32(tp##X, p16##X), sh##X), one32), 1);
+  const __m512i p16##X = _mm512_srli_epi32(p30##X, 14);                                     \
+  e##X = _mm512_avg_epu16(                                                                  \
+      _mm512_maskz_srlv_epi32(live##X, _mm512_mullo_epi32(tp##X, p16##X),                   \
+                              _mm512_srli_epi32(u##X, 26)),                                 \
+      zero);
 #define VEDET_EXP_CONSTS                                                                    \
-  const __m512i mask16 = _mm512_set1_epi32(0xffff);                                         \
   const __m512i ln2 = _mm512_set1_epi32(int32_t(quant::kSoftmaxLn2Q16));                    \
-  const __m512i one30 = _mm512_set1_epi32(1 << 30);                                         \
-  const __m512i round13 = _mm512_set1_epi32(1 << 13);                                       \
-  const __m512i one32 = _mm512_set1_epi32(1);
+  const __m512i one30r = _mm512_set1_epi32((1 << 30) + (1 << 13));                          \
+  const __m512i zero = _mm512_setzero_si512();
 
 // Four vectors of one row at once (64 keys; lanes outside each group's valid mask are 0).
-inline void exp16x4(const int32_t* sp, __m512i m, __m512i thr, const __mmask16* valid,
+inline void exp16x4(const int32_t* sp, __m512i cm, __m512i thr, const __mmask16* valid,
                     const ExpConst512& c, __m512i* out, __mmask16* live_out) {
   const __m512i sA = _mm512_loadu_si512(sp), sB = _mm512_loadu_si512(sp + 16),
                 sC = _mm512_loadu_si512(sp + 32), sD = _mm512_loadu_si512(sp + 48);
@@ -87,7 +97,7 @@ inline void exp16x4(const int32_t* sp, __m512i m, __m512i thr, const __mmask16* 
     out[0] = out[1] = out[2] = out[3] = _mm512_setzero_si512();
     return;
   }
-  const __m512i mA = m, mB = m, mC = m, mD = m;
+  const __m512i cmA = cm, cmB = cm, cmC = cm, cmD = cm;
   VEDET_EXP_CONSTS
   __m512i eA, eB, eC, eD;
   VEDET_EXP_A(A) VEDET_EXP_A(B) VEDET_EXP_A(C) VEDET_EXP_A(D)
@@ -104,6 +114,10 @@ inline void exp16x4(const int32_t* sp, __m512i m, __m512i thr, const __mmask16* 
 // =============================================================================================
 
 constexpr int kTileBlocks = kTileKeys / 32;  // 32-key blocks (16 e pairs)
+
+// The first key (of two consecutive ones) of e pair l in a 32-key block: the order of
+// vpackusdw(e[keys 0..15], e[keys 16..31]), which packs 4 dwords of each per 128-bit lane.
+constexpr int kpair(int l) { return (l & 2) * 8 + 4 * (l >> 2) + 2 * (l & 1); }
 
 inline __mmask32 prefix_mask32(int n) {
   return n >= 32 ? ~__mmask32(0) : n <= 0 ? __mmask32(0) : __mmask32((1u << n) - 1);
@@ -159,36 +173,100 @@ inline void transpose16(__m512i (&r)[16]) {
 #define VEDET_ROWS8(X) X(0) X(1) X(2) X(3) X(4) X(5) X(6) X(7)
 
 // Scores of 4 query rows (qp, row stride hp) against 4 key groups (kp, group stride hp * 16):
-// s[(4 r + g) * 16 + lane].
-__attribute__((noinline)) void qk4x4(const int32_t* qp, int hp, const int32_t* kp, int32_t* s) {
-  const __m512i z = _mm512_setzero_si512();
-  __m512i a00 = z, a01 = z, a02 = z, a03 = z, a10 = z, a11 = z, a12 = z, a13 = z;
-  __m512i a20 = z, a21 = z, a22 = z, a23 = z, a30 = z, a31 = z, a32 = z, a33 = z;
-  const size_t gs = static_cast<size_t>(hp) * 16;
-  const int32_t* q1 = qp + hp;
-  const int32_t* q2 = qp + 2 * hp;
+// the accumulators a<row><group>, one pair i of Q elements per VEDET_QK_STEP.
+#define VEDET_QK_DECL                                                                     \
+  const __m512i z = _mm512_setzero_si512();                                               \
+  __m512i a00 = z, a01 = z, a02 = z, a03 = z, a10 = z, a11 = z, a12 = z, a13 = z;         \
+  __m512i a20 = z, a21 = z, a22 = z, a23 = z, a30 = z, a31 = z, a32 = z, a33 = z;         \
+  const size_t gs = static_cast<size_t>(hp) * 16;                                         \
+  const int32_t* q1 = qp + hp;                                                            \
+  const int32_t* q2 = qp + 2 * hp;                                                        \
   const int32_t* q3 = qp + 3 * hp;
-  for (int i = 0; i < hp; ++i) {
-    const int32_t* k = kp + static_cast<size_t>(i) * 16;
-    const __m512i k0 = _mm512_loadu_si512(k), k1 = _mm512_loadu_si512(k + gs),
-                  k2 = _mm512_loadu_si512(k + 2 * gs), k3 = _mm512_loadu_si512(k + 3 * gs);
-    __m512i q = _mm512_set1_epi32(qp[i]);
-    VEDET_DP(a00, k0, q); VEDET_DP(a01, k1, q); VEDET_DP(a02, k2, q); VEDET_DP(a03, k3, q);
-    q = _mm512_set1_epi32(q1[i]);
-    VEDET_DP(a10, k0, q); VEDET_DP(a11, k1, q); VEDET_DP(a12, k2, q); VEDET_DP(a13, k3, q);
-    q = _mm512_set1_epi32(q2[i]);
-    VEDET_DP(a20, k0, q); VEDET_DP(a21, k1, q); VEDET_DP(a22, k2, q); VEDET_DP(a23, k3, q);
-    q = _mm512_set1_epi32(q3[i]);
-    VEDET_DP(a30, k0, q); VEDET_DP(a31, k1, q); VEDET_DP(a32, k2, q); VEDET_DP(a33, k3, q);
-  }
-  _mm512_storeu_si512(s + 0 * 16, a00); _mm512_storeu_si512(s + 1 * 16, a01);
-  _mm512_storeu_si512(s + 2 * 16, a02); _mm512_storeu_si512(s + 3 * 16, a03);
-  _mm512_storeu_si512(s + 4 * 16, a10); _mm512_storeu_si512(s + 5 * 16, a11);
-  _mm512_storeu_si512(s + 6 * 16, a12); _mm512_storeu_si512(s + 7 * 16, a13);
-  _mm512_storeu_si512(s + 8 * 16, a20); _mm512_storeu_si512(s + 9 * 16, a21);
-  _mm512_storeu_si512(s + 10 * 16, a22); _mm512_storeu_si512(s + 11 * 16, a23);
-  _mm512_storeu_si512(s + 12 * 16, a30); _mm512_storeu_si512(s + 13 * 16, a31);
+#define VEDET_QK_STEP                                                                     \
+  const int32_t* k = kp + static_cast<size_t>(i) * 16;                                    \
+  const __m512i k0 = _mm512_loadu_si512(k), k1 = _mm512_loadu_si512(k + gs),              \
+                k2 = _mm512_loadu_si512(k + 2 * gs), k3 = _mm512_loadu_si512(k + 3 * gs); \
+  __m512i q = _mm512_set1_epi32(qp[i]);                                                   \
+  VEDET_DP(a00, k0, q); VEDET_DP(a01, k1, q); VEDET_DP(a02, k2, q); VEDET_DP(a03, k3, q); \
+  q = _mm512_set1_epi32(q1[i]);                                                           \
+  VEDET_DP(a10, k0, q); VEDET_DP(a11, k1, q); VEDET_DP(a12, k2, q); VEDET_DP(a13, k3, q); \
+  q = _mm512_set1_epi32(q2[i]);                                                           \
+  VEDET_DP(a20, k0, q); VEDET_DP(a21, k1, q); VEDET_DP(a22, k2, q); VEDET_DP(a23, k3, q); \
+  q = _mm512_set1_epi32(q3[i]);                                                           \
+  VEDET_DP(a30, k0, q); VEDET_DP(a31, k1, q); VEDET_DP(a32, k2, q); VEDET_DP(a33, k3, q);
+// s[(4 r + g) * 16 + lane] = a<r><g>.
+#define VEDET_QK_STORE                                                                    \
+  _mm512_storeu_si512(s + 0 * 16, a00); _mm512_storeu_si512(s + 1 * 16, a01);             \
+  _mm512_storeu_si512(s + 2 * 16, a02); _mm512_storeu_si512(s + 3 * 16, a03);             \
+  _mm512_storeu_si512(s + 4 * 16, a10); _mm512_storeu_si512(s + 5 * 16, a11);             \
+  _mm512_storeu_si512(s + 6 * 16, a12); _mm512_storeu_si512(s + 7 * 16, a13);             \
+  _mm512_storeu_si512(s + 8 * 16, a20); _mm512_storeu_si512(s + 9 * 16, a21);             \
+  _mm512_storeu_si512(s + 10 * 16, a22); _mm512_storeu_si512(s + 11 * 16, a23);           \
+  _mm512_storeu_si512(s + 12 * 16, a30); _mm512_storeu_si512(s + 13 * 16, a31);           \
   _mm512_storeu_si512(s + 14 * 16, a32); _mm512_storeu_si512(s + 15 * 16, a33);
+
+// The scores into s[(4 r + g) * 16 + lane].
+__attribute__((noinline)) void qk4x4(const int32_t* qp, int hp, const int32_t* kp, int32_t* s) {
+  VEDET_QK_DECL
+  for (int i = 0; i < hp; ++i) {
+    VEDET_QK_STEP
+  }
+  VEDET_QK_STORE
+}
+
+// Pass 2's state of 4 rows over one tile (exp_rows4): what exp_pair needs besides the scores.
+struct ExpRows {
+  alignas(64) int32_t sums[4 * 16];  // int32 partial sums of e per row
+  const ExpConst512* c;
+  int64_t cm[4];  // exp_row_const of each row
+  int32_t thr[4];
+  int32_t* ebuf;  // e pairs of row 0 (row stride kTileBlocks * 16)
+  __mmask16 valid[4];  // the groups of the step in sbuf
+  int b0;              // its first 32-key block
+  uint32_t nz[4];
+};
+
+// The e of pair p (row p / 2, groups 2 (p % 2), + 1) of the step whose scores are in sbuf:
+// packed into ebuf, added to the sums, the block marked in nz when it has live keys.
+inline void exp_pair(ExpRows* x, const int32_t* sbuf, int p) {
+  const int r = p >> 1, h = p & 1;
+  const int32_t* sp = sbuf + (4 * r + 2 * h) * 16;
+  const __m512i sA = _mm512_loadu_si512(sp), sB = _mm512_loadu_si512(sp + 16);
+  const __m512i thr = _mm512_set1_epi32(x->thr[r]);
+  const __mmask16 liveA = _mm512_mask_cmpge_epi32_mask(x->valid[2 * h], sA, thr);
+  const __mmask16 liveB = _mm512_mask_cmpge_epi32_mask(x->valid[2 * h + 1], sB, thr);
+  int32_t* eb = x->ebuf + r * (kTileBlocks * 16) + 16 * (x->b0 + h);
+  if ((liveA | liveB) == 0) {
+    _mm512_storeu_si512(eb, _mm512_setzero_si512());
+    return;
+  }
+  const ExpConst512& c = *x->c;
+  const __m512i cmA = _mm512_set1_epi64(x->cm[r]), cmB = cmA;
+  VEDET_EXP_CONSTS
+  __m512i eA, eB;
+  VEDET_EXP_A(A) VEDET_EXP_A(B)
+  VEDET_EXP_B(A) VEDET_EXP_B(B)
+  VEDET_EXP_C(A) VEDET_EXP_C(B)
+  // e <= P < 2^15: the pair packs without saturating and sums as int16 by vpdpwssd.
+  const __m512i e = _mm512_packus_epi32(eA, eB);
+  _mm512_storeu_si512(eb, e);
+  int32_t* sv = x->sums + 16 * r;
+  _mm512_store_si512(sv, _mm512_dpwssd_epi32(_mm512_load_si512(sv), e, _mm512_set1_epi16(1)));
+  x->nz[r] |= 1u << (x->b0 + h);
+}
+
+// qk4x4 of the next step (into s at the end) with the 8 exp_pair of the step in s spread over
+// its loop, so that the exponentials overlap the vpdpwssd chains.
+__attribute__((noinline)) void qk4x4_exp(const int32_t* qp, int hp, const int32_t* kp,
+                                         int32_t* s, ExpRows* x) {
+  VEDET_QK_DECL
+  // One pair per iteration of the first 8 (spreading them over the loop measured no faster).
+  for (int i = 0; i < hp; ++i) {
+    VEDET_QK_STEP
+    if (i < 8) exp_pair(x, s, i);
+  }
+  for (int p = hp; p < 8; ++p) exp_pair(x, s, p);
+  VEDET_QK_STORE
 }
 
 // acc[0..16) += s (int32 -> int64).
@@ -269,15 +347,16 @@ struct Avx512Vnni {
   static ExpConst make_exp_const(const SoftmaxParams& p) {
     ExpConst c;
     const int n = p.to_exp2.right_shift();
+    const int sb = 15 + quant::softmax_table_shift(p.prob_one);  // 16..30
     c.mult = _mm512_set1_epi64(p.to_exp2.multiplier());
-    c.round_n = _mm512_set1_epi64((int64_t(1) << (n - 1)) - 1);
     c.shift_n = _mm512_set1_epi64(n);
     c.shift_32n = _mm512_set1_epi64(32 - n);
     alignas(64) uint32_t tp[32];
     for (int j = 0; j < 32; ++j) tp[j] = quant::softmax_table_entry(p.prob_one, j);
     c.tp0 = _mm512_load_si512(tp);
     c.tp1 = _mm512_load_si512(tp + 16);
-    c.sb = _mm512_set1_epi32(15 + quant::softmax_table_shift(p.prob_one));
+    c.m_mult = p.to_exp2.multiplier();
+    c.bias = ((uint64_t(1) << (n - 1)) - 1) + (uint64_t(sb) << (26 + n));
     return c;
   }
 
@@ -304,12 +383,12 @@ struct Avx512Vnni {
     }
   }
 
-  // V tile -> vp[p][hd16] for pairs p = 16 b + l of keys (32 b + l, 32 b + 16 + l): element i is
-  // (v[key0][i], v[key1][i]) as int16; zero beyond n keys and hd. nb blocks written.
+  // V tile -> vp[p][hd16] for pairs p = 16 b + l of keys (32 b + kpair(l), 32 b + kpair(l) + 1):
+  // element i is (v[key0][i], v[key1][i]) as int16; zero beyond n keys and hd. nb blocks written.
   static void pack_v(const int8_t* v, int ldv, int n, int hd, int hd16, int nb, int32_t* vp) {
     for (int b = 0; b < nb; ++b) {
       for (int l = 0; l < 16; ++l) {
-        const int j0 = 32 * b + l, j1 = j0 + 16;
+        const int j0 = 32 * b + kpair(l), j1 = j0 + 1;
         int32_t* dst = vp + static_cast<size_t>(16 * b + l) * hd16;
         const int8_t* r0 = v + static_cast<size_t>(j0) * ldv;
         const int8_t* r1 = v + static_cast<size_t>(j1) * ldv;
@@ -367,51 +446,36 @@ struct Avx512Vnni {
   }
 
   // Pass 2 (e_j) for 4 query rows and one tile of n keys: the e pairs of every 32-key block into
-  // ebuf[r][16 b + l] (low half key 32 b + l, high half key 32 b + 16 + l), the sums of e added to
-  // sum[r], the blocks with live keys (some e_j may be nonzero) in nz[r].
+  // ebuf[r][16 b + l] (keys 32 b + kpair(l), + 1: vpackusdw's order), the sums of e added to
+  // sum[r], the blocks with live keys (some e_j may be nonzero) in nz[r]. Software-pipelined:
+  // the exponentials of one step's scores (in sbuf) run inside the Q K^T loop of the next step.
   static void exp_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, const int32_t* rmax,
                         const int32_t* thr, const ExpConst& ec, int32_t* ebuf, int64_t* sum,
                         uint32_t* nz, int32_t* sbuf) {
     const int ng = (n + 15) / 16;
-    uint32_t nz0 = 0, nz1 = 0, nz2 = 0, nz3 = 0;
-    __m512i sv0 = _mm512_setzero_si512(), sv1 = sv0, sv2 = sv0, sv3 = sv0;
-    const __m512i m0 = _mm512_set1_epi32(rmax[0]), m1 = _mm512_set1_epi32(rmax[1]),
-                  m2 = _mm512_set1_epi32(rmax[2]), m3 = _mm512_set1_epi32(rmax[3]);
-    const __m512i t0 = _mm512_set1_epi32(thr[0]), t1 = _mm512_set1_epi32(thr[1]),
-                  t2 = _mm512_set1_epi32(thr[2]), t3 = _mm512_set1_epi32(thr[3]);
+    ExpRows x;
+    x.c = &ec;
+    x.ebuf = ebuf;
+    for (int r = 0; r < 4; ++r) {
+      x.cm[r] = exp_row_const_s(rmax[r], ec);
+      x.thr[r] = thr[r];
+      x.nz[r] = 0;
+      _mm512_store_si512(x.sums + 16 * r, _mm512_setzero_si512());
+    }
+    qk4x4(qp, hp, kp, sbuf);
     for (int g0 = 0; g0 < ng; g0 += 4) {
-      qk4x4(qp, hp, kp + static_cast<size_t>(g0) * hp * 16, sbuf);
-      __mmask16 valid[4];
-      for (int g = 0; g < 4; ++g) valid[g] = prefix_mask16(n - 16 * (g0 + g));
-      const int b0 = g0 / 2;  // the step's two 32-key blocks: b0, b0 + 1
-#pragma GCC unroll 4
-      for (int r = 0; r < 4; ++r) {
-        const __m512i mv = r == 0 ? m0 : r == 1 ? m1 : r == 2 ? m2 : m3;
-        const __m512i tv = r == 0 ? t0 : r == 1 ? t1 : r == 2 ? t2 : t3;
-        __mmask16 lv[4];
-        __m512i e[4];
-        exp16x4(sbuf + 4 * r * 16, mv, tv, valid, ec, e, lv);
-        const __m512i es =
-            _mm512_add_epi32(_mm512_add_epi32(e[0], e[1]), _mm512_add_epi32(e[2], e[3]));
-        const uint32_t bits =
-            ((lv[0] | lv[1]) != 0 ? 1u << b0 : 0u) | ((lv[2] | lv[3]) != 0 ? 2u << b0 : 0u);
-        if (r == 0) sv0 = _mm512_add_epi32(sv0, es), nz0 |= bits;
-        if (r == 1) sv1 = _mm512_add_epi32(sv1, es), nz1 |= bits;
-        if (r == 2) sv2 = _mm512_add_epi32(sv2, es), nz2 |= bits;
-        if (r == 3) sv3 = _mm512_add_epi32(sv3, es), nz3 |= bits;
-        int32_t* eb = ebuf + static_cast<size_t>(r) * (kTileBlocks * 16) + 16 * b0;
-        _mm512_storeu_si512(eb, _mm512_or_si512(e[0], _mm512_slli_epi32(e[1], 16)));
-        _mm512_storeu_si512(eb + 16, _mm512_or_si512(e[2], _mm512_slli_epi32(e[3], 16)));
+      for (int g = 0; g < 4; ++g) x.valid[g] = prefix_mask16(n - 16 * (g0 + g));
+      x.b0 = g0 / 2;  // the step's two 32-key blocks: b0, b0 + 1
+      if (g0 + 4 < ng) {
+        qk4x4_exp(qp, hp, kp + static_cast<size_t>(g0 + 4) * hp * 16, sbuf, &x);
+      } else {
+        for (int p = 0; p < 8; ++p) exp_pair(&x, sbuf, p);
       }
     }
-    nz[0] = nz0;
-    nz[1] = nz1;
-    nz[2] = nz2;
-    nz[3] = nz3;
-    sum[0] += _mm512_reduce_add_epi32(sv0);
-    sum[1] += _mm512_reduce_add_epi32(sv1);
-    sum[2] += _mm512_reduce_add_epi32(sv2);
-    sum[3] += _mm512_reduce_add_epi32(sv3);
+    for (int r = 0; r < 4; ++r) {
+      nz[r] = x.nz[r];
+      sum[r] += _mm512_reduce_add_epi32(_mm512_load_si512(x.sums + 16 * r));
+    }
   }
 };
 
@@ -440,6 +504,7 @@ bool softmax_exp_avx512vnni(const int32_t* scores, int n, int32_t row_max,
   }
   const Avx512Vnni::ExpConst ec = Avx512Vnni::make_exp_const(p);
   const __m512i m = _mm512_set1_epi32(row_max);
+  const __m512i cm = exp_row_const(row_max, ec);
   const __m512i thr = _mm512_set1_epi32(row_threshold(row_max, d0));
   alignas(64) int32_t s[64];
   for (int j = 0; j < n; j += 64) {
@@ -452,7 +517,7 @@ bool softmax_exp_avx512vnni(const int32_t* scores, int n, int32_t row_max,
       const __m512i sc = _mm512_maskz_loadu_epi32(valid[g], scores + j + 16 * g);
       _mm512_store_si512(s + 16 * g, _mm512_min_epi32(sc, m));
     }
-    exp16x4(s, m, thr, valid, ec, ev, live);
+    exp16x4(s, cm, thr, valid, ec, ev, live);
     for (int g = 0; g < 4; ++g) _mm512_mask_storeu_epi32(e + j + 16 * g, valid[g], ev[g]);
   }
   return true;
