@@ -18,6 +18,12 @@ def cpu_model():
     return platform.processor() or "unknown"
 
 
+def short_name(name):
+    if name.endswith("/real_time"):
+        name = name[: -len("/real_time")]
+    return "/".join(p for p in name.split("/") if not p.startswith("min_time:"))
+
+
 def bench_rows(path, aggregate="median"):
     """run_name -> benchmark entry (the median of the repetitions, or the single run)."""
     d = json.load(open(path))
@@ -25,12 +31,17 @@ def bench_rows(path, aggregate="median"):
     for b in d["benchmarks"]:
         if "aggregate_name" in b and b["aggregate_name"] != aggregate:
             continue
-        name = b["run_name"]
-        if name.endswith("/real_time"):
-            name = name[: -len("/real_time")]
-        name = "/".join(p for p in name.split("/") if not p.startswith("min_time:"))
-        out[name] = b
+        out[short_name(b["run_name"])] = b
     return d["context"], out
+
+
+def bench_cv(path):
+    """run_name -> coefficient of variation of the repetitions' times (when repeated)."""
+    return {short_name(b["run_name"]): b["real_time"] for b in json.load(open(path))["benchmarks"]
+            if b.get("aggregate_name") == "cv"}
+
+
+NOISY_CV = 0.05  # repetitions spread beyond this: the figure was disturbed
 
 
 def ms_of(b):
@@ -53,6 +64,7 @@ def main():
         ap.add_argument("--" + f, required=True)
     a = ap.parse_args()
     ctx, B = bench_rows(a.bench)
+    cv = bench_cv(a.bench)
     _, S = bench_rows(a.bench_scalar)
     th = json.load(open(a.torch))
     tl = jsonl(a.torch_linear)
@@ -107,6 +119,21 @@ def main():
       f"started: {load or 'not recorded'} (anything above 0.5 on 2 cores disturbs the figures; "
       "the 2-thread ones most).")
     p("")
+    noisy = sorted((n, c) for n, c in cv.items() if c > NOISY_CV)
+    top = next(iter(peaks), None)
+    over_peak = [f"{s} ({v[top][0]:.0f} GOPS)" for (k, s), v in sorted(gemm.items())
+                 if top in v and v[top][0] > peaks[top]]
+    if noisy or over_peak:
+        text = "**Disturbed figures in this run.** "
+        if noisy:
+            text += (f"Repetitions spread by more than {NOISY_CV:.0%} (coefficient of variation): "
+                     + ", ".join(f"`{n}` ({c:.1%})" for n, c in noisy) + ". ")
+        if over_peak:
+            text += (f"GEMMs measured above the {top} peak loop ({peaks[top]:.0f} GOPS): "
+                     + ", ".join(over_peak) + "; the peak loop itself ran slow, so every fraction "
+                     "of the peak is overstated and the GEMM target is not judged on this run. ")
+        p(text + "A target row that rests on a disturbed figure says so.")
+        p("")
 
     # ---- summary against the targets
     p("## Targets")
@@ -119,8 +146,11 @@ def main():
         weight_shapes = [(k, s) for (k, s) in gemm if k in ("s8s8_s8", "dual_s8s8_s16")]
         effs = [gemm[ks][best][0] / pk for ks in weight_shapes if best in gemm[ks]]
         if effs:
+            over = max(effs) > 1
             rows.append((f"int8 token / PE GEMMs >= 75% of the {best} peak ({pk:.0f} GOPS), 1 thread",
-                         f"{pct(min(effs))} to {pct(max(effs))}", min(effs) >= 0.75))
+                         f"{pct(min(effs))} to {pct(max(effs))}" +
+                         (" (peak loop disturbed: not judged)" if over else ""),
+                         None if over else min(effs) >= 0.75))
         q_shapes = [(k, s) for (k, s) in gemm if k == "s16s8_s16"]
         qeffs = [gemm[ks][best][0] / pk for ks in q_shapes if best in gemm[ks]]
         if qeffs:
@@ -129,17 +159,28 @@ def main():
         big = max(att, key=lambda s: int(s.split("x")[1]))
         if best in att[big]:
             e = att[big][best]["GOPS"] / 1e9 / pk
-            rows.append((f"fused cross-attention ({big}) >= 60% of peak", pct(e), e >= 0.60))
+            # An overstated fraction below the target is still a miss.
+            rows.append((f"fused cross-attention ({big}) >= 60% of peak",
+                         pct(e) + (" (of a disturbed peak: overstated)" if max(effs or [0]) > 1 else ""),
+                         e >= 0.60))
+        def flag(*names):
+            bad = [f"cv {cv[n]:.1%} of {n[3:]}" for n in names if cv.get(n, 0) > NOISY_CV]
+            return f" (disturbed: {', '.join(bad)})" if bad else ""
         for t in (1, 2):
+            dn = f"BM_Int8DecoderFrame/{best}/threads:{t}"
             if (best, t) in dec and t in flt:
                 r = ms_of(flt[t]) / ms_of(dec[(best, t)])
-                rows.append((f"whole int8 decoder >= 3x the float path, {t} thread(s)", f"{r:.2f}x", r >= 3))
+                rows.append((f"whole int8 decoder >= 3x the float path, {t} thread(s)",
+                             f"{r:.2f}x" + flag(dn, f"BM_FloatDecoderFrame/{t}"), r >= 3))
             if (best, t) in dec and str(t) in th["ms"]:
                 r = th["ms"][str(t)]["end_to_end"] / ms_of(dec[(best, t)])
-                rows.append((f"whole int8 decoder >= 4x PyTorch fp32, {t} thread(s)", f"{r:.2f}x", r >= 4))
+                rows.append((f"whole int8 decoder >= 4x PyTorch fp32, {t} thread(s)",
+                             f"{r:.2f}x" + flag(dn), r >= 4))
         if (best, 1) in dec and (best, 2) in dec:
             r = ms_of(dec[(best, 1)]) / ms_of(dec[(best, 2)])
-            rows.append(("2 threads >= 1.8x 1 thread (whole int8 decoder)", f"{r:.2f}x", r >= 1.8))
+            rows.append(("2 threads >= 1.8x 1 thread (whole int8 decoder)",
+                         f"{r:.2f}x" + flag(f"BM_Int8DecoderFrame/{best}/threads:1",
+                                            f"BM_Int8DecoderFrame/{best}/threads:2"), r >= 1.8))
         per_tok = {int(s.split("x")[1]): 1e9 * att[s][best]["ns_per_token"] for s in att
                    if best in att[s] and int(s.split("x")[1]) >= 6000}
         if len(per_tok) >= 2:
