@@ -123,6 +123,7 @@ def main():
     top = next(iter(peaks), None)
     over_peak = [f"{s} ({v[top][0]:.0f} GOPS)" for (k, s), v in sorted(gemm.items())
                  if top in v and v[top][0] > peaks[top]]
+    peak_disturbed = bool(over_peak)
     if noisy or over_peak:
         text = "**Disturbed figures in this run.** "
         if noisy:
@@ -146,11 +147,10 @@ def main():
         weight_shapes = [(k, s) for (k, s) in gemm if k in ("s8s8_s8", "dual_s8s8_s16")]
         effs = [gemm[ks][best][0] / pk for ks in weight_shapes if best in gemm[ks]]
         if effs:
-            over = max(effs) > 1
             rows.append((f"int8 token / PE GEMMs >= 75% of the {best} peak ({pk:.0f} GOPS), 1 thread",
                          f"{pct(min(effs))} to {pct(max(effs))}" +
-                         (" (peak loop disturbed: not judged)" if over else ""),
-                         None if over else min(effs) >= 0.75))
+                         (" (peak loop disturbed: not judged)" if peak_disturbed else ""),
+                         None if peak_disturbed else min(effs) >= 0.75))
         q_shapes = [(k, s) for (k, s) in gemm if k == "s16s8_s16"]
         qeffs = [gemm[ks][best][0] / pk for ks in q_shapes if best in gemm[ks]]
         if qeffs:
@@ -161,7 +161,7 @@ def main():
             e = att[big][best]["GOPS"] / 1e9 / pk
             # An overstated fraction below the target is still a miss.
             rows.append((f"fused cross-attention ({big}) >= 60% of peak",
-                         pct(e) + (" (of a disturbed peak: overstated)" if max(effs or [0]) > 1 else ""),
+                         pct(e) + (" (of a disturbed peak: overstated)" if peak_disturbed else ""),
                          e >= 0.60))
         def flag(*names):
             bad = [f"cv {cv[n]:.1%} of {n[3:]}" for n in names if cv.get(n, 0) > NOISY_CV]

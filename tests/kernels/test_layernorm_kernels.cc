@@ -123,6 +123,8 @@ TEST_P(LayerNormKernels, EqualsScalar) {
   const char* why = nullptr;
   const Int8Kernels* k = select_int8_kernels(name, &why);
   if (k == nullptr) GTEST_SKIP() << name << " skipped: " << (why ? why : "unavailable");
+  // The scalar instance compares the reference with itself; it still checks the guards and
+  // the in-place call.
   const Int8Kernels& ref = int8_kernels_scalar();
   std::mt19937_64 g(7100 + uint64_t(GetParam()));
   constexpr size_t kGuard = 29;

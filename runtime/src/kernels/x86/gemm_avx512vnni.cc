@@ -26,6 +26,9 @@ constexpr int kRowsW16 = 12, kBlocksW16 = 2;   // s16s16: 24 accumulators
 inline __mmask16 mask16(int count) {
   return count >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << count) - 1);
 }
+inline __mmask32 mask32(int count) {
+  return count >= 32 ? __mmask32(0xFFFFFFFFu) : __mmask32((1u << count) - 1);
+}
 inline __mmask8 mask8(int count) {
   return count >= 8 ? __mmask8(0xFF) : __mmask8((1u << count) - 1);
 }
@@ -725,8 +728,7 @@ void layernorm_s16s16_avx512vnni(const int16_t* in, int rows, const quant::Layer
     int16_t* y = out + static_cast<size_t>(r) * c;
     __m512i s1v = _mm512_setzero_si512(), s2v = _mm512_setzero_si512();
     for (int i = 0; i < c; i += 32) {
-      const int left = c - i;
-      const __mmask32 mk = left >= 32 ? __mmask32(0xFFFFFFFFu) : __mmask32((1u << left) - 1);
+      const __mmask32 mk = mask32(c - i);
       const __m512i v = _mm512_maskz_loadu_epi16(mk, x + i);
       s1v = _mm512_add_epi32(s1v, _mm512_madd_epi16(v, ones));
       const __m512i sq = _mm512_madd_epi16(v, v);

@@ -7,8 +7,8 @@
 // output channels, clamp bounds, partial loads, the loop helpers and the int8 x int8 register
 // tiles (tile_s8, tile_dual; gemm_avx512vnni.cc uses them too). The 256-bit part (when
 // VEDET_GEMM_X86_256 is defined before the include: AVX2 and AVX-VNNI): the epilogues, the loops
-// and the residual add and LayerNorm shared by both, parameterised by the instruction set's inner products (a
-// policy class `Isa` defined in gemm_avx2.cc and gemm_avxvnni.cc).
+// and the residual add and LayerNorm shared by both, parameterised by the instruction set's
+// inner products (a policy class `Isa` defined in gemm_avx2.cc and gemm_avxvnni.cc).
 #pragma once
 // GCC 12.2's AVX-512 headers trip -Wuninitialized on their own _mm512_undefined_* (GCC bug
 // 105593, fixed in 12.3): silenced for the header only.
@@ -306,6 +306,20 @@ VEDET_NOINLINE void tile_dual(const int8_t* a, size_t lda, const int8_t* b, size
 inline __m256i sra_offset(__m256i xo, __m256i n, __m256i off) {
   return _mm256_sub_epi64(_mm256_srlv_epi64(xo, n), off);
 }
+
+// The rule's rounding shift right by one count n in [1, 62] for every int64 lane, with x in
+// (-2^62, 2^62): (x + 2^(n-1) + 2^62) >> n (logical) - 2^(62-n), as sra_offset.
+struct RoundShift256 {
+  __m256i rndo, off;
+  __m128i cnt;
+  explicit RoundShift256(int n)
+      : rndo(_mm256_set1_epi64x((int64_t(1) << (n - 1)) + (int64_t(1) << 62))),
+        off(_mm256_set1_epi64x(int64_t(1) << (62 - n))),
+        cnt(_mm_cvtsi32_si128(n)) {}
+  __m256i operator()(__m256i x) const {
+    return _mm256_sub_epi64(_mm256_srl_epi64(_mm256_add_epi64(x, rndo), cnt), off);
+  }
+};
 
 inline __m256i clamp_epi64_256(__m256i v, __m256i lo, __m256i hi) {
   v = _mm256_blendv_epi8(v, lo, _mm256_cmpgt_epi64(lo, v));
@@ -910,10 +924,7 @@ inline void add_s16_256(const int16_t* a, const int16_t* b, size_t n, const AddP
                         int16_t* out) {
   const __m256i za = _mm256_set1_epi32(p.a_zero_point), zb = _mm256_set1_epi32(p.b_zero_point);
   const __m256i ma = _mm256_set1_epi64x(p.multiplier.ma), mb = _mm256_set1_epi64x(p.multiplier.mb);
-  const int sh = p.multiplier.n;
-  const __m256i rndo = _mm256_set1_epi64x((int64_t(1) << (sh - 1)) + (int64_t(1) << 62));
-  const __m256i off = _mm256_set1_epi64x(int64_t(1) << (62 - sh));
-  const __m128i cnt = _mm_cvtsi32_si128(sh);
+  const RoundShift256 shift(p.multiplier.n);
   const Clamp256 cl(make_clamp(p.out_zero_point, -32768, 32767));
   auto step = [&](const int16_t* pa, const int16_t* pb, int16_t* po, int count) {
     const __m256i x = _mm256_sub_epi32(
@@ -923,10 +934,8 @@ inline void add_s16_256(const int16_t* a, const int16_t* b, size_t n, const AddP
     __m256i e = _mm256_add_epi64(_mm256_mul_epi32(x, ma), _mm256_mul_epi32(y, mb));
     __m256i o = _mm256_add_epi64(_mm256_mul_epi32(_mm256_srli_epi64(x, 32), ma),
                                  _mm256_mul_epi32(_mm256_srli_epi64(y, 32), mb));
-    e = _mm256_sub_epi64(_mm256_srl_epi64(_mm256_add_epi64(e, rndo), cnt), off);
-    o = _mm256_sub_epi64(_mm256_srl_epi64(_mm256_add_epi64(o, rndo), cnt), off);
-    e = clamp_epi64_256(e, cl.lo, cl.hi);
-    o = clamp_epi64_256(o, cl.lo, cl.hi);
+    e = clamp_epi64_256(shift(e), cl.lo, cl.hi);
+    o = clamp_epi64_256(shift(o), cl.lo, cl.hi);
     store8(po, _mm256_add_epi32(merge_even_odd_256(e, o), cl.zp32), count);
   };
   size_t i = 0;
@@ -958,10 +967,7 @@ inline void layernorm_s16_256(const int16_t* in, int rows, const quant::LayerNor
   const __m256i ones = _mm256_set1_epi16(1);
   const __m256i lo_dwords = _mm256_set1_epi64x(0xffffffff);
   const __m256i beta_mul = _mm256_set1_epi64x(int64_t(1) << beta_shift);
-  const __m256i rndo_out =
-      _mm256_set1_epi64x((int64_t(1) << (out_shift - 1)) + (int64_t(1) << 62));
-  const __m256i off_out = _mm256_set1_epi64x(int64_t(1) << (62 - out_shift));
-  const __m128i cnt_out = _mm_cvtsi32_si128(out_shift);
+  const RoundShift256 shift_out(out_shift);
   const __m256i i32min = _mm256_set1_epi64x(INT32_MIN), i32max = _mm256_set1_epi64x(INT32_MAX);
   const Clamp256 cl(make_clamp(p.out_zero_point, -32768, 32767));
   for (int r = 0; r < rows; ++r) {
@@ -988,11 +994,8 @@ inline void layernorm_s16_256(const int16_t* in, int rows, const quant::LayerNor
     }
 
     const quant::QuantMultiplier row = quant::layernorm_row_multiplier(s1, s2, p);
-    const int zs = row.right_shift();  // [3, 35]
     const __m256i m = _mm256_set1_epi64x(row.multiplier());
-    const __m256i rndo_z = _mm256_set1_epi64x((int64_t(1) << (zs - 1)) + (int64_t(1) << 62));
-    const __m256i off_z = _mm256_set1_epi64x(int64_t(1) << (62 - zs));
-    const __m128i cnt_z = _mm_cvtsi32_si128(zs);
+    const RoundShift256 shift_z(row.right_shift());  // [3, 35]
     const __m256i s1vec = _mm256_set1_epi32(int32_t(s1));
     auto step = [&](const int16_t* px, const int32_t* pg, const int32_t* pb, int16_t* py,
                     int count) {
@@ -1001,20 +1004,16 @@ inline void layernorm_s16_256(const int16_t* in, int rows, const quant::LayerNor
       const __m256i cen = _mm256_sub_epi32(_mm256_mullo_epi32(q, cvec), s1vec);
       __m256i ze = _mm256_mul_epi32(cen, m);
       __m256i zo = _mm256_mul_epi32(_mm256_srli_epi64(cen, 32), m);
-      ze = _mm256_sub_epi64(_mm256_srl_epi64(_mm256_add_epi64(ze, rndo_z), cnt_z), off_z);
-      zo = _mm256_sub_epi64(_mm256_srl_epi64(_mm256_add_epi64(zo, rndo_z), cnt_z), off_z);
-      ze = clamp_epi64_256(ze, i32min, i32max);
-      zo = clamp_epi64_256(zo, i32min, i32max);
+      ze = clamp_epi64_256(shift_z(ze), i32min, i32max);
+      zo = clamp_epi64_256(shift_z(zo), i32min, i32max);
       const __m256i g = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(pg));
       const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(pb));
-      __m256i ae = _mm256_add_epi64(_mm256_mul_epi32(ze, g), _mm256_mul_epi32(b, beta_mul));
-      __m256i ao = _mm256_add_epi64(_mm256_mul_epi32(zo, _mm256_srli_epi64(g, 32)),
+      const __m256i ae = _mm256_add_epi64(_mm256_mul_epi32(ze, g), _mm256_mul_epi32(b, beta_mul));
+      const __m256i ao = _mm256_add_epi64(_mm256_mul_epi32(zo, _mm256_srli_epi64(g, 32)),
                                     _mm256_mul_epi32(_mm256_srli_epi64(b, 32), beta_mul));
-      ae = _mm256_sub_epi64(_mm256_srl_epi64(_mm256_add_epi64(ae, rndo_out), cnt_out), off_out);
-      ao = _mm256_sub_epi64(_mm256_srl_epi64(_mm256_add_epi64(ao, rndo_out), cnt_out), off_out);
-      ae = clamp_epi64_256(ae, cl.lo, cl.hi);
-      ao = clamp_epi64_256(ao, cl.lo, cl.hi);
-      store8(py, _mm256_add_epi32(merge_even_odd_256(ae, ao), cl.zp32), count);
+      const __m256i ye = clamp_epi64_256(shift_out(ae), cl.lo, cl.hi);
+      const __m256i yo = clamp_epi64_256(shift_out(ao), cl.lo, cl.hi);
+      store8(py, _mm256_add_epi32(merge_even_odd_256(ye, yo), cl.zp32), count);
     };
     i = 0;
     for (; i + 8 <= c; i += 8) step(x + i, p.gamma + i, p.beta + i, y + i, 8);
