@@ -158,7 +158,8 @@ add_custom_target(vedet_fuzz_model_loader ALL DEPENDS ${fuzz_bin})
 add_dependencies(vedet_fuzz_model_loader vedet_schema_header)
 
 # A fixed sweep of truncations and byte changes under the sanitizers, then a short fuzzing run
-# from the model and a few truncations (new inputs go to ${WORK}/fuzz_corpus, emptied by the
+# from the model, a few truncations and the inputs that once crashed the loader
+# (fuzz_regressions/, each run first; new inputs go to ${WORK}/fuzz_corpus, emptied by the
 # fixture; a crashing input is written to ${WORK}/fuzz_artifacts).
 add_test(NAME int8.fuzz_sweep COMMAND ${fuzz_bin})
 set_tests_properties(int8.fuzz_sweep PROPERTIES FIXTURES_REQUIRED vedet_int8_model
@@ -166,6 +167,6 @@ set_tests_properties(int8.fuzz_sweep PROPERTIES FIXTURES_REQUIRED vedet_int8_mod
 add_test(NAME int8.fuzz_model_loader
   COMMAND ${fuzz_bin} -max_total_time=20 -runs=200000 -rss_limit_mb=2048 -timeout=20
     -print_final_stats=1 -artifact_prefix=${WORK}/fuzz_artifacts/
-    ${WORK}/fuzz_corpus ${WORK}/fuzz_seeds)
+    ${WORK}/fuzz_corpus ${WORK}/fuzz_seeds ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_regressions)
 set_tests_properties(int8.fuzz_model_loader PROPERTIES FIXTURES_REQUIRED vedet_int8_model
   LABELS "int8;fuzz" TIMEOUT 300)

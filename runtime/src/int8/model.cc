@@ -94,6 +94,32 @@ const ActQuant* Model::activation(const std::string& name) const {
   return it == activations_.end() ? nullptr : &it->second;
 }
 
+namespace {
+
+// The Verifier checks a vector's length prefix for 4-byte alignment only; a corrupt file can
+// shift a vector of 8-byte scalars off its alignment, and reading it is undefined behaviour.
+template <class T>
+bool aligned_vector(const flatbuffers::Vector<T>* v) {
+  return v == nullptr || reinterpret_cast<uintptr_t>(v->Data()) % alignof(T) == 0;
+}
+
+// Every vector of 8-byte scalars in the schema (vedet.fbs: [double] and [long]).
+bool wide_vectors_aligned(const fb::Model* m) {
+  if (const fb::ModelConfig* c = m->config())
+    if (!aligned_vector(c->pc_range()) || !aligned_vector(c->post_center_range())) return false;
+  if (const fb::Rig* r = m->rig())
+    if (r->cameras())
+      for (const fb::Camera* cam : *r->cameras())
+        if (cam && (!aligned_vector(cam->intrinsic()) || !aligned_vector(cam->cam2lidar())))
+          return false;
+  if (m->tensors())
+    for (const fb::Tensor* t : *m->tensors())
+      if (t && !aligned_vector(t->shape())) return false;
+  return true;
+}
+
+}  // namespace
+
 bool Model::load(const void* data, size_t size, std::string* error) {
   root_ = nullptr;
   if (!data) return fail(error, "no model data");
@@ -109,6 +135,8 @@ bool Model::load(const void* data, size_t size, std::string* error) {
   if (!fb::VerifyModelBuffer(verifier))
     return fail(error, "corrupt model file (flatbuffers verification failed)");
   const fb::Model* m = fb::GetModel(bytes);
+  if (!wide_vectors_aligned(m))
+    return fail(error, "corrupt model file (a vector of 8-byte values is misaligned)");
   if (m->schema_version() == 0 || m->schema_version() > kSchemaVersion)
     return fail(error, "model schema version " + std::to_string(m->schema_version()) +
                            " is not supported (this runtime reads versions 1 to " +
