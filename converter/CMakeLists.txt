@@ -10,6 +10,7 @@ add_library(vedet_host
   io/detections_json.cc
   io/float_job.cc
   io/int8_job.cc
+  io/output_file.cc
   convert/convert.cc
   convert/model_writer.cc
   convert/gptq.cc

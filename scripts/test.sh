@@ -19,9 +19,10 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
   (cd build-aarch64 && ctest --output-on-failure --timeout 1500 -j 2)
   # The aarch64 float path against the PyTorch reference under qemu: the small 2-frame case
   # and the R50 configuration at full size (9,504 tokens).
+  # Every aarch64 binary runs through targets/qemu-aarch64-run (sysroot and glibc pinned).
+  qemu_run=targets/qemu-aarch64-run
   qrun=build-aarch64/vedet-run-qemu
-  printf '#!/bin/sh\nexec qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib %s "$@"\n' \
-    "$PWD/build-aarch64/bin/vedet-run" > "$qrun"
+  printf '#!/bin/sh\nexec %s %s "$@"\n' "$PWD/$qemu_run" "$PWD/build-aarch64/bin/vedet-run" > "$qrun"
   chmod +x "$qrun"
   /usr/bin/python3 tests/e2e/parity.py --vedet-run "$qrun" --work build-aarch64/e2e/tiny \
     --config models/vedet_tiny_test.json --rig models/rigs/nuscenes-scene0061-small.json \
@@ -50,20 +51,18 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
     for model in tiny.vdet tiny_defaults.vdet; do
       QEMU_CPU=$cpu /usr/bin/python3 tests/int8/backends_identical.py --vedet-run build-aarch64/bin/vedet-run \
         --work build/int8 --model $model \
-        --emulator "qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib"
+        --emulator "$qemu_run"
     done
   done
   # The same binary on three emulated cores: the run-time detection must see exactly what each
   # core has (qemu's default core is "max": dotprod and i8mm).
   for spec in "max:neon dotprod i8mm" "cortex-a76:neon dotprod" "cortex-a53:neon"; do
     cpu=${spec%%:*}
-    QEMU_CPU=$cpu VEDET_EXPECT_CPU=${spec#*:} qemu-aarch64 -L /usr/aarch64-linux-gnu \
-      -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib build-aarch64/bin/vedet_unit_tests \
+    QEMU_CPU=$cpu VEDET_EXPECT_CPU=${spec#*:} $qemu_run build-aarch64/bin/vedet_unit_tests \
       --gtest_filter='CpuFeatures.*:Geometry*:Decode*:FloatKernels.*:PositionalEncoding.*' \
       --gtest_brief=1
     # The ARM int8 kernels against the scalar ones on this core (a backend it lacks is skipped).
-    QEMU_CPU=$cpu qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib \
-      build-aarch64/bin/vedet_kernels_arm_tests --gtest_brief=1
+    QEMU_CPU=$cpu $qemu_run build-aarch64/bin/vedet_kernels_arm_tests --gtest_brief=1
   done
 fi
 echo "== all tests passed in $(( $(date +%s) - start )) s"

@@ -22,9 +22,7 @@ set(CMAKE_FIND_ROOT_PATH_MODE_INCLUDE BOTH)
 set(CMAKE_FIND_ROOT_PATH_MODE_PACKAGE BOTH)
 set(CMAKE_PREFIX_PATH /usr/lib/aarch64-linux-gnu/cmake /usr/share/cmake /usr/share/eigen3/cmake)
 
-# Run target binaries (tests, gtest discovery) under user-mode emulation. QEMU_CPU picks the
+# Run target binaries (tests, gtest discovery) under user-mode emulation, through the runner
+# that pins the sysroot and its glibc (targets/qemu-aarch64-run says why). QEMU_CPU picks the
 # emulated core (max: dotprod and i8mm; cortex-a76: dotprod; cortex-a53: plain NEON).
-# LD_LIBRARY_PATH pins the cross toolchain's glibc: with the arm64 multiarch libc6 also
-# installed, the loader would otherwise mix the two builds and hang at the first thread.
-set(CMAKE_CROSSCOMPILING_EMULATOR
-  qemu-aarch64;-L;/usr/aarch64-linux-gnu;-E;LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib)
+set(CMAKE_CROSSCOMPILING_EMULATOR ${CMAKE_CURRENT_LIST_DIR}/qemu-aarch64-run)

@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "vedet/error.h"
+#include "vedet/host/output_file.h"
 
 namespace vedet {
 
@@ -81,13 +82,15 @@ cv::Mat draw_bev(const ModelConfig& cfg, const std::vector<BevLayer>& layers, fl
 }
 
 void write_png(const std::string& path, const cv::Mat& img) {
+  std::vector<unsigned char> png;
   bool ok = false;
   try {
-    ok = cv::imwrite(path, img);
+    ok = cv::imencode(".png", img, png);
   } catch (const cv::Exception&) {
     ok = false;
   }
-  if (!ok) throw Error(path, "cannot write the PNG picture");
+  if (!ok) throw Error(path, "cannot encode the PNG picture");
+  write_file_atomic(path, png.data(), png.size());
 }
 
 void write_bev_png(const std::string& path, const ModelConfig& cfg,

@@ -1,5 +1,6 @@
 // Shared command-line handling of the tools: --flag value parsing, one-line errors, exit codes
-// (1: a file or its content is wrong; 2: bad usage).
+// (1: a file or its content is wrong; 2: bad usage, including an output that would replace an
+// input).
 #pragma once
 #include <cstdio>
 #include <cstdlib>
@@ -8,6 +9,8 @@
 #include <set>
 #include <string>
 #include <vector>
+
+#include "vedet/host/output_file.h"
 
 namespace vedet {
 namespace cli {
@@ -77,14 +80,38 @@ class Args {
   bool help_ = false;
 };
 
-// Runs a tool's body and turns what it throws into the exit codes: usage errors print the
-// message and the usage text (exit 2), everything else one error line (exit 1).
+// Before anything is read: refuses (SameFileError, exit 2) an output file flag whose path is the
+// same file as an input flag's, or two outputs naming one file; then protects every input from
+// being replaced by any later write (the files written into output directories included).
+inline void check_outputs(const Args& a, const std::vector<std::string>& input_flags,
+                          const std::vector<std::string>& output_flags) {
+  std::vector<NamedPath> in, out;
+  std::vector<std::string> paths;
+  for (const std::string& f : input_flags)
+    for (const std::string& p : a.all(f)) {
+      in.push_back({f, p});
+      paths.push_back(p);
+    }
+  for (const std::string& f : output_flags)
+    for (const std::string& p : a.all(f)) out.push_back({f, p});
+  const std::string problem = same_file_problem(in, out);
+  if (!problem.empty()) throw SameFileError(problem);
+  protect_inputs(paths);
+}
+
+// Runs a tool's body and turns what it throws into the exit codes, each with one line on
+// stderr: usage errors and outputs that would replace an input exit 2, everything else 1.
+// Temporaries of unfinished outputs are removed on SIGINT, SIGTERM and SIGHUP.
 template <class Body>
-int run_tool(const char* tool, const char* usage, Body&& body) {
+int run_tool(const char* tool, Body&& body) {
+  install_output_cleanup_on_signals();
   try {
     return body();
   } catch (const UsageError& e) {
-    std::fprintf(stderr, "%s: %s\n%s", tool, e.what.c_str(), usage);
+    std::fprintf(stderr, "%s: %s (see %s --help)\n", tool, e.what.c_str(), tool);
+    return 2;
+  } catch (const SameFileError& e) {
+    std::fprintf(stderr, "%s: error: %s\n", tool, e.what());
     return 2;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "%s: error: %s\n", tool, e.what());

@@ -6,6 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "bev_picture.h"
 #include "vedet/error.h"
 
 namespace vedet {
@@ -65,7 +66,7 @@ void write_sqnr_png(const std::string& path, const DriftResult& r, double thresh
     std::snprintf(buf, sizeof buf, "threshold %.0f dB", threshold_db);
     cv::putText(img, buf, {left + pw + 20, top + 25 + 24 * 3}, cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1);
   }
-  if (!cv::imwrite(path, img)) throw Error(path, "cannot write PNG");
+  write_png(path, img);
 }
 
 }  // namespace vedet

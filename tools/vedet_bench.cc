@@ -20,6 +20,7 @@
 #include "vedet/cpu_features.h"
 #include "vedet/float/decoder.h"
 #include "vedet/host/inputs.h"
+#include "vedet/host/output_file.h"
 #include "vedet/host/random_weights.h"
 
 namespace {
@@ -177,6 +178,19 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--rig") && i + 1 < argc) g_rig = argv[++i];
     else if (!std::strcmp(argv[i], "--model") && i + 1 < argc) g_model = argv[++i];
     else rest.push_back(argv[i]);
+  }
+  // Google Benchmark writes --benchmark_out=FILE itself (not atomically): it must not be an input.
+  std::vector<vedet::NamedPath> outputs;
+  for (size_t i = 1; i < rest.size(); ++i) {
+    const std::string s = rest[i];
+    if (s.rfind("--benchmark_out=", 0) == 0) outputs.push_back({"benchmark_out", s.substr(16)});
+    else if (s == "--benchmark_out" && i + 1 < rest.size()) outputs.push_back({"benchmark_out", rest[i + 1]});
+  }
+  const std::string problem = vedet::same_file_problem(
+      {{"config", g_config}, {"rig", g_rig}, {"model", g_model}}, outputs);
+  if (!problem.empty()) {
+    std::fprintf(stderr, "vedet-bench: error: %s\n", problem.c_str());
+    return 2;
   }
   int n = static_cast<int>(rest.size());
   benchmark::Initialize(&n, rest.data());

@@ -38,6 +38,8 @@ int run(int argc, char** argv) {
     std::fputs(kUsage, stdout);
     return 0;
   }
+  vedet::cli::check_outputs(a, {"checkpoint", "config", "rig", "calib", "calib-prev", "calib-motion"},
+                            {"out"});
   vedet::ConvertOptions o;
   o.checkpoint = a.need("checkpoint");
   o.config = a.need("config");
@@ -90,5 +92,5 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  return vedet::cli::run_tool("vedet-convert", kUsage, [&] { return run(argc, argv); });
+  return vedet::cli::run_tool("vedet-convert", [&] { return run(argc, argv); });
 }

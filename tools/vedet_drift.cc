@@ -6,11 +6,11 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
-#include <fstream>
 
 #include "cli.h"
 #include "vedet/error.h"
 #include "vedet/host/drift.h"
+#include "vedet/host/output_file.h"
 #ifdef VEDET_HAVE_OPENCV
 #include "bev_picture.h"
 #include "drift_plot.h"
@@ -49,6 +49,10 @@ int run(int argc, char** argv) {
     std::fputs(kUsage, stdout);
     return 0;
   }
+  vedet::cli::check_outputs(a,
+                            {"model", "checkpoint", "config", "rig", "features", "prev-features",
+                             "motion"},
+                            {"json"});
   vedet::DriftFiles f{a.need("model"),    a.need("checkpoint"),   a.need("config"), a.need("rig"),
                       a.need("features"), a.get("prev-features"), a.get("motion")};
   const double fail_db = parse_number(a, "fail-below-sqnr", 0);
@@ -56,21 +60,18 @@ int run(int argc, char** argv) {
   const vedet::DriftResult r = vedet::compute_drift(f, a.get_int("threads", 0));
   std::fputs(vedet::format_drift(r, false).c_str(), stdout);
   if (a.has("json")) {
-    const std::string path = a.get("json");
-    std::ofstream js(path);
-    if (!js) throw vedet::Error(path, "cannot create file");
-    js << vedet::drift_json(r);
-    if (!js) throw vedet::Error(path, "write failed");
+    vedet::write_file_atomic(a.get("json"), vedet::drift_json(r));
   }
   if (a.has("report")) {
     const std::string dir = a.get("report");
     if (mkdir(dir.c_str(), 0755) != 0 && errno != EEXIST)
       throw vedet::Error(dir, "cannot create directory");
-    std::ofstream md(dir + "/report.md");
-    md << "# int8 drift: " << r.cfg.name << "\n\nModel `" << f.model << "`, features `"
-       << f.features << "`.\n\n" << vedet::format_drift(r, true)
-       << "\n![SQNR per layer](sqnr.png)\n\n![float and int8 detections](bev.png)\n";
-    if (!md) throw vedet::Error(dir + "/report.md", "write failed");
+    vedet::write_file_atomic(dir + "/report.md",
+                             "# int8 drift: " + r.cfg.name + "\n\nModel `" + f.model +
+                                 "`, features `" + f.features + "`.\n\n" +
+                                 vedet::format_drift(r, true) +
+                                 "\n![SQNR per layer](sqnr.png)\n\n"
+                                 "![float and int8 detections](bev.png)\n");
 #ifdef VEDET_HAVE_OPENCV
     vedet::write_sqnr_png(dir + "/sqnr.png", r, fail_db);
     vedet::write_bev_png(dir + "/bev.png", r.cfg,
@@ -101,5 +102,5 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  return vedet::cli::run_tool("vedet-drift", kUsage, [&] { return run(argc, argv); });
+  return vedet::cli::run_tool("vedet-drift", [&] { return run(argc, argv); });
 }

@@ -20,6 +20,7 @@ int run(int argc, char** argv) {
     std::fputs(kUsage, stdout);
     return 0;
   }
+  vedet::cli::check_outputs(a, {"pred", "gt"}, {"json"});
   const std::string pred = a.need("pred"), gt = a.need("gt");
   if (a.has("frame") && a.get("frame").empty()) throw vedet::cli::UsageError{"--frame needs an id"};
   const vedet::eval::EvalResult r = vedet::eval::evaluate_files(gt, pred, a.get("frame"));
@@ -31,5 +32,5 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  return vedet::cli::run_tool("vedet-eval", kUsage, [&] { return run(argc, argv); });
+  return vedet::cli::run_tool("vedet-eval", [&] { return run(argc, argv); });
 }

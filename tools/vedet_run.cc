@@ -113,6 +113,10 @@ int run(int argc, char** argv) {
     std::fputs(kUsage, stdout);
     return 0;
   }
+  vedet::cli::check_outputs(a,
+                            {"checkpoint", "config", "rig", "features", "prev-features", "motion",
+                             "model", "gt", "camera-images"},
+                            {"out", "bev", "picture"});
   if (a.has("list-backends")) {
     for (int i = 0; i < vedet::int8::int8_backend_count(); ++i) {
       const vedet::int8::BackendInfo b = vedet::int8::int8_backend(i);
@@ -229,5 +233,5 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  return vedet::cli::run_tool("vedet-run", kUsage, [&] { return run(argc, argv); });
+  return vedet::cli::run_tool("vedet-run", [&] { return run(argc, argv); });
 }

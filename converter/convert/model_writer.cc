@@ -4,6 +4,7 @@
 #include <set>
 
 #include "vedet/error.h"
+#include "vedet/host/output_file.h"
 #include "vedet/int8/model.h"
 
 namespace vedet {
@@ -82,11 +83,8 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
                                      cfg, rig, tensor_vec, plan, calib, acts_vec);
   fb::FinishModelBuffer(b, model);
 
-  FILE* f = std::fopen(path.c_str(), "wb");
-  if (!f) throw Error(path, "cannot open for writing");
   const size_t n = b.GetSize();
-  const bool ok = std::fwrite(b.GetBufferPointer(), 1, n, f) == n;
-  if (std::fclose(f) != 0 || !ok) throw Error(path, "write failed");
+  write_file_atomic(path, b.GetBufferPointer(), n);
   return n;
 }
 

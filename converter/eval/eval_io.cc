@@ -1,6 +1,5 @@
 // vedet-eval's files: frames of detections in, OUT.json and the text table out.
 #include <cstdio>
-#include <fstream>
 #include <set>
 
 #include <nlohmann/json.hpp>
@@ -8,6 +7,7 @@
 #include "../io/json_util.h"
 #include "vedet/error.h"
 #include "vedet/host/eval.h"
+#include "vedet/host/output_file.h"
 
 namespace vedet {
 namespace eval {
@@ -162,10 +162,7 @@ std::string result_json(const EvalResult& r) {
 }
 
 void write_result_json(const std::string& path, const EvalResult& r) {
-  std::ofstream f(path);
-  if (!f) throw Error(path, "cannot create file");
-  f << result_json(r);
-  if (!f) throw Error(path, "write failed");
+  write_file_atomic(path, result_json(r));
 }
 
 std::string result_table(const EvalResult& r) {

@@ -1,8 +1,8 @@
-#include <fstream>
 
 #include <nlohmann/json.hpp>
 
 #include "vedet/host/inputs.h"
+#include "vedet/host/output_file.h"
 
 namespace vedet {
 
@@ -23,10 +23,7 @@ void write_detections_json(const std::string& path, const std::string& precision
     o["velocity"] = {d.velocity[0], d.velocity[1]};
     j["detections"].push_back(o);
   }
-  std::ofstream f(path);
-  if (!f) throw Error(path, "cannot create file");
-  f << j.dump(1) << "\n";
-  if (!f) throw Error(path, "write failed");
+  write_file_atomic(path, j.dump(1) + "\n");
 }
 
 }  // namespace vedet

@@ -3,6 +3,7 @@
 #include <limits>
 
 #include "vedet/host/inputs.h"
+#include "vedet/host/output_file.h"
 
 namespace vedet {
 
@@ -104,15 +105,13 @@ void save_npy(const std::string& path, const float* data, const std::vector<int6
   const size_t total = 10 + h.size() + 1;
   h.append((64 - total % 64) % 64, ' ');
   h += '\n';
-  std::ofstream f(path, std::ios::binary);
-  if (!f) throw Error(path, "cannot create file");
   const unsigned char pre[10] = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0,
                                  static_cast<unsigned char>(h.size() & 0xff),
                                  static_cast<unsigned char>(h.size() >> 8)};
-  f.write(reinterpret_cast<const char*>(pre), 10);
-  f.write(h.data(), static_cast<std::streamsize>(h.size()));
-  f.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(numel * 4));
-  if (!f) throw Error(path, "write failed");
+  std::string bytes(reinterpret_cast<const char*>(pre), 10);
+  bytes += h;
+  bytes.append(reinterpret_cast<const char*>(data), numel * 4);
+  write_file_atomic(path, bytes);
 }
 
 void check_features(const std::string& path, const NpyArray& a, int cameras, int channels, int h,

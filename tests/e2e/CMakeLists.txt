@@ -98,3 +98,12 @@ add_test(NAME picture.cameras
   COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/camera_picture.py --vedet-run $<TARGET_FILE:vedet-run>
     --work ${WORK}/camera_picture)
 set_tests_properties(picture.cameras PROPERTIES LABELS "e2e")
+
+# Outputs never replace an input and are never half-written (tests/e2e/output_safety.py): every
+# tool's output flags onto its input flags (path, symbolic and hard link), a full filesystem, a
+# file-size limit, conversions killed half-way. Uses the int8 fixture's tiny model and case.
+add_test(NAME reliability.output_safety
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/output_safety.py --bin $<TARGET_FILE_DIR:vedet-run>
+    --fixture ${CMAKE_BINARY_DIR}/int8 --work ${WORK}/output_safety)
+set_tests_properties(reliability.output_safety PROPERTIES LABELS "e2e;reliability"
+  FIXTURES_REQUIRED vedet_int8_model TIMEOUT 600)

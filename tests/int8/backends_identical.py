@@ -2,7 +2,7 @@
 """Every int8 backend this CPU runs gives the scalar kernels' dumps and detections byte for byte,
 at 1 and 2 threads, on the fixture model (tests/int8/bad_model_inputs.py make).
 
-    backends_identical.py --vedet-run EXE --work DIR [--model NAME] [--emulator 'qemu-aarch64 -L ...']
+    backends_identical.py --vedet-run EXE --work DIR [--model NAME] [--emulator targets/qemu-aarch64-run]
 
 NAME: the fixture model in DIR (tiny.vdet: every int16 group and smoothing; tiny_defaults.vdet:
 the converter's defaults).
