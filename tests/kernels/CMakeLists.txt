@@ -1,4 +1,4 @@
-add_executable(vedet_kernel_tests test_gemm_scalar.cc test_int8_kernels.cc)
+add_executable(vedet_kernel_tests test_gemm_scalar.cc test_int8_kernels.cc test_kernel_tables.cc)
 target_link_libraries(vedet_kernel_tests PRIVATE vedet_core GTest::gtest_main)
 vedet_warnings(vedet_kernel_tests)
 vedet_discover_gtests(vedet_kernel_tests LABELS kernels arm)

@@ -1,7 +1,9 @@
 // The int8 runtime's kernels as one table per backend, chosen at run time from the CPU's
 // features. Every entry has the signature of its scalar reference (gemm.h, attention.h,
-// elementwise.h) and must give the same bytes on every input; a backend without its own
-// version of an operation points at the next best one (e.g. i8mm's attention is dotprod's).
+// elementwise.h) and must give the same bytes on every input. A backend's table starts from
+// the table it improves on and overrides, by name, only the entries it implements (e.g. i8mm's
+// attention is dotprod's); the tables live beside their kernels (x86/backends_x86.cc,
+// arm/backends_arm.cc) and select.cc lists them, best first.
 #pragma once
 #include <cstdint>
 
@@ -50,6 +52,15 @@ struct Int8Kernels {
   void (*layernorm_s16s16)(const int16_t* in, int rows, const quant::LayerNormParams& p,
                            int16_t* out);
 };
+
+// Every entry of Int8Kernels, in order. tests/kernels/test_kernel_tables.cc checks each entry of
+// every backend against the scalar table (a test per entry is required to compile), and no
+// table may leave one empty.
+#define VEDET_INT8_KERNEL_ENTRIES(X)                                                           \
+  X(gemm_s8s8_s32) X(gemm_s8s8_requant) X(gemm_s8s8_requant_s16) X(gemm_dual_s8s8_requant)     \
+  X(gemm_dual_s8s8_requant_s16) X(gemm_s16s8_requant) X(gemm_s16s8_requant_s16)                \
+  X(gemm_s16s16_requant) X(gemm_s16s16_requant_s16) X(gemm_s16s8_s64) X(attention_s8)          \
+  X(attention_s16) X(add_s16s16_s16) X(layernorm_s16s16)
 
 // The reference table (always available).
 const Int8Kernels& int8_kernels_scalar();

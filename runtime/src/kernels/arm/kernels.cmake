@@ -4,6 +4,7 @@
 # __attribute__((target(...))) on their own bodies, so nothing else in these objects needs more
 # than armv8.0 (no LSE atomics, no sdot outside the dotprod functions).
 target_sources(vedet_core PRIVATE
+  ${CMAKE_CURRENT_LIST_DIR}/backends_arm.cc
   ${CMAKE_CURRENT_LIST_DIR}/epilogue_neon.cc
   ${CMAKE_CURRENT_LIST_DIR}/gemm_neon.cc
   ${CMAKE_CURRENT_LIST_DIR}/attention_neon.cc
