@@ -14,6 +14,27 @@ option(VEDET_BUILD_TOOLS "Build the command-line tools" ON)
 option(VEDET_BUILD_TESTS "Build the tests" ON)
 option(VEDET_BUILD_BENCH "Build vedet-bench (Google Benchmark)" ON)
 option(VEDET_WERROR "Treat warnings as errors" OFF)
+# Sanitizer builds (scripts/test_sanitizers.sh): every target compiled and linked with
+# -fsanitize=VEDET_SANITIZE (address,undefined or thread). VEDET_FUZZ adds the libFuzzer
+# targets of tests/fuzz (clang with libclang-rt-dev; every object gets -fsanitize=fuzzer-no-link
+# for coverage).
+set(VEDET_SANITIZE "" CACHE STRING "Sanitizers for every target, e.g. address,undefined or thread")
+option(VEDET_FUZZ "Build the libFuzzer targets (clang)" OFF)
+# OFF: only the scalar int8 kernels and the generic float kernels (the sanitizer builds, where
+# the SIMD files would take most of the build time; the kernel tests check them byte for byte
+# against the scalar ones in the ordinary builds).
+option(VEDET_SIMD_KERNELS "Compile the SIMD kernels" ON)
+if(VEDET_SANITIZE)
+  add_compile_options(-fsanitize=${VEDET_SANITIZE} -fno-sanitize-recover=all
+    -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=${VEDET_SANITIZE})
+endif()
+if(VEDET_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "VEDET_FUZZ needs clang (-DCMAKE_CXX_COMPILER=clang++)")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
 
 include(GNUInstallDirs)
 include(cmake/vedet_helpers.cmake)

@@ -29,27 +29,31 @@ install(TARGETS vedet_quant EXPORT vedetTargets)
 install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 
 # ---- compile checks (part of the default build, nothing links them) ----
-# 1. The whole library builds without exceptions and RTTI.
-add_library(vedet_quant_noexcept_check OBJECT
-  ${VEDET_QUANT_RUNTIME_SOURCES} ${VEDET_QUANT_HOST_SOURCES})
-target_include_directories(vedet_quant_noexcept_check PRIVATE
-  ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_compile_options(vedet_quant_noexcept_check PRIVATE -fno-exceptions -fno-rtti)
-vedet_warnings(vedet_quant_noexcept_check)
+# (Not in sanitizer builds: they check the ordinary compile, and clang rejects <cmath> under
+# -mgeneral-regs-only on x86.)
+if(NOT VEDET_SANITIZE)
+  # 1. The whole library builds without exceptions and RTTI.
+  add_library(vedet_quant_noexcept_check OBJECT
+    ${VEDET_QUANT_RUNTIME_SOURCES} ${VEDET_QUANT_HOST_SOURCES})
+  target_include_directories(vedet_quant_noexcept_check PRIVATE
+    ${CMAKE_CURRENT_SOURCE_DIR}/include)
+  target_compile_options(vedet_quant_noexcept_check PRIVATE -fno-exceptions -fno-rtti)
+  vedet_warnings(vedet_quant_noexcept_check)
 
-# 2. The run-time sources and every inline run-time function of the headers contain no
-#    floating point: -mgeneral-regs-only (GCC >= 7 on x86-64, GCC/Clang on aarch64) makes any
-#    floating-point operation a compile error.
-add_library(vedet_quant_integer_only_check OBJECT
-  ${VEDET_QUANT_RUNTIME_SOURCES} src/check/runtime_headers.cc)
-target_include_directories(vedet_quant_integer_only_check PRIVATE
-  ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_compile_options(vedet_quant_integer_only_check PRIVATE -fno-exceptions -fno-rtti)
-check_cxx_compiler_flag(-mgeneral-regs-only VEDET_QUANT_HAS_GENERAL_REGS_ONLY)
-if(VEDET_QUANT_HAS_GENERAL_REGS_ONLY)
-  target_compile_options(vedet_quant_integer_only_check PRIVATE -mgeneral-regs-only)
-else()
-  message(STATUS "vedet_quant: -mgeneral-regs-only unsupported, integer-only check reduced to "
-    "-fno-exceptions -fno-rtti")
+  # 2. The run-time sources and every inline run-time function of the headers contain no
+  #    floating point: -mgeneral-regs-only (GCC >= 7 on x86-64, GCC/Clang on aarch64) makes any
+  #    floating-point operation a compile error.
+  add_library(vedet_quant_integer_only_check OBJECT
+    ${VEDET_QUANT_RUNTIME_SOURCES} src/check/runtime_headers.cc)
+  target_include_directories(vedet_quant_integer_only_check PRIVATE
+    ${CMAKE_CURRENT_SOURCE_DIR}/include)
+  target_compile_options(vedet_quant_integer_only_check PRIVATE -fno-exceptions -fno-rtti)
+  check_cxx_compiler_flag(-mgeneral-regs-only VEDET_QUANT_HAS_GENERAL_REGS_ONLY)
+  if(VEDET_QUANT_HAS_GENERAL_REGS_ONLY)
+    target_compile_options(vedet_quant_integer_only_check PRIVATE -mgeneral-regs-only)
+  else()
+    message(STATUS "vedet_quant: -mgeneral-regs-only unsupported, integer-only check reduced to "
+      "-fno-exceptions -fno-rtti")
+  endif()
+  vedet_warnings(vedet_quant_integer_only_check)
 endif()
-vedet_warnings(vedet_quant_integer_only_check)

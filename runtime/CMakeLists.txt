@@ -22,7 +22,10 @@ install(TARGETS vedet_core EXPORT vedetTargets)
 
 # SIMD int8 kernels: one translation unit per instruction set, each with its own flags (set in
 # these files); nothing else is compiled with them.
-if(VEDET_ARCH_X86)
+if(NOT VEDET_SIMD_KERNELS)
+  # Sanitizer builds: the scalar reference kernels only (every int8 run goes through them).
+  target_compile_definitions(vedet_core PRIVATE VEDET_SCALAR_KERNELS_ONLY)
+elseif(VEDET_ARCH_X86)
   include(src/kernels/x86/gemm.cmake OPTIONAL)
   include(src/kernels/x86/attention.cmake OPTIONAL)
 elseif(VEDET_ARCH_ARM64)
@@ -45,14 +48,17 @@ vedet_warnings(vedet_int8)
 install(TARGETS vedet_int8 EXPORT vedetTargets)
 
 # Compile check: everything a board runs (vedet_core without the host-side planner, and the
-# int8 runtime) builds with -fno-exceptions -fno-rtti.
-get_target_property(vedet_core_sources vedet_core SOURCES)
-list(FILTER vedet_core_sources EXCLUDE REGEX "plan_arena\\.cc$")
-add_library(vedet_runtime_noexcept_check OBJECT ${vedet_core_sources} src/int8/model.cc
-  src/int8/session.cc src/c_api/vedet_c.cc)
-target_link_libraries(vedet_runtime_noexcept_check PRIVATE vedet_quant vedet_schema Threads::Threads)
-target_include_directories(vedet_runtime_noexcept_check PRIVATE include)
-target_compile_options(vedet_runtime_noexcept_check PRIVATE -fno-exceptions -fno-rtti)
-vedet_warnings(vedet_runtime_noexcept_check)
+# int8 runtime) builds with -fno-exceptions -fno-rtti. Not repeated in sanitizer builds.
+if(NOT VEDET_SANITIZE)
+  get_target_property(vedet_core_sources vedet_core SOURCES)
+  list(FILTER vedet_core_sources EXCLUDE REGEX "plan_arena\\.cc$")
+  add_library(vedet_runtime_noexcept_check OBJECT ${vedet_core_sources} src/int8/model.cc
+    src/int8/session.cc src/c_api/vedet_c.cc)
+  target_link_libraries(vedet_runtime_noexcept_check PRIVATE vedet_quant vedet_schema
+    Threads::Threads)
+  target_include_directories(vedet_runtime_noexcept_check PRIVATE include)
+  target_compile_options(vedet_runtime_noexcept_check PRIVATE -fno-exceptions -fno-rtti)
+  vedet_warnings(vedet_runtime_noexcept_check)
+endif()
 
 add_subdirectory(float)

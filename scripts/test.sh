@@ -1,15 +1,25 @@
 #!/usr/bin/env bash
-# The test command: installs what is missing, builds, runs every test (host), then cross-builds
-# for aarch64 and runs the unit tests under qemu.
+# The test command: installs what is missing, builds, runs every test (host), then the
+# sanitizer builds (ASan+UBSan with the fuzz targets, ThreadSanitizer: scripts/test_sanitizers.sh),
+# then cross-builds for aarch64 and runs the unit tests under qemu. Each part prints its time.
 #   scripts/test.sh            everything
-#   VEDET_SKIP_ARM=1 scripts/test.sh   host only
+#   VEDET_SKIP_ARM=1 scripts/test.sh          no aarch64 part
+#   VEDET_SKIP_SANITIZERS=1 scripts/test.sh   no sanitizer part
 set -euo pipefail
 cd "$(dirname "$0")/.."
 start=$(date +%s)
 bash scripts/setup.sh
 bash scripts/build.sh
+t_build=$(date +%s)
 echo "== host tests"
 (cd build && ctest --output-on-failure --timeout 1500 -j 2)
+t_host=$(date +%s)
+echo "== host: set-up and build $((t_build - start)) s, tests $((t_host - t_build)) s"
+if [ "${VEDET_SKIP_SANITIZERS:-0}" != 1 ]; then
+  echo "== sanitizers"
+  bash scripts/test_sanitizers.sh
+fi
+t_san=$(date +%s)
 if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
   echo "== aarch64 cross build and tests under qemu"
   bash scripts/setup_arm64.sh
@@ -65,4 +75,5 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
     QEMU_CPU=$cpu $qemu_run build-aarch64/bin/vedet_kernels_arm_tests --gtest_brief=1
   done
 fi
-echo "== all tests passed in $(( $(date +%s) - start )) s"
+t_end=$(date +%s)
+echo "== all tests passed in $((t_end - start)) s (host $((t_host - start)) s, sanitizers $((t_san - t_host)) s, aarch64 $((t_end - t_san)) s)"

@@ -54,7 +54,7 @@ NpyArray load_npy(const std::string& path) {
   if (!f.read(&h[0], hlen)) throw Error(path, "truncated .npy header");
   const std::string descr = header_field(h, "descr");
   if (descr != "'<f4'")
-    throw Error(path, "dtype " + (descr.empty() ? std::string("?") : descr) +
+    throw Error(path, "dtype " + (descr.empty() ? std::string("?") : printable(descr)) +
                           " is not supported: features must be float32 ('<f4')");
   if (header_field(h, "fortran_order").rfind("True", 0) == 0)
     throw Error(path, "Fortran-order arrays are not supported: save in C order");

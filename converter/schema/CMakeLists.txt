@@ -30,5 +30,9 @@ target_include_directories(vedet_schema INTERFACE
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_include_directories(vedet_schema SYSTEM INTERFACE
   $<BUILD_INTERFACE:${VEDET_FLATBUFFERS_INCLUDE}>)
+# Tensor payloads are 64-byte aligned in the file (ForceVectorAlignment(..., 64)): above the
+# flatbuffers default limit of 32, which its builder asserts in builds with assertions on. Every
+# user of the schema sees the same limit.
+target_compile_definitions(vedet_schema INTERFACE FLATBUFFERS_MAX_ALIGNMENT=64)
 install(TARGETS vedet_schema EXPORT vedetTargets)
 install(FILES ${schema_out}/vedet_generated.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/vedet/schema)

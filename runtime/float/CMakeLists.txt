@@ -4,7 +4,9 @@ add_library(vedet_float
   src/decoder.cc
   src/float_kernels_select.cc
   src/float_kernels_generic.cc)
-if(VEDET_ARCH_X86)
+if(NOT VEDET_SIMD_KERNELS)
+  target_compile_definitions(vedet_float PRIVATE VEDET_SCALAR_KERNELS_ONLY)
+elseif(VEDET_ARCH_X86)
   target_sources(vedet_float PRIVATE src/float_kernels_avx2.cc src/float_kernels_avx512.cc)
   set_source_files_properties(src/float_kernels_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
   set_source_files_properties(src/float_kernels_avx512.cc PROPERTIES

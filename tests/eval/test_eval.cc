@@ -166,7 +166,8 @@ TEST(Eval, ScaleError) {
   // Length doubled: intersection V, union V + 2V - V = 2V, IoU 1/2, ASE = 1 - 1/2.
   // One match: rec = [1], the confidence is 0.8 at every recall point, so the error curve is
   // the single error from index 11 to 100.
-  const ClassResult& c = cls(one_pair("car", 0, 2.0, 1, 1, -2), "car");
+  const EvalResult r = one_pair("car", 0, 2.0, 1, 1, -2);  // (kept: c refers into it)
+  const ClassResult& c = cls(r, "car");
   EXPECT_NEAR(*c.ase, 0.5, 1e-12);
   EXPECT_NEAR(*c.ate, 0, 1e-12);
   EXPECT_NEAR(*c.aoe, 0, 1e-12);
@@ -181,7 +182,8 @@ TEST(Eval, OrientationError) {
   EXPECT_NEAR(*cls(one_pair("car", M_PI, 1, 0, 1, -2), "car").aoe, M_PI, 1e-12);
   EXPECT_NEAR(*cls(one_pair("car", 2 * M_PI - 0.1, 1, 0, 1, -2), "car").aoe, 0.1, 1e-9);
   // Barrier: period pi, off by pi is 0, off by pi/2 is pi/2.
-  const ClassResult& b = cls(one_pair("barrier", M_PI, 1, 0, 1, -2), "barrier");
+  const EvalResult rb = one_pair("barrier", M_PI, 1, 0, 1, -2);  // (kept: b refers into it)
+  const ClassResult& b = cls(rb, "barrier");
   EXPECT_NEAR(*b.aoe, 0, 1e-12);
   EXPECT_FALSE(b.ave.has_value());
   EXPECT_NEAR(*cls(one_pair("barrier", M_PI / 2, 1, 0, 1, -2), "barrier").aoe, M_PI / 2, 1e-12);

@@ -35,7 +35,7 @@ struct AlignedCopy {
   size_t n;
   explicit AlignedCopy(const std::vector<uint8_t>& v)
       : p(static_cast<uint8_t*>(::operator new(v.size() + 1, std::align_val_t(64)))), n(v.size()) {
-    std::memcpy(p, v.data(), v.size());
+    if (!v.empty()) std::memcpy(p, v.data(), v.size());
   }
   ~AlignedCopy() { ::operator delete(p, std::align_val_t(64)); }
   bool verifies() const {

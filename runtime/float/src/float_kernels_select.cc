@@ -8,7 +8,7 @@ namespace fp {
 
 const FloatKernels* select_float_kernels(const char* name) {
   const bool any = name == nullptr || name[0] == '\0' || std::strcmp(name, "auto") == 0;
-#if defined(__x86_64__)
+#if defined(__x86_64__) && !defined(VEDET_SCALAR_KERNELS_ONLY)
   const CpuFeatures& f = cpu_features();
   const bool has512 = f.avx512f && f.avx512bw && f.avx512dq && f.avx512vl && f.fma;
   const bool has2 = f.avx2 && f.fma;

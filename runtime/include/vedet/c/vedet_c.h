@@ -5,6 +5,10 @@
  * A model's bytes are used in place and must outlive the model and its sessions.
  * vedet_session_run allocates nothing and takes no lock (worker threads that went idle for
  * longer than a frame are woken through a condition variable).
+ *
+ * Threads: a vedet_model is read-only once loaded; sessions of one model may run on different
+ * threads at the same time. Calls on one vedet_session must not overlap. vedet_model_free must
+ * come after every session of the model is freed.
  */
 #ifndef VEDET_C_H_
 #define VEDET_C_H_

@@ -6,6 +6,11 @@
 // nothing and computes in integers from the quantised features to the int32 head outputs;
 // floating point is used only to quantise the features (and the past cameras' poses) on entry
 // and to decode detections on exit.
+//
+// Threads: a loaded Model is never written after load(), so any number of Sessions of one Model
+// may run on different threads at the same time, each with its own arena and worker threads.
+// One Session runs one frame at a time: calls on the same Session must not overlap.
+// (tests/int8/test_concurrent_sessions.cc, also under ThreadSanitizer.)
 #pragma once
 #include <cstddef>
 #include <cstdint>

@@ -1,0 +1,104 @@
+#!/usr/bin/env python3
+"""Writes the committed seed corpora of the fuzz targets (tests/fuzz/corpus/<target>/): small
+valid inputs of each reader, written by numpy, torch and OpenCV (never by the readers under
+test). Run with /usr/bin/python3 from anywhere; the output is deterministic except for torch's
+zip timestamps.
+    make_seeds.py
+"""
+import json
+import os
+import shutil
+import struct
+
+import cv2
+import numpy as np
+import torch
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+CORPUS = os.path.join(HERE, "corpus")
+
+
+def target(name):
+    d = os.path.join(CORPUS, name)
+    shutil.rmtree(d, ignore_errors=True)
+    os.makedirs(d)
+    return d
+
+
+def main():
+    rng = np.random.default_rng(1)
+    d = target("npy")
+    np.save(os.path.join(d, "features_4d.npy"), rng.standard_normal((2, 3, 2, 4)).astype("<f4"))
+    np.save(os.path.join(d, "vector.npy"), np.arange(5, dtype="<f4"))
+    np.save(os.path.join(d, "empty.npy"), np.zeros((0, 3), dtype="<f4"))
+    np.save(os.path.join(d, "float64_refused.npy"), np.ones((2,), dtype="<f8"))
+
+    d = target("config")
+    for src in ("models/vedet_tiny_test.json", "tests/e2e/configs/tiny_deep_mlp_1frame.json"):
+        shutil.copyfile(os.path.join(ROOT, src), os.path.join(d, os.path.basename(src)))
+
+    d = target("rig")
+    rig = json.load(open(os.path.join(ROOT, "models/rigs/nuscenes-scene0061-small.json")))
+    json.dump(rig, open(os.path.join(d, "nuscenes_small.json"), "w"))
+    two = dict(rig)
+    two["cameras"] = rig["cameras"][:2]
+    json.dump(two, open(os.path.join(d, "two_cameras.json"), "w"))
+
+    d = target("motion")
+    eye = np.eye(4)
+    eye[0, 3] = -2.5
+    json.dump({"cur_from_past": eye.tolist(), "dt": 0.5}, open(os.path.join(d, "cur_from_past.json"), "w"))
+    cams = [c["cam2lidar"] for c in rig["cameras"]]
+    json.dump({"past_cam2lidar": cams, "dt": [0.5] * len(cams)},
+              open(os.path.join(d, "past_cam2lidar.json"), "w"))
+
+    d = target("eval_json")
+    box = {"label": "car", "score": 0.9, "center": [1.0, 2.0, -1.0], "size": [1.9, 4.5, 1.6],
+           "yaw": 0.3, "velocity": [0.5, 0.0]}
+    frames = {"frames": [{"id": "f0", "detections": [box, dict(box, label="pedestrian", score=0.4)]},
+                         {"id": "f1", "detections": []}]}
+    # The first byte picks the form (odd: with scores); the rest is the file.
+    open(os.path.join(d, "frames_scored"), "wb").write(b"\x01" + json.dumps(frames).encode())
+    open(os.path.join(d, "frames_gt"), "wb").write(b"\x00" + json.dumps(frames).encode())
+    one = {"detections": [box]}
+    open(os.path.join(d, "one_frame"), "wb").write(b"\x01" + json.dumps(one).encode())
+
+    d = target("safetensors")
+    def safetensors(path, tensors, metadata=None):
+        header, blob = {}, b""
+        for name, arr, dtype in tensors:
+            raw = arr.tobytes()
+            header[name] = {"dtype": dtype, "shape": list(arr.shape),
+                            "data_offsets": [len(blob), len(blob) + len(raw)]}
+            blob += raw
+        if metadata:
+            header["__metadata__"] = metadata
+        h = json.dumps(header).encode()
+        h += b" " * ((8 - len(h) % 8) % 8)
+        open(path, "wb").write(struct.pack("<Q", len(h)) + h + blob)
+    safetensors(os.path.join(d, "f32_f16.safetensors"),
+                [("a.weight", rng.standard_normal((3, 2)).astype("<f4"), "F32"),
+                 ("b.bias", rng.standard_normal((4,)).astype("<f2"), "F16")], {"format": "pt"})
+    safetensors(os.path.join(d, "bf16_scalar.safetensors"),
+                [("c", np.array(1.5, dtype="<f4"), "F32"),
+                 ("d", (rng.integers(0, 65535, (2, 2)).astype("<u2")), "BF16")])
+
+    d = target("torch_zip")
+    torch.manual_seed(1)
+    torch.save({"state_dict": {"w": torch.randn(3, 2), "b": torch.randn(4).half()},
+                "meta": {"epoch": 3, "name": "x"}}, os.path.join(d, "mmcv_dict.pth"))
+    base = torch.arange(12, dtype=torch.float32)
+    torch.save({"view": base.view(3, 4)[:, 1:], "bf16": torch.randn(2, 2).bfloat16()},
+               os.path.join(d, "views_bf16.pth"))
+
+    d = target("camera_image")
+    img = (rng.integers(0, 255, (18, 32, 3))).astype(np.uint8)
+    cv2.imwrite(os.path.join(d, "small.png"), img)
+    cv2.imwrite(os.path.join(d, "small.jpg"), img)
+    cv2.imwrite(os.path.join(d, "grey.png"), img[:, :, 0])
+    print(f"seeds written under {CORPUS}")
+
+
+if __name__ == "__main__":
+    main()
