@@ -9,6 +9,8 @@
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/mman.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -1119,6 +1121,50 @@ TEST_F(SessionRun, MissingPastFrame) {
   int n = 0;
   const char* e = s_.run(in, out_.data(), static_cast<int>(out_.size()), &n);
   ASSERT_NE(e, nullptr);
+}
+
+
+// A session whose arena cannot fit what the process may hold is refused by arithmetic, before
+// any allocation, with one line that says how much the arena needs and what limits it (here a
+// data-size limit far below the arena; the check runs in a child so the limit stays there).
+TEST(ModelLoader, ArenaAboveTheMemoryLimitIsRefusedBeforeAllocating) {
+  REQUIRE_CASE();
+  MappedFile f;
+  std::string err;
+  ASSERT_TRUE(f.open(the_case().model_path, &err)) << err;
+  Model m;
+  ASSERT_TRUE(m.load(f.data(), f.size(), &err)) << err;
+  const uint64_t need = Session::required_arena_bytes(m, 2);
+  int fds[2];
+  ASSERT_EQ(::pipe(fds), 0);
+  const pid_t pid = ::fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    ::close(fds[0]);
+    std::string message;
+    message.reserve(4096);  // before the limit
+    struct rlimit lim = {need / 2, need / 2};
+    ::setrlimit(RLIMIT_DATA, &lim);
+    Session s;
+    const bool ok = s.init(m, SessionOptions{2, nullptr, 0}, &message);
+    const std::string out = ok ? std::string("initialised") : message;
+    if (::write(fds[1], out.data(), out.size()) < 0) _exit(3);
+    _exit(ok ? 1 : 0);
+  }
+  ::close(fds[1]);
+  std::string got;
+  char buf[512];
+  for (ssize_t r; (r = ::read(fds[0], buf, sizeof buf)) > 0;) got.append(buf, size_t(r));
+  ::close(fds[0]);
+  int status = 0;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status)) << got;
+  std::printf("[measured] %s\n", got.c_str());
+  EXPECT_EQ(WEXITSTATUS(status), 0) << got;
+  EXPECT_EQ(got.rfind("the arena needs ", 0), 0u) << got;
+  EXPECT_NE(got.find("2 thread(s)"), std::string::npos) << got;
+  EXPECT_NE(got.find("more than the data-size limit (ulimit -d) of"), std::string::npos) << got;
+  EXPECT_EQ(got.find('\n'), std::string::npos) << got;
 }
 
 }  // namespace

@@ -1,7 +1,11 @@
 // The int8 decoder's frame loop (docs/architecture.md, docs/quantization.md).
 #include "vedet/int8/session.h"
 
+#include <sys/resource.h>
+#include <unistd.h>
+
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <new>
@@ -16,6 +20,34 @@ namespace int8 {
 namespace {
 
 uint64_t align64(uint64_t n) { return (n + 63) / 64 * 64; }
+
+// The most this process can hold, and what sets it: the machine's physical memory, or a
+// smaller address-space or data-size limit (ulimit -v / -d). UINT64_MAX when none is known.
+uint64_t memory_limit(const char** what) {
+  uint64_t lim = UINT64_MAX;
+  *what = "";
+  const long pages = ::sysconf(_SC_PHYS_PAGES), page = ::sysconf(_SC_PAGESIZE);
+  if (pages > 0 && page > 0) {
+    lim = static_cast<uint64_t>(pages) * static_cast<uint64_t>(page);
+    *what = "this machine's memory";
+  }
+  struct rlimit r;
+  if (::getrlimit(RLIMIT_AS, &r) == 0 && r.rlim_cur != RLIM_INFINITY && r.rlim_cur < lim) {
+    lim = r.rlim_cur;
+    *what = "the address-space limit (ulimit -v)";
+  }
+  if (::getrlimit(RLIMIT_DATA, &r) == 0 && r.rlim_cur != RLIM_INFINITY && r.rlim_cur < lim) {
+    lim = r.rlim_cur;
+    *what = "the data-size limit (ulimit -d)";
+  }
+  return lim;
+}
+
+std::string mib(uint64_t bytes) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.1f MiB", static_cast<double>(bytes) / (1024.0 * 1024.0));
+  return b;
+}
 int ceil_div(int a, int b) { return (a + b - 1) / b; }
 
 kernels::RequantParams requant_params(const LinearOp& op, const int32_t* bias = nullptr) {
@@ -141,9 +173,21 @@ bool Session::init(const Model& model, const SessionOptions& o, std::string* err
     }
     s.arena = static_cast<uint8_t*>(o.arena);
   } else {
+    // Refused by arithmetic before any allocation when it cannot fit (a board with less memory
+    // than the model asks for, or a model file declaring an absurd arena).
+    const std::string parts = " (" + mib(align64(model.arena_size())) + " of activations + " +
+                              std::to_string(threads) + " thread(s) x " +
+                              mib(align64(model.scratch_per_worker())) + " of scratch)";
+    const char* what = "";
+    const uint64_t limit = memory_limit(&what);
+    if (need > limit) {
+      *error = "the arena needs " + mib(need) + parts + ", more than " + what + " of " +
+               mib(limit);
+      return false;
+    }
     s.owned_arena = std::aligned_alloc(64, align64(need));
     if (!s.owned_arena) {
-      *error = "cannot allocate an arena of " + std::to_string(need) + " bytes";
+      *error = "cannot allocate the arena of " + mib(need) + parts;
       return false;
     }
     s.arena = static_cast<uint8_t*>(s.owned_arena);
