@@ -23,5 +23,5 @@ for t in "${targets[@]}"; do
   echo "== $t: $secs s ($(date -u +%FT%TZ))"
   VEDET_FUZZ_KEEP_CORPUS=1 nice -n 19 bash tests/fuzz/run_fuzz.sh "$bin" "$t" "$root/$t" \
     -max_total_time="$secs" "${extra[@]}" > "$root/$t.log" 2>&1 || echo "$t: FINDING (see $root/$t.log)"
-  grep -E "^stat::|Done [0-9]+ runs|cov: " "$root/$t.log" | tail -4
+  { grep -a -E "^stat::|Done [0-9]+ runs" "$root/$t.log" || true; } | tail -4
 done

@@ -80,11 +80,19 @@ class Args {
   bool help_ = false;
 };
 
+// An output directory flag and the files the tool writes into it.
+struct OutputDir {
+  std::string flag;
+  std::vector<std::string> files;
+};
+
 // Before anything is read: refuses (SameFileError, exit 2) an output file flag whose path is the
-// same file as an input flag's, or two outputs naming one file; then protects every input from
-// being replaced by any later write (the files written into output directories included).
+// same file as an input flag's, or two outputs naming one file (the known files of output
+// directories included); then protects every input from being replaced by any later write
+// (files whose names are only known later, e.g. --dump-stages, are checked when written).
 inline void check_outputs(const Args& a, const std::vector<std::string>& input_flags,
-                          const std::vector<std::string>& output_flags) {
+                          const std::vector<std::string>& output_flags,
+                          const std::vector<OutputDir>& output_dirs = {}) {
   std::vector<NamedPath> in, out;
   std::vector<std::string> paths;
   for (const std::string& f : input_flags)
@@ -94,6 +102,9 @@ inline void check_outputs(const Args& a, const std::vector<std::string>& input_f
     }
   for (const std::string& f : output_flags)
     for (const std::string& p : a.all(f)) out.push_back({f, p});
+  for (const OutputDir& d : output_dirs)
+    for (const std::string& dir : a.all(d.flag))
+      for (const std::string& name : d.files) out.push_back({d.flag, dir + "/" + name});
   const std::string problem = same_file_problem(in, out);
   if (!problem.empty()) throw SameFileError(problem);
   protect_inputs(paths);

@@ -52,7 +52,7 @@ int run(int argc, char** argv) {
   vedet::cli::check_outputs(a,
                             {"model", "checkpoint", "config", "rig", "features", "prev-features",
                              "motion"},
-                            {"json"});
+                            {"json"}, {{"report", {"report.md", "sqnr.png", "bev.png"}}});
   vedet::DriftFiles f{a.need("model"),    a.need("checkpoint"),   a.need("config"), a.need("rig"),
                       a.need("features"), a.get("prev-features"), a.get("motion")};
   const double fail_db = parse_number(a, "fail-below-sqnr", 0);

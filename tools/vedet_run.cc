@@ -116,7 +116,7 @@ int run(int argc, char** argv) {
   vedet::cli::check_outputs(a,
                             {"checkpoint", "config", "rig", "features", "prev-features", "motion",
                              "model", "gt", "camera-images"},
-                            {"out", "bev", "picture"});
+                            {"out", "bev", "picture"}, {{"dump", vedet::dump_file_names()}});
   if (a.has("list-backends")) {
     for (int i = 0; i < vedet::int8::int8_backend_count(); ++i) {
       const vedet::int8::BackendInfo b = vedet::int8::int8_backend(i);

@@ -58,15 +58,22 @@ FloatJob load_float_job(const FloatJobFiles& f, const fp::FloatOptions& options)
   return job;
 }
 
+const std::vector<std::string>& dump_file_names() {
+  static const std::vector<std::string> names = {"key_pos.npy", "query_pos.npy", "layer_out.npy",
+                                                 "head_cls.npy", "head_box.npy"};
+  return names;
+}
+
 void write_dumps(const std::string& dir, const ModelConfig& cfg, int tokens,
                  const fp::FrameOutput& out) {
   if (mkdir(dir.c_str(), 0755) != 0 && errno != EEXIST) throw Error(dir, "cannot create directory");
   const int64_t L = cfg.num_layers, M = cfg.num_query, C = cfg.embed_dims;
-  save_npy(dir + "/key_pos.npy", out.key_pos.data(), {tokens, C});
-  save_npy(dir + "/query_pos.npy", out.query_pos.data(), {M, C});
-  save_npy(dir + "/layer_out.npy", out.layer_out.data(), {L, M, C});
-  save_npy(dir + "/head_cls.npy", out.head_cls.data(), {L, M, cfg.num_classes()});
-  save_npy(dir + "/head_box.npy", out.head_box.data(), {L, M, ModelConfig::kCodeSize});
+  const std::vector<std::string>& n = dump_file_names();
+  save_npy(dir + "/" + n[0], out.key_pos.data(), {tokens, C});
+  save_npy(dir + "/" + n[1], out.query_pos.data(), {M, C});
+  save_npy(dir + "/" + n[2], out.layer_out.data(), {L, M, C});
+  save_npy(dir + "/" + n[3], out.head_cls.data(), {L, M, cfg.num_classes()});
+  save_npy(dir + "/" + n[4], out.head_box.data(), {L, M, ModelConfig::kCodeSize});
 }
 
 }  // namespace vedet

@@ -10,6 +10,7 @@
 #include <csignal>
 #include <cstdlib>
 #include <cstring>
+#include <chrono>
 #include <mutex>
 
 namespace vedet {
@@ -75,12 +76,44 @@ std::string basename_of(const std::string& p) {
 std::string resolved_target(const std::string& path) {
   char buf[PATH_MAX + 1];
   if (::realpath(path.c_str(), buf)) return buf;
-  const std::string dir = dirname_of(path);
-  if (::realpath(dir.c_str(), buf)) return std::string(buf) + "/" + basename_of(path);
-  return path;
+  std::string p = path;
+  // A dangling symbolic link: the file it names is created, the link kept.
+  for (int hops = 0; hops < 40; ++hops) {
+    struct stat lst;
+    if (::lstat(p.c_str(), &lst) != 0 || !S_ISLNK(lst.st_mode)) break;
+    const ssize_t n = ::readlink(p.c_str(), buf, PATH_MAX);
+    if (n <= 0) break;
+    const std::string to(buf, static_cast<size_t>(n));
+    p = to[0] == '/' ? to : dirname_of(p) + "/" + to;
+  }
+  const std::string dir = dirname_of(p);
+  if (::realpath(dir.c_str(), buf)) return std::string(buf) + "/" + basename_of(p);
+  return p;
 }
 
 std::string errno_text(int e) { return std::strerror(e); }
+
+// /dev/stdout, /dev/fd/N, /proc/self/fd/N: the caller's descriptor, written in place.
+bool names_a_descriptor(const std::string& p) {
+  return p == "/dev/stdout" || p == "/dev/stderr" || p.rfind("/dev/fd/", 0) == 0 ||
+         p.rfind("/proc/self/fd/", 0) == 0;
+}
+
+// 12 random letters for a temporary's name (the caller retries on a collision).
+std::string random_suffix() {
+  static std::atomic<uint64_t> counter{0};
+  uint64_t x = (static_cast<uint64_t>(::getpid()) << 32) ^
+               static_cast<uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count()) ^
+               (counter.fetch_add(1) * 0x9E3779B97F4A7C15ull);
+  std::string s;
+  for (int i = 0; i < 12; ++i) {
+    x ^= x >> 33;
+    x *= 0xff51afd7ed558ccdull;
+    x ^= x >> 29;
+    s += static_cast<char>('a' + x % 26);
+  }
+  return s;
+}
 
 bool write_all(int fd, const char* p, size_t n, int* err) {
   while (n > 0) {
@@ -130,6 +163,7 @@ void cleanup_temporaries_now() {
 }
 
 void install_output_cleanup_on_signals() {
+  (void)creation_mode();  // reads the umask (umask() sets it too) while no other thread runs
   for (int sig : kCleanupSignals) {
     // A signal ignored at start stays ignored (nohup; a parent that ignores SIGXFSZ wants EFBIG).
     struct sigaction old;
@@ -150,9 +184,10 @@ void write_file_atomic(const std::string& path, const void* data, size_t size) {
   struct stat st;
   const bool exists = ::stat(path.c_str(), &st) == 0;
   if (exists && S_ISDIR(st.st_mode)) throw Error(path, "is a directory");
-  if (exists && !S_ISREG(st.st_mode)) {
-    // A device or pipe: nothing to replace atomically.
-    const int fd = ::open(path.c_str(), O_WRONLY | O_CLOEXEC);
+  if ((exists && !S_ISREG(st.st_mode)) || names_a_descriptor(path)) {
+    // A device, a pipe, or a descriptor the caller redirected (/dev/stdout > file): nothing to
+    // replace, written where it points.
+    const int fd = ::open(path.c_str(), O_WRONLY | O_CLOEXEC | (exists ? 0 : O_CREAT), 0666);
     if (fd < 0) throw Error(path, "cannot open for writing: " + errno_text(errno));
     int err = 0;
     const bool ok = write_all(fd, static_cast<const char*>(data), size, &err);
@@ -160,32 +195,28 @@ void write_file_atomic(const std::string& path, const void* data, size_t size) {
     if (!ok || err) throw Error(path, "write failed: " + errno_text(err));
     return;
   }
+  // A file the caller may not write stays as it is (rename would only need the directory).
+  if (exists && ::access(path.c_str(), W_OK) != 0)
+    throw Error(path, "cannot write: " + errno_text(errno));
   const std::string target = resolved_target(path);
-  std::string tmp = dirname_of(target) + "/." + basename_of(target) + ".tmp-XXXXXX";
-  // Claim the slot before the file exists, so a signal between the two cannot leave it behind.
-  std::vector<char> name(tmp.begin(), tmp.end());
-  name.push_back('\0');
-  const int slot = claim_slot(tmp);
-  int fd = -1;
-  {
-    // mkstemp writes the unique name into `name`; the slot must hold that name before the file
-    // can exist. Block the cleanup signals for the few instructions between the two.
-    sigset_t block, old;
-    sigemptyset(&block);
-    for (int sig : kCleanupSignals) sigaddset(&block, sig);
-    ::pthread_sigmask(SIG_BLOCK, &block, &old);
-    fd = ::mkostemp(name.data(), O_CLOEXEC);
-    const int e = errno;
-    if (fd >= 0 && slot >= 0) std::memcpy(g_temps[slot].path, name.data(), name.size());
-    ::pthread_sigmask(SIG_SETMASK, &old, nullptr);
-    errno = e;
+  const std::string dir = dirname_of(target);
+  const std::string stem = dir + "/." + basename_of(target) + ".tmp-";
+  // The temporary's name is in a cleanup slot before the file can exist (O_EXCL), so a signal
+  // on any thread at any moment finds it; without a free slot the write is refused.
+  int slot = -1, fd = -1;
+  for (int attempt = 0; attempt < 100 && fd < 0; ++attempt) {
+    const std::string name = stem + random_suffix();
+    slot = claim_slot(name);
+    if (slot < 0) throw Error(path, "cannot create file: too many outputs written at once");
+    fd = ::open(name.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+    if (fd < 0) {
+      const int e = errno;
+      release_slot(slot);
+      if (e != EEXIST) throw Error(path, "cannot create file: " + errno_text(e));
+    }
   }
-  if (fd < 0) {
-    const int e = errno;
-    release_slot(slot);
-    throw Error(path, "cannot create file: " + errno_text(e));
-  }
-  tmp.assign(name.data());
+  if (fd < 0) throw Error(path, "cannot create file: no free temporary name");
+  const std::string tmp = g_temps[slot].path;
   int err = 0;
   bool ok = write_all(fd, static_cast<const char*>(data), size, &err);
   if (ok && ::fchmod(fd, exists ? (st.st_mode & 07777) : creation_mode()) != 0) {
@@ -210,12 +241,24 @@ void write_file_atomic(const std::string& path, const void* data, size_t size) {
     throw Error(path, "write failed: " + errno_text(err) + " (the previous file is unchanged)");
   }
   release_slot(slot);
+  // The rename itself survives a crash once the directory is on disk.
+  const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dfd >= 0) {
+    ::fsync(dfd);
+    ::close(dfd);
+  }
 }
 
 std::string same_file_problem(const std::vector<NamedPath>& inputs,
                               const std::vector<NamedPath>& outputs) {
+  // Devices and pipes (/dev/null twice, /dev/stdout) are nothing an output replaces.
+  const auto is_special = [](const std::string& p) {
+    struct stat st;
+    return names_a_descriptor(p) || (::stat(p.c_str(), &st) == 0 && !S_ISREG(st.st_mode));
+  };
   for (size_t o = 0; o < outputs.size(); ++o) {
     const NamedPath& out = outputs[o];
+    if (is_special(out.path)) continue;
     struct stat so;
     const bool out_exists = ::stat(out.path.c_str(), &so) == 0;
     if (out_exists)

@@ -225,9 +225,19 @@ def main():
              "--prev-features", p["prev"], "--motion", p["motion"], "--out",
              os.path.join(out, "dets.json"), "--dump", dump])
     lines = r.stderr.strip().splitlines()
-    report(r.returncode == 2 and len(lines) == 1 and "refusing to replace an input" in lines[0]
-           and sha(os.path.join(dump, "layer_out.npy")) == h and not temporaries(dump),
-           "--dump into the directory of an input", f"exit {r.returncode}: {lines[0] if lines else ''}")
+    report(r.returncode == 2 and len(lines) == 1 and "--dump" in lines[0] and "--features" in lines[0]
+           and "same file" in lines[0] and sha(os.path.join(dump, "layer_out.npy")) == h
+           and not temporaries(dump) and not os.path.exists(os.path.join(dump, "key_pos.npy")),
+           "--dump into the directory of an input, refused before anything is written",
+           f"exit {r.returncode}: {lines[0] if lines else ''}")
+    # A file of --report named by --json too.
+    rep = os.path.join(w, "report")
+    expect_refusal("vedet-drift --json inside --report as report.md",
+                   tools[3].argv({"--json": [os.path.join(rep, "report.md")], "--report": [rep]}),
+                   ["--json", "--report", "same file"])
+    # The same device twice is fine.
+    r = run(tools[1].argv({"--out": ["/dev/null"], "--bev": ["/dev/null"]}))
+    report(r.returncode == 0, "vedet-run --out /dev/null --bev /dev/null", f"exit {r.returncode}")
 
     convert = tools[2]
     model_out = os.path.join(out, "model.vdet")

@@ -58,11 +58,15 @@ def main():
            "yaw": 0.3, "velocity": [0.5, 0.0]}
     frames = {"frames": [{"id": "f0", "detections": [box, dict(box, label="pedestrian", score=0.4)]},
                          {"id": "f1", "detections": []}]}
-    # The first byte picks the form (odd: with scores); the rest is the file.
-    open(os.path.join(d, "frames_scored"), "wb").write(b"\x01" + json.dumps(frames).encode())
-    open(os.path.join(d, "frames_gt"), "wb").write(b"\x00" + json.dumps(frames).encode())
+    # The first byte picks all frames (even) or --frame f0 (odd); then the ground truth and,
+    # after a 0xff byte, the predictions (without one, the same file is both).
+    gt = {"frames": [{"id": "f0", "detections": [dict(box, score=1.0)]}, {"id": "f1", "detections": []}]}
+    open(os.path.join(d, "frames_same_file"), "wb").write(b"\x00" + json.dumps(frames).encode())
+    open(os.path.join(d, "gt_and_pred"), "wb").write(
+        b"\x00" + json.dumps(gt).encode() + b"\xff" + json.dumps(frames).encode())
     one = {"detections": [box]}
-    open(os.path.join(d, "one_frame"), "wb").write(b"\x01" + json.dumps(one).encode())
+    open(os.path.join(d, "one_frame_pred"), "wb").write(
+        b"\x01" + json.dumps(gt).encode() + b"\xff" + json.dumps(one).encode())
 
     d = target("safetensors")
     def safetensors(path, tensors, metadata=None):
@@ -97,6 +101,14 @@ def main():
     cv2.imwrite(os.path.join(d, "small.png"), img)
     cv2.imwrite(os.path.join(d, "small.jpg"), img)
     cv2.imwrite(os.path.join(d, "grey.png"), img[:, :, 0])
+    # At the fuzz rig's input and original sizes (flat colours: a few hundred bytes), so that
+    # inputs reach the size checks' accepting side, the resize and the crop.
+    (oh, ow), (ih, iw) = rig["original_size"], rig["input_size"]
+    for name, (h, w) in (("input_size", (ih, iw)), ("original_size", (oh, ow))):
+        flat = np.zeros((h, w, 3), np.uint8)
+        flat[:, :, 1] = 90
+        flat[h // 3:, :, 2] = 200
+        cv2.imwrite(os.path.join(d, f"{name}.png"), flat)
     print(f"seeds written under {CORPUS}")
 
 

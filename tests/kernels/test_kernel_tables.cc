@@ -285,15 +285,12 @@ std::string backend_label(const ::testing::TestParamInfo<int>& p) {
 
 class KernelTable : public ::testing::TestWithParam<int> {};
 
-// Every entry of every table of this build is set, whether or not this CPU runs it.
+// Every entry of every table of this build is set, whether or not this CPU runs it (the table is
+// only read here, never called).
 TEST_P(KernelTable, HasEveryEntry) {
   const char* name = int8_backend_name(GetParam());
   ASSERT_NE(name, nullptr);
-  // select_int8_kernels refuses a table the CPU cannot run: read the entries of those through
-  // the scalar table's layout instead (every table has the same one).
-  const char* why = nullptr;
-  const Int8Kernels* k = select_int8_kernels(name, &why);
-  if (!k) GTEST_SKIP() << name << ": " << why;
+  const Int8Kernels* k = &int8_backend_table(GetParam());
   EXPECT_STREQ(k->name, name);
 #define VEDET_CHECK_SET(e) EXPECT_NE(k->e, nullptr) << name << "." #e;
   VEDET_INT8_KERNEL_ENTRIES(VEDET_CHECK_SET)

@@ -80,6 +80,33 @@ TEST(OutputFile, FollowsASymbolicLinkAndKeepsIt) {
   EXPECT_EQ(entries(d), (std::vector<std::string>{"link.json", "real.json"}));
 }
 
+TEST(OutputFile, DanglingSymbolicLinkCreatesItsTarget) {
+  const std::string d = fresh_dir("dangling");
+  ASSERT_EQ(::symlink("sub/new.json", (d + "/link.json").c_str()), 0);
+  ASSERT_EQ(::mkdir((d + "/sub").c_str(), 0755), 0);
+  write_file_atomic(d + "/link.json", std::string("through the link"));
+  EXPECT_EQ(read(d + "/sub/new.json"), "through the link");
+  struct stat st;
+  ASSERT_EQ(::lstat((d + "/link.json").c_str(), &st), 0);
+  EXPECT_TRUE(S_ISLNK(st.st_mode)) << "the link is kept";
+  EXPECT_EQ(entries(d + "/sub"), std::vector<std::string>{"new.json"});
+}
+
+TEST(OutputFile, ReadOnlyFileIsNotReplaced) {
+  if (::geteuid() == 0) GTEST_SKIP() << "root may write any file (access(W_OK) is true)";
+  const std::string d = fresh_dir("readonly");
+  const std::string p = d + "/locked.json";
+  put(p, "keep me");
+  ASSERT_EQ(::chmod(p.c_str(), 0444), 0);
+  try {
+    write_file_atomic(p, std::string("replaced"));
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(std::string(e.what()).rfind(p + ": cannot write", 0), 0u) << e.what();
+  }
+  EXPECT_EQ(read(p), "keep me");
+}
+
 TEST(OutputFile, RefusesProtectedInputsThroughLinks) {
   const std::string d = fresh_dir("protect");
   const std::string in = d + "/features.npy";
@@ -123,6 +150,8 @@ TEST(OutputFile, SameFileProblemNamesBothFlags) {
   EXPECT_EQ(same_file_problem(in, {{"out", d + "/a.png"}, {"bev", d + "/./a.png"}}),
             "--out and --bev name the same file '" + d + "/./a.png'");
   EXPECT_EQ(same_file_problem(in, {{"out", d + "/a.png"}, {"bev", d + "/b.png"}}), "");
+  // Devices are nothing an output replaces: the same one twice is fine.
+  EXPECT_EQ(same_file_problem(in, {{"out", "/dev/null"}, {"bev", "/dev/null"}}), "");
 }
 
 TEST(OutputFile, FailedWriteLeavesThePreviousFileAndNoTemporary) {

@@ -22,7 +22,9 @@ namespace {
 uint64_t align64(uint64_t n) { return (n + 63) / 64 * 64; }
 
 // The most this process can hold, and what sets it: the machine's physical memory, or a
-// smaller address-space or data-size limit (ulimit -v / -d). UINT64_MAX when none is known.
+// smaller cgroup (v2) memory limit, address-space or data-size limit (ulimit -v / -d).
+// UINT64_MAX when none is known. A pre-check only: memory already in use is not subtracted, so
+// an allocation can still fail below it (then init says so, with the size).
 uint64_t memory_limit(const char** what) {
   uint64_t lim = UINT64_MAX;
   *what = "";
@@ -30,6 +32,14 @@ uint64_t memory_limit(const char** what) {
   if (pages > 0 && page > 0) {
     lim = static_cast<uint64_t>(pages) * static_cast<uint64_t>(page);
     *what = "this machine's memory";
+  }
+  if (FILE* f = std::fopen("/sys/fs/cgroup/memory.max", "r")) {  // "max" or a byte count
+    unsigned long long v = 0;
+    if (std::fscanf(f, "%llu", &v) == 1 && v > 0 && v < lim) {
+      lim = v;
+      *what = "the cgroup's memory limit";
+    }
+    std::fclose(f);
   }
   struct rlimit r;
   if (::getrlimit(RLIMIT_AS, &r) == 0 && r.rlim_cur != RLIM_INFINITY && r.rlim_cur < lim) {

@@ -69,6 +69,10 @@ const Int8Kernels& int8_kernels_scalar();
 int int8_backend_count();
 const char* int8_backend_name(int i);
 
+// Backend i's table, for inspection (tests): its entries may use instructions this CPU lacks,
+// so nothing in it may be called unless select_int8_kernels hands it out.
+const Int8Kernels& int8_backend_table(int i);
+
 // The table for `name` ("auto" or empty: the best the CPU runs). nullptr with *why set when the
 // name is unknown to this build or the CPU lacks the instructions (never a SIGILL later).
 const Int8Kernels* select_int8_kernels(const char* name, const char** why);

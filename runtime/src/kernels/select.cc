@@ -61,6 +61,10 @@ constexpr int kNumBackends = sizeof(kBackends) / sizeof(kBackends[0]);
 }  // namespace
 
 int int8_backend_count() { return kNumBackends; }
+const Int8Kernels& int8_backend_table(int i) {
+  return i >= 0 && i < kNumBackends ? kBackends[i].table() : int8_kernels_scalar();
+}
+
 const char* int8_backend_name(int i) {
   return i >= 0 && i < kNumBackends ? kBackends[i].table().name : nullptr;
 }

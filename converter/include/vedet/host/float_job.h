@@ -27,5 +27,7 @@ FloatJob load_float_job(const FloatJobFiles& files, const fp::FloatOptions& opti
 // Writes the dump tensors of interfaces.md into dir (created if missing).
 void write_dumps(const std::string& dir, const ModelConfig& cfg, int tokens,
                  const fp::FrameOutput& out);
+// The files write_dumps writes into its directory.
+const std::vector<std::string>& dump_file_names();
 
 }  // namespace vedet

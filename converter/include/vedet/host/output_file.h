@@ -27,10 +27,12 @@ void protect_inputs(const std::vector<std::string>& paths);
 // The input that `path` is the same file as, or "" (path missing, or not a protected input).
 std::string protected_input_at(const std::string& path);
 
-// Writes `size` bytes to `path` atomically (see above). A symbolic link is followed: the file it
-// points to is replaced and the link kept. A character device or pipe (/dev/null, /dev/stdout)
-// is written directly. Throws SameFileError when `path` is a protected input, Error when the
-// file cannot be written; in both cases the previous file is unchanged and no temporary remains.
+// Writes `size` bytes to `path` atomically (see above). A symbolic link is followed, dangling or
+// not: the file it points to is written and the link kept. A character device or pipe
+// (/dev/null) and the caller's descriptors (/dev/stdout, /dev/fd/N) are written directly. A file
+// the caller may not write is refused, as a plain open would. Throws SameFileError when `path`
+// is a protected input, Error when the file cannot be written; in both cases the previous file
+// is unchanged and no temporary remains. The directory is fsynced after the rename.
 void write_file_atomic(const std::string& path, const void* data, size_t size);
 inline void write_file_atomic(const std::string& path, const std::string& bytes) {
   write_file_atomic(path, bytes.data(), bytes.size());
