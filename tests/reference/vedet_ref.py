@@ -1,8 +1,8 @@
 #!/usr/bin/python3
 """PyTorch reference of the VEDet decoder: the yardstick of vedet-rt's float path.
 
-Written from ../shared/spec/vedet-inference.md and docs/inference.md (the project's choices
-where the spec is open). Read top to bottom: rig and image geometry, token and query geometry
+Written from the function in docs/inference.md (the authors' released inference, and the
+project's choices where it is open). Read top to bottom: rig and image geometry, token and query geometry
 (float64), Fourier encoding, the network (torch.nn, float32), reference correction, decode.
 
 Every dimension comes from the model configuration JSON (models/*.json) or the rig; the only
