@@ -28,7 +28,9 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
   cmake --build build-aarch64 --parallel "$(nproc)"
   (cd build-aarch64 && ctest --output-on-failure --timeout 1500 -j 2)
   # The aarch64 float path against the PyTorch reference under qemu: the small 2-frame case
-  # and the R50 configuration at full size (9,504 tokens).
+  # and the R50 configuration's full widths (256 channels, 8 heads, 900 queries, 2048 FFN)
+  # on the small rig (960 cells, one padded column). The full-size rigs run on the host; under
+  # emulation the R50 rig's 9,504 tokens took 13 minutes of the test command.
   # Every aarch64 binary runs through targets/qemu-aarch64-run (sysroot and glibc pinned).
   qemu_run=targets/qemu-aarch64-run
   qrun=build-aarch64/vedet-run-qemu
@@ -38,7 +40,7 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
     --config models/vedet_tiny_test.json --rig models/rigs/nuscenes-scene0061-small.json \
     --seed 1 --dtype fp16
   /usr/bin/python3 tests/e2e/parity.py --vedet-run "$qrun" --work build-aarch64/e2e/r50 \
-    --config models/vedet_r50_1056x384.json --rig models/rigs/nuscenes-scene0061-1056x384.json \
+    --config models/vedet_r50_1056x384.json --rig models/rigs/nuscenes-scene0061-small.json \
     --seed 7 --dtype fp16
   # The int8 path is integer-only from the quantised features to the head accumulators: the
   # aarch64 build must give the x86 build's dumps and detections byte for byte (the tiny models

@@ -27,6 +27,7 @@
 #include "vedet/quant/layernorm.h"
 #include "vedet/quant/requant.h"
 #include "vedet/quant/softmax.h"
+#include "vedet/thread_pool.h"
 
 namespace vedet {
 
@@ -67,10 +68,18 @@ Method parse_method(const std::string& s) {
   return m;
 }
 
+// One tensor's calibration statistics: its exact range and one histogram, from which every
+// method's threshold and the saturation summary are computed.
 struct TensorStats {
-  std::unique_ptr<calib::Observer> method;
+  calib::Method method = calib::Method::kMse;
+  double percent = 99.99;
   calib::MinMaxObserver minmax;
   calib::Histogram hist{2048};
+  void observe(const float* v, size_t n) {
+    minmax.observe(v, static_cast<int64_t>(n));
+    hist.add(v, static_cast<int64_t>(n));
+  }
+  double threshold() const { return calib::method_threshold(method, percent, minmax, hist); }
 };
 
 class CalibrationObserver : public fp::TensorObserver {
@@ -98,14 +107,13 @@ class CalibrationObserver : public fp::TensorObserver {
     auto it = stats_.find(name);
     if (it == stats_.end()) {
       auto s = std::make_unique<TensorStats>();
-      s->method = calib::make_observer(method_.kind, method_.percent);
+      s->method = method_.kind;
+      s->percent = method_.percent;
       it = stats_.emplace(name, std::move(s)).first;
     }
     TensorStats& s = *it->second;
     if (auto g = grams_.find(name); g != grams_.end()) g->second.add(data, n);
-    s.method->observe(data, static_cast<int64_t>(n));
-    s.minmax.observe(data, static_cast<int64_t>(n));
-    s.hist.add(data, static_cast<int64_t>(n));
+    s.observe(data, n);
     // Layer 0's self-attention and cross-attention query do not depend on the frame (the
     // query content starts as zeros): kept to be folded into constants.
     if ((name == "l0.x0" || name == "l0.cross.q") && !constants_.count(name))
@@ -159,7 +167,7 @@ constexpr double kQk13Headroom = 1.1;        // 13-bit attention operands
 
 ActQ choose(const TensorStats& s, Kind kind, ActivationSummary* sum) {
   ActQ q;
-  const double t = s.method->threshold();
+  const double t = s.threshold();
   const double mx = std::max(std::fabs(s.minmax.min()), std::fabs(s.minmax.max()));
   sum->min = s.minmax.min();
   sum->max = s.minmax.max();
@@ -201,10 +209,9 @@ ActQ choose(const TensorStats& s, Kind kind, ActivationSummary* sum) {
 // Quantisation of a constant table from its own values (the calibration method applies).
 ActQ choose_table(const std::vector<float>& v, const Method& m, ActivationSummary* sum) {
   TensorStats s;
-  s.method = calib::make_observer(m.kind, m.percent);
-  s.method->observe(v.data(), static_cast<int64_t>(v.size()));
-  s.minmax.observe(v.data(), static_cast<int64_t>(v.size()));
-  s.hist.add(v.data(), static_cast<int64_t>(v.size()));
+  s.method = m.kind;
+  s.percent = m.percent;
+  s.observe(v.data(), v.size());
   return choose(s, Kind::kSymmetric, sum);
 }
 
@@ -253,11 +260,12 @@ QuantLinear quantize_linear(const fp::LinearW& lw, int row0, int rows, int bits 
 }
 
 // GPTQ rounding of q (already holding the per-row scales) against the inputs' Gram matrix.
-void apply_gptq(const fp::LinearW& lw, int row0, const InputGram* gram, QuantLinear* q) {
+void apply_gptq(const fp::LinearW& lw, int row0, const InputGram* gram, ThreadPool* pool,
+                QuantLinear* q) {
   if (!gram) return;
   std::vector<int16_t> r;
   if (gptq_round(&lw.w[static_cast<size_t>(row0) * lw.in], q->n, q->k, q->w_scale, *gram, 0.01,
-                 weight_qmax(q->bits), &r))
+                 weight_qmax(q->bits), &r, pool))
     q->w = std::move(r);
 }
 
@@ -269,12 +277,12 @@ void apply_gptq(const fp::LinearW& lw, int row0, const InputGram* gram, QuantLin
 // w_scale = sa, so that the plain linear writer (input scale s_x) gives bias and multipliers.
 // GPTQ (when gram is given) rounds the feature half against the features' Gram matrix.
 QuantLinear concat_key(const fp::LinearW& lw, int row0, int n, const ActQ& x, const ActQ& p,
-                       const InputGram* gram) {
+                       const InputGram* gram, ThreadPool* pool) {
   const int k = lw.in;
   const double ratio = p.scale / x.scale;
   const int32_t qmax = kernels::kWeight16Max;
   QuantLinear a = quantize_linear(lw, row0, n, 16, std::max(1.0, ratio));  // the feature half
-  apply_gptq(lw, row0, gram, &a);
+  apply_gptq(lw, row0, gram, pool, &a);
   QuantLinear c = a;
   c.k = 2 * k;
   c.w.assign(static_cast<size_t>(n) * 2 * k, 0);
@@ -762,10 +770,11 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   // Query-side projections (int16 inputs) with int16 (12-bit) weights when chosen (--int16).
   const int qw = int16_group("query-weights") ? 16 : 8;
   const int hw = int16_group("head-weights") ? 16 : 8;
+  ThreadPool gptq_pool(gptq ? opt.threads : 1);  // GPTQ rounds output rows in parallel
   auto qlin = [&](const fp::LinearW& lw, int row0, int rows, const std::string& input,
                   int bits = 8) {
     QuantLinear q = quantize_linear(lw, row0, rows, bits);
-    if (gptq) apply_gptq(lw, row0, observer.gram(input), &q);
+    if (gptq) apply_gptq(lw, row0, observer.gram(input), &gptq_pool, &q);
     return q;
   };
   for (int l = 0; l < L; ++l) {
@@ -831,7 +840,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       // per frame, the two halves of the weights carry the inputs' scales (see concat_key).
       for (const auto& [suffix, b] : kpos) {
         const QuantLinear qc = concat_key(cross_in, C, C, q_feat, b,
-                                          gptq ? observer.gram("features") : nullptr);
+                                          gptq ? observer.gram("features") : nullptr, &gptq_pool);
         t.linear(n("cross.k.cat") + suffix, qc, ActQ{q_feat.scale, 0, 16}, ck, false);
       }
       t.linear(n("cross.v"), qlin(cross_in, 2 * C, C, "features", 16), q_feat, cv,

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <random>
 #include <vector>
 
 #include "test_util.h"
@@ -233,6 +234,71 @@ TEST(Calibration, EdgeCases) {
   EXPECT_EQ(pc.histogram().total(), 102);  // 100 zeros + 2 finite values
   EXPECT_EQ(pc.histogram().range(), 1.0);
   EXPECT_LE(pc.threshold(), 0.75 + pc.histogram().bin_width());
+}
+
+// The vectorised scans against the definition: every length around the lane width, NaN and
+// infinities anywhere, and ranges from subnormal (where the bin factor exceeds float's range
+// and the double path runs) to 1e30.
+TEST(Calibration, ScansEqualTheDefinitionOnEveryLengthAndRange) {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::uniform_int_distribution<int> odd(0, 9);
+  const float specials[] = {std::nanf(""), INFINITY, -INFINITY, 0.0f, -0.0f};
+  for (double scale : {1e-44, 1e-39, 1e-30, 1e-3, 1.0, 7.5, 1e30}) {
+    for (int n = 0; n <= 70; n += (n < 40 ? 1 : 7)) {
+      std::vector<float> v(static_cast<size_t>(n));
+      for (float& x : v) x = odd(rng) == 0 ? specials[odd(rng) % 5] : float(u(rng) * scale);
+      MinMaxObserver mm;
+      Histogram h(2048);
+      mm.observe(v.data(), n);
+      h.add(v.data(), n);
+      double mn = INFINITY, mx = -INFINITY, max_abs = 0;
+      int64_t finite = 0;
+      for (float x : v)
+        if (std::isfinite(x)) {
+          mn = std::min(mn, double(x));
+          mx = std::max(mx, double(x));
+          max_abs = std::max(max_abs, std::fabs(double(x)));
+          ++finite;
+        }
+      ASSERT_EQ(mm.count(), finite) << "scale " << scale << " n " << n;
+      ASSERT_EQ(h.total(), finite);
+      if (finite) {
+        ASSERT_EQ(mm.min(), mn);
+        ASSERT_EQ(mm.max(), mx);
+      }
+      if (max_abs == 0) continue;
+      const double r = h.range();
+      ASSERT_GT(r, max_abs);
+      ASSERT_LE(r / 2, max_abs);
+      std::vector<double> direct(2048, 0.0);
+      for (float x : v)
+        if (std::isfinite(x)) direct[size_t(std::floor(std::fabs(double(x)) / r * 2048))] += 1;
+      ASSERT_EQ(h.magnitude_counts(), direct) << "scale " << scale << " n " << n;
+    }
+  }
+}
+
+// One histogram serves every method: method_threshold equals each method's own observer.
+TEST(Calibration, MethodThresholdEqualsTheMethodsObserver) {
+  for (uint64_t seed : {1, 2, 3}) {
+    std::vector<float> v = gaussian(60000, 0.5 * double(seed), seed);
+    v[seed * 100] = 40.0f * float(seed);  // an outlier
+    for (Method m : {Method::kMinMax, Method::kPercentile, Method::kMse, Method::kEntropy})
+      for (double percent : {99.0, 99.99}) {
+        std::unique_ptr<Observer> o = make_observer(m, percent);
+        MinMaxObserver mm;
+        Histogram h(2048);
+        for (size_t i = 0; i < v.size(); i += 7000) {
+          const int64_t n = int64_t(std::min<size_t>(7000, v.size() - i));
+          o->observe(v.data() + i, n);
+          mm.observe(v.data() + i, n);
+          h.add(v.data() + i, n);
+        }
+        EXPECT_EQ(method_threshold(m, percent, mm, h), o->threshold())
+            << "method " << int(m) << " percent " << percent;
+      }
+  }
 }
 
 }  // namespace

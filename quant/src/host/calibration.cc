@@ -1,7 +1,9 @@
 // Calibration observers (host side; see calibration.h).
 #include "vedet/quant/calibration.h"
 
+#include <algorithm>
 #include <cassert>
+#include <cstdint>
 #include <cmath>
 #include <limits>
 
@@ -9,18 +11,73 @@ namespace vedet::quant::calib {
 
 // ---- MinMax ----
 
-void MinMaxObserver::observe(const float* values, int64_t n) {
-  for (int64_t i = 0; i < n; ++i) {
-    const double v = values[i];
-    if (!std::isfinite(v)) continue;
-    if (count_ == 0) {
-      min_ = max_ = v;
-    } else {
-      min_ = std::fmin(min_, v);
-      max_ = std::fmax(max_, v);
-    }
-    ++count_;
+namespace {
+
+// Calibration sees every activation of every frame (hundreds of millions of values for a
+// full-size frame), so the scans below keep kLanes independent accumulators that the compiler
+// turns into vector registers; min and max are exact, so the grouping changes no result.
+constexpr int kLanes = 16;
+
+bool finite(float v) { return std::fabs(v) <= std::numeric_limits<float>::max(); }
+
+// Minimum, maximum and count of the finite values (min > max when there are none).
+void finite_range(const float* values, int64_t n, float* min, float* max, int64_t* count) {
+  const float inf = std::numeric_limits<float>::infinity();
+  float mn[kLanes], mx[kLanes];
+  int32_t cnt[kLanes];
+  for (int l = 0; l < kLanes; ++l) {
+    mn[l] = inf;
+    mx[l] = -inf;
+    cnt[l] = 0;
   }
+  int64_t total = 0, i = 0;
+  // Counts in int32 lanes, flushed to 64 bits every 2^30 values.
+  while (i + kLanes <= n) {
+    const int64_t stop = std::min(n - kLanes + 1, i + (int64_t(1) << 30));
+    for (; i < stop; i += kLanes)
+      for (int l = 0; l < kLanes; ++l) {
+        const float v = values[i + l];
+        const bool ok = finite(v);
+        mn[l] = ok && v < mn[l] ? v : mn[l];
+        mx[l] = ok && v > mx[l] ? v : mx[l];
+        cnt[l] += ok;
+      }
+    for (int l = 0; l < kLanes; ++l) {
+      total += cnt[l];
+      cnt[l] = 0;
+    }
+  }
+  for (; i < n; ++i) {
+    const float v = values[i];
+    if (!finite(v)) continue;
+    mn[0] = std::min(mn[0], v);
+    mx[0] = std::max(mx[0], v);
+    ++total;
+  }
+  for (int l = 1; l < kLanes; ++l) {
+    mn[0] = std::min(mn[0], mn[l]);
+    mx[0] = std::max(mx[0], mx[l]);
+  }
+  *min = mn[0];
+  *max = mx[0];
+  *count = total;
+}
+
+}  // namespace
+
+void MinMaxObserver::observe(const float* values, int64_t n) {
+  float mn, mx;
+  int64_t count;
+  finite_range(values, n, &mn, &mx, &count);
+  if (count == 0) return;
+  if (count_ == 0) {
+    min_ = mn;
+    max_ = mx;
+  } else {
+    min_ = std::fmin(min_, double(mn));
+    max_ = std::fmax(max_, double(mx));
+  }
+  count_ += count;
 }
 
 double MinMaxObserver::threshold() const {
@@ -55,21 +112,33 @@ void Histogram::grow_to(double max_abs) {
 }
 
 void Histogram::add(const float* values, int64_t n) {
-  double batch_max = 0.0;
-  for (int64_t i = 0; i < n; ++i) {
-    const double a = std::fabs(double(values[i]));
-    if (std::isfinite(a)) batch_max = std::fmax(batch_max, a);
-  }
+  float mn, mx;
+  int64_t count;
+  finite_range(values, n, &mn, &mx, &count);
+  if (count == 0) return;
+  const double batch_max = std::fmax(std::fabs(double(mn)), std::fabs(double(mx)));
   if (batch_max > 0.0 && batch_max >= range_) grow_to(batch_max);
-  const double to_bin = range_ > 0.0 ? double(bins_) / range_ : 0.0;  // a power of two
+  total_ += count;
+  if (range_ == 0.0) {  // only zeros so far
+    pending_zeros_ += count;
+    return;
+  }
+  const double to_bin = double(bins_) / range_;  // a power of two; every |v| < range_
+  if (to_bin <= double(std::numeric_limits<float>::max())) {
+    // |v| * 2^e is exact in float as in double (no overflow: the product is below bins_; a
+    // product below float's normal range is below 1 and lands in bin 0 either way).
+    const float to_bin_f = float(to_bin);
+    for (int64_t i = 0; i < n; ++i) {
+      const float v = values[i];
+      if (!finite(v)) continue;
+      const int b = int(std::fabs(v) * to_bin_f);  // truncation = floor: non-negative
+      (v < 0.0f ? neg_ : pos_)[size_t(b)] += 1;
+    }
+    return;
+  }
   for (int64_t i = 0; i < n; ++i) {
     const double v = values[i];
     if (!std::isfinite(v)) continue;
-    ++total_;
-    if (range_ == 0.0) {  // only zeros so far
-      ++pending_zeros_;
-      continue;
-    }
     const int b = int(std::floor(std::fabs(v) * to_bin));  // exact, < bins_
     (v < 0.0 ? neg_ : pos_)[size_t(b)] += 1;
   }
@@ -123,7 +192,9 @@ double Histogram::signed_quantile(double q) const {
 
 // ---- Percentile ----
 
-double PercentileObserver::threshold() const { return hist_.magnitude_quantile(percent_ / 100.0); }
+double PercentileObserver::threshold_of(const Histogram& h, double percent) {
+  return h.magnitude_quantile(percent / 100.0);
+}
 
 void PercentileObserver::range(double* lo, double* hi) const {
   *lo = hist_.signed_quantile(1.0 - percent_ / 100.0);
@@ -132,16 +203,16 @@ void PercentileObserver::range(double* lo, double* hi) const {
 
 // ---- MSE ----
 
-double MseObserver::threshold() const {
-  const int used = hist_.used_bins();
-  if (used == 0 || hist_.range() == 0.0) return 0.0;
-  const std::vector<double> h = hist_.magnitude_counts();
-  const double w = hist_.bin_width();
+double MseObserver::threshold_of(const Histogram& hist, int levels) {
+  const int used = hist.used_bins();
+  if (used == 0 || hist.range() == 0.0) return 0.0;
+  const std::vector<double> h = hist.magnitude_counts();
+  const double w = hist.bin_width();
   double best_err = std::numeric_limits<double>::infinity();
   int best_k = used;
   for (int k = 1; k <= used; ++k) {  // candidate T = k * w
     const double t = k * w;
-    const double step = t / levels_;
+    const double step = t / levels;
     const double noise = step * step / 12.0;
     double err = 0.0;
     for (int b = 0; b < used; ++b) {
@@ -188,13 +259,13 @@ double kl_divergence(const std::vector<double>& p, const std::vector<double>& q)
 
 }  // namespace
 
-double EntropyObserver::threshold() const {
-  const int used = hist_.used_bins();
-  if (used == 0 || hist_.range() == 0.0) return 0.0;
-  const double w = hist_.bin_width();
-  if (used <= target_bins_) return used * w;
-  const std::vector<double> h = hist_.magnitude_counts();
-  const int nq = target_bins_;
+double EntropyObserver::threshold_of(const Histogram& hist, int target_bins) {
+  const int used = hist.used_bins();
+  if (used == 0 || hist.range() == 0.0) return 0.0;
+  const double w = hist.bin_width();
+  if (used <= target_bins) return used * w;
+  const std::vector<double> h = hist.magnitude_counts();
+  const int nq = target_bins;
 
   double best_kl = std::numeric_limits<double>::infinity();
   int best_i = used;
@@ -246,6 +317,21 @@ std::unique_ptr<Observer> make_observer(Method method, double percent, int bins)
       return std::make_unique<EntropyObserver>(bins);
   }
   return nullptr;
+}
+
+double method_threshold(Method method, double percent, const MinMaxObserver& minmax,
+                        const Histogram& hist) {
+  switch (method) {
+    case Method::kMinMax:
+      return minmax.threshold();
+    case Method::kPercentile:
+      return PercentileObserver::threshold_of(hist, percent);
+    case Method::kMse:
+      return MseObserver::threshold_of(hist);
+    case Method::kEntropy:
+      return EntropyObserver::threshold_of(hist);
+  }
+  return 0.0;
 }
 
 }  // namespace vedet::quant::calib

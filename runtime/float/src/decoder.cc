@@ -72,10 +72,19 @@ struct FloatDecoder::Impl {
   void observe(const std::string& prefix, const char* what, const float* data, size_t n) {
     if (observer) observer->observe(prefix + what, data, n);
   }
-  // Rows of a token block that are not padding cells, one observation per row.
+  // Rows of a token block that are not padding cells: one observation per run of consecutive
+  // valid rows (rows are contiguous, ld values each).
   void observe_rows(const std::string& name, const float* data, int cell0, int rows, int ld) {
-    for (int i = 0; i < rows; ++i)
-      if (!cell_mask[cell0 + i]) observer->observe(name, data + static_cast<size_t>(i) * ld, ld);
+    for (int i = 0; i < rows;) {
+      if (cell_mask[cell0 + i]) {
+        ++i;
+        continue;
+      }
+      int end = i + 1;
+      while (end < rows && !cell_mask[cell0 + end]) ++end;
+      observer->observe(name, data + static_cast<size_t>(i) * ld, static_cast<size_t>(end - i) * ld);
+      i = end;
+    }
   }
   void observe_residual(const std::string& prefix, const char* what, const float* a,
                         const float* b, size_t n) {

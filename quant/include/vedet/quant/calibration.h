@@ -81,7 +81,8 @@ class PercentileObserver : public Observer {
   explicit PercentileObserver(double percent = 99.99, int bins = 2048)
       : percent_(percent), hist_(bins) {}
   void observe(const float* values, int64_t n) override { hist_.add(values, n); }
-  double threshold() const override;
+  double threshold() const override { return threshold_of(hist_, percent_); }
+  static double threshold_of(const Histogram& h, double percent);
   // Asymmetric: the (100 - percent)% and percent% signed quantiles.
   void range(double* lo, double* hi) const;
   const Histogram& histogram() const { return hist_; }
@@ -99,7 +100,8 @@ class MseObserver : public Observer {
  public:
   explicit MseObserver(int bins = 2048, int levels = 127) : levels_(levels), hist_(bins) {}
   void observe(const float* values, int64_t n) override { hist_.add(values, n); }
-  double threshold() const override;
+  double threshold() const override { return threshold_of(hist_, levels_); }
+  static double threshold_of(const Histogram& h, int levels = 127);
   const Histogram& histogram() const { return hist_; }
 
  private:
@@ -117,7 +119,8 @@ class EntropyObserver : public Observer {
   explicit EntropyObserver(int bins = 2048, int target_bins = 128)
       : target_bins_(target_bins), hist_(bins) {}
   void observe(const float* values, int64_t n) override { hist_.add(values, n); }
-  double threshold() const override;
+  double threshold() const override { return threshold_of(hist_, target_bins_); }
+  static double threshold_of(const Histogram& h, int target_bins = 128);
   const Histogram& histogram() const { return hist_; }
 
  private:
@@ -129,5 +132,11 @@ enum class Method { kMinMax, kPercentile, kMse, kEntropy };
 
 // Factory for the converter: percent is used by kPercentile only.
 std::unique_ptr<Observer> make_observer(Method method, double percent = 99.99, int bins = 2048);
+
+// The threshold make_observer(method, percent)'s observer gives after seeing the values that
+// minmax and hist (2048 bins) saw, computed from them: one histogram per tensor serves every
+// method and the saturation summary.
+double method_threshold(Method method, double percent, const MinMaxObserver& minmax,
+                        const Histogram& hist);
 
 }  // namespace vedet::quant::calib
