@@ -70,13 +70,25 @@ endif()
 
 # ---- install and package config ----
 include(CMakePackageConfigHelpers)
-install(EXPORT vedetTargets NAMESPACE vedet:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/vedet)
+# Two components: runtime (what a board links: vedet_int8, vedet_core, vedet_quant, the float
+# path, and libvedet.so with the C API; nothing beyond the C++ standard library and threads)
+# and host (converter, checkpoint readers, calibration, evaluation: Eigen, nlohmann-json and
+# libzip). find_package(vedet) without COMPONENTS loads both.
+install(EXPORT vedetRuntimeTargets NAMESPACE vedet:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/vedet
+  COMPONENT runtime)
+install(EXPORT vedetHostTargets NAMESPACE vedet:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/vedet
+  COMPONENT host)
 configure_package_config_file(cmake/vedetConfig.cmake.in
   ${CMAKE_BINARY_DIR}/vedetConfig.cmake
   INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/vedet)
 write_basic_package_version_file(${CMAKE_BINARY_DIR}/vedetConfigVersion.cmake
   COMPATIBILITY SameMinorVersion)
 install(FILES ${CMAKE_BINARY_DIR}/vedetConfig.cmake ${CMAKE_BINARY_DIR}/vedetConfigVersion.cmake
-  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/vedet)
-install(DIRECTORY runtime/include/ runtime/float/include/ converter/include/
-  DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/vedet COMPONENT runtime)
+install(DIRECTORY runtime/include/ runtime/float/include/
+  DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT runtime)
+install(DIRECTORY converter/include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT host)
+# pkg-config for C programs linking libvedet.so (prefix relative to the .pc file: relocatable).
+configure_file(cmake/vedet.pc.in ${CMAKE_BINARY_DIR}/vedet.pc @ONLY)
+install(FILES ${CMAKE_BINARY_DIR}/vedet.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig
+  COMPONENT runtime)

@@ -19,10 +19,10 @@ add_subdirectory(checkpoint)
 target_include_directories(vedet_host PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_link_libraries(vedet_host PUBLIC vedet_float vedet_int8
+target_link_libraries(vedet_host PUBLIC vedet_float vedet_int8 vedet_quant_host vedet_plan_host
   PRIVATE nlohmann_json::nlohmann_json libzip::zip Eigen3::Eigen)
 # The converter writes weights in the kernels' packing (runtime/src/kernels/gemm.h).
 target_include_directories(vedet_host PRIVATE ${PROJECT_SOURCE_DIR}/runtime/src)
 vedet_warnings(vedet_host)
-install(TARGETS vedet_host EXPORT vedetTargets)
+install(TARGETS vedet_host EXPORT vedetHostTargets COMPONENT host)
 include(eval/sources.cmake)

@@ -12,21 +12,30 @@ set(VEDET_QUANT_RUNTIME_SOURCES
   src/runtime/layernorm.cc
   src/runtime/softmax.cc
   src/runtime/lut.cc)
+set(VEDET_QUANT_BOUNDARY_SOURCES
+  src/boundary/quantize.cc)
 set(VEDET_QUANT_HOST_SOURCES
-  src/host/quantize.cc
   src/host/layernorm_prepare.cc
   src/host/softmax_prepare.cc
   src/host/lut_build.cc
   src/host/calibration.cc)
 
-add_library(vedet_quant STATIC ${VEDET_QUANT_RUNTIME_SOURCES} ${VEDET_QUANT_HOST_SOURCES})
+# vedet_quant: what a board links (the run-time math and the float/integer boundary).
+add_library(vedet_quant STATIC ${VEDET_QUANT_RUNTIME_SOURCES} ${VEDET_QUANT_BOUNDARY_SOURCES})
 target_include_directories(vedet_quant PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_compile_features(vedet_quant PUBLIC cxx_std_17)
 vedet_warnings(vedet_quant)
-install(TARGETS vedet_quant EXPORT vedetTargets)
-install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(TARGETS vedet_quant EXPORT vedetRuntimeTargets COMPONENT runtime)
+install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT runtime)
+
+# vedet_quant_host: the converter's builders (LayerNorm, softmax and table preparation) and
+# calibration.
+add_library(vedet_quant_host STATIC ${VEDET_QUANT_HOST_SOURCES})
+target_link_libraries(vedet_quant_host PUBLIC vedet_quant)
+vedet_warnings(vedet_quant_host)
+install(TARGETS vedet_quant_host EXPORT vedetHostTargets COMPONENT host)
 
 # ---- compile checks (part of the default build, nothing links them) ----
 # (Not in sanitizer builds: they check the ordinary compile, and clang rejects <cmath> under
@@ -34,7 +43,7 @@ install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 if(NOT VEDET_SANITIZE)
   # 1. The whole library builds without exceptions and RTTI.
   add_library(vedet_quant_noexcept_check OBJECT
-    ${VEDET_QUANT_RUNTIME_SOURCES} ${VEDET_QUANT_HOST_SOURCES})
+    ${VEDET_QUANT_RUNTIME_SOURCES} ${VEDET_QUANT_BOUNDARY_SOURCES} ${VEDET_QUANT_HOST_SOURCES})
   target_include_directories(vedet_quant_noexcept_check PRIVATE
     ${CMAKE_CURRENT_SOURCE_DIR}/include)
   target_compile_options(vedet_quant_noexcept_check PRIVATE -fno-exceptions -fno-rtti)

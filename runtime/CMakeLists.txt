@@ -18,7 +18,7 @@ target_include_directories(vedet_core PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(vedet_core PUBLIC vedet_quant Threads::Threads)
 vedet_warnings(vedet_core)
-install(TARGETS vedet_core EXPORT vedetTargets)
+install(TARGETS vedet_core EXPORT vedetRuntimeTargets COMPONENT runtime)
 
 # SIMD int8 kernels: one translation unit per instruction set, each with its own flags (set in
 # these files); nothing else is compiled with them.
@@ -45,13 +45,29 @@ add_library(vedet_int8
 target_link_libraries(vedet_int8 PUBLIC vedet_core vedet_schema)
 target_compile_options(vedet_int8 PRIVATE -fno-exceptions -fno-rtti)
 vedet_warnings(vedet_int8)
-install(TARGETS vedet_int8 EXPORT vedetTargets)
+install(TARGETS vedet_int8 EXPORT vedetRuntimeTargets COMPONENT runtime)
+
+# libvedet.so: the C API as a shared library for C programs (pkg-config vedet, or
+# find_package(vedet COMPONENTS runtime) and vedet::vedet). The whole int8 runtime is linked in;
+# the version script exports the vedet_* C functions and nothing else.
+add_library(vedet SHARED src/c_api/vedet_c_shared.c)
+target_link_libraries(vedet PRIVATE $<LINK_LIBRARY:WHOLE_ARCHIVE,vedet_int8>)
+target_include_directories(vedet PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_options(vedet PRIVATE
+  -Wl,--version-script=${CMAKE_CURRENT_SOURCE_DIR}/src/c_api/vedet_c.map)
+if(NOT VEDET_SANITIZE AND NOT VEDET_FUZZ)  # (sanitizer runtimes resolve at program load)
+  target_link_options(vedet PRIVATE -Wl,--no-undefined)
+endif()
+set_target_properties(vedet PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
+  LINK_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/c_api/vedet_c.map LINKER_LANGUAGE CXX)
+install(TARGETS vedet EXPORT vedetRuntimeTargets COMPONENT runtime)
 
 # Compile check: everything a board runs (vedet_core without the host-side planner, and the
 # int8 runtime) builds with -fno-exceptions -fno-rtti. Not repeated in sanitizer builds.
 if(NOT VEDET_SANITIZE)
   get_target_property(vedet_core_sources vedet_core SOURCES)
-  list(FILTER vedet_core_sources EXCLUDE REGEX "plan_arena\\.cc$")
   add_library(vedet_runtime_noexcept_check OBJECT ${vedet_core_sources} src/int8/model.cc
     src/int8/session.cc src/c_api/vedet_c.cc)
   target_link_libraries(vedet_runtime_noexcept_check PRIVATE vedet_quant vedet_schema

@@ -58,6 +58,21 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
     done
     echo "int8 $model model: aarch64 dumps and detections equal the x86 ones byte for byte"
   done
+  # A C program cross-built against the installed aarch64 package (libvedet.so through
+  # find_package(vedet COMPONENTS runtime); the toolchain file sets CMAKE_PREFIX_PATH, hence
+  # vedet_DIR), run under qemu (libvedet.so found through the build RPATH) on the inputs that
+  # install.find_package prepared: the x86 build's detections.
+  rm -rf build-aarch64/install_test
+  cmake --install build-aarch64 --prefix build-aarch64/install_test/prefix >/dev/null
+  cmake -S tests/install/c_consumer -B build-aarch64/install_test/c_consumer -G Ninja \
+    -DCMAKE_TOOLCHAIN_FILE="$PWD/targets/aarch64-linux-gnu.cmake" \
+    -Dvedet_DIR="$PWD/build-aarch64/install_test/prefix/lib/cmake/vedet" >/dev/null
+  cmake --build build-aarch64/install_test/c_consumer >/dev/null
+  w=build/install_test
+  $qemu_run build-aarch64/install_test/c_consumer/detect build/int8/tiny.vdet $w/features.f32 \
+    $w/prev_features.f32 $w/past.txt 0.5 > build-aarch64/install_test/detect.txt
+  cmp $w/want.txt build-aarch64/install_test/detect.txt
+  echo "aarch64 C program on libvedet.so: the x86 build's $(wc -l < $w/want.txt) detections"
   # Every ARM backend each emulated core runs, at 1 and 2 threads, against the scalar kernels.
   for cpu in max cortex-a76 cortex-a53; do
     for model in tiny.vdet tiny_defaults.vdet; do

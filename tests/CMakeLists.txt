@@ -14,9 +14,14 @@ add_subdirectory(int8)
 add_subdirectory(eval)
 add_subdirectory(fuzz)
 
-if(NOT CMAKE_CROSSCOMPILING)
+# The installed package from outside the tree: the host library, a runtime-only C++ program
+# (no Eigen, nlohmann-json or libzip), and C programs on libvedet.so through CMake and
+# pkg-config, on the int8 tests' tiny model (their detections equal vedet-run's).
+if(NOT CMAKE_CROSSCOMPILING AND TARGET vedet-run)
   add_test(NAME install.find_package
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install/run.sh ${CMAKE_BINARY_DIR}
-      ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/install_test)
-  set_tests_properties(install.find_package PROPERTIES LABELS "install")
+      ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/install_test ${CMAKE_BINARY_DIR}/int8/tiny.vdet
+      ${CMAKE_BINARY_DIR}/int8/case)
+  set_tests_properties(install.find_package PROPERTIES LABELS "install"
+    FIXTURES_REQUIRED vedet_int8_model)
 endif()

@@ -34,5 +34,6 @@ target_include_directories(vedet_schema SYSTEM INTERFACE
 # flatbuffers default limit of 32, which its builder asserts in builds with assertions on. Every
 # user of the schema sees the same limit.
 target_compile_definitions(vedet_schema INTERFACE FLATBUFFERS_MAX_ALIGNMENT=64)
-install(TARGETS vedet_schema EXPORT vedetTargets)
-install(FILES ${schema_out}/vedet_generated.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/vedet/schema)
+install(TARGETS vedet_schema EXPORT vedetRuntimeTargets COMPONENT runtime)
+install(FILES ${schema_out}/vedet_generated.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/vedet/schema
+  COMPONENT runtime)

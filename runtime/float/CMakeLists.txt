@@ -17,6 +17,8 @@ endif()
 target_include_directories(vedet_float PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_link_libraries(vedet_float PUBLIC vedet_core PRIVATE Eigen3::Eigen)
+# Eigen is header-only and private: kept out of the exported link interface, so that a board
+# application linking the float path does not need Eigen installed.
+target_link_libraries(vedet_float PUBLIC vedet_core PRIVATE $<BUILD_INTERFACE:Eigen3::Eigen>)
 vedet_warnings(vedet_float)
-install(TARGETS vedet_float EXPORT vedetTargets)
+install(TARGETS vedet_float EXPORT vedetRuntimeTargets COMPONENT runtime)

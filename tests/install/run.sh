@@ -1,14 +1,93 @@
 #!/usr/bin/env bash
-# Installs the build tree into a scratch prefix, builds tests/install/consumer against it with
-# find_package(vedet), and runs it on a shipped configuration and rig.
+# Installs the build tree into a scratch prefix and builds four programs outside the tree
+# against it, then runs them:
+#   consumer      C++, find_package(vedet) (both components): loads a configuration and a rig
+#   detect_cpp    C++, find_package(vedet COMPONENTS runtime) with Eigen, nlohmann-json and
+#                 libzip disabled: the static int8 runtime runs the tiny int8 model
+#   detect        C only (project(... LANGUAGES C)), vedet::vedet = libvedet.so
+#   detect_pc     C only, compiled by cc with pkg-config's flags for libvedet.so
+# The three detectors must print the same detections as vedet-run on the same inputs.
+#   run.sh BUILD SRC WORK MODEL CASE    (MODEL, CASE: the int8 tests' tiny model and its inputs)
 set -euo pipefail
-build=$1 src=$2 work=$3
+build=$1 src=$2 work=$3 model=$4 case=$5
 rm -rf "$work"
-cmake --install "$build" --prefix "$work/prefix" >/dev/null
+prefix=$work/prefix
+cmake --install "$build" --prefix "$prefix" >/dev/null
+
+# 1. The host library.
 cmake -S "$src/tests/install/consumer" -B "$work/consumer" -G Ninja \
-  -DCMAKE_PREFIX_PATH="$work/prefix" >/dev/null
+  -DCMAKE_PREFIX_PATH="$prefix" >/dev/null
 cmake --build "$work/consumer" >/dev/null
 out=$("$work/consumer/consumer" "$src/models/vedet_v299_1600x640_2frame.json" \
   "$src/models/rigs/nuscenes-scene0061.json")
 echo "$out"
 [ "$out" = "vedet_v299_1600x640_2frame: 6 cameras, 40x100 features" ]
+
+# 2. Runtime only, without the host's dependencies.
+cmake -S "$src/tests/install/runtime_consumer" -B "$work/runtime_consumer" -G Ninja \
+  -DCMAKE_PREFIX_PATH="$prefix" --no-warn-unused-cli -DCMAKE_DISABLE_FIND_PACKAGE_Eigen3=ON \
+  -DCMAKE_DISABLE_FIND_PACKAGE_nlohmann_json=ON -DCMAKE_DISABLE_FIND_PACKAGE_libzip=ON >/dev/null
+cmake --build "$work/runtime_consumer" >/dev/null
+# ... and asking for the host component under the same conditions must fail to configure.
+if cmake -S "$src/tests/install/consumer" -B "$work/host_without_deps" -G Ninja \
+    -DCMAKE_PREFIX_PATH="$prefix" -DCMAKE_DISABLE_FIND_PACKAGE_Eigen3=ON >/dev/null 2>&1; then
+  echo "FAIL: the host component configured without Eigen"; exit 1
+fi
+
+# 3. C only, through CMake.
+cmake -S "$src/tests/install/c_consumer" -B "$work/c_consumer" -G Ninja \
+  -DCMAKE_PREFIX_PATH="$prefix" >/dev/null
+cmake --build "$work/c_consumer" >/dev/null
+
+# 4. C only, through pkg-config.
+lib=$(ls -d "$prefix"/lib*/pkgconfig | head -1)
+flags=$(PKG_CONFIG_PATH=$lib pkg-config --cflags --libs vedet)
+cc -std=c11 -Wall -Werror "$src/tests/install/c_consumer/detect.c" $flags -o "$work/detect_pc"
+
+# libvedet.so exports the C API and nothing else, and needs no library outside the C/C++ runtime.
+so=$(ls "$prefix"/lib*/libvedet.so | head -1)
+others=$(nm -D --defined-only "$so" | awk '{print $3}' | grep -v '^vedet_' || true)
+[ -z "$others" ] || { echo "FAIL: libvedet.so exports more than the C API: $others"; exit 1; }
+if ldd "$so" | grep -vE 'linux-vdso|libstdc\+\+|libm\.|libgcc_s|libc\.|ld-linux' | grep -q .; then
+  echo "FAIL: libvedet.so depends on more than the C/C++ runtime:"; ldd "$so"; exit 1
+fi
+echo "libvedet.so: $(nm -D --defined-only "$so" | grep -c ' vedet_') C functions exported"
+
+# The inputs as raw float32 and text, and the same past extrinsics as a motion file for
+# vedet-run (the case's motion composed with the rig's cameras, written out as matrices).
+/usr/bin/python3 - "$case" "$work" "$src/models/rigs/nuscenes-scene0061-small.json" <<'PY'
+import json, sys
+import numpy as np
+case, work, rig = sys.argv[1:]
+for name in ("features", "prev_features"):
+    np.load(f"{case}/{name}.npy").astype("<f4").tofile(f"{work}/{name}.f32")
+t = np.array(json.load(open(f"{case}/motion.json"))["cur_from_past"])
+past = [(t @ np.array(c["cam2lidar"]["matrix"])).tolist() for c in json.load(open(rig))["cameras"]]
+json.dump({"past_cam2lidar": [{"matrix": m} for m in past], "dt": 0.5},
+          open(f"{work}/motion.json", "w"))
+with open(f"{work}/past.txt", "w") as f:
+    for m in past:
+        f.write(" ".join(repr(v) for row in m for v in row) + "\n")
+PY
+"$build/bin/vedet-run" --model "$model" --features "$case/features.npy" \
+  --prev-features "$case/prev_features.npy" --motion "$work/motion.json" --threads 1 \
+  --out "$work/vedet_run.json" >/dev/null
+/usr/bin/python3 - "$work/vedet_run.json" > "$work/want.txt" <<'PY'
+import json, sys
+import numpy as np
+f32 = lambda v: "%.9g" % np.float32(v)
+for d in json.load(open(sys.argv[1]))["detections"]:
+    vals = [d["score"]] + d["center"] + d["size"] + [d["yaw"]] + d["velocity"]
+    print(d["label"], " ".join(f32(v) for v in vals))
+PY
+inputs=("$model" "$work/features.f32" "$work/prev_features.f32" "$work/past.txt" 0.5)
+"$work/runtime_consumer/detect_cpp" "${inputs[@]}" > "$work/detect_cpp.txt"
+"$work/c_consumer/detect" "${inputs[@]}" > "$work/detect.txt"
+LD_LIBRARY_PATH=$(dirname "$so") "$work/detect_pc" "${inputs[@]}" > "$work/detect_pc.txt"
+n=$(wc -l < "$work/want.txt")
+[ "$n" -gt 0 ] || { echo "FAIL: vedet-run found no detections"; exit 1; }
+for prog in detect_cpp detect detect_pc; do
+  cmp "$work/want.txt" "$work/$prog.txt" ||
+    { echo "FAIL: $prog's detections differ from vedet-run's"; diff "$work/want.txt" "$work/$prog.txt" | head; exit 1; }
+done
+echo "detect_cpp (runtime only), detect (C, CMake) and detect_pc (C, pkg-config): the same $n detections as vedet-run"

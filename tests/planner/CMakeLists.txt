@@ -6,13 +6,13 @@ add_executable(vedet_planner_tests
   test_plan_arena.cc
   test_verify_arena_plan.cc
   transformer_schedule.cc)
-target_link_libraries(vedet_planner_tests PRIVATE vedet_core GTest::gtest_main)
+target_link_libraries(vedet_planner_tests PRIVATE vedet_plan_host GTest::gtest_main)
 vedet_warnings(vedet_planner_tests)
 vedet_discover_gtests(vedet_planner_tests LABELS unit arm planner)
 
 # Its own binary: it replaces the global operator new/delete to count allocations.
 add_executable(vedet_planner_no_heap_tests test_verify_no_heap.cc)
-target_link_libraries(vedet_planner_no_heap_tests PRIVATE vedet_core GTest::gtest_main)
+target_link_libraries(vedet_planner_no_heap_tests PRIVATE vedet_plan_host GTest::gtest_main)
 vedet_warnings(vedet_planner_no_heap_tests)
 vedet_discover_gtests(vedet_planner_no_heap_tests LABELS unit arm planner)
 

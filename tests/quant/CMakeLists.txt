@@ -10,7 +10,7 @@ add_executable(vedet_quant_tests
   test_softmax.cc
   test_calibration.cc
   test_tables.cc)
-target_link_libraries(vedet_quant_tests PRIVATE vedet_quant GTest::gtest_main)
+target_link_libraries(vedet_quant_tests PRIVATE vedet_quant_host GTest::gtest_main)
 vedet_warnings(vedet_quant_tests)
 vedet_discover_gtests(vedet_quant_tests LABELS unit arm quant)
 
@@ -18,7 +18,7 @@ vedet_discover_gtests(vedet_quant_tests LABELS unit arm quant)
 # sanitizer builds, whose runtimes own the allocator).
 if(NOT VEDET_SANITIZE)
   add_executable(vedet_quant_no_alloc_tests test_no_alloc.cc)
-  target_link_libraries(vedet_quant_no_alloc_tests PRIVATE vedet_quant GTest::gtest_main)
+  target_link_libraries(vedet_quant_no_alloc_tests PRIVATE vedet_quant_host GTest::gtest_main)
   vedet_warnings(vedet_quant_no_alloc_tests)
   vedet_discover_gtests(vedet_quant_no_alloc_tests LABELS unit arm quant)
 endif()
@@ -38,7 +38,7 @@ endif()
 # (bin/vedet_quant_exhaustive) or registered with -DVEDET_QUANT_EXHAUSTIVE_TESTS=ON under the
 # label "exhaustive" (not "quant": ctest -L is a regex, and scripts/test.sh runs every test).
 add_executable(vedet_quant_exhaustive exhaustive_main.cc)
-target_link_libraries(vedet_quant_exhaustive PRIVATE vedet_quant)
+target_link_libraries(vedet_quant_exhaustive PRIVATE vedet_quant_host)
 vedet_warnings(vedet_quant_exhaustive)
 option(VEDET_QUANT_EXHAUSTIVE_TESTS "Register the exhaustive quant sweeps as a ctest test" OFF)
 if(VEDET_QUANT_EXHAUSTIVE_TESTS)

@@ -1,9 +1,11 @@
-# The arena planner, compiled into vedet_core (included from runtime/CMakeLists.txt).
-# plan_verify.cc runs on the board on untrusted model data: it is built without exceptions and
-# RTTI, so that nothing in it can throw. plan_arena.cc is host-side and reports through
-# vedet::Error.
-target_sources(vedet_core PRIVATE
-  ${CMAKE_CURRENT_LIST_DIR}/plan_arena.cc
-  ${CMAKE_CURRENT_LIST_DIR}/plan_verify.cc)
+# The arena planner (included from runtime/CMakeLists.txt). plan_verify.cc runs on the board on
+# untrusted model data and is part of vedet_core: built without exceptions and RTTI, so that
+# nothing in it can throw. plan_arena.cc places buffers for the converter, reports through
+# vedet::Error, and is the host library vedet_plan_host.
+target_sources(vedet_core PRIVATE ${CMAKE_CURRENT_LIST_DIR}/plan_verify.cc)
+add_library(vedet_plan_host STATIC ${CMAKE_CURRENT_LIST_DIR}/plan_arena.cc)
+target_link_libraries(vedet_plan_host PUBLIC vedet_core)
+vedet_warnings(vedet_plan_host)
+install(TARGETS vedet_plan_host EXPORT vedetHostTargets COMPONENT host)
 set_source_files_properties(${CMAKE_CURRENT_LIST_DIR}/plan_verify.cc
   PROPERTIES COMPILE_OPTIONS "-fno-exceptions;-fno-rtti")

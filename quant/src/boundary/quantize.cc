@@ -1,4 +1,5 @@
-// Host-side construction of multipliers and quantisation of real values (floating point).
+// Real values to integers and back (floating point): the converter builds multipliers with
+// these, and the runtime quantises its float inputs (features, geometry) with them.
 #include <cmath>
 #include <cstdlib>
 #include <initializer_list>
