@@ -12,7 +12,8 @@ add_library(vedet_core
   src/kernels/scalar/attention_scalar.cc
   src/kernels/scalar/elementwise_scalar.cc
   src/kernels/select.cc
-  src/int8/layout.cc)
+  src/int8/layout.cc
+  src/int8/schedule.cc)
 target_include_directories(vedet_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)

@@ -1,5 +1,7 @@
 #include "vedet/host/drift.h"
 
+#include "vedet/int8/schedule.h"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -129,7 +131,9 @@ class StageComparer : public fp::TensorObserver {
       e.stats.add(data[i], q->scale * (v - q->zero_point) * u, q->scale * u);
     }
   }
-  std::vector<TensorDrift> results(int layers) const {
+  // In the schedule's order: the stages before the layers, then each stage of a full layer
+  // (the last: layer 0 lacks the self-attention) over every layer.
+  std::vector<TensorDrift> results(const int8::DecoderDims& d) const {
     std::vector<TensorDrift> out;
     auto push = [&](const std::string& full, const std::string& shown, int layer) {
       auto it = entries_.find(full);
@@ -141,14 +145,16 @@ class StageComparer : public fp::TensorObserver {
       t.stats = it->second.stats;
       out.push_back(t);
     };
-    push("features", "features", -1);
-    push("key_pos_past", "key_pos_past", -1);
-    static const char* kStages[] = {"self.q",  "self.k",    "self.v",    "self.att", "self.out",
-                                    "res0",    "x0",        "cross.q",   "cross.k",  "cross.v",
-                                    "cross.att", "cross.out", "res1",    "x1",       "ffn.h",
-                                    "ffn.out", "res2",      "x2",        "o"};
-    for (const char* s : kStages)
-      for (int l = 0; l < layers; ++l) push(stage_name(l, s), s, l);
+    std::vector<std::string> layer_stages;
+    for (const int8::OpSpec& op : int8::decoder_schedule(d))
+      for (const int8::StageSpec& st : op.stages) {
+        if (op.layer < 0) push(st.name, st.name, -1);
+        if (op.layer != d.L - 1) continue;
+        if (std::find(layer_stages.begin(), layer_stages.end(), st.name) == layer_stages.end())
+          layer_stages.push_back(st.name);
+      }
+    for (const std::string& st : layer_stages)
+      for (int l = 0; l < d.L; ++l) push(stage_name(l, st.c_str()), st, l);
     return out;
   }
 
@@ -210,7 +216,7 @@ DriftResult compute_drift(const DriftFiles& f, int threads, double score_thresho
     fj.decoder->run(fj.input(), fo_out);
     r.float_ms = ms_since(t0);
   }
-  r.stages = comparer.results(cfg.num_layers);
+  r.stages = comparer.results(m.dims());
 
   // Dump tensors.
   const int8::DecoderDims& d = m.dims();

@@ -693,6 +693,26 @@ TEST(ModelLoader, SchemaVersionFromTheFutureIsRefused) {
   EXPECT_TRUE(m.load(g.place(b.data(), b.size()), b.size(), &err)) << err;
 }
 
+// A file of an older layout says to convert again, in one line.
+TEST(ModelLoader, SchemaVersionFromThePastSaysToReconvert) {
+  REQUIRE_CASE();
+  std::vector<uint8_t> b = the_case().bytes;
+  const size_t at = schema_version_offset(b);
+  ASSERT_NE(at, 0u) << "the model stores no schema_version";
+  GuardedBuffer g(b.size());
+  ASSERT_GT(kOldestSchemaVersion, 1u);
+  for (uint32_t old = 1; old < kOldestSchemaVersion; ++old) {
+    std::memcpy(b.data() + at, &old, 4);
+    Model m;
+    std::string err;
+    EXPECT_FALSE(m.load(g.place(b.data(), b.size()), b.size(), &err)) << old;
+    EXPECT_NE(err.find("schema version " + std::to_string(old)), std::string::npos) << err;
+    EXPECT_NE(err.find("older vedet-convert"), std::string::npos) << err;
+    EXPECT_NE(err.find("convert the checkpoint again"), std::string::npos) << err;
+    EXPECT_TRUE(one_line(err));
+  }
+}
+
 TEST(ModelLoader, MisalignedBufferIsRefused) {
   REQUIRE_CASE();
   const std::vector<uint8_t>& b = the_case().bytes;

@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include "../kernels/attention.h"
+#include "vedet/int8/schedule.h"
 
 namespace vedet {
 namespace int8 {
@@ -45,37 +46,49 @@ DecoderDims decoder_dims(const ModelConfig& cfg, int cameras, const ImageLayout&
 
 std::vector<BufferSpec> decoder_buffers(const DecoderDims& d) {
   const uint64_t M = d.M, C = d.C, T = d.tokens(), T1 = d.tokens_per_frame();
-  const int last = 2 + 9 * d.L;  // the heads of the last layer and the decode
   const bool two = d.frames == 2;
   const uint64_t h0 = d.pe_hidden.empty() ? 0 : d.pe_hidden[0];
   std::vector<BufferSpec> b(kNumBuffers);
-  auto set = [&](BufferId id, const char* name, uint64_t bytes, int first, int lst) {
-    b[id] = BufferSpec{name, bytes, 64, first, lst};
+  auto set = [&](BufferId id, const char* name, uint64_t bytes) {
+    b[id] = BufferSpec{name, bytes, 64, 0, 0};
   };
-  set(kBufFeatures, "features", T * C, 0, last);
-  set(kBufKeyPosPast, "key_pos_past", two ? T1 * C : 0, 1, last);
-  set(kBufCamBias, "camera_bias", two ? 4 * d.cameras * h0 : 0, 1, 1);
+  set(kBufFeatures, "features", T * C);
+  set(kBufKeyPosPast, "key_pos_past", two ? T1 * C : 0);
+  set(kBufCamBias, "camera_bias", two ? 4 * d.cameras * h0 : 0);
   const uint64_t qk = d.qk_bytes();
-  set(kBufQ, "q", qk * M * C, 2, last);
-  set(kBufKSelf, "k_self", qk * M * C, 2, last);
-  set(kBufVSelf, "v_self", M * C, 2, last);
-  set(kBufKCross, "k_cross", qk * T * C, 2, last);
-  set(kBufVCross, "v_cross", T * C, 2, last);
-  set(kBufAttention, "attention", 2 * M * C, 2, last);
-  set(kBufSublayer, "sublayer", 2 * M * C, 2, last);
-  set(kBufResidual, "residual", 2 * M * C, 2, last);
-  set(kBufX16, "x16", 2 * M * C, 2, last);
-  set(kBufQueryIn, "query_in", 2 * M * C, 2, last);
-  set(kBufFfnHidden, "ffn_hidden", 2 * M * d.ffn, 2, last);
-  set(kBufLayerOut, "layer_out", 2 * M * C, 2, last);
+  set(kBufQ, "q", qk * M * C);
+  set(kBufKSelf, "k_self", qk * M * C);
+  set(kBufVSelf, "v_self", M * C);
+  set(kBufKCross, "k_cross", qk * T * C);
+  set(kBufVCross, "v_cross", T * C);
+  set(kBufAttention, "attention", 2 * M * C);
+  set(kBufSublayer, "sublayer", 2 * M * C);
+  set(kBufResidual, "residual", 2 * M * C);
+  set(kBufX16, "x16", 2 * M * C);
+  set(kBufQueryIn, "query_in", 2 * M * C);
+  set(kBufFfnHidden, "ffn_hidden", 2 * M * d.ffn);
+  set(kBufLayerOut, "layer_out", 2 * M * C);
   const uint64_t rb = d.reg_hidden_bytes();
-  set(kBufRegA, "reg_a", rb * M * d.max_reg_hidden(), 2, last);
-  set(kBufRegB, "reg_b", rb * M * d.max_reg_hidden(), 2, last);
-  set(kBufClsAcc, "cls_acc", 8 * M * d.classes, 2, last);
-  set(kBufBoxAcc, "box_acc", 8 * M * ModelConfig::kCodeSize, 2, last);
-  set(kBufClsFloat, "cls_float", 4 * M * d.classes, 2, last);
-  set(kBufBoxFloat, "box_float", 4 * M * ModelConfig::kCodeSize, 2, last);
-  set(kBufOrder, "order", 4 * M * d.classes, last, last);
+  set(kBufRegA, "reg_a", rb * M * d.max_reg_hidden());
+  set(kBufRegB, "reg_b", rb * M * d.max_reg_hidden());
+  set(kBufClsAcc, "cls_acc", 8 * M * d.classes);
+  set(kBufBoxAcc, "box_acc", 8 * M * ModelConfig::kCodeSize);
+  set(kBufClsFloat, "cls_float", 4 * M * d.classes);
+  set(kBufBoxFloat, "box_float", 4 * M * ModelConfig::kCodeSize);
+  set(kBufOrder, "order", 4 * M * d.classes);
+  // Lifetimes: from the first operator that touches a buffer to the last (a buffer reused by
+  // every layer lives across all of them).
+  std::vector<bool> seen(kNumBuffers, false);
+  const std::vector<OpSpec> ops = decoder_schedule(d);
+  for (size_t i = 0; i < ops.size(); ++i) {
+    const int32_t at = static_cast<int32_t>(i);
+    for (const std::vector<BufferId>* list : {&ops[i].reads, &ops[i].writes})
+      for (BufferId id : *list) {
+        if (!seen[id]) b[id].first_op = at;
+        seen[id] = true;
+        b[id].last_op = at;
+      }
+  }
   return b;
 }
 

@@ -137,9 +137,16 @@ bool Model::load(const void* data, size_t size, std::string* error) {
   const fb::Model* m = fb::GetModel(bytes);
   if (!wide_vectors_aligned(m))
     return fail(error, "corrupt model file (a vector of 8-byte values is misaligned)");
+  if (m->schema_version() > 0 && m->schema_version() < kOldestSchemaVersion)
+    return fail(error, "model schema version " + std::to_string(m->schema_version()) +
+                           " was written by an older vedet-convert (this runtime reads versions " +
+                           std::to_string(kOldestSchemaVersion) + " to " +
+                           std::to_string(kSchemaVersion) +
+                           "); convert the checkpoint again with this version");
   if (m->schema_version() == 0 || m->schema_version() > kSchemaVersion)
     return fail(error, "model schema version " + std::to_string(m->schema_version()) +
-                           " is not supported (this runtime reads versions 1 to " +
+                           " is not supported (this runtime reads versions " +
+                           std::to_string(kOldestSchemaVersion) + " to " +
                            std::to_string(kSchemaVersion) + "); convert it again or update");
   root_ = m;
 

@@ -12,6 +12,7 @@
 
 #include "../kernels/int8_kernels.h"
 #include "vedet/geometry.h"
+#include "vedet/int8/schedule.h"
 #include "vedet/thread_pool.h"
 
 namespace vedet {
@@ -97,6 +98,63 @@ kernels::AddParams add_params(const AddOp& a) {
   return p;
 }
 
+// One row block of a requantised linear, one function per combination of input, weight and
+// output widths: chosen once per operator when the session is prepared. a and c point at the
+// block's first row.
+using RowsFn = void (*)(const kernels::Int8Kernels& k, const void* a, int rows, int lda,
+                        const LinearOp& op, const kernels::RequantParams& p, void* c, int ldc);
+
+#define VEDET_ROWS_FN(fname, kernel, A, W, Cc, wfield)                                         \
+  void fname(const kernels::Int8Kernels& k, const void* a, int rows, int lda, const LinearOp& op, \
+             const kernels::RequantParams& p, void* c, int ldc) {                              \
+    k.kernel(static_cast<const A*>(a), rows, op.k, lda, op.wfield, op.n, p, static_cast<Cc*>(c), \
+             ldc);                                                                              \
+  }
+VEDET_ROWS_FN(rows_s16w16_s16, gemm_s16s16_requant_s16, int16_t, int16_t, int16_t, w16)
+VEDET_ROWS_FN(rows_s16w16_s8, gemm_s16s16_requant, int16_t, int16_t, int8_t, w16)
+VEDET_ROWS_FN(rows_s16w8_s16, gemm_s16s8_requant_s16, int16_t, int8_t, int16_t, w)
+VEDET_ROWS_FN(rows_s16w8_s8, gemm_s16s8_requant, int16_t, int8_t, int8_t, w)
+VEDET_ROWS_FN(rows_s8w8_s16, gemm_s8s8_requant_s16, int8_t, int8_t, int16_t, w)
+VEDET_ROWS_FN(rows_s8w8_s8, gemm_s8s8_requant, int8_t, int8_t, int8_t, w)
+#undef VEDET_ROWS_FN
+
+RowsFn rows_fn(const LinearOp& op) {
+  if (op.weight_bits == 16) return op.output_bits == 16 ? rows_s16w16_s16 : rows_s16w16_s8;
+  if (op.input_bits == 16) return op.output_bits == 16 ? rows_s16w8_s16 : rows_s16w8_s8;
+  return op.output_bits == 16 ? rows_s8w8_s16 : rows_s8w8_s8;
+}
+
+// A linear with everything resolved: kernel variant, requantisation parameters, element sizes.
+struct BoundLinear {
+  const LinearOp* op = nullptr;
+  RowsFn fn = nullptr;
+  kernels::RequantParams params;
+  int in_bytes = 1, out_bytes = 1;
+};
+
+BoundLinear bind_linear(const LinearOp& op) {
+  BoundLinear b;
+  b.op = &op;
+  b.fn = rows_fn(op);
+  b.params = requant_params(op);
+  b.in_bytes = op.input_bits == 16 || op.weight_bits == 16 ? 2 : 1;
+  b.out_bytes = op.output_bits == 16 ? 2 : 1;
+  return b;
+}
+
+// One operator of the schedule, prepared: buffers, parameters and kernel variants bound.
+struct PreparedOp {
+  const OpSpec* spec = nullptr;
+  const LayerOps* layer = nullptr;  // the layer's parameters (null before the layers)
+  BoundLinear linear;               // kLinear
+  const AddOp* add = nullptr;       // kAddQueryPos, kAddNorm
+  const quant::LayerNormParams* norm = nullptr;  // kAddNorm
+  std::vector<BoundLinear> reg_hidden;           // kHeads
+  void* in = nullptr;
+  void* out = nullptr;
+  int lda = 0, ldc = 0;
+};
+
 }  // namespace
 
 struct Session::Impl {
@@ -121,6 +179,9 @@ struct Session::Impl {
   int32_t* order = nullptr;
   float *cls_f = nullptr, *box_f = nullptr;
 
+  std::vector<OpSpec> schedule;
+  std::vector<PreparedOp> prepared;  // schedule[i], prepared
+
   ~Impl() { std::free(owned_arena); }
 
   template <class T>
@@ -141,7 +202,8 @@ struct Session::Impl {
 
   const char* quantize_features(const FrameInput& in);
   const char* past_encoding(const FrameInput& in);
-  void rows_linear(const void* a, int lda, int rows, const LinearOp& op, void* c, int ldc);
+  void prepare();
+  void rows_linear(const void* a, int lda, int rows, const BoundLinear& l, void* c, int ldc);
   void rows_add(const AddOp& a, const int16_t* x, const int16_t* y, int16_t* out);
   void rows_acc(const void* a, int rows, const AccLinearOp& op, int64_t* acc, float* out);
   void tokens_head_major(const int8_t* a, const int8_t* b, int frame, const LayerOps& ops,
@@ -149,7 +211,7 @@ struct Session::Impl {
   void attention(const void* kk, const int8_t* vv, int tokens, int ldkv, size_t head_stride,
                  const SoftmaxOp& s);
   void add_norm(const AddOp& a, const quant::LayerNormParams& ln);
-  void heads(const LayerOps& ops, float velocity_divisor);
+  void heads(const PreparedOp& op, float velocity_divisor);
 };
 
 Session::Session() : impl_(new Impl) {}
@@ -229,7 +291,48 @@ bool Session::init(const Model& model, const SessionOptions& o, std::string* err
   s.cls_f = s.buf<float>(kBufClsFloat);
   s.box_f = s.buf<float>(kBufBoxFloat);
   s.order = s.buf<int32_t>(kBufOrder);
+  s.prepare();
   return true;
+}
+
+// Binds every operator of the schedule to its parameters, buffers and kernel variant (once;
+// run() only loops).
+void Session::Impl::prepare() {
+  schedule = decoder_schedule(d);
+  prepared.assign(schedule.size(), PreparedOp{});
+  for (size_t i = 0; i < schedule.size(); ++i) {
+    const OpSpec& sp = schedule[i];
+    PreparedOp& p = prepared[i];
+    p.spec = &sp;
+    if (sp.layer < 0) continue;
+    const LayerOps& L = model->layers()[static_cast<size_t>(sp.layer)];
+    p.layer = &L;
+    if (!sp.reads.empty()) p.in = buf<void>(sp.reads[0]);
+    if (!sp.writes.empty()) p.out = buf<void>(sp.writes[0]);
+    auto lin = [&](const LinearOp& op) {
+      p.linear = bind_linear(op);
+      p.lda = op.k;
+      p.ldc = op.n;
+    };
+    switch (sp.param) {
+      case LayerParam::kSelfQin: p.add = &L.self_qin; break;
+      case LayerParam::kCrossQin: p.add = &L.cross_qin; break;
+      case LayerParam::kSelfQ: lin(L.self_q); break;
+      case LayerParam::kSelfK: lin(L.self_k); break;
+      case LayerParam::kSelfV: lin(L.self_v); break;
+      case LayerParam::kSelfOut: lin(L.self_out); break;
+      case LayerParam::kCrossQ: lin(L.cross_q); break;
+      case LayerParam::kCrossOut: lin(L.cross_out); break;
+      case LayerParam::kFfn1: lin(L.ffn1); break;
+      case LayerParam::kFfn2: lin(L.ffn2); break;
+      case LayerParam::kAdd0: p.add = &L.add0; p.norm = &L.norm0; break;
+      case LayerParam::kAdd1: p.add = &L.add1; p.norm = &L.norm1; break;
+      case LayerParam::kAdd2: p.add = &L.add2; p.norm = &L.norm2; break;
+      case LayerParam::kNone: break;
+    }
+    if (sp.kind == OpKind::kHeads)
+      for (const LinearOp& op : L.reg_hidden) p.reg_hidden.push_back(bind_linear(op));
+  }
 }
 
 int Session::threads() const { return impl_->pool ? impl_->pool->size() : 0; }
@@ -353,27 +456,13 @@ const char* Session::Impl::past_encoding(const FrameInput& in) {
   return nullptr;
 }
 
-void Session::Impl::rows_linear(const void* a, int lda, int rows, const LinearOp& op, void* c,
+void Session::Impl::rows_linear(const void* a, int lda, int rows, const BoundLinear& l, void* c,
                                 int ldc) {
-  const kernels::RequantParams p = requant_params(op);
   for_row_blocks(rows, kQueryRowBlock, [&](int r0, int n, int) {
-    const size_t ia = static_cast<size_t>(r0) * lda, ic = static_cast<size_t>(r0) * ldc;
-    const int16_t* a16 = static_cast<const int16_t*>(a) + ia;
-    const int8_t* a8 = static_cast<const int8_t*>(a) + ia;
-    int16_t* c16 = static_cast<int16_t*>(c) + ic;
-    int8_t* c8 = static_cast<int8_t*>(c) + ic;
-    if (op.weight_bits == 16 && op.output_bits == 16)
-      k->gemm_s16s16_requant_s16(a16, n, op.k, lda, op.w16, op.n, p, c16, ldc);
-    else if (op.weight_bits == 16)
-      k->gemm_s16s16_requant(a16, n, op.k, lda, op.w16, op.n, p, c8, ldc);
-    else if (op.input_bits == 16 && op.output_bits == 16)
-      k->gemm_s16s8_requant_s16(a16, n, op.k, lda, op.w, op.n, p, c16, ldc);
-    else if (op.input_bits == 16)
-      k->gemm_s16s8_requant(a16, n, op.k, lda, op.w, op.n, p, c8, ldc);
-    else if (op.output_bits == 16)
-      k->gemm_s8s8_requant_s16(a8, n, op.k, lda, op.w, op.n, p, c16, ldc);
-    else
-      k->gemm_s8s8_requant(a8, n, op.k, lda, op.w, op.n, p, c8, ldc);
+    const size_t ia = static_cast<size_t>(r0) * lda * l.in_bytes;
+    const size_t ic = static_cast<size_t>(r0) * ldc * l.out_bytes;
+    l.fn(*k, static_cast<const uint8_t*>(a) + ia, n, lda, *l.op, l.params,
+         static_cast<uint8_t*>(c) + ic, ldc);
   });
 }
 
@@ -510,7 +599,8 @@ void Session::Impl::add_norm(const AddOp& a, const quant::LayerNormParams& ln) {
   });
 }
 
-void Session::Impl::heads(const LayerOps& ops, float velocity_divisor) {
+void Session::Impl::heads(const PreparedOp& op, float velocity_divisor) {
+  const LayerOps& ops = *op.layer;
   const int C = d.C, M = d.M;
   for_row_blocks(M, kQueryRowBlock, [&](int r0, int n, int) {
     const size_t off = static_cast<size_t>(r0) * C;
@@ -519,9 +609,9 @@ void Session::Impl::heads(const LayerOps& ops, float velocity_divisor) {
   rows_acc(o, M, ops.cls, cls_acc, cls_f);
   const void* cur = o;
   void* bufs[2] = {reg_a, reg_b};
-  for (size_t i = 0; i < ops.reg_hidden.size(); ++i) {
-    const LinearOp& op = ops.reg_hidden[i];
-    rows_linear(cur, op.k, M, op, bufs[i % 2], op.n);
+  for (size_t i = 0; i < op.reg_hidden.size(); ++i) {
+    const BoundLinear& l = op.reg_hidden[i];
+    rows_linear(cur, l.op->k, M, l, bufs[i % 2], l.op->n);
     cur = bufs[i % 2];
   }
   rows_acc(cur, M, ops.reg_out, box_acc, box_f);
@@ -547,101 +637,76 @@ const char* Session::run(const FrameInput& in, Detection* out, int capacity, int
     if (!(in.mean_dt > 0) || !std::isfinite(in.mean_dt))
       return "motion: mean dt must be a positive number of seconds";
   }
-  auto stage = [&](int layer, const char* name, const void* data, int bits, size_t n) {
-    if (sink && sink->on_stage) {
-      StageTensor st;
-      st.layer = layer;
-      st.stage = name;
-      st.data = data;
-      st.bits = bits;
-      st.count = n;
-      sink->on_stage(sink->ctx, st);
-    }
-  };
-  if (const char* e = s.quantize_features(in)) return e;
-  stage(-1, "features", s.feat, 8, static_cast<size_t>(d.tokens()) * d.C);
-  if (d.frames == 2) {
-    if (const char* e = s.past_encoding(in)) return e;
-    stage(-1, "key_pos_past", s.kp_past, 8, static_cast<size_t>(d.tokens_per_frame()) * d.C);
-  }
-
+  const float vel_div = d.frames == 2 ? static_cast<float>(in.mean_dt / cfg.time_range) : 1.f;
+  const bool every_layer = sink && sink->on_layer;
   const int C = d.C, M = d.M, T = d.tokens();
   const size_t mc = static_cast<size_t>(M) * C;
   const int16_t* qpos = s.model->query_pos();
-  const float vel_div = d.frames == 2 ? static_cast<float>(in.mean_dt / cfg.time_range) : 1.f;
-  std::memset(s.x16, 0, 2 * mc);
-  const int qkb = d.qk_bits == 8 ? 8 : 16;
-  for (int l = 0; l < d.L; ++l) {
-    const LayerOps& ops = s.model->layers()[l];
-    if (l == 0) {
-      // Constants of the checkpoint (the query content starts as zeros).
-      for (int m = 0; m < M; ++m)
-        std::memcpy(s.x16 + static_cast<size_t>(m) * C, ops.x0_const, sizeof(int16_t) * C);
-      std::memcpy(s.q, ops.cross_q_const, mc * d.qk_bytes());
-      stage(l, "x0", s.x16, 16, mc);
-      stage(l, "cross.q", s.q, qkb, mc);
-    } else {
-      // 1. self-attention: query = key = x + query_pos, value = x
-      s.rows_add(ops.self_qin, s.x16, qpos, s.qin);
-      stage(l, "self.qin", s.qin, 16, mc);
-      s.rows_linear(s.qin, C, M, ops.self_q, s.q, C);
-      s.rows_linear(s.qin, C, M, ops.self_k, s.ks, C);
-      s.rows_linear(s.x16, C, M, ops.self_v, s.vs, C);
-      stage(l, "self.q", s.q, qkb, mc);
-      stage(l, "self.k", s.ks, qkb, mc);
-      stage(l, "self.v", s.vs, 8, mc);
-      s.attention(s.ks, s.vs, M, C, static_cast<size_t>(d.hd), ops.self_softmax);
-      stage(l, "self.att", s.att, 16, mc);
-      s.rows_linear(s.att, C, M, ops.self_out, s.sub, C);
-      stage(l, "self.out", s.sub, 16, mc);
-      s.add_norm(ops.add0, ops.norm0);
-      stage(l, "res0", s.res, 16, mc);
-      stage(l, "x0", s.x16, 16, mc);
-      // 2. cross-attention over the tokens of every frame: query = x + query_pos
-      s.rows_add(ops.cross_qin, s.x16, qpos, s.qin);
-      stage(l, "cross.qin", s.qin, 16, mc);
-      s.rows_linear(s.qin, C, M, ops.cross_q, s.q, C);
-      stage(l, "cross.q", s.q, qkb, mc);
+  for (const PreparedOp& op : s.prepared) {
+    const OpSpec& sp = *op.spec;
+    if (sp.dumps_only && !every_layer) continue;
+    switch (sp.kind) {
+      case OpKind::kQuantizeFeatures:
+        if (const char* e = s.quantize_features(in)) return e;
+        break;
+      case OpKind::kPastEncoding:
+        if (const char* e = s.past_encoding(in)) return e;
+        break;
+      case OpKind::kLayerZeroConstants:
+        // Constants of the checkpoint (the query content starts as zeros).
+        for (int m = 0; m < M; ++m)
+          std::memcpy(s.x16 + static_cast<size_t>(m) * C, op.layer->x0_const, sizeof(int16_t) * C);
+        std::memcpy(s.q, op.layer->cross_q_const, mc * d.qk_bytes());
+        break;
+      case OpKind::kAddQueryPos:
+        s.rows_add(*op.add, static_cast<const int16_t*>(op.in), qpos, static_cast<int16_t*>(op.out));
+        break;
+      case OpKind::kLinear:
+        s.rows_linear(op.in, op.lda, M, op.linear, op.out, op.ldc);
+        break;
+      case OpKind::kSelfAttention:
+        s.attention(s.ks, s.vs, M, C, static_cast<size_t>(d.hd), op.layer->self_softmax);
+        break;
+      case OpKind::kTokenProjection:
+        for (int f = 0; f < d.frames; ++f) {
+          const int8_t* kp = f == 0 ? s.model->key_pos_cur() : s.kp_past;
+          s.tokens_head_major(s.feat, kp, f, *op.layer, true);
+          s.tokens_head_major(s.feat, nullptr, f, *op.layer, false);
+        }
+        break;
+      case OpKind::kCrossAttention:
+        s.attention(s.kc, s.vc, T, d.hd, static_cast<size_t>(T) * d.hd, op.layer->cross_softmax);
+        break;
+      case OpKind::kAddNorm:
+        s.add_norm(*op.add, *op.norm);
+        break;
+      case OpKind::kHeads:
+        s.heads(op, vel_div);
+        break;
+      case OpKind::kDecode:
+        *count = decode_detections(cfg, s.cls_f, s.box_f, s.order, out);
+        break;
     }
-    for (int f = 0; f < d.frames; ++f) {
-      const int8_t* kp = f == 0 ? s.model->key_pos_cur() : s.kp_past;
-      s.tokens_head_major(s.feat, kp, f, ops, true);
-      s.tokens_head_major(s.feat, nullptr, f, ops, false);
-    }
-    stage(l, "cross.k", s.kc, qkb, static_cast<size_t>(T) * C);
-    stage(l, "cross.v", s.vc, 8, static_cast<size_t>(T) * C);
-    s.attention(s.kc, s.vc, T, d.hd, static_cast<size_t>(T) * d.hd, ops.cross_softmax);
-    stage(l, "cross.att", s.att, 16, mc);
-    s.rows_linear(s.att, C, M, ops.cross_out, s.sub, C);
-    stage(l, "cross.out", s.sub, 16, mc);
-    s.add_norm(ops.add1, ops.norm1);
-    stage(l, "res1", s.res, 16, mc);
-    stage(l, "x1", s.x16, 16, mc);
-    // 3. FFN
-    s.rows_linear(s.x16, C, M, ops.ffn1, s.ffn_h, d.ffn);
-    stage(l, "ffn.h", s.ffn_h, 16, static_cast<size_t>(M) * d.ffn);
-    s.rows_linear(s.ffn_h, d.ffn, M, ops.ffn2, s.sub, C);
-    stage(l, "ffn.out", s.sub, 16, mc);
-    s.add_norm(ops.add2, ops.norm2);
-    stage(l, "res2", s.res, 16, mc);
-    stage(l, "x2", s.x16, 16, mc);
-    // 4. heads: every layer for dumps, else the last only
-    const bool last = l + 1 == d.L;
-    if (last || (sink && sink->on_layer)) {
-      s.heads(ops, vel_div);
-      stage(l, "o", s.o, 16, mc);
-      if (sink && sink->on_layer) {
-        LayerDump dump;
-        dump.layer = l;
-        dump.layer_out = s.o;
-        dump.layer_out_quant = ops.layer_out;
-        dump.cls = s.cls_f;
-        dump.box = s.box_f;
-        sink->on_layer(sink->ctx, dump);
+    if (sink && sink->on_stage)
+      for (const StageSpec& st : sp.stages) {
+        StageTensor t;
+        t.layer = sp.layer;
+        t.stage = st.name;
+        t.data = s.buf<void>(st.buffer);
+        t.bits = st.bits;
+        t.count = static_cast<size_t>(st.count);
+        sink->on_stage(sink->ctx, t);
       }
+    if (sp.kind == OpKind::kHeads && every_layer) {
+      LayerDump dump;
+      dump.layer = sp.layer;
+      dump.layer_out = s.o;
+      dump.layer_out_quant = op.layer->layer_out;
+      dump.cls = s.cls_f;
+      dump.box = s.box_f;
+      sink->on_layer(sink->ctx, dump);
     }
   }
-  *count = decode_detections(cfg, s.cls_f, s.box_f, s.order, out);
   return nullptr;
 }
 

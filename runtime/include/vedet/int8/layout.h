@@ -83,8 +83,8 @@ struct BufferSpec {
   int32_t first_op, last_op;
 };
 
-// The op schedule's buffers with their lifetimes: op 0 quantises the inputs, op 1 computes the
-// past frame's positional encoding, ops 2 .. 1 + 9 L the layers (9 ops each), then the heads.
+// The activation buffers with their lifetimes over the operators of decoder_schedule (each
+// buffer from the first operator that writes or reads it to the last).
 std::vector<BufferSpec> decoder_buffers(const DecoderDims& d);
 
 // Per-worker scratch: attention state and the PE MLP's row blocks.

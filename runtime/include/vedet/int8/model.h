@@ -38,8 +38,11 @@ struct Model;
 
 namespace int8 {
 
-// Version of the file layout this runtime reads; files with a larger version are refused.
-constexpr uint32_t kSchemaVersion = 1;
+// Version of the file layout this runtime reads; files with a larger version are refused, and
+// so are files older than kOldestSchemaVersion (layout 1: a memory plan whose lifetimes were
+// not the operator schedule's), with a line that says to convert again.
+constexpr uint32_t kSchemaVersion = 2;
+constexpr uint32_t kOldestSchemaVersion = 2;
 
 // FNV-1a 64 over the rig as the converter used it (sizes and every camera's intrinsics as used
 // and extrinsics); stored in the file and re-checked on load.
