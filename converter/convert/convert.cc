@@ -904,6 +904,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   meta.rig = rig;
   meta.layout = layout;
   meta.buffers = specs;
+  meta.operators = int8::decoder_schedule(d);
   meta.offsets = plan.offsets;
   meta.arena_size = plan.arena_size;
   meta.lower_bound = plan.lower_bound;

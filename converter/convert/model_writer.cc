@@ -79,8 +79,17 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
                                         a.scale, a.zero_point, a.saturation, a.min, a.max));
   const auto acts_vec = b.CreateVector(acts);
 
+  std::vector<flatbuffers::Offset<fb::Operator>> ops;
+  for (const int8::OpSpec& o : m.operators) {
+    std::vector<int32_t> in(o.reads.begin(), o.reads.end()), out(o.writes.begin(), o.writes.end());
+    ops.push_back(fb::CreateOperator(b, static_cast<fb::OpKind>(o.kind), b.CreateString(o.name),
+                                     o.layer, b.CreateVector(in), b.CreateVector(out),
+                                     o.dumps_only));
+  }
+  const auto ops_vec = b.CreateVector(ops);
+
   const auto model = fb::CreateModel(b, int8::kSchemaVersion, b.CreateString("vedet-convert"),
-                                     cfg, rig, tensor_vec, plan, calib, acts_vec);
+                                     cfg, rig, tensor_vec, plan, calib, acts_vec, ops_vec);
   fb::FinishModelBuffer(b, model);
 
   const size_t n = b.GetSize();

@@ -8,6 +8,7 @@
 #include "vedet/config.h"
 #include "vedet/host/convert.h"
 #include "vedet/int8/layout.h"
+#include "vedet/int8/schedule.h"
 #include "vedet/rig.h"
 #include "vedet/schema/vedet_generated.h"
 
@@ -19,6 +20,7 @@ class ModelWriter {
     ModelConfig cfg;
     Rig rig;
     ImageLayout layout;
+    std::vector<int8::OpSpec> operators;  // the decoder's schedule, in execution order
     std::vector<int8::BufferSpec> buffers;
     std::vector<uint64_t> offsets;
     uint64_t arena_size = 0, lower_bound = 0, scratch_size = 0;

@@ -375,7 +375,8 @@ ByteMap map_model(const uint8_t* buf, size_t size) {
               {M::VT_TENSORS, 4, S, "tensors"},
               {M::VT_MEMORY, 4, S, "memory"},
               {M::VT_CALIBRATION, 4, I, "calibration"},
-              {M::VT_ACTIVATIONS, 4, S, "activations"}});
+              {M::VT_ACTIVATIONS, 4, S, "activations"},
+              {M::VT_OPERATORS, 4, S, "operators"}});
   mark_string(map, m->producer(), I, I, "producer");
 
   if (const fb::ModelConfig* c = m->config()) {
@@ -520,6 +521,26 @@ ByteMap map_model(const uint8_t* buf, size_t size) {
                   {A::VT_FLOAT_MIN, 8, I, "float_min"},
                   {A::VT_FLOAT_MAX, 8, I, "float_max"}});
       mark_string(map, a->name(), S, V, w + " name");
+    }
+  }
+
+  if (const auto* ops = m->operators()) {
+    // The operator list must be the decoder's schedule, field for field.
+    mark_vector(map, ops, C, S, "operators");
+    for (flatbuffers::uoffset_t i = 0; i < ops->size(); ++i) {
+      const fb::Operator* o = ops->Get(i);
+      const std::string w = "operator " + std::to_string(i);
+      using O = fb::Operator;
+      mark_table(map, o, w, S,
+                 {{O::VT_KIND, 1, C, "kind"},
+                  {O::VT_NAME, 4, S, "name"},
+                  {O::VT_LAYER, 4, C, "layer"},
+                  {O::VT_INPUTS, 4, S, "inputs"},
+                  {O::VT_OUTPUTS, 4, S, "outputs"},
+                  {O::VT_DUMPS_ONLY, 1, C, "dumps_only"}});
+      mark_string(map, o->name(), S, C, w + " name");
+      mark_vector(map, o->inputs(), C, C, w + " inputs");
+      mark_vector(map, o->outputs(), C, C, w + " outputs");
     }
   }
 
@@ -691,6 +712,69 @@ TEST(ModelLoader, SchemaVersionFromTheFutureIsRefused) {
   Model m;
   std::string err;
   EXPECT_TRUE(m.load(g.place(b.data(), b.size()), b.size(), &err)) << err;
+}
+
+// The operator list, patched in place: each change is refused with one line saying what.
+TEST(ModelLoader, OperatorListIsVerified) {
+  REQUIRE_CASE();
+  const std::vector<uint8_t>& orig = the_case().bytes;
+  const fb::Model* m0 = fb::GetModel(orig.data());
+  ASSERT_NE(m0->operators(), nullptr);
+  const auto* ops = m0->operators();
+  auto at = [&](const void* p) {
+    return static_cast<size_t>(static_cast<const uint8_t*>(p) - orig.data());
+  };
+  // Operator 0 writes the features; the first operator with inputs reads what earlier ones wrote.
+  const fb::Operator* first = ops->Get(0);
+  ASSERT_GT(first->outputs()->size(), 0u);
+  flatbuffers::uoffset_t reader = 0;
+  while (reader < ops->size() && ops->Get(reader)->inputs()->size() == 0) ++reader;
+  ASSERT_LT(reader, ops->size());
+  const fb::Operator* r = ops->Get(reader);
+  const int32_t nbuf = static_cast<int32_t>(m0->memory()->buffers()->size());
+  const int32_t last_buffer = nbuf - 1;  // "order": written by the decode only
+  struct Patch {
+    const char* what;
+    size_t offset;
+    int32_t value;
+    const char* expect;
+  };
+  const std::vector<Patch> patches = {
+      {"input index out of range", at(r->inputs()->data()), nbuf, "out of range"},
+      {"negative output index", at(first->outputs()->data()), -1, "out of range"},
+      {"read before written", at(r->inputs()->data()), last_buffer, "before any operator writes it"},
+      {"use outside the lifetime", at(first->outputs()->data()), last_buffer,
+       "outside its lifetime"},
+  };
+  GuardedBuffer g(orig.size());
+  for (const Patch& p : patches) {
+    std::vector<uint8_t> b = orig;
+    std::memcpy(b.data() + p.offset, &p.value, 4);
+    Model m;
+    std::string err;
+    EXPECT_FALSE(m.load(g.place(b.data(), b.size()), b.size(), &err)) << p.what;
+    EXPECT_NE(err.find(p.expect), std::string::npos) << p.what << ": " << err;
+    EXPECT_NE(err.find("operator"), std::string::npos) << p.what << ": " << err;
+    EXPECT_TRUE(one_line(err)) << p.what;
+  }
+  // A valid graph that is not the decoder's schedule: layer 0's operator "x0" renamed.
+  {
+    std::vector<uint8_t> b = orig;
+    const fb::Operator* o = nullptr;
+    for (const fb::Operator* x : *ops)
+      if (x->name()->str() == "x0") o = x;
+    ASSERT_NE(o, nullptr);
+    b[at(o->name()->data())] = 'y';
+    Model m;
+    std::string err;
+    EXPECT_FALSE(m.load(g.place(b.data(), b.size()), b.size(), &err));
+    EXPECT_NE(err.find("is not the decoder's operator x0"), std::string::npos) << err;
+    EXPECT_TRUE(one_line(err));
+  }
+  // Unpatched, it loads.
+  Model m;
+  std::string err;
+  EXPECT_TRUE(m.load(g.place(orig.data(), orig.size()), orig.size(), &err)) << err;
 }
 
 // A file of an older layout says to convert again, in one line.

@@ -12,6 +12,7 @@
 #include "../kernels/attention.h"
 #include "../kernels/elementwise.h"
 #include "../kernels/gemm.h"
+#include "vedet/error.h"
 #include "vedet/plan.h"
 #include "vedet/schema/vedet_generated.h"
 
@@ -340,6 +341,7 @@ bool Model::load(const void* data, size_t size, std::string* error) {
   arena_size_ = plan->arena_size();
   lower_bound_ = plan->lower_bound();
   scratch_size_ = plan->scratch_size();
+  if (!verify_operators(m, req, error)) return false;
 
   if (const fb::Calibration* cal = m->calibration()) {
     calib_method_ = cal->method() ? cal->method()->str() : std::string();
@@ -584,6 +586,81 @@ struct Model::TensorRef {
     a->out_zero_point = v[5];
   }
 };
+
+static_assert(static_cast<int>(fb::OpKind::QuantizeFeatures) == static_cast<int>(OpKind::kQuantizeFeatures) &&
+                  static_cast<int>(fb::OpKind::PastEncoding) == static_cast<int>(OpKind::kPastEncoding) &&
+                  static_cast<int>(fb::OpKind::LayerZeroConstants) == static_cast<int>(OpKind::kLayerZeroConstants) &&
+                  static_cast<int>(fb::OpKind::AddQueryPos) == static_cast<int>(OpKind::kAddQueryPos) &&
+                  static_cast<int>(fb::OpKind::Linear) == static_cast<int>(OpKind::kLinear) &&
+                  static_cast<int>(fb::OpKind::SelfAttention) == static_cast<int>(OpKind::kSelfAttention) &&
+                  static_cast<int>(fb::OpKind::TokenProjection) == static_cast<int>(OpKind::kTokenProjection) &&
+                  static_cast<int>(fb::OpKind::CrossAttention) == static_cast<int>(OpKind::kCrossAttention) &&
+                  static_cast<int>(fb::OpKind::AddNorm) == static_cast<int>(OpKind::kAddNorm) &&
+                  static_cast<int>(fb::OpKind::Heads) == static_cast<int>(OpKind::kHeads) &&
+                  static_cast<int>(fb::OpKind::Decode) == static_cast<int>(OpKind::kDecode) &&
+                  static_cast<int>(fb::OpKind::MAX) == static_cast<int>(OpKind::kDecode),
+              "the file's operator kinds are the runtime's");
+
+// The operator list: first as a graph on its own (indices in range, every buffer written by an
+// earlier operator before it is read, every use inside the buffer's lifetime in the plan), then
+// equal to the decoder's schedule for this configuration (the only graph this runtime runs).
+bool Model::verify_operators(const fb::Model* m, const std::vector<BufferRequest>& plan,
+                             std::string* error) {
+  const auto* ops = m->operators();
+  if (!ops || ops->size() == 0) return fail(error, "model has no operator list");
+  if (ops->size() > 65536) return fail(error, "operator list too long");
+  const int nbuf = static_cast<int>(plan.size());
+  std::vector<bool> written(plan.size(), false);
+  for (flatbuffers::uoffset_t i = 0; i < ops->size(); ++i) {
+    const fb::Operator* o = ops->Get(i);
+    const int at = static_cast<int>(i);
+    const std::string who = "operator " + std::to_string(i) + " (" +
+                            (o && o->name() ? printable(o->name()->str()) : std::string("?")) + ")";
+    if (!o || !o->name() || !o->inputs() || !o->outputs())
+      return fail(error, who + ": missing name, inputs or outputs");
+    if (static_cast<int>(o->kind()) > static_cast<int>(fb::OpKind::MAX))
+      return fail(error, who + ": unknown kind " + std::to_string(static_cast<int>(o->kind())));
+    if (o->layer() < -1 || o->layer() >= dims_.L)
+      return fail(error, who + ": layer " + std::to_string(o->layer()) + " out of range");
+    for (int pass = 0; pass < 2; ++pass) {
+      const auto* list = pass == 0 ? o->inputs() : o->outputs();
+      for (int32_t b : *list) {
+        if (b < 0 || b >= nbuf)
+          return fail(error, who + ": buffer index " + std::to_string(b) + " out of range (" +
+                                 std::to_string(nbuf) + " buffers)");
+        if (pass == 0 && !written[b])
+          return fail(error, who + " reads buffer " + std::to_string(b) +
+                                 " before any operator writes it");
+        if (at < plan[b].first_op || at > plan[b].last_op)
+          return fail(error, who + " uses buffer " + std::to_string(b) +
+                                 " outside its lifetime in the memory plan");
+      }
+    }
+    for (int32_t b : *o->outputs()) written[b] = true;
+  }
+  std::vector<OpSpec> want = decoder_schedule(dims_);
+  if (ops->size() != want.size())
+    return fail(error, "the operator list has " + std::to_string(ops->size()) +
+                           " operators, the decoder's schedule " + std::to_string(want.size()));
+  for (size_t i = 0; i < want.size(); ++i) {
+    const fb::Operator* o = ops->Get(static_cast<flatbuffers::uoffset_t>(i));
+    const OpSpec& w = want[i];
+    bool same = static_cast<int>(o->kind()) == static_cast<int>(w.kind) &&
+                o->name()->str() == w.name && o->layer() == w.layer &&
+                o->dumps_only() == w.dumps_only && o->inputs()->size() == w.reads.size() &&
+                o->outputs()->size() == w.writes.size();
+    for (size_t j = 0; same && j < w.reads.size(); ++j)
+      same = o->inputs()->Get(static_cast<flatbuffers::uoffset_t>(j)) == w.reads[j];
+    for (size_t j = 0; same && j < w.writes.size(); ++j)
+      same = o->outputs()->Get(static_cast<flatbuffers::uoffset_t>(j)) == w.writes[j];
+    if (!same)
+      return fail(error, "operator " + std::to_string(i) + " (" + printable(o->name()->str()) +
+                             ") is not the decoder's operator " + w.name + " of layer " +
+                             std::to_string(w.layer) + " for this configuration");
+  }
+  schedule_ = std::move(want);
+  return true;
+}
 
 bool Model::prepare(std::string* error) {
   TensorRef t{this, error};

@@ -179,8 +179,7 @@ struct Session::Impl {
   int32_t* order = nullptr;
   float *cls_f = nullptr, *box_f = nullptr;
 
-  std::vector<OpSpec> schedule;
-  std::vector<PreparedOp> prepared;  // schedule[i], prepared
+  std::vector<PreparedOp> prepared;  // model->schedule()[i], prepared
 
   ~Impl() { std::free(owned_arena); }
 
@@ -298,7 +297,7 @@ bool Session::init(const Model& model, const SessionOptions& o, std::string* err
 // Binds every operator of the schedule to its parameters, buffers and kernel variant (once;
 // run() only loops).
 void Session::Impl::prepare() {
-  schedule = decoder_schedule(d);
+  const std::vector<OpSpec>& schedule = model->schedule();
   prepared.assign(schedule.size(), PreparedOp{});
   for (size_t i = 0; i < schedule.size(); ++i) {
     const OpSpec& sp = schedule[i];

@@ -19,6 +19,8 @@
 
 #include "vedet/config.h"
 #include "vedet/int8/layout.h"
+#include "vedet/int8/schedule.h"
+#include "vedet/plan.h"
 #include "vedet/quant/gelu_lut.h"
 #include "vedet/quant/layernorm.h"
 #include "vedet/quant/requant.h"
@@ -191,6 +193,8 @@ class Model {
 
   // Prepared operators (pointers into the file's bytes).
   const std::vector<LayerOps>& layers() const { return layers_; }
+  // The operators, in execution order (the file's list, verified to be the decoder's schedule).
+  const std::vector<OpSpec>& schedule() const { return schedule_; }
   const PastEncodingOps& past_encoding() const { return pe_; }
   const int8_t* key_pos_cur() const { return key_pos_cur_; }  // [tokens_per_frame x C]
   const int16_t* query_pos() const { return query_pos_; }     // [M x C]
@@ -210,6 +214,8 @@ class Model {
   bool fail(std::string* error, const std::string& what);
   struct TensorRef;
   bool prepare(std::string* error);
+  bool verify_operators(const fb::Model* m, const std::vector<BufferRequest>& plan,
+                        std::string* error);
 
   const fb::Model* root_ = nullptr;
   ModelConfig cfg_;
@@ -227,6 +233,7 @@ class Model {
   std::unordered_map<std::string, ActQuant> activations_;
   ActQuant features_, key_pos_cur_q_, key_pos_past_q_, query_pos_q_;
   std::vector<LayerOps> layers_;
+  std::vector<OpSpec> schedule_;
   PastEncodingOps pe_;
   const int8_t* key_pos_cur_ = nullptr;
   const int16_t* query_pos_ = nullptr;
