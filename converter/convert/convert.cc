@@ -1,6 +1,7 @@
 // The converter: calibrates on the float path, quantises every tensor of the int8 decoder,
 // plans the arena and writes the model file (docs/model-format.md, docs/quantization.md).
 #include "vedet/host/convert.h"
+#include "vedet/stage_names.h"
 
 #include <algorithm>
 #include <chrono>
@@ -82,6 +83,11 @@ struct TensorStats {
   double threshold() const { return calib::method_threshold(method, percent, minmax, hist); }
 };
 
+// Layer 0's frame-independent tensors, kept by the calibration observer to be folded into
+// constants.
+const std::string l0_x0 = int8::layer_tensor(0, stage::kX0);
+const std::string l0_cross_q = int8::layer_tensor(0, stage::kCrossQ);
+
 class CalibrationObserver : public fp::TensorObserver {
  public:
   explicit CalibrationObserver(const Method& m) : method_(m) {}
@@ -116,7 +122,7 @@ class CalibrationObserver : public fp::TensorObserver {
     s.observe(data, n);
     // Layer 0's self-attention and cross-attention query do not depend on the frame (the
     // query content starts as zeros): kept to be folded into constants.
-    if ((name == "l0.x0" || name == "l0.cross.q") && !constants_.count(name))
+    if ((name == l0_x0 || name == l0_cross_q) && !constants_.count(name))
       constants_[name].assign(data, data + n);
   }
   const std::vector<float>& constant(const std::string& name) const {
@@ -541,15 +547,15 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   if (!gptq && opt.weight_rounding != "nearest")
     throw Error("--weight-rounding: expected nearest or gptq, got '" + opt.weight_rounding + "'");
   if (gptq) {
-    observer.keep_gram("features", C);
-    observer.keep_gram("tokens_xp", C);
+    observer.keep_gram(stage::kFeatures, C);
+    observer.keep_gram(stage::kTokensXp, C);
     for (int l = 0; l < L; ++l) {
       auto n = [&](const std::string& what) { return int8::layer_tensor(l, what.c_str()); };
-      for (const char* what : {"self.qin", "self.att", "cross.qin", "cross.att", "x1", "x2", "o"})
+      for (const char* what : {stage::kSelfQin, stage::kSelfAtt, stage::kCrossQin, stage::kCrossAtt, stage::kX1, stage::kX2, stage::kLayerOut})
         observer.keep_gram(n(what), C);
-      observer.keep_gram(n("ffn.h"), cfg.ffn_dims);
+      observer.keep_gram(n(stage::kFfnHidden), cfg.ffn_dims);
       for (size_t i = 0; i < cfg.reg_hidden_dims.size(); ++i)
-        observer.keep_gram(n("reg.h" + std::to_string(i)), cfg.reg_hidden_dims[i]);
+        observer.keep_gram(n(stage::kRegHidden + std::to_string(i)), cfg.reg_hidden_dims[i]);
     }
   }
   // ---- token-side smoothing factors (before calibration: the smoothed tensors are calibrated) ----
@@ -585,7 +591,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
                            : 1.0;
       smooth_s[c] = static_cast<float>(std::min(1e4, std::max(1e-4, s)));
     }
-    for (const char* name : {"features", "tokens_xp", "key_pos_past"})
+    for (const char* name : {stage::kFeatures, stage::kTokensXp, stage::kKeyPosPast})
       observer.divide_channels(name, smooth_s);
   }
 
@@ -659,7 +665,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     for (size_t i = 0; i < kp_cur.size(); ++i) kp_cur[i] /= smooth_s[i % C];
   ActivationSummary ts;
   const ActQ q_kpc = choose_table(kp_cur, method, &ts);
-  add_act("key_pos_cur", q_kpc, ts);
+  add_act(stage::kKeyPosCur, q_kpc, ts);
   // The query side is int16: the table is quantised by its exact range.
   ActQ q_qp;
   {
@@ -671,18 +677,18 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     qs.scale = q_qp.scale;
     qs.min = *std::min_element(first.query_pos.begin(), first.query_pos.end());
     qs.max = *std::max_element(first.query_pos.begin(), first.query_pos.end());
-    add_act("query_pos", q_qp, qs);
+    add_act(stage::kQueryPos, q_qp, qs);
   }
 
-  const ActQ q_feat = from_stats("features", Kind::kSymmetric);
+  const ActQ q_feat = from_stats(stage::kFeatures, Kind::kSymmetric);
   ActQ q_kpp;
   std::vector<ActQ> q_pe_pre, q_pe_h;
   if (two) {
     for (size_t i = 0; i < cfg.pe_hidden_dims.size(); ++i) {
-      q_pe_pre.push_back(from_stats("pe.pre" + std::to_string(i), Kind::kSymmetric));
-      q_pe_h.push_back(from_stats("pe.h" + std::to_string(i), Kind::kGelu));
+      q_pe_pre.push_back(from_stats(stage::kPePre + std::to_string(i), Kind::kSymmetric));
+      q_pe_h.push_back(from_stats(stage::kPeHidden + std::to_string(i), Kind::kGelu));
     }
-    q_kpp = from_stats("key_pos_past", Kind::kSymmetric);
+    q_kpp = from_stats(stage::kKeyPosPast, Kind::kSymmetric);
   }
 
   ModelWriter writer;
@@ -696,14 +702,14 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
           127.0 * std::sin(2.0 * M_PI * i / kernels::kSinTableSize)));
     t.values("valid_cells", fb::DType::Int32, {nvalid}, valid);
     if (smooth) t.values("token_smooth", fb::DType::Float32, {C}, smooth_s);
-    t.values("key_pos_cur", fb::DType::Int8, {d.tokens_per_frame(), C},
+    t.values(stage::kKeyPosCur, fb::DType::Int8, {d.tokens_per_frame(), C},
              quantize_values(kp_cur, q_kpc));
     {
       std::vector<int16_t> qp(first.query_pos.size());
       for (size_t i = 0; i < qp.size(); ++i)
         qp[i] = static_cast<int16_t>(
             quant::quantize_value(first.query_pos[i], q_qp.scale, 0, -32768, 32767));
-      t.values("query_pos", fb::DType::Int16, {M, C}, qp);
+      t.values(stage::kQueryPos, fb::DType::Int16, {M, C}, qp);
     }
     t.values("query_points", fb::DType::Float32, {M, 3}, w.query_points);
     if (two) {
@@ -780,18 +786,18 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   for (int l = 0; l < L; ++l) {
     const fp::DecoderLayerW& dl = w.layers[l];
     auto n = [&](const char* what) { return int8::layer_tensor(l, what); };
-    const ActQ x0 = from_stats(n("x0"), Kind::kResidual16);
-    const ActQ cq = from_stats(n("cross.q"), qk_kind);
+    const ActQ x0 = from_stats(n(stage::kX0), Kind::kResidual16);
+    const ActQ cq = from_stats(n(stage::kCrossQ), qk_kind);
     if (l == 0) {
       // Folded: with x = 0 every value of the self-attention is b_v, so x0 = LN(W_o b_v + b_o)
       // is one row shared by all queries, and the cross-attention query W_q (x0 + query_pos)
       // + b_q is a constant [M x C] of the checkpoint.
-      const std::vector<float>& x0v = observer.constant("l0.x0");
+      const std::vector<float>& x0v = observer.constant(l0_x0);
       std::vector<int16_t> row(C);
       for (int c = 0; c < C; ++c)
         row[c] = static_cast<int16_t>(quant::quantize_value(x0v[c], x0.scale, 0, -32768, 32767));
       t.values(n("x0.const"), fb::DType::Int16, {C}, row, true);
-      const std::vector<float>& q0 = observer.constant("l0.cross.q");
+      const std::vector<float>& q0 = observer.constant(l0_cross_q);
       if (cq.bits == 13) {
         std::vector<int16_t> v(q0.size());
         for (size_t i = 0; i < v.size(); ++i)
@@ -802,24 +808,24 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       }
     } else {
       // self-attention: query = key = x + query_pos, value = x
-      const ActQ sqin = from_stats(n("self.qin"), Kind::kResidual16);
-      const ActQ sq = from_stats(n("self.q"), qk_kind);
-      const ActQ sk = from_stats(n("self.k"), qk_kind);
-      const ActQ sv = from_stats(n("self.v"), Kind::kSymmetric);
-      const ActQ satt = from_stats(n("self.att"), Kind::kResidual16);
-      const ActQ sout = from_stats(n("self.out"), Kind::kResidual16);
-      const ActQ r0 = from_stats(n("res0"), Kind::kResidual16);
-      t.add(n("self.qin"), q_x, q_qp, sqin);
-      t.linear(n("self.q"), qlin(dl.self_attn.in_proj, 0, C, n("self.qin"), qw), sqin, sq, false);
-      t.linear(n("self.k"), qlin(dl.self_attn.in_proj, C, C, n("self.qin"), qw), sqin, sk, false);
-      t.linear(n("self.v"), qlin(dl.self_attn.in_proj, 2 * C, C, int8::layer_tensor(l - 1, "x2"), qw), q_x, sv, false);
+      const ActQ sqin = from_stats(n(stage::kSelfQin), Kind::kResidual16);
+      const ActQ sq = from_stats(n(stage::kSelfQ), qk_kind);
+      const ActQ sk = from_stats(n(stage::kSelfK), qk_kind);
+      const ActQ sv = from_stats(n(stage::kSelfV), Kind::kSymmetric);
+      const ActQ satt = from_stats(n(stage::kSelfAtt), Kind::kResidual16);
+      const ActQ sout = from_stats(n(stage::kSelfOut), Kind::kResidual16);
+      const ActQ r0 = from_stats(n(stage::kRes0), Kind::kResidual16);
+      t.add(n(stage::kSelfQin), q_x, q_qp, sqin);
+      t.linear(n(stage::kSelfQ), qlin(dl.self_attn.in_proj, 0, C, n(stage::kSelfQin), qw), sqin, sq, false);
+      t.linear(n(stage::kSelfK), qlin(dl.self_attn.in_proj, C, C, n(stage::kSelfQin), qw), sqin, sk, false);
+      t.linear(n(stage::kSelfV), qlin(dl.self_attn.in_proj, 2 * C, C, int8::layer_tensor(l - 1, stage::kX2), qw), q_x, sv, false);
       t.softmax(n("self.softmax"), sq, sk, sv, satt, d.hd, prob_one, M);
-      t.linear(n("self.out"), qlin(dl.self_attn.out_proj, 0, C, n("self.att"), qw), satt, sout, false);
+      t.linear(n(stage::kSelfOut), qlin(dl.self_attn.out_proj, 0, C, n(stage::kSelfAtt), qw), satt, sout, false);
       t.add(n("add0"), q_x, sout, r0);
       t.layernorm(n("norm0"), dl.norm_self, r0, x0);
-      const ActQ cqin = from_stats(n("cross.qin"), Kind::kResidual16);
-      t.add(n("cross.qin"), x0, q_qp, cqin);
-      t.linear(n("cross.q"), qlin(dl.cross_attn.in_proj, 0, C, n("cross.qin"), qw), cqin, cq, false);
+      const ActQ cqin = from_stats(n(stage::kCrossQin), Kind::kResidual16);
+      t.add(n(stage::kCrossQin), x0, q_qp, cqin);
+      t.linear(n(stage::kCrossQ), qlin(dl.cross_attn.in_proj, 0, C, n(stage::kCrossQin), qw), cqin, cq, false);
     }
     // cross-attention: key = X + key_pos, value = X (with smoothing: the columns of W_k and
     // W_v times s, their inputs divided by it)
@@ -827,12 +833,12 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     if (smooth)
       for (int o = C; o < 3 * C; ++o)
         for (int c = 0; c < C; ++c) cross_in.w[static_cast<size_t>(o) * C + c] *= smooth_s[c];
-    const ActQ ck = from_stats(n("cross.k"), qk_kind);
-    const ActQ cv = from_stats(n("cross.v"), Kind::kSymmetric);
-    const ActQ catt = from_stats(n("cross.att"), Kind::kResidual16);
-    const ActQ cout = from_stats(n("cross.out"), Kind::kResidual16);
-    const ActQ r1 = from_stats(n("res1"), Kind::kResidual16);
-    const ActQ x1 = from_stats(n("x1"), Kind::kResidual16);
+    const ActQ ck = from_stats(n(stage::kCrossK), qk_kind);
+    const ActQ cv = from_stats(n(stage::kCrossV), Kind::kSymmetric);
+    const ActQ catt = from_stats(n(stage::kCrossAtt), Kind::kResidual16);
+    const ActQ cout = from_stats(n(stage::kCrossOut), Kind::kResidual16);
+    const ActQ r1 = from_stats(n(stage::kRes1), Kind::kResidual16);
+    const ActQ x1 = from_stats(n(stage::kX1), Kind::kResidual16);
     std::vector<std::pair<std::string, ActQ>> kpos = {{"", q_kpc}};
     if (two) kpos.push_back({"_past", q_kpp});
     if (token_bits == 16) {
@@ -840,46 +846,46 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       // per frame, the two halves of the weights carry the inputs' scales (see concat_key).
       for (const auto& [suffix, b] : kpos) {
         const QuantLinear qc = concat_key(cross_in, C, C, q_feat, b,
-                                          gptq ? observer.gram("features") : nullptr, &gptq_pool);
+                                          gptq ? observer.gram(stage::kFeatures) : nullptr, &gptq_pool);
         t.linear(n("cross.k.cat") + suffix, qc, ActQ{q_feat.scale, 0, 16}, ck, false);
       }
-      t.linear(n("cross.v"), qlin(cross_in, 2 * C, C, "features", 16), q_feat, cv,
+      t.linear(n(stage::kCrossV), qlin(cross_in, 2 * C, C, stage::kFeatures, 16), q_feat, cv,
                false);
     } else {
-      t.dual_linear(n("cross.k"), qlin(cross_in, C, C, "tokens_xp"), q_feat, kpos,
+      t.dual_linear(n(stage::kCrossK), qlin(cross_in, C, C, stage::kTokensXp), q_feat, kpos,
                     ck);
-      t.linear(n("cross.v"), qlin(cross_in, 2 * C, C, "features"), q_feat, cv,
+      t.linear(n(stage::kCrossV), qlin(cross_in, 2 * C, C, stage::kFeatures), q_feat, cv,
                false);
     }
     t.softmax(n("cross.softmax"), cq, ck, cv, catt, d.hd, prob_one, d.tokens());
-    t.linear(n("cross.out"), qlin(dl.cross_attn.out_proj, 0, C, n("cross.att"), qw), catt, cout, false);
+    t.linear(n(stage::kCrossOut), qlin(dl.cross_attn.out_proj, 0, C, n(stage::kCrossAtt), qw), catt, cout, false);
     t.add(n("add1"), x0, cout, r1);
     t.layernorm(n("norm1"), dl.norm_cross, r1, x1);
     // FFN
-    const ActQ fh = from_stats(n("ffn.h"), Kind::kRelu16);
-    const ActQ fout = from_stats(n("ffn.out"), Kind::kResidual16);
-    const ActQ r2 = from_stats(n("res2"), Kind::kResidual16);
-    const ActQ x2 = from_stats(n("x2"), Kind::kResidual16);
-    t.linear(n("ffn1"), qlin(dl.ffn1, 0, dl.ffn1.out, n("x1"), qw), x1, fh, true);
-    t.linear(n("ffn2"), qlin(dl.ffn2, 0, C, n("ffn.h"), qw), fh, fout, false);
+    const ActQ fh = from_stats(n(stage::kFfnHidden), Kind::kRelu16);
+    const ActQ fout = from_stats(n(stage::kFfnOut), Kind::kResidual16);
+    const ActQ r2 = from_stats(n(stage::kRes2), Kind::kResidual16);
+    const ActQ x2 = from_stats(n(stage::kX2), Kind::kResidual16);
+    t.linear(n("ffn1"), qlin(dl.ffn1, 0, dl.ffn1.out, n(stage::kX1), qw), x1, fh, true);
+    t.linear(n("ffn2"), qlin(dl.ffn2, 0, C, n(stage::kFfnHidden), qw), fh, fout, false);
     t.add(n("add2"), x1, fout, r2);
     t.layernorm(n("norm2"), dl.norm_ffn, r2, x2);
     // post norm and heads
-    const ActQ o = from_stats(n("o"), Kind::kResidual16);
+    const ActQ o = from_stats(n(stage::kLayerOut), Kind::kResidual16);
     t.layernorm(n("post_norm"), w.post_norm, x2, o);
     // Head weights in int16 (--int16 head-weights) where the input is int16: the class head and
     // the box branch's first layer always, the later ones with int16 hidden activations.
-    t.linear_acc(n("cls"), qlin(dl.cls, 0, dl.cls.out, n("o"), hw), o);
+    t.linear_acc(n("cls"), qlin(dl.cls, 0, dl.cls.out, n(stage::kLayerOut), hw), o);
     ActQ rin = o;
     for (size_t i = 0; i < dl.reg.size(); ++i) {
       const std::string rn = n("reg") + std::to_string(i);
       const QuantLinear qr = qlin(dl.reg[i], 0, dl.reg[i].out,
-                                  i == 0 ? n("o") : n("reg.h") + std::to_string(i - 1),
+                                  i == 0 ? n(stage::kLayerOut) : n(stage::kRegHidden) + std::to_string(i - 1),
                                   i == 0 || reg_bits == 16 ? hw : 8);
       if (i + 1 == dl.reg.size()) {
         t.linear_acc(rn, qr, rin);
       } else {
-        const ActQ h = from_stats(n("reg.h") + std::to_string(i), reg_bits == 16 ? Kind::kRelu16 : Kind::kRelu);
+        const ActQ h = from_stats(n(stage::kRegHidden) + std::to_string(i), reg_bits == 16 ? Kind::kRelu16 : Kind::kRelu);
         t.linear(rn, qr, rin, h, true);
         rin = h;
       }

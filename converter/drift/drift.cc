@@ -1,4 +1,5 @@
 #include "vedet/host/drift.h"
+#include "vedet/stage_names.h"
 
 #include "vedet/int8/schedule.h"
 
@@ -238,7 +239,7 @@ DriftResult compute_drift(const DriftFiles& f, int threads, double score_thresho
     }
     r.outputs.push_back(kp);
     TensorDrift qp;
-    qp.name = "query_pos";
+    qp.name = stage::kQueryPos;
     qp.has_steps = true;
     for (size_t i = 0; i < M * C; ++i)
       qp.stats.add(fo_out.query_pos[i], qo.query_pos[i], m.query_pos_quant().scale);

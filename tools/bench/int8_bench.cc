@@ -3,6 +3,7 @@
 // peak loops themselves, and, given
 // a converted model (--model), the whole int8 decoder per frame with the time of every stage.
 #include "int8_bench.h"
+#include "vedet/stage_names.h"
 
 #include <benchmark/benchmark.h>
 
@@ -276,15 +277,15 @@ struct StageClock {
 };
 
 const char* stage_group(const std::string& s) {
-  if (s == "features") return "quantize_ms";
-  if (s == "key_pos_past") return "pe_ms";
-  if (s == "self.att" || s == "cross.att") return "attn_ms";
-  if (s == "cross.k" || s == "cross.v") return "token_proj_ms";
-  if (s == "self.q" || s == "self.k" || s == "self.v" || s == "self.out" || s == "cross.q" ||
-      s == "cross.out")
+  if (s == stage::kFeatures) return "quantize_ms";
+  if (s == stage::kKeyPosPast) return "pe_ms";
+  if (s == stage::kSelfAtt || s == stage::kCrossAtt) return "attn_ms";
+  if (s == stage::kCrossK || s == stage::kCrossV) return "token_proj_ms";
+  if (s == stage::kSelfQ || s == stage::kSelfK || s == stage::kSelfV || s == stage::kSelfOut || s == stage::kCrossQ ||
+      s == stage::kCrossOut)
     return "query_proj_ms";
-  if (s == "ffn.h" || s == "ffn.out") return "ffn_ms";
-  if (s == "o") return "heads_ms";
+  if (s == stage::kFfnHidden || s == stage::kFfnOut) return "ffn_ms";
+  if (s == stage::kLayerOut) return "heads_ms";
   return "norms_ms";  // x + query_pos, residual adds, LayerNorms, layer 0's constants
 }
 

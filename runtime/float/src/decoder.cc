@@ -1,4 +1,5 @@
 #include "vedet/float/decoder.h"
+#include "vedet/stage_names.h"
 
 #include <algorithm>
 #include <chrono>
@@ -289,10 +290,10 @@ void FloatDecoder::Impl::mlp_rest(const std::vector<LinearW>& mlp, float* h, int
     } else if (observe_cell0 >= 0) {
       k->linear(cur, rows, lw.in, lw.in, lw.w.data(), lw.b.data(), lw.out, nxt, lw.out,
                 Act::kNone);
-      observe_rows("pe.pre" + std::to_string(i), nxt, observe_cell0, rows, lw.out);
+      observe_rows(stage::kPePre + std::to_string(i), nxt, observe_cell0, rows, lw.out);
       for (size_t j = 0; j < static_cast<size_t>(rows) * lw.out; ++j)
         nxt[j] = static_cast<float>(0.5 * nxt[j] * (1.0 + std::erf(nxt[j] / std::sqrt(2.0))));
-      observe_rows("pe.h" + std::to_string(i), nxt, observe_cell0, rows, lw.out);
+      observe_rows(stage::kPeHidden + std::to_string(i), nxt, observe_cell0, rows, lw.out);
       std::swap(cur, nxt);
     } else {
       k->linear(cur, rows, lw.in, lw.in, lw.w.data(), lw.b.data(), lw.out, nxt, lw.out,
@@ -420,7 +421,7 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
     encode_tokens(in.past_cam2lidar, key_pos_past.data(), true);
     if (observer)
       for (int cam = 0; cam < cams; ++cam)
-        observe_rows("key_pos_past", key_pos_past.data() + static_cast<size_t>(cam) * hw * C, 0,
+        observe_rows(stage::kKeyPosPast, key_pos_past.data() + static_cast<size_t>(cam) * hw * C, 0,
                      hw, C);
   }
   times.positional_encoding = seconds_since(t0);
@@ -446,8 +447,8 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
     }
   });
   std::fill(x.begin(), x.end(), 0.f);
-  observe("features", X.data(), static_cast<size_t>(vt) * C);
-  observe("tokens_xp", XP.data(), static_cast<size_t>(vt) * C);  // X + key_pos: the key GEMM's input
+  observe(stage::kFeatures, X.data(), static_cast<size_t>(vt) * C);
+  observe(stage::kTokensXp, XP.data(), static_cast<size_t>(vt) * C);  // X + key_pos: the key GEMM's input
   times.other += seconds_since(t0);
 
   const size_t mc = static_cast<size_t>(M) * C;
@@ -472,66 +473,66 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
     t0 = Clock::now();
     // 1. self-attention
     for (size_t i = 0; i < mc; ++i) qin[i] = x[i] + query_pos[i];
-    observe(p, "self.qin", qin.data(), mc);
+    observe(p, stage::kSelfQin, qin.data(), mc);
     lap(times.norms);
     par_linear(qin.data(), M, C, d.self_attn.in_proj, 0, C, q.data(), C, Act::kNone);
     par_linear(qin.data(), M, C, d.self_attn.in_proj, C, C, ks.data(), C, Act::kNone);
     par_linear(x.data(), M, C, d.self_attn.in_proj, 2 * C, C, vs.data(), C, Act::kNone);
-    observe(p, "self.q", q.data(), mc);
-    observe(p, "self.k", ks.data(), mc);
-    observe(p, "self.v", vs.data(), mc);
+    observe(p, stage::kSelfQ, q.data(), mc);
+    observe(p, stage::kSelfK, ks.data(), mc);
+    observe(p, stage::kSelfV, vs.data(), mc);
     for (float& v : q) v *= scale;
     lap(times.projections);
     attention(q.data(), ks.data(), vs.data(), M, C, hd, att.data());
-    observe(p, "self.att", att.data(), mc);
+    observe(p, stage::kSelfAtt, att.data(), mc);
     lap(times.attention);
     par_linear(att.data(), M, C, d.self_attn.out_proj, 0, C, tmp.data(), C, Act::kNone);
-    observe(p, "self.out", tmp.data(), mc);
-    observe_residual(p, "res0", x.data(), tmp.data(), mc);
+    observe(p, stage::kSelfOut, tmp.data(), mc);
+    observe_residual(p, stage::kRes0, x.data(), tmp.data(), mc);
     lap(times.projections);
     k->add_layernorm(x.data(), tmp.data(), M, C, d.norm_self.gamma.data(), d.norm_self.beta.data());
-    observe(p, "x0", x.data(), mc);
+    observe(p, stage::kX0, x.data(), mc);
 
     // 2. cross-attention over all (unpadded) tokens
     for (size_t i = 0; i < mc; ++i) qin[i] = x[i] + query_pos[i];
-    observe(p, "cross.qin", qin.data(), mc);
+    observe(p, stage::kCrossQin, qin.data(), mc);
     lap(times.norms);
     par_linear(qin.data(), M, C, d.cross_attn.in_proj, 0, C, q.data(), C, Act::kNone);
-    observe(p, "cross.q", q.data(), mc);
+    observe(p, stage::kCrossQ, q.data(), mc);
     for (float& v : q) v *= scale;
     project_head_major(XP.data(), vt, d.cross_attn.in_proj, C, Kt.data());
     project_head_major(X.data(), vt, d.cross_attn.in_proj, 2 * C, Vt.data());
-    observe(p, "cross.k", Kt.data(), tvc);
-    observe(p, "cross.v", Vt.data(), tvc);
+    observe(p, stage::kCrossK, Kt.data(), tvc);
+    observe(p, stage::kCrossV, Vt.data(), tvc);
     lap(times.projections);
     attention(q.data(), Kt.data(), Vt.data(), vt, hd, static_cast<size_t>(vt) * hd, att.data());
-    observe(p, "cross.att", att.data(), mc);
+    observe(p, stage::kCrossAtt, att.data(), mc);
     lap(times.attention);
     par_linear(att.data(), M, C, d.cross_attn.out_proj, 0, C, tmp.data(), C, Act::kNone);
-    observe(p, "cross.out", tmp.data(), mc);
-    observe_residual(p, "res1", x.data(), tmp.data(), mc);
+    observe(p, stage::kCrossOut, tmp.data(), mc);
+    observe_residual(p, stage::kRes1, x.data(), tmp.data(), mc);
     lap(times.projections);
     k->add_layernorm(x.data(), tmp.data(), M, C, d.norm_cross.gamma.data(),
                      d.norm_cross.beta.data());
-    observe(p, "x1", x.data(), mc);
+    observe(p, stage::kX1, x.data(), mc);
     lap(times.norms);
 
     // 3. FFN
     par_linear(x.data(), M, C, d.ffn1, 0, cfg.ffn_dims, ffn_h.data(), cfg.ffn_dims, Act::kRelu);
     par_linear(ffn_h.data(), M, cfg.ffn_dims, d.ffn2, 0, C, tmp.data(), C, Act::kNone);
-    observe(p, "ffn.h", ffn_h.data(), static_cast<size_t>(M) * cfg.ffn_dims);
-    observe(p, "ffn.out", tmp.data(), mc);
-    observe_residual(p, "res2", x.data(), tmp.data(), mc);
+    observe(p, stage::kFfnHidden, ffn_h.data(), static_cast<size_t>(M) * cfg.ffn_dims);
+    observe(p, stage::kFfnOut, tmp.data(), mc);
+    observe_residual(p, stage::kRes2, x.data(), tmp.data(), mc);
     lap(times.ffn);
     k->add_layernorm(x.data(), tmp.data(), M, C, d.norm_ffn.gamma.data(), d.norm_ffn.beta.data());
-    observe(p, "x2", x.data(), mc);
+    observe(p, stage::kX2, x.data(), mc);
     lap(times.norms);
 
     // 4. post norm and heads (computed in the decoder's own aligned buffers, then copied out,
     //    so results never depend on where the caller's vectors happen to live)
     std::copy(x.begin(), x.end(), ol.begin());
     k->add_layernorm(ol.data(), nullptr, M, C, w.post_norm.gamma.data(), w.post_norm.beta.data());
-    observe(p, "o", ol.data(), mc);
+    observe(p, stage::kLayerOut, ol.data(), mc);
     par_linear(ol.data(), M, C, d.cls, 0, ncls, cls_buf.data(), ncls, Act::kNone);
     const float* cur = ol.data();
     int cur_dim = C;
@@ -542,7 +543,7 @@ void FloatDecoder::Impl::run(const FrameInput& in, FrameOutput& out) {
       float* dst = last ? box_buf.data() : bufs[i % 2];
       par_linear(cur, M, cur_dim, lw, 0, lw.out, dst, lw.out, last ? Act::kNone : Act::kRelu);
       if (!last && observer)
-        observe(p + "reg.h" + std::to_string(i), dst, static_cast<size_t>(M) * lw.out);
+        observe(p + stage::kRegHidden + std::to_string(i), dst, static_cast<size_t>(M) * lw.out);
       cur = dst;
       cur_dim = lw.out;
     }

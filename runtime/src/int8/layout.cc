@@ -1,4 +1,5 @@
 #include "vedet/int8/layout.h"
+#include "vedet/stage_names.h"
 
 #include <algorithm>
 
@@ -52,8 +53,8 @@ std::vector<BufferSpec> decoder_buffers(const DecoderDims& d) {
   auto set = [&](BufferId id, const char* name, uint64_t bytes) {
     b[id] = BufferSpec{name, bytes, 64, 0, 0};
   };
-  set(kBufFeatures, "features", T * C);
-  set(kBufKeyPosPast, "key_pos_past", two ? T1 * C : 0);
+  set(kBufFeatures, stage::kFeatures, T * C);
+  set(kBufKeyPosPast, stage::kKeyPosPast, two ? T1 * C : 0);
   set(kBufCamBias, "camera_bias", two ? 4 * d.cameras * h0 : 0);
   const uint64_t qk = d.qk_bytes();
   set(kBufQ, "q", qk * M * C);

@@ -1,5 +1,6 @@
 // Model::load: the untrusted-file checks and the preparation of every operator's parameters.
 #include "vedet/int8/model.h"
+#include "vedet/stage_names.h"
 
 #include <fcntl.h>
 #include <sys/mman.h>
@@ -84,8 +85,9 @@ bool Model::fail(std::string* error, const std::string& what) {
   return false;
 }
 
-double Model::stage_unsmooth(const std::string& stage, size_t i) const {
-  if (!token_smooth_ || (stage != "features" && stage != "key_pos_cur" && stage != "key_pos_past"))
+double Model::stage_unsmooth(const std::string& name, size_t i) const {
+  if (!token_smooth_ ||
+      (name != stage::kFeatures && name != stage::kKeyPosCur && name != stage::kKeyPosPast))
     return 1.0;
   return token_smooth_[i % static_cast<size_t>(dims_.C)];
 }
@@ -674,12 +676,12 @@ bool Model::prepare(std::string* error) {
     }
     *q = it->second;
   };
-  act("features", &features_);
-  act("key_pos_cur", &key_pos_cur_q_);
-  act("query_pos", &query_pos_q_);
+  act(stage::kFeatures, &features_);
+  act(stage::kKeyPosCur, &key_pos_cur_q_);
+  act(stage::kQueryPos, &query_pos_q_);
   key_pos_cur_ = static_cast<const int8_t*>(
-      t.get("key_pos_cur", fb::DType::Int8, {d.tokens_per_frame(), C}));
-  query_pos_ = static_cast<const int16_t*>(t.get("query_pos", fb::DType::Int16, {M, C}));
+      t.get(stage::kKeyPosCur, fb::DType::Int8, {d.tokens_per_frame(), C}));
+  query_pos_ = static_cast<const int16_t*>(t.get(stage::kQueryPos, fb::DType::Int16, {M, C}));
   query_points_ = static_cast<const float*>(t.get("query_points", fb::DType::Float32, {M, 3}));
   if (t.ok)
     for (int i = 0; i < 3 * M; ++i)
@@ -699,7 +701,7 @@ bool Model::prepare(std::string* error) {
 
   pe_ = PastEncodingOps();
   if (d.frames == 2) {
-    act("key_pos_past", &key_pos_past_q_);
+    act(stage::kKeyPosPast, &key_pos_past_q_);
     const int h0 = d.pe_hidden[0];
     pe_.freq = static_cast<const int64_t*>(t.get("pe.freq", fb::DType::Int64, {d.bands}));
     pe_.sin_table = static_cast<const int8_t*>(
@@ -749,21 +751,21 @@ bool Model::prepare(std::string* error) {
           }
       }
     } else {
-      t.add(n("self.qin"), &o.self_qin);
-      t.linear(n("self.q"), C, C, false, &o.self_q, 16, qk_out);
-      t.linear(n("self.k"), C, C, false, &o.self_k, 16, qk_out);
+      t.add(n(stage::kSelfQin), &o.self_qin);
+      t.linear(n(stage::kSelfQ), C, C, false, &o.self_q, 16, qk_out);
+      t.linear(n(stage::kSelfK), C, C, false, &o.self_k, 16, qk_out);
       if (qk_out == 16) {
-        t.require_qk13(n("self.q"), o.self_q.out_min, o.self_q.out_max);
-        t.require_qk13(n("self.k"), o.self_k.out_min, o.self_k.out_max);
+        t.require_qk13(n(stage::kSelfQ), o.self_q.out_min, o.self_q.out_max);
+        t.require_qk13(n(stage::kSelfK), o.self_k.out_min, o.self_k.out_max);
       }
-      t.linear(n("self.v"), C, C, false, &o.self_v, 16);
+      t.linear(n(stage::kSelfV), C, C, false, &o.self_v, 16);
       t.softmax(n("self.softmax"), M, &o.self_softmax);
-      t.linear(n("self.out"), C, C, false, &o.self_out, 16, 16);
+      t.linear(n(stage::kSelfOut), C, C, false, &o.self_out, 16, 16);
       t.add(n("add0"), &o.add0);
       t.layernorm(n("norm0"), C, 16, 16, &o.norm0);
-      t.add(n("cross.qin"), &o.cross_qin);
-      t.linear(n("cross.q"), C, C, false, &o.cross_q, 16, qk_out);
-      if (qk_out == 16) t.require_qk13(n("cross.q"), o.cross_q.out_min, o.cross_q.out_max);
+      t.add(n(stage::kCrossQin), &o.cross_qin);
+      t.linear(n(stage::kCrossQ), C, C, false, &o.cross_q, 16, qk_out);
+      if (qk_out == 16) t.require_qk13(n(stage::kCrossQ), o.cross_q.out_min, o.cross_q.out_max);
     }
     if (d.token_weight_bits == 16) {
       // The token rows are widened to int16 for these GEMMs (input_bits 16); their weights
@@ -776,16 +778,16 @@ bool Model::prepare(std::string* error) {
           t.bad("tensor " + cn + ".w: int16 weights expected (token_weight_bits 16)");
         if (qk_out == 16) t.require_qk13(cn, o.cross_k.cat[f].out_min, o.cross_k.cat[f].out_max);
       }
-      t.linear(n("cross.v"), C, C, false, &o.cross_v, 16);
+      t.linear(n(stage::kCrossV), C, C, false, &o.cross_v, 16);
       if (t.ok && o.cross_v.weight_bits != 16)
-        t.bad("tensor " + n("cross.v") + ".w: int16 weights expected (token_weight_bits 16)");
+        t.bad("tensor " + n(stage::kCrossV) + ".w: int16 weights expected (token_weight_bits 16)");
     } else {
-      t.dual(n("cross.k"), C, C, d.frames == 2, &o.cross_k, qk_out);
-      if (qk_out == 16) t.require_qk13(n("cross.k"), o.cross_k.out_min, o.cross_k.out_max);
-      t.linear(n("cross.v"), C, C, false, &o.cross_v);
+      t.dual(n(stage::kCrossK), C, C, d.frames == 2, &o.cross_k, qk_out);
+      if (qk_out == 16) t.require_qk13(n(stage::kCrossK), o.cross_k.out_min, o.cross_k.out_max);
+      t.linear(n(stage::kCrossV), C, C, false, &o.cross_v);
     }
     t.softmax(n("cross.softmax"), d.tokens(), &o.cross_softmax);
-    t.linear(n("cross.out"), C, C, false, &o.cross_out, 16, 16);
+    t.linear(n(stage::kCrossOut), C, C, false, &o.cross_out, 16, 16);
     t.add(n("add1"), &o.add1);
     t.layernorm(n("norm1"), C, 16, 16, &o.norm1);
     t.linear(n("ffn1"), d.ffn, C, true, &o.ffn1, 16, 16);
@@ -804,7 +806,7 @@ bool Model::prepare(std::string* error) {
     }
     t.acc(n("reg") + std::to_string(d.reg_hidden.size()), ModelConfig::kCodeSize, in,
           d.reg_hidden.empty() ? 16 : rb, &o.reg_out);
-    act(n("o"), &o.layer_out);
+    act(n(stage::kLayerOut), &o.layer_out);
   }
   if (!t.ok) {
     root_ = nullptr;

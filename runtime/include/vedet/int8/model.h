@@ -205,7 +205,7 @@ class Model {
   const float* token_smoothing() const { return token_smooth_; }
   // The factor that turns element i of a dequantised stage back into the float path's units:
   // s[i mod C] for "features", "key_pos_cur" and "key_pos_past" of a smoothed model, else 1.
-  double stage_unsmooth(const std::string& stage, size_t i) const;
+  double stage_unsmooth(const std::string& name, size_t i) const;
 
   std::string calibration_method() const { return calib_method_; }
   int calibration_frames() const { return calib_frames_; }
