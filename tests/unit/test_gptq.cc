@@ -46,6 +46,23 @@ double output_error(const std::vector<float>& w, const std::vector<int8_t>& q,
   return err;
 }
 
+// Inputs with a few strong shared factors (correlated channels), like layer activations.
+std::vector<float> correlated_rows(int rows, int k, std::mt19937& g) {
+  std::normal_distribution<float> nd;
+  std::vector<float> mix(4 * k), x(static_cast<size_t>(rows) * k);
+  for (float& v : mix) v = nd(g);
+  for (int r = 0; r < rows; ++r) {
+    float f[4];
+    for (float& v : f) v = nd(g);
+    for (int i = 0; i < k; ++i) {
+      float v = 0.3f * nd(g);
+      for (int j = 0; j < 4; ++j) v += f[j] * mix[j * k + i];
+      x[static_cast<size_t>(r) * k + i] = v;
+    }
+  }
+  return x;
+}
+
 TEST(Gptq, UncorrelatedInputsGivePlainRounding) {
   const int n = 24, k = 40;
   std::mt19937 g(1);
@@ -68,20 +85,9 @@ TEST(Gptq, CorrelatedInputsLowerTheOutputError) {
   std::normal_distribution<float> nd;
   for (int trial = 0; trial < 4; ++trial) {
     const int n = 32, k = 64, rows = 2000;
-    std::vector<float> w(n * k), x(static_cast<size_t>(rows) * k);
+    std::vector<float> w(n * k);
     for (float& v : w) v = nd(g);
-    // Inputs with a few strong shared factors (correlated channels), like layer activations.
-    std::vector<float> mix(4 * k);
-    for (float& v : mix) v = nd(g);
-    for (int r = 0; r < rows; ++r) {
-      float f[4];
-      for (float& v : f) v = nd(g);
-      for (int i = 0; i < k; ++i) {
-        float v = 0.3f * nd(g);
-        for (int j = 0; j < 4; ++j) v += f[j] * mix[j * k + i];
-        x[static_cast<size_t>(r) * k + i] = v;
-      }
-    }
+    const std::vector<float> x = correlated_rows(rows, k, g);
     InputGram gram(k);
     gram.add(x.data(), x.size());
     EXPECT_EQ(gram.rows(), rows);
@@ -163,22 +169,6 @@ std::vector<int16_t> textbook_gptq(const std::vector<float>& w, int n, int k,
   return q;
 }
 
-// Correlated inputs as in CorrelatedInputsLowerTheOutputError.
-std::vector<float> correlated_rows(int rows, int k, std::mt19937& g) {
-  std::normal_distribution<float> nd;
-  std::vector<float> mix(4 * k), x(static_cast<size_t>(rows) * k);
-  for (float& v : mix) v = nd(g);
-  for (int r = 0; r < rows; ++r) {
-    float f[4];
-    for (float& v : f) v = nd(g);
-    for (int i = 0; i < k; ++i) {
-      float v = 0.3f * nd(g);
-      for (int j = 0; j < 4; ++j) v += f[j] * mix[j * k + i];
-      x[static_cast<size_t>(r) * k + i] = v;
-    }
-  }
-  return x;
-}
 
 // The converter's GPTQ (reversed Cholesky factor, row blocks, shared factor) gives the
 // textbook algorithm's integers exactly, for int8 and 12-bit weights, a constant input channel
