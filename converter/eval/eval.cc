@@ -259,7 +259,7 @@ EvalResult evaluate(const std::vector<Frame>& gt, const std::vector<Frame>& pred
   std::map<std::string, int> gt_index;
   for (size_t f = 0; f < gt.size(); ++f)
     if (!gt_index.emplace(gt[f].id, static_cast<int>(f)).second)
-      throw Error("ground truth has frame id '" + gt[f].id + "' twice");
+      throw Error("ground truth has frame id '" + printable(gt[f].id) + "' twice");
 
   // Ground truth per frame and class, range-filtered.
   std::vector<Sample> samples(gt.size());
@@ -277,8 +277,8 @@ EvalResult evaluate(const std::vector<Frame>& gt, const std::vector<Frame>& pred
   std::map<std::string, int> seen;
   for (const Frame& fr : pred) {
     auto it = gt_index.find(fr.id);
-    if (it == gt_index.end()) throw Error("frame id '" + fr.id + "' is not in the ground truth");
-    if (!seen.emplace(fr.id, 0).second) throw Error("frame id '" + fr.id + "' appears twice");
+    if (it == gt_index.end()) throw Error("frame id '" + printable(fr.id) + "' is not in the ground truth");
+    if (!seen.emplace(fr.id, 0).second) throw Error("frame id '" + printable(fr.id) + "' appears twice");
     std::vector<size_t> keep(fr.boxes.size());
     std::iota(keep.begin(), keep.end(), 0);
     if (keep.size() > static_cast<size_t>(kMaxBoxesPerFrame)) {

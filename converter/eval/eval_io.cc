@@ -24,7 +24,7 @@ Box parse_box(const std::string& path, const json& d, const std::string& where, 
   if (!label.is_string()) throw Error(path, where + ".label must be a string");
   b.cls = class_index(label.get<std::string>());
   if (b.cls < 0)
-    throw Error(path, where + ": unknown label '" + label.get<std::string>() +
+    throw Error(path, where + ": unknown label '" + printable(label.get<std::string>()) +
                           "' (not one of the ten nuScenes classes)");
   if (with_score) b.score = ju::number(path, ju::member(path, d, "score"), where + ".score");
   const std::vector<double> c = ju::numbers(path, ju::member(path, d, "center"), where + ".center", 3);
@@ -89,8 +89,8 @@ std::vector<Frame> only_frame(const std::string& path, std::vector<Frame> frames
   std::vector<Frame> out;
   for (Frame& f : frames)
     if (f.id == frame_id) out.push_back(std::move(f));
-  if (out.empty()) throw Error(path, "has no frame with id '" + frame_id + "'");
-  if (out.size() > 1) throw Error(path, "frame id '" + frame_id + "' appears twice");
+  if (out.empty()) throw Error(path, "has no frame with id '" + printable(frame_id) + "'");
+  if (out.size() > 1) throw Error(path, "frame id '" + printable(frame_id) + "' appears twice");
   return out;
 }
 
@@ -125,12 +125,12 @@ EvalResult evaluate_files(const std::string& gt_path, const std::string& pred_pa
   }
   std::set<std::string> gt_ids, pred_ids;
   for (const Frame& f : gt)
-    if (!gt_ids.insert(f.id).second) throw Error(gt_path, "frame id '" + f.id + "' appears twice");
+    if (!gt_ids.insert(f.id).second) throw Error(gt_path, "frame id '" + printable(f.id) + "' appears twice");
   for (const Frame& f : pred) {
     if (!pred_ids.insert(f.id).second)
-      throw Error(pred_path, "frame id '" + f.id + "' appears twice");
+      throw Error(pred_path, "frame id '" + printable(f.id) + "' appears twice");
     if (!gt_ids.count(f.id))
-      throw Error(pred_path, "frame id '" + f.id + "' is not in the ground truth " + gt_path);
+      throw Error(pred_path, "frame id '" + printable(f.id) + "' is not in the ground truth " + gt_path);
   }
   return evaluate(gt, pred);
 }

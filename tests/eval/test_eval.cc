@@ -305,6 +305,9 @@ TEST(EvalIo, ReaderErrorsNameTheFile) {
       {"score.json", "{\"frames\": [{\"id\": \"a\", \"detections\": [" + ok + "}]}]}", true, "missing key 'score'"},
       {"size.json", R"({"frames": [{"id": "a", "detections": [{"label": "car", "center": [1, 2, 0], "size": [2, 4], "yaw": 0}]}]})", false, "size"},
       {"noid.json", R"({"frames": [{"detections": []}]})", false, "missing key 'id'"},
+      // Text from the file is shown escaped: a label with a newline stays one line (found by
+      // the eval_json fuzzer).
+      {"newline.json", R"({"frames": [{"id": "a", "detections": [{"label": "pedestri\n", "center": [1, 2, 0], "size": [2, 4, 1.5], "yaw": 0}]}]})", false, "unknown label 'pedestri\\x0a'"},
   };
   for (const Case& c : cases) {
     const std::string path = write_tmp(c.name, c.text);
