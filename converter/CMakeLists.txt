@@ -11,6 +11,9 @@ add_library(vedet_host
   io/float_job.cc
   io/int8_job.cc
   io/output_file.cc
+  io/manifest_json.cc
+  nuscenes/tables.cc
+  nuscenes/submission.cc
   convert/convert.cc
   convert/model_writer.cc
   convert/gptq.cc

@@ -13,6 +13,7 @@ add_subdirectory(e2e)
 add_subdirectory(int8)
 add_subdirectory(eval)
 add_subdirectory(fuzz)
+add_subdirectory(nuscenes)
 
 # The installed package from outside the tree: the host library, a runtime-only C++ program
 # (no Eigen, nlohmann-json or libzip), and C programs on libvedet.so through CMake and

@@ -27,6 +27,7 @@ vedet_tool(vedet-convert vedet_convert.cc)
 vedet_tool(vedet-drift vedet_drift.cc PICTURES bev_picture.cc drift_plot.cc)
 
 vedet_tool(vedet-eval vedet_eval.cc)
+vedet_tool(vedet-nuscenes vedet_nuscenes.cc)
 
 if(VEDET_BUILD_BENCH)
   find_package(benchmark REQUIRED)

@@ -26,7 +26,9 @@ const char kUsage[] =
     "are widened to int16 for those GEMMs), head-weights (the class and box heads' weights\n"
     "where their input is int16); none keeps every group int8. --smooth ALPHA (0 < ALPHA < 1,\n"
     "off by default): SmoothQuant-style migration of the features' per-channel ranges into the\n"
-    "cross-attention key and value weights.\n";
+    "cross-attention key and value weights.\n"
+    "--help: this text. --version: the version and git commit. --flag=value works as\n"
+    "--flag value.\n";
 
 int run(int argc, char** argv) {
   using vedet::cli::Args;

@@ -28,7 +28,9 @@ const char kUsage[] =
     "detection agreement (score >= 0.3, same class, centre within 0.5 m). --report writes\n"
     "report.md, sqnr.png and bev.png into DIR; --json the same figures as JSON. Exit status 1\n"
     "when a per-layer output tensor is below --fail-below-sqnr dB or the matched fraction is\n"
-    "below --min-matched.\n";
+    "below --min-matched.\n"
+    "--help: this text. --version: the version and git commit. --flag=value works as\n"
+    "--flag value.\n";
 
 double parse_number(const vedet::cli::Args& a, const std::string& flag, double fallback) {
   if (!a.has(flag)) return fallback;

@@ -1,11 +1,14 @@
 // vedet-run: decode one frame. Float path from a checkpoint (--checkpoint --config --rig), or
 // the int8 path from a converted model (--model).
 #include <sys/stat.h>
+#include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <memory>
 
 #include "cli.h"
 #ifdef VEDET_HAVE_OPENCV
@@ -15,6 +18,8 @@
 #include "vedet/host/eval.h"
 #include "vedet/host/float_job.h"
 #include "vedet/host/int8_job.h"
+#include "vedet/host/manifest.h"
+#include "vedet/host/nuscenes.h"
 
 namespace {
 
@@ -22,6 +27,9 @@ const char kUsage[] =
     "usage: vedet-run --model MODEL.vdet --features FILE\n"
     "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
     "                 [--threads N] [--backend NAME] [--dump-stages DIR] [PICTURES]\n"
+    "   or: vedet-run (--model MODEL.vdet | --checkpoint FILE --config FILE --rig FILE)\n"
+    "                 --manifest FILE [--samples ID...] [--out FRAMES.json]\n"
+    "                 [--nuscenes-out SUBMISSION.json] [--threads N] [--backend NAME]\n"
     "   or: vedet-run --list-backends\n"
     "   or: vedet-run --checkpoint FILE --config FILE --rig FILE --features FILE\n"
     "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
@@ -38,7 +46,13 @@ const char kUsage[] =
     "rig order, at the rig's original size (resized and cropped as the network's input is)\n"
     "or at the input size), the cameras in a 2x3 mosaic beside the bird's-eye view. --gt:\n"
     "ground truth in vedet-eval's format drawn too (white, dashed); --frame picks its frame\n"
-    "when the file holds several.\n";
+    "when the file holds several.\n"
+    "--manifest: every frame of the manifest (vedet-nuscenes writes one; docs/nuscenes.md) in\n"
+    "one process, or those of --samples; --out then holds {\"frames\": [{\"id\", \"detections\"}]}\n"
+    "and --nuscenes-out the nuScenes submission (global frame, as mmdet3d exports it). A frame\n"
+    "that fails is reported with its id and left out; the exit status is then 1.\n"
+    "--help: this text. --version: the version and git commit. --flag=value works as\n"
+    "--flag value.\n";
 
 // --dump-stages: each intermediate activation of the int8 run, dequantised.
 struct StageDumper {
@@ -102,21 +116,196 @@ std::vector<vedet::Detection> ground_truth(const std::string& path, const std::s
 }
 #endif
 
+
+// --manifest: many frames in one process.
+struct FeatureCache {
+  // The last few arrays read, by path: a past frame that is an earlier frame's current one (or
+  // repeats the current frame) is not read again.
+  static constexpr size_t kKeep = 4;
+  std::vector<std::pair<std::string, std::shared_ptr<const vedet::NpyArray>>> items;
+  std::shared_ptr<const vedet::NpyArray> get(const std::string& path) {
+    for (auto& it : items)
+      if (it.first == path) return it.second;
+    auto a = std::make_shared<const vedet::NpyArray>(vedet::load_npy(path));
+    if (items.size() == kKeep) items.erase(items.begin());
+    items.push_back({path, a});
+    return a;
+  }
+};
+
+std::string clock_text(double seconds) {
+  const long s = static_cast<long>(seconds + 0.5);
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%ld:%02ld", s / 60, s % 60);
+  return buf;
+}
+
+int run_manifest(const vedet::cli::Args& a, bool int8) {
+  for (const char* f : {"features", "prev-features", "motion", "dump", "dump-stages", "bev",
+                        "picture", "gt", "frame", "camera-images", "min-score"})
+    if (a.has(f))
+      throw vedet::cli::UsageError{std::string("--") + f + " is for one frame; the manifest names each frame's inputs"};
+  if (!a.has("out") && !a.has("nuscenes-out"))
+    throw vedet::cli::UsageError{"--manifest needs --out and/or --nuscenes-out"};
+  const std::string manifest_path = a.get("manifest");
+  const vedet::Manifest man = vedet::load_manifest(manifest_path);
+  {
+    // The files the manifest names are inputs too: no output may replace one.
+    std::vector<vedet::NamedPath> in;
+    std::vector<std::string> paths;
+    for (const vedet::ManifestFrame& f : man.frames)
+      for (const std::string& p : {f.features, f.past ? f.past->features : std::string()})
+        if (!p.empty()) {
+          in.push_back({"manifest", p});
+          paths.push_back(p);
+        }
+    std::vector<vedet::NamedPath> outs;
+    for (const char* o : {"out", "nuscenes-out"})
+      if (a.has(o)) outs.push_back({o, a.get(o)});
+    const std::string problem = vedet::same_file_problem(in, outs);
+    if (!problem.empty()) throw vedet::SameFileError(problem);
+    vedet::protect_inputs(paths);
+  }
+  std::vector<const vedet::ManifestFrame*> frames;
+  if (a.has("samples")) {
+    for (const std::string& id : a.all("samples")) {
+      const vedet::ManifestFrame* hit = nullptr;
+      for (const vedet::ManifestFrame& f : man.frames)
+        if (f.id == id) hit = &f;
+      if (!hit) throw vedet::Error(manifest_path, "has no frame '" + vedet::printable(id) + "'");
+      frames.push_back(hit);
+    }
+  } else {
+    for (const vedet::ManifestFrame& f : man.frames) frames.push_back(&f);
+  }
+  // The model once.
+  std::unique_ptr<vedet::Int8Job> i8;
+  std::unique_ptr<vedet::FloatJob> fl;
+  vedet::ModelConfig cfg;
+  int cameras = 0;
+  std::string what;
+  if (int8) {
+    i8.reset(new vedet::Int8Job(vedet::load_int8_model(a.need("model"), a.get_int("threads", 0),
+                                                       a.get("backend", "auto"))));
+    cfg = i8->model->config();
+    cameras = i8->model->cameras();
+    what = std::string("int8 path (") + i8->session->backend() + " kernels, " +
+           std::to_string(i8->session->threads()) + " threads)";
+  } else {
+    vedet::FloatJobFiles files{a.need("checkpoint"), a.need("config"), a.need("rig"), "", "", ""};
+    vedet::fp::FloatOptions opt;
+    opt.threads = a.get_int("threads", 0);
+    opt.kernels = a.get("float-kernels", "auto");
+    fl.reset(new vedet::FloatJob(vedet::load_float_model(files, opt)));
+    cfg = fl->cfg;
+    cameras = static_cast<int>(fl->rig.cameras.size());
+    what = std::string("float path (") + fl->decoder->kernels_name() + " kernels, " +
+           std::to_string(fl->decoder->threads()) + " threads)";
+  }
+  if (static_cast<int>(man.cameras.size()) != cameras)
+    throw vedet::Error(manifest_path, "lists " + std::to_string(man.cameras.size()) +
+                                          " cameras; the model has " + std::to_string(cameras));
+  const bool nusc = a.has("nuscenes-out");
+  if (nusc)
+    if (std::string e = vedet::nuscenes::submission_classes_problem(cfg); !e.empty())
+      throw vedet::Error(a.has("model") ? a.get("model") : a.get("config"), e);
+
+  std::vector<vedet::FrameDetections> done;
+  std::vector<std::pair<std::string, std::vector<vedet::nuscenes::SubmissionBox>>> submission;
+  std::vector<double> latency_ms;
+  FeatureCache cache;
+  int failed = 0;
+  const bool tty = isatty(2) != 0;
+  const auto start = std::chrono::steady_clock::now();
+  for (size_t i = 0; i < frames.size(); ++i) {
+    const vedet::ManifestFrame& f = *frames[i];
+    const std::string where = manifest_path + ": frame '" + vedet::printable(f.id) + "'";
+    try {
+      if (f.features.empty()) throw vedet::Error(where, "has no features (this build runs from features)");
+      if (nusc && !f.has_poses)
+        throw vedet::Error(where, "has no lidar2ego / ego2global poses, which --nuscenes-out needs");
+      const std::shared_ptr<const vedet::NpyArray> cur = cache.get(f.features);
+      std::shared_ptr<const vedet::NpyArray> past;
+      const vedet::Motion* motion = nullptr;
+      std::string past_path, motion_name;
+      if (cfg.frames == 2) {
+        if (!f.past || f.past->features.empty())
+          throw vedet::Error(where, "has no past frame features, which a 2-frame model needs");
+        past_path = f.past->features;
+        past = cache.get(past_path);
+        motion = &f.past->motion;
+        motion_name = where + " past motion";
+      }
+      vedet::fp::FrameOutput out;
+      if (int8) {
+        vedet::load_int8_frame(*i8, f.features, past_path, motion_name, motion, cur.get(), past.get());
+        const auto t0 = std::chrono::steady_clock::now();
+        vedet::run_int8_job(*i8, false, out);
+        latency_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+      } else {
+        vedet::load_float_frame(*fl, f.features, past_path, motion_name, motion, cur.get(), past.get());
+        const auto t0 = std::chrono::steady_clock::now();
+        fl->decoder->run(fl->input(), out);
+        latency_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+      }
+      if (nusc) {
+        std::vector<vedet::nuscenes::SubmissionBox> boxes;
+        for (const vedet::Detection& d : out.detections) {
+          vedet::nuscenes::SubmissionBox b;
+          if (vedet::nuscenes::to_submission(cfg, d, f.lidar2ego, f.ego2global, f.id, &b)) boxes.push_back(b);
+        }
+        submission.push_back({f.id, std::move(boxes)});
+      }
+      done.push_back({f.id, std::move(out.detections)});
+    } catch (const vedet::Error& e) {
+      ++failed;
+      std::fprintf(stderr, "%svedet-run: error: frame '%s': %s\n", tty ? "\r\033[K" : "",
+                   vedet::printable(f.id).c_str(), e.what());
+    }
+    if (tty) {
+      const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      const double fps = (i + 1) / el;
+      std::fprintf(stderr, "\r\033[Kvedet-run: %zu/%zu frames  %.2f fps  ETA %s", i + 1, frames.size(),
+                   fps, clock_text((frames.size() - i - 1) / fps).c_str());
+      std::fflush(stderr);
+    }
+  }
+  if (tty) std::fputs("\r\033[K", stderr);
+  const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (!done.empty()) {
+    if (a.has("out")) vedet::write_frames_detections_json(a.get("out"), int8 ? "int8" : "float", cfg, done);
+    if (nusc) vedet::write_file_atomic(a.get("nuscenes-out"), vedet::nuscenes::submission_json(submission));
+  }
+  std::vector<double> sorted = latency_ms;
+  std::sort(sorted.begin(), sorted.end());
+  double mean = 0;
+  for (double v : sorted) mean += v;
+  mean = sorted.empty() ? 0 : mean / sorted.size();
+  // p95 by the nearest-rank rule.
+  const double p95 = sorted.empty() ? 0 : sorted[static_cast<size_t>(std::max(0.0, std::ceil(0.95 * sorted.size()) - 1))];
+  std::fprintf(stderr, "vedet-run: %s: %zu frames in %.1f s (%d failed); per frame mean %.1f ms, p95 %.1f ms\n",
+               what.c_str(), done.size(), total, failed, mean, p95);
+  if (done.empty()) std::fprintf(stderr, "vedet-run: no frame ran; nothing written\n");
+  else if (failed) std::fprintf(stderr, "vedet-run: the %d failed frames are left out of the outputs\n", failed);
+  return failed ? 1 : 0;
+}
+
 int run(int argc, char** argv) {
   using vedet::cli::Args;
   const Args a(argc, argv,
                {"checkpoint", "config", "rig", "features", "prev-features", "motion", "out",
                 "dump", "threads", "float-kernels", "model", "backend", "bev", "min-score",
-                "dump-stages", "picture", "gt", "frame"},
-               {"camera-images"}, {"list-backends"});
+                "dump-stages", "picture", "gt", "frame", "manifest", "nuscenes-out"},
+               {"camera-images", "samples"}, {"list-backends"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
     return 0;
   }
   vedet::cli::check_outputs(a,
                             {"checkpoint", "config", "rig", "features", "prev-features", "motion",
-                             "model", "gt", "camera-images"},
-                            {"out", "bev", "picture"}, {{"dump", vedet::dump_file_names()}});
+                             "model", "gt", "camera-images", "manifest"},
+                            {"out", "bev", "picture", "nuscenes-out"},
+                            {{"dump", vedet::dump_file_names()}});
   if (a.has("list-backends")) {
     for (int i = 0; i < vedet::int8::int8_backend_count(); ++i) {
       const vedet::int8::BackendInfo b = vedet::int8::int8_backend(i);
@@ -133,6 +322,11 @@ int run(int argc, char** argv) {
   } else if (a.has("backend")) {
     throw vedet::cli::UsageError{"--backend selects int8 kernels; it needs --model"};
   }
+  if (a.has("manifest")) return run_manifest(a, int8);
+  if (a.has("samples")) throw vedet::cli::UsageError{"--samples selects frames of --manifest"};
+  if (a.has("nuscenes-out"))
+    throw vedet::cli::UsageError{"--nuscenes-out needs the frames' poses: run with --manifest "
+                                 "(and --samples ID for one frame)"};
   if (a.has("picture") != a.has("camera-images"))
     throw vedet::cli::UsageError{a.has("picture") ? "--picture needs --camera-images"
                                                   : "--camera-images belongs to --picture"};

@@ -39,7 +39,7 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
       b.CreateVector(c.reg_hidden_dims),
       b.CreateVector(std::vector<double>(c.pc_range.begin(), c.pc_range.end())),
       b.CreateVector(std::vector<double>(c.post_center_range.begin(), c.post_center_range.end())),
-      c.max_num, c.frames, c.time_range, c.feature_stride);
+      c.max_num, c.frames, c.time_range, c.feature_stride, static_cast<int8_t>(c.box_yaw));
 
   std::vector<flatbuffers::Offset<fb::Camera>> cams;
   for (const RigCamera& cam : m.rig.cameras) {

@@ -236,7 +236,8 @@ double calc_tp(const MetricData& md, int metric) {
 }
 
 bool in_range(const Box& b) {
-  const double d = std::sqrt(b.center[0] * b.center[0] + b.center[1] * b.center[1]);
+  const double d = b.ego_dist >= 0 ? b.ego_dist
+                                   : std::sqrt(b.center[0] * b.center[0] + b.center[1] * b.center[1]);
   return d < kClassRange[b.cls];
 }
 

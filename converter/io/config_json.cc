@@ -47,6 +47,13 @@ ModelConfig load_config(const std::string& path) {
   c.frames = j.contains("frames") ? geti("frames") : 1;
   c.time_range = j.contains("time_range") ? getd("time_range") : 3.0;
   c.feature_stride = geti("feature_stride");
+  if (j.contains("box_yaw")) {
+    const json& b = j["box_yaw"];
+    const std::string v = b.is_string() ? b.get<std::string>() : std::string();
+    if (v == "heading") c.box_yaw = BoxYaw::kHeading;
+    else if (v == "mmdet3d_v0") c.box_yaw = BoxYaw::kMmdet3dV0;
+    else throw Error(path, "'box_yaw' must be \"heading\" or \"mmdet3d_v0\"");
+  }
   if (std::string e = validate_config(c); !e.empty()) throw Error(path, e);
   return c;
 }

@@ -30,28 +30,52 @@ void check_finite(const std::string& path, const NpyArray& a) {
 
 }  // namespace
 
-FloatJob load_float_job(const FloatJobFiles& f, const fp::FloatOptions& options) {
+FloatJob load_float_model(const FloatJobFiles& f, const fp::FloatOptions& options) {
   FloatJob job;
   job.cfg = load_config(f.config);
   job.rig = load_rig(f.rig);
   if (std::string e = validate_rig(job.rig, job.cfg.feature_stride); !e.empty())
     throw Error(f.rig, e);
+  job.config_path = f.config;
+  const TensorMap tensors = read_checkpoint(f.checkpoint);
+  fp::FloatWeights w = decoder_weights(tensors, job.cfg, f.checkpoint);
+  job.decoder.reset(new fp::FloatDecoder(job.cfg, job.rig, std::move(w), options));
+  return job;
+}
+
+void load_float_frame(FloatJob& job, const std::string& features, const std::string& prev_features,
+                      const std::string& motion_name, const Motion* motion,
+                      const NpyArray* features_array, const NpyArray* prev_features_array) {
   const ImageLayout layout = image_layout(job.rig, job.cfg.feature_stride);
   const int cams = static_cast<int>(job.rig.cameras.size());
-  job.features = load_npy(f.features);
-  check_features(f.features, job.features, cams, job.cfg.embed_dims, layout.feat_h, layout.feat_w);
-  check_finite(f.features, job.features);
+  job.features = features_array ? *features_array : load_npy(features);
+  check_features(features, job.features, cams, job.cfg.embed_dims, layout.feat_h, layout.feat_w);
+  check_finite(features, job.features);
   if (job.cfg.frames == 2) {
-    if (f.prev_features.empty() || f.motion.empty())
-      throw Error(f.config, "a 2-frame model needs --prev-features and --motion");
-    job.prev_features = load_npy(f.prev_features);
-    check_features(f.prev_features, job.prev_features, cams, job.cfg.embed_dims, layout.feat_h,
+    if (prev_features.empty() || motion_name.empty())
+      throw Error(job.config_path, "a 2-frame model needs --prev-features and --motion");
+    job.prev_features = prev_features_array ? *prev_features_array : load_npy(prev_features);
+    check_features(prev_features, job.prev_features, cams, job.cfg.embed_dims, layout.feat_h,
                    layout.feat_w);
-    check_finite(f.prev_features, job.prev_features);
-    job.motion = load_motion(f.motion, job.rig);
-  } else if (!f.prev_features.empty() || !f.motion.empty()) {
-    throw Error(f.config, "a single-frame model takes no --prev-features or --motion");
+    check_finite(prev_features, job.prev_features);
+    job.motion = motion ? *motion : load_motion(motion_name, job.rig);
+    if (job.motion.past_cam2lidar.size() != static_cast<size_t>(cams))
+      throw Error(motion_name, "has " + std::to_string(job.motion.past_cam2lidar.size()) +
+                                   " past cameras; the rig has " + std::to_string(cams));
+  } else if (!prev_features.empty() || !motion_name.empty()) {
+    throw Error(job.config_path, "a single-frame model takes no --prev-features or --motion");
   }
+}
+
+FloatJob load_float_job(const FloatJobFiles& f, const fp::FloatOptions& options) {
+  // The frame's files are read before the checkpoint, so that a bad input fails fast.
+  FloatJob job;
+  job.cfg = load_config(f.config);
+  job.rig = load_rig(f.rig);
+  if (std::string e = validate_rig(job.rig, job.cfg.feature_stride); !e.empty())
+    throw Error(f.rig, e);
+  job.config_path = f.config;
+  load_float_frame(job, f.features, f.prev_features, f.motion);
   const TensorMap tensors = read_checkpoint(f.checkpoint);
   fp::FloatWeights w = decoder_weights(tensors, job.cfg, f.checkpoint);
   job.decoder.reset(new fp::FloatDecoder(job.cfg, job.rig, std::move(w), options));

@@ -4,17 +4,15 @@
 
 namespace vedet {
 
-Int8Job load_int8_job(const Int8JobFiles& f, int threads, const std::string& backend) {
+Int8Job load_int8_model(const std::string& model, int threads, const std::string& backend) {
   Int8Job job;
-  job.files = f;
+  job.files.model = model;
   std::string err;
   job.file.reset(new int8::MappedFile);
-  if (!job.file->open(f.model, &err)) throw Error(f.model, err);
+  if (!job.file->open(model, &err)) throw Error(model, err);
   job.model.reset(new int8::Model);
-  if (!job.model->load(job.file->data(), job.file->size(), &err)) throw Error(f.model, err);
+  if (!job.model->load(job.file->data(), job.file->size(), &err)) throw Error(model, err);
   const int8::Model& m = *job.model;
-  const ModelConfig& cfg = m.config();
-  const ImageLayout& l = m.layout();
   job.rig.name = m.rig_name();
   for (int c = 0; c < m.cameras(); ++c) {
     RigCamera cam;
@@ -22,26 +20,45 @@ Int8Job load_int8_job(const Int8JobFiles& f, int threads, const std::string& bac
     cam.cam2lidar = m.cam2lidar()[c];
     job.rig.cameras.push_back(cam);
   }
-  job.features = load_npy(f.features);
-  check_features(f.features, job.features, m.cameras(), cfg.embed_dims, l.feat_h, l.feat_w);
-  if (cfg.frames == 2) {
-    if (f.prev_features.empty() || f.motion.empty())
-      throw Error(f.model, "a 2-frame model needs --prev-features and --motion");
-    job.prev_features = load_npy(f.prev_features);
-    check_features(f.prev_features, job.prev_features, m.cameras(), cfg.embed_dims, l.feat_h,
-                   l.feat_w);
-    job.motion = load_motion(f.motion, job.rig);
-  } else if (!f.prev_features.empty() || !f.motion.empty()) {
-    throw Error(f.model, "a single-frame model takes no --prev-features or --motion");
-  }
   job.session.reset(new int8::Session);
   int8::SessionOptions so;
   so.threads = threads;
   so.backend = backend.c_str();
   if (!job.session->init(m, so, &err)) {
     if (err.rfind("backend ", 0) == 0) throw Error("--backend", err.substr(8));
-    throw Error(f.model, err);
+    throw Error(model, err);
   }
+  return job;
+}
+
+void load_int8_frame(Int8Job& job, const std::string& features, const std::string& prev_features,
+                     const std::string& motion_name, const Motion* motion,
+                     const NpyArray* features_array, const NpyArray* prev_features_array) {
+  const int8::Model& m = *job.model;
+  const ModelConfig& cfg = m.config();
+  const ImageLayout& l = m.layout();
+  job.files.features = features;
+  job.files.prev_features = prev_features;
+  job.files.motion = motion_name;
+  job.features = features_array ? *features_array : load_npy(features);
+  check_features(features, job.features, m.cameras(), cfg.embed_dims, l.feat_h, l.feat_w);
+  if (cfg.frames == 2) {
+    if (prev_features.empty() || motion_name.empty())
+      throw Error(job.files.model, "a 2-frame model needs --prev-features and --motion");
+    job.prev_features = prev_features_array ? *prev_features_array : load_npy(prev_features);
+    check_features(prev_features, job.prev_features, m.cameras(), cfg.embed_dims, l.feat_h, l.feat_w);
+    job.motion = motion ? *motion : load_motion(motion_name, job.rig);
+    if (job.motion.past_cam2lidar.size() != static_cast<size_t>(m.cameras()))
+      throw Error(motion_name, "has " + std::to_string(job.motion.past_cam2lidar.size()) +
+                                   " past cameras; the model has " + std::to_string(m.cameras()));
+  } else if (!prev_features.empty() || !motion_name.empty()) {
+    throw Error(job.files.model, "a single-frame model takes no --prev-features or --motion");
+  }
+}
+
+Int8Job load_int8_job(const Int8JobFiles& f, int threads, const std::string& backend) {
+  Int8Job job = load_int8_model(f.model, threads, backend);
+  load_int8_frame(job, f.features, f.prev_features, f.motion);
   return job;
 }
 

@@ -74,4 +74,25 @@ Rig load_rig(const std::string& path) {
   return r;
 }
 
+std::string rig_json(const Rig& r, const std::string& source) {
+  nlohmann::ordered_json j;
+  j["name"] = r.name;
+  if (!source.empty()) j["source"] = source;
+  j["original_size"] = {r.original_h, r.original_w};
+  j["input_size"] = {r.input_h, r.input_w};
+  j["pad_divisor"] = r.pad_divisor;
+  j["cameras"] = nlohmann::ordered_json::array();
+  for (const RigCamera& c : r.cameras) {
+    nlohmann::ordered_json o;
+    o["name"] = c.name;
+    o["intrinsic"] = nlohmann::ordered_json::array();
+    for (const auto& row : c.intrinsic) o["intrinsic"].push_back({row[0], row[1], row[2]});
+    nlohmann::ordered_json m = nlohmann::ordered_json::array();
+    for (const auto& row : c.cam2lidar) m.push_back({row[0], row[1], row[2], row[3]});
+    o["cam2lidar"] = {{"matrix", m}};
+    j["cameras"].push_back(o);
+  }
+  return j.dump(1) + "\n";
+}
+
 }  // namespace vedet

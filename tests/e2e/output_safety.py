@@ -17,6 +17,7 @@ Run with /usr/bin/python3:
 """
 import argparse
 import hashlib
+import json
 import os
 import resource
 import shutil
@@ -24,6 +25,8 @@ import signal
 import subprocess
 import sys
 import time
+
+import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
@@ -98,6 +101,28 @@ def main():
     for key, (name, src) in files.items():
         p[key] = os.path.join(inp, name)
         shutil.copyfile(src, p[key])
+    # A one-frame manifest over the same files (its motion as past_cam2lidar, the rig's cameras
+    # moved by the case's ego motion; identity poses).
+    motion = json.load(open(p["motion"]))
+    t = np.array(motion["cur_from_past"])
+    past = []
+    for c in json.load(open(p["rig"]))["cameras"]:
+        e = c["cam2lidar"]
+        m = np.array(e["matrix"]) if "matrix" in e else None
+        if m is None:
+            w_, x_, y_, z_ = np.array(e["rotation_wxyz"]) / np.linalg.norm(e["rotation_wxyz"])
+            m = np.eye(4)
+            m[:3, :3] = [[1 - 2 * (y_ * y_ + z_ * z_), 2 * (x_ * y_ - w_ * z_), 2 * (x_ * z_ + w_ * y_)],
+                         [2 * (x_ * y_ + w_ * z_), 1 - 2 * (x_ * x_ + z_ * z_), 2 * (y_ * z_ - w_ * x_)],
+                         [2 * (x_ * z_ - w_ * y_), 2 * (y_ * z_ + w_ * x_), 1 - 2 * (x_ * x_ + y_ * y_)]]
+            m[:3, 3] = e["translation"]
+        past.append({"matrix": (t @ m).tolist()})
+    identity = {"rotation_wxyz": [1, 0, 0, 0], "translation": [0, 0, 0]}
+    p["manifest"] = os.path.join(inp, "manifest.json")
+    json.dump({"format": "vedet-manifest", "version": 1, "cameras": [f"c{i}" for i in range(len(past))],
+               "frames": [{"id": "f0", "features": p["features"], "lidar2ego": identity, "ego2global": identity,
+                           "past": {"features": p["prev"], "motion": {"past_cam2lidar": past, "dt": motion["dt"]}}}]},
+              open(p["manifest"], "w"))
     calib = os.path.join(case, "calib")
     for i in range(2):
         for stem, ext in (("features", "npy"), ("prev_features", "npy"), ("motion", "json")):
@@ -139,9 +164,15 @@ def main():
              ["--model", "--checkpoint", "--config", "--rig", "--features", "--prev-features",
               "--motion"], ["--json"]),
         Tool("vedet-eval", b("vedet-eval"),
-             {"--pred": [p["pred"]], "--gt": [p["gt"]], "--json": [os.path.join(out, "eval.json")]},
-             ["--pred", "--gt"], ["--json"]),
+             {"--pred": [p["pred"]], "--gt": [p["gt"]], "--manifest": [p["manifest"]],
+              "--json": [os.path.join(out, "eval.json")]},
+             ["--pred", "--gt", "--manifest"], ["--json"]),
     ]
+    tools.append(Tool("vedet-run (manifest)", b("vedet-run"),
+                      {"--model": [p["model"]], "--manifest": [p["manifest"]],
+                       "--out": [os.path.join(out, "frames.json")],
+                       "--nuscenes-out": [os.path.join(out, "submission.json")]},
+                      ["--model", "--manifest"], ["--out", "--nuscenes-out"]))
     if os.path.exists(b("vedet-bench")):
         tools.append(Tool("vedet-bench", b("vedet-bench"),
                           {"--config": [p["config"]], "--rig": [p["rig"]], "--model": [p["model"]],

@@ -42,6 +42,8 @@ vedet_fuzz_target(config fuzz_config.cc LIBS vedet_host)
 vedet_fuzz_target(rig fuzz_rig.cc LIBS vedet_host)
 vedet_fuzz_target(motion fuzz_motion.cc LIBS vedet_host)
 vedet_fuzz_target(eval_json fuzz_eval_json.cc LIBS vedet_host)
+vedet_fuzz_target(manifest fuzz_manifest.cc LIBS vedet_host)
+vedet_fuzz_target(nuscenes_tables fuzz_nuscenes_tables.cc LIBS vedet_host)
 vedet_fuzz_target(safetensors fuzz_safetensors.cc LIBS vedet_host)
 vedet_fuzz_target(torch_zip fuzz_torch_zip.cc LIBS vedet_host)
 # The model loader's seeds: the int8 fixture's tiny model and a few truncations of it

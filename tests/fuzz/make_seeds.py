@@ -9,6 +9,9 @@ import json
 import os
 import shutil
 import struct
+import subprocess
+import sys
+import tempfile
 
 import cv2
 import numpy as np
@@ -26,7 +29,54 @@ def target(name):
     return d
 
 
+def nuscenes_seeds():
+    """Seeds of the manifest, nuScenes tables and devkit-form readers, from the nuScenes
+    fixture of tests/nuscenes (one scene of three samples) and vedet-nuscenes' manifest format
+    written out here."""
+    rig = os.path.join(ROOT, "models/rigs/nuscenes-scene0061-small.json")
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([sys.executable, os.path.join(ROOT, "tests/nuscenes/make_fixture.py"), "--rig", rig,
+                        "--out", tmp, "--version", "v", "--samples", "3"], check=True)
+        parts = []
+        for t in ["scene", "sample", "sample_data", "calibrated_sensor", "ego_pose", "sensor"]:
+            rows = json.load(open(os.path.join(tmp, "v", t + ".json")))
+            parts.append(json.dumps(rows, separators=(",", ":")).encode())
+    d = target("nuscenes_tables")
+    open(os.path.join(d, "three_samples"), "wb").write(b"\xff".join(parts))
+
+    d = target("manifest")
+    eye = np.eye(4).tolist()
+    frame = {"id": "s1", "scene": "scene-0061", "timestamp": 5, "features": "f1.npy",
+             "lidar2ego": {"rotation_wxyz": [0.7071067811865476, 0, 0, -0.7071067811865476], "translation": [0.9, 0, 1.8]},
+             "ego2global": {"rotation_wxyz": [1, 0, 0, 0], "translation": [600, 1600, 0]},
+             "images": ["a.jpg", "b.jpg"],
+             "past": {"images": ["c.jpg", "d.jpg"], "features": "p1.npy", "sweep": 4, "repeats_current": False,
+                      "motion": {"past_cam2lidar": [{"matrix": eye}, {"rotation_wxyz": [1, 0, 0, 0], "translation": [0, 0, 1]}],
+                                 "dt": [0.5, 0.45]}}}
+    man = {"format": "vedet-manifest", "version": 1, "cameras": ["A", "B"], "dataroot": "data",
+           "features_dir": "/abs", "frames": [frame, dict(frame, id="s2")]}
+    json.dump(man, open(os.path.join(d, "two_frames.json"), "w"))
+    json.dump({"format": "vedet-manifest", "version": 1, "cameras": ["A"], "frames": [{"id": "x"}]},
+              open(os.path.join(d, "minimal.json"), "w"))
+
+    # vedet-eval in the devkit's forms: a submission and serialised EvalBoxes (ground truth).
+    d = os.path.join(CORPUS, "eval_json")
+    box = {"sample_token": "t0", "translation": [601.0, 1602.0, 0.8], "size": [1.9, 4.5, 1.6],
+           "rotation": [0.98, 0, 0, 0.199], "velocity": [0.5, 0.0], "ego_translation": [1.0, 2.0, 0.8],
+           "detection_name": "car", "detection_score": 0.9, "attribute_name": "vehicle.moving"}
+    gt = {"t0": [dict(box, detection_score=-1.0, num_pts=4), dict(box, num_pts=0)], "t1": []}
+    sub = {"meta": {"use_camera": True}, "results": {"t0": [box, dict(box, detection_name="pedestrian",
+                                                                      attribute_name="pedestrian.moving")]}}
+    open(os.path.join(d, "devkit_gt_and_submission"), "wb").write(
+        b"\x00" + json.dumps(gt).encode() + b"\xff" + json.dumps(sub).encode())
+
+
 def main():
+    if sys.argv[1:] == ["--nuscenes"]:
+        nuscenes_seeds()
+        print(f"nuScenes seeds written under {CORPUS}")
+        return
+    nuscenes_seeds()
     rng = np.random.default_rng(1)
     d = target("npy")
     np.save(os.path.join(d, "features_4d.npy"), rng.standard_normal((2, 3, 2, 4)).astype("<f4"))
@@ -53,7 +103,7 @@ def main():
     json.dump({"past_cam2lidar": cams, "dt": [0.5] * len(cams)},
               open(os.path.join(d, "past_cam2lidar.json"), "w"))
 
-    d = target("eval_json")
+    d = os.path.join(CORPUS, "eval_json")
     box = {"label": "car", "score": 0.9, "center": [1.0, 2.0, -1.0], "size": [1.9, 4.5, 1.6],
            "yaw": 0.3, "velocity": [0.5, 0.0]}
     frames = {"frames": [{"id": "f0", "detections": [box, dict(box, label="pedestrian", score=0.4)]},

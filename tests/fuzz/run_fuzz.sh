@@ -21,7 +21,7 @@ if [ -d "$regressions" ] && [ -n "$(ls -A "$regressions")" ]; then
 fi
 dict=()
 case $name in
-  config|rig|motion|eval_json) dict=(-dict="$here/dict/json.dict") ;;
+  config|rig|motion|eval_json|manifest|nuscenes_tables) dict=(-dict="$here/dict/json.dict") ;;
   npy|safetensors|torch_zip) dict=(-dict="$here/dict/$name.dict") ;;
 esac
 [ "${VEDET_FUZZ_KEEP_CORPUS:-0}" = 1 ] || rm -rf "$work/corpus"

@@ -399,7 +399,9 @@ ByteMap map_model(const uint8_t* buf, size_t size) {
                 {K::VT_MAX_NUM, 4, V, "max_num"},
                 {K::VT_FRAMES, 4, C, "frames"},
                 {K::VT_TIME_RANGE, 8, V, "time_range"},
-                {K::VT_FEATURE_STRIDE, 4, C, "feature_stride"}});
+                {K::VT_FEATURE_STRIDE, 4, C, "feature_stride"},
+                // Read by the nuScenes export only; an unknown value is refused.
+                {K::VT_BOX_YAW, 1, V, "box_yaw"}});
     mark_string(map, c->name(), I, I, "config.name");
     if (const auto* cl = c->classes()) {
       // The number of classes is checked (head shapes); the names are only displayed.

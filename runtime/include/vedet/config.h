@@ -7,6 +7,17 @@
 
 namespace vedet {
 
+// What the decoded yaw means, i.e. the box convention the weights were trained with. Both keep
+// size = (w, l, h); they differ in which way the box points.
+enum class BoxYaw : int {
+  // yaw is the heading of the length axis, (cos yaw, sin yaw) in the lidar frame: the nuScenes
+  // box convention (and mmdet3d >= 1.0). The bundled synthetic model.
+  kHeading = 0,
+  // mmdet3d < 1.0 (the released VEDet): heading = -yaw - pi/2, as its nuScenes export
+  // (output_to_nusc_box) converts it.
+  kMmdet3dV0 = 1,
+};
+
 struct ModelConfig {
   std::string name;
   int embed_dims = 0;    // C
@@ -25,6 +36,7 @@ struct ModelConfig {
   int frames = 1;        // 1, or 2 (current + one past frame)
   double time_range = 3.0;
   int feature_stride = 16;
+  BoxYaw box_yaw = BoxYaw::kHeading;
 
   // Length of the geometry vector g = [centre(3), quat(4), ray(3)]: fixed by its definition.
   static constexpr int kGeomDims = 10;
@@ -37,6 +49,12 @@ struct ModelConfig {
   int head_dim() const { return embed_dims / num_heads; }
   int fourier_dims() const { return 2 * kGeomDims * fourier_bands; }
 };
+
+// The heading (nuScenes convention, radians) of a decoded yaw, and back.
+double heading_of_yaw(const ModelConfig& cfg, double yaw);
+double yaw_of_heading(const ModelConfig& cfg, double heading);
+// "heading" / "mmdet3d_v0", the configuration JSON's spelling; nullptr for an unknown value.
+const char* box_yaw_name(BoxYaw b);
 
 // Empty when the configuration is consistent; otherwise what is wrong with it.
 std::string validate_config(const ModelConfig& cfg);

@@ -4,6 +4,26 @@
 
 namespace vedet {
 
+namespace {
+constexpr double kHalfPi = 1.57079632679489661923;
+}
+
+double heading_of_yaw(const ModelConfig& cfg, double yaw) {
+  return cfg.box_yaw == BoxYaw::kMmdet3dV0 ? -yaw - kHalfPi : yaw;
+}
+
+double yaw_of_heading(const ModelConfig& cfg, double heading) {
+  return cfg.box_yaw == BoxYaw::kMmdet3dV0 ? -heading - kHalfPi : heading;
+}
+
+const char* box_yaw_name(BoxYaw b) {
+  switch (b) {
+    case BoxYaw::kHeading: return "heading";
+    case BoxYaw::kMmdet3dV0: return "mmdet3d_v0";
+  }
+  return nullptr;
+}
+
 std::string validate_config(const ModelConfig& c) {
   auto positive = [](int v) { return v > 0; };
   if (!positive(c.embed_dims)) return "embed_dims must be positive";
@@ -29,6 +49,7 @@ std::string validate_config(const ModelConfig& c) {
   if (c.frames != 1 && c.frames != 2) return "frames must be 1 or 2";
   if (!(c.time_range > 0)) return "time_range must be positive";
   if (!positive(c.feature_stride)) return "feature_stride must be positive";
+  if (!box_yaw_name(c.box_yaw)) return "box_yaw must be heading or mmdet3d_v0";
   // Guard the products that size buffers against overflow of int (computed in long long:
   // the values may come from an untrusted model file).
   const long long tokens_bound = 1LL << 30;

@@ -180,6 +180,7 @@ bool Model::load(const void* data, size_t size, std::string* error) {
   cfg.frames = c->frames();
   cfg.time_range = c->time_range();
   cfg.feature_stride = c->feature_stride();
+  cfg.box_yaw = static_cast<BoxYaw>(c->box_yaw());
   if (std::string e = validate_config(cfg); !e.empty()) return fail(error, "model configuration: " + e);
   if (cfg.embed_dims > 2048 || cfg.ffn_dims > 16384 || cfg.num_query > 65536 ||
       cfg.num_layers > 64 || cfg.fourier_bands > 1024 || cfg.max_frequency >= 64 ||

@@ -33,6 +33,9 @@ struct Box {
   double yaw = 0;
   bool has_velocity = false;     // missing/null velocity: not evaluated
   double velocity[2] = {0, 0};
+  // BEV distance from the ego vehicle for the range filter; < 0: from the frame's origin (the
+  // lidar frame's boxes). Boxes of the nuScenes global frame carry it (the devkit's ego_dist).
+  double ego_dist = -1;
 };
 
 struct Frame {
@@ -68,8 +71,13 @@ std::vector<Frame> load_frames(const std::string& path, bool with_score);
 // Loads both files and evaluates; a problem is reported naming the file it is in.
 // frame_id non-empty: only that ground-truth frame is evaluated, and pred_path may also hold
 // one frame's detections as vedet-run writes them ({"detections": [...]}).
+// Either file may instead be in the nuScenes devkit's forms (global frame): a submission
+// ({"meta", "results": {token: [boxes]}}) or serialised EvalBoxes ({token: [boxes]}, the
+// devkit's ground-truth form with ego_translation and num_pts). Boxes without
+// ego_translation take their ego position from manifest_path's frames (docs/nuscenes.md).
+// Both files must be in the same frame (lidar or global).
 EvalResult evaluate_files(const std::string& gt_path, const std::string& pred_path,
-                          const std::string& frame_id = "");
+                          const std::string& frame_id = "", const std::string& manifest_path = "");
 
 // The OUT.json of docs/evaluation.md / interfaces.md.
 std::string result_json(const EvalResult& r);

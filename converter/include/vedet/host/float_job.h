@@ -14,6 +14,7 @@ struct FloatJobFiles {
 
 struct FloatJob {
   ModelConfig cfg;
+  std::string config_path;
   Rig rig;
   std::unique_ptr<fp::FloatDecoder> decoder;
   NpyArray features, prev_features;
@@ -23,6 +24,14 @@ struct FloatJob {
 
 // Loads and checks every file (each failure names its file). threads 0 = all cores.
 FloatJob load_float_job(const FloatJobFiles& files, const fp::FloatOptions& options);
+
+// The same in two steps, for sequences (files.features, prev_features and motion unused by the
+// first): see load_int8_frame.
+FloatJob load_float_model(const FloatJobFiles& files, const fp::FloatOptions& options);
+void load_float_frame(FloatJob& job, const std::string& features, const std::string& prev_features,
+                      const std::string& motion_name, const Motion* motion = nullptr,
+                      const NpyArray* features_array = nullptr,
+                      const NpyArray* prev_features_array = nullptr);
 
 // Writes the dump tensors of interfaces.md into dir (created if missing).
 void write_dumps(const std::string& dir, const ModelConfig& cfg, int tokens,

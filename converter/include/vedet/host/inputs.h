@@ -16,6 +16,8 @@ namespace vedet {
 
 ModelConfig load_config(const std::string& path);
 Rig load_rig(const std::string& path);
+// The rig file's text (docs/formats.md), extrinsics as 4x4 matrices; `source` is kept with it.
+std::string rig_json(const Rig& rig, const std::string& source);
 
 // Past frame of a 2-frame model: each past camera's extrinsic in the current lidar frame, and
 // t_current - t_past per camera.
@@ -44,7 +46,16 @@ void check_features(const std::string& path, const NpyArray& a, int cameras, int
 fp::FloatWeights decoder_weights(const TensorMap& tensors, const ModelConfig& cfg,
                                  const std::string& path);
 
+// The detections of one frame as the array of the detections file.
+std::string detections_json_array(const ModelConfig& cfg, const std::vector<Detection>& dets);
 void write_detections_json(const std::string& path, const std::string& precision,
                            const ModelConfig& cfg, const std::vector<Detection>& dets);
+// Many frames: {"precision", "frames": [{"id", "detections": [...]}]} (vedet-eval reads it).
+struct FrameDetections {
+  std::string id;
+  std::vector<Detection> detections;
+};
+void write_frames_detections_json(const std::string& path, const std::string& precision,
+                                  const ModelConfig& cfg, const std::vector<FrameDetections>& frames);
 
 }  // namespace vedet

@@ -30,6 +30,16 @@ struct Int8Job {
 // the int8 kernels ("auto": the best this CPU runs; a backend it lacks is refused).
 Int8Job load_int8_job(const Int8JobFiles& files, int threads, const std::string& backend = "auto");
 
+// The same in two steps, for sequences: the model and session once, then each frame's inputs.
+// load_int8_frame takes the motion from `motion` when given (named `motion_name` in messages),
+// else from the file; `features`/`prev_features` arrays already loaded may be passed to skip
+// reading (their paths still name them in messages).
+Int8Job load_int8_model(const std::string& model, int threads, const std::string& backend = "auto");
+void load_int8_frame(Int8Job& job, const std::string& features, const std::string& prev_features,
+                     const std::string& motion_name, const Motion* motion = nullptr,
+                     const NpyArray* features_array = nullptr,
+                     const NpyArray* prev_features_array = nullptr);
+
 // Runs one frame; with dumps, fills every dump tensor of interfaces.md (dequantised; the
 // key_pos rows of padded cells, which the int8 path never computes, are 0). Throws
 // vedet::Error naming the features file on bad input.

@@ -1,0 +1,17 @@
+// The motion reader, shared by the motion file and the manifest's past frames.
+#pragma once
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "vedet/host/inputs.h"
+
+namespace vedet {
+
+// {"past_cam2lidar": [extrinsic per camera], "dt": ...} or {"cur_from_past": 4x4, "dt": ...}
+// for a rig with these extrinsics; `where` names the object in messages ("" at the top level).
+Motion parse_motion(const std::string& path, const nlohmann::json& j,
+                    const std::vector<Mat4>& cam2lidar, const std::string& where);
+
+}  // namespace vedet
