@@ -13,10 +13,24 @@ add_library(vedet_core
   src/kernels/scalar/elementwise_scalar.cc
   src/kernels/select.cc
   src/int8/layout.cc
-  src/int8/schedule.cc)
+  src/int8/schedule.cc
+  src/common/version.cc)
 target_include_directories(vedet_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+# The version: the project's, and the git commit, refreshed at every build.
+set(VEDET_GIT_HASH_HEADER ${CMAKE_CURRENT_BINARY_DIR}/generated/vedet_git_hash.h)
+# Written once now (every target compiling version.cc finds it) and refreshed at each build.
+execute_process(COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DOUT=${VEDET_GIT_HASH_HEADER}
+  -P ${PROJECT_SOURCE_DIR}/cmake/version.cmake)
+add_custom_target(vedet_git_hash
+  COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DOUT=${VEDET_GIT_HASH_HEADER}
+    -P ${PROJECT_SOURCE_DIR}/cmake/version.cmake
+  BYPRODUCTS ${VEDET_GIT_HASH_HEADER} VERBATIM)
+add_dependencies(vedet_core vedet_git_hash)
+set_source_files_properties(src/common/version.cc PROPERTIES
+  COMPILE_DEFINITIONS "VEDET_VERSION=\"${PROJECT_VERSION}\""
+  INCLUDE_DIRECTORIES ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(vedet_core PUBLIC vedet_quant Threads::Threads)
 vedet_warnings(vedet_core)
 install(TARGETS vedet_core EXPORT vedetRuntimeTargets COMPONENT runtime)
@@ -74,6 +88,7 @@ if(NOT VEDET_SANITIZE)
   target_link_libraries(vedet_runtime_noexcept_check PRIVATE vedet_quant vedet_schema
     Threads::Threads)
   target_include_directories(vedet_runtime_noexcept_check PRIVATE include)
+  add_dependencies(vedet_runtime_noexcept_check vedet_git_hash)
   target_compile_options(vedet_runtime_noexcept_check PRIVATE -fno-exceptions -fno-rtti)
   vedet_warnings(vedet_runtime_noexcept_check)
 endif()

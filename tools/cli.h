@@ -1,6 +1,6 @@
-// Shared command-line handling of the tools: --flag value parsing, one-line errors, exit codes
-// (1: a file or its content is wrong; 2: bad usage, including an output that would replace an
-// input).
+// Shared command-line handling of the tools: --flag value and --flag=value parsing, --help,
+// --version, one-line errors, exit codes (1: a file or its content is wrong; 2: bad usage,
+// including an output that would replace an input).
 #pragma once
 #include <cstdio>
 #include <cstdlib>
@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "vedet/host/output_file.h"
+#include "vedet/version.h"
 
 namespace vedet {
 namespace cli {
@@ -18,6 +19,9 @@ namespace cli {
 struct UsageError {
   std::string what;
 };
+
+// --version: run_tool prints "<tool> <version> (git <hash>)" and exits 0.
+struct VersionRequest {};
 
 class Args {
  public:
@@ -30,23 +34,36 @@ class Args {
         help_ = true;
         continue;
       }
+      if (a == "--version") throw VersionRequest{};
       if (a.rfind("--", 0) != 0) throw UsageError{"unexpected argument '" + a + "'"};
-      const std::string name = a.substr(2);
+      // --name=value is --name value.
+      const size_t eq = a.find('=');
+      const std::string name = a.substr(2, eq == std::string::npos ? std::string::npos : eq - 2);
+      const bool inline_value = eq != std::string::npos;
       if (switches.count(name)) {
+        if (inline_value) throw UsageError{"--" + name + " takes no value"};
         values_[name].push_back("1");
       } else if (flags.count(name)) {
-        if (i + 1 >= argc) throw UsageError{"--" + name + " needs a value"};
         if (values_.count(name)) throw UsageError{"--" + name + " given twice"};
+        if (inline_value) {
+          values_[name].push_back(a.substr(eq + 1));
+          continue;
+        }
+        if (i + 1 >= argc) throw UsageError{"--" + name + " needs a value"};
         values_[name].push_back(argv[++i]);
       } else if (multi.count(name)) {
         bool any = false;
+        if (inline_value) {
+          values_[name].push_back(a.substr(eq + 1));
+          any = true;
+        }
         while (i + 1 < argc && std::string(argv[i + 1]).rfind("--", 0) != 0) {
           values_[name].push_back(argv[++i]);
           any = true;
         }
         if (!any) throw UsageError{"--" + name + " needs at least one value"};
       } else {
-        throw UsageError{"unknown flag '" + a + "'"};
+        throw UsageError{"unknown flag '--" + name + "'"};
       }
     }
   }
@@ -118,6 +135,9 @@ int run_tool(const char* tool, Body&& body) {
   install_output_cleanup_on_signals();
   try {
     return body();
+  } catch (const VersionRequest&) {
+    std::printf("%s %s\n", tool, vedet::version_line());
+    return 0;
   } catch (const UsageError& e) {
     std::fprintf(stderr, "%s: %s (see %s --help)\n", tool, e.what.c_str(), tool);
     return 2;

@@ -9,6 +9,8 @@
 
 #include <cstdio>
 #include <cstring>
+#include <string>
+#include <utility>
 #include <map>
 #include <memory>
 #include <random>
@@ -18,6 +20,7 @@
 #include "bench/int8_bench.h"
 #include "vedet/int8/layout.h"
 #include "vedet/cpu_features.h"
+#include "vedet/version.h"
 #include "vedet/float/decoder.h"
 #include "vedet/host/inputs.h"
 #include "vedet/host/output_file.h"
@@ -170,14 +173,40 @@ BENCHMARK(BM_FloatAttentionHead)->Args({128, 48000, 32})->Args({900, 900, 32})
 
 }  // namespace
 
+const char kUsage[] =
+    "usage: vedet-bench [--config FILE] [--rig FILE] [--model MODEL.vdet] [--version]\n"
+    "                   [Google Benchmark flags...]\n"
+    "--config, --rig: the configuration and rig whose shapes the kernels are timed at (default:\n"
+    "the released V2-99 2-frame model on the nuScenes rig); --model: also time whole frames of\n"
+    "this int8 model. Google Benchmark's own flags follow.\n";
+
 int main(int argc, char** argv) {
-  // Our own flags first; the rest goes to Google Benchmark.
+  // Our own flags first (--flag value or --flag=value); the rest goes to Google Benchmark.
   std::vector<char*> rest = {argv[0]};
   for (int i = 1; i < argc; ++i) {
-    if (!std::strcmp(argv[i], "--config") && i + 1 < argc) g_config = argv[++i];
-    else if (!std::strcmp(argv[i], "--rig") && i + 1 < argc) g_rig = argv[++i];
-    else if (!std::strcmp(argv[i], "--model") && i + 1 < argc) g_model = argv[++i];
-    else rest.push_back(argv[i]);
+    const std::string a = argv[i];
+    if (a == "--version") {
+      std::printf("vedet-bench %s\n", vedet::version_line());
+      return 0;
+    }
+    if (a == "--help" || a == "-h") std::fputs(kUsage, stdout);  // then Google Benchmark's
+    bool ours = false;
+    for (auto [flag, dst] : {std::pair<const char*, std::string*>{"--config", &g_config},
+                             {"--rig", &g_rig}, {"--model", &g_model}}) {
+      const std::string f = flag;
+      if (a == f) {
+        if (i + 1 >= argc) {
+          std::fprintf(stderr, "vedet-bench: %s needs a value (see vedet-bench --help)\n", flag);
+          return 2;
+        }
+        *dst = argv[++i];
+        ours = true;
+      } else if (a.rfind(f + "=", 0) == 0) {
+        *dst = a.substr(f.size() + 1);
+        ours = true;
+      }
+    }
+    if (!ours) rest.push_back(argv[i]);
   }
   // Google Benchmark writes --benchmark_out=FILE itself (not atomically): it must not be an input.
   std::vector<vedet::NamedPath> outputs;

@@ -46,6 +46,11 @@ add_test(NAME bad_inputs.vedet_run
     --work ${WORK}/bad_inputs)
 set_tests_properties(bad_inputs.vedet_run PROPERTIES LABELS "e2e")
 
+add_test(NAME cli.conventions
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/cli_conventions.py --bin $<TARGET_FILE_DIR:vedet-run>
+    --work ${WORK}/cli)
+set_tests_properties(cli.conventions PROPERTIES LABELS "e2e")
+
 add_test(NAME reference.selftest COMMAND ${VEDET_TORCH_PYTHON} ${PROJECT_SOURCE_DIR}/tests/reference/selftest.py)
 set_tests_properties(reference.selftest PROPERTIES LABELS "e2e")
 

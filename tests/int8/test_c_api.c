@@ -1,6 +1,8 @@
-/* The C API from C: load, describe, create a session on a caller arena, run a frame, and the
- * error paths. The frame: zero features for both frames, every past camera at the identity
- * pose; the detections must equal a second run (deterministic) and respect the capacity. */
+/* The C API from C: the version, load, describe (the rig too), create a session on a caller
+ * arena, run a frame, and the error paths. The frame: zero features for both frames, every past
+ * camera at the identity pose; the detections must equal a second run (deterministic); a smaller
+ * capacity gets the best ones and the count found. The past extrinsics from an ego motion equal
+ * the motion times each camera's extrinsic, multiplied out here. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -25,6 +27,7 @@ int main(void) {
     fprintf(stderr, "VEDET_INT8_MODEL is not set\n");
     return 2;
   }
+  CHECK(strncmp(vedet_version(), "0.1.0 (git ", 11) == 0);
   CHECK(vedet_model_load_file("/nonexistent/model.vdet", &model, err, sizeof err) == VEDET_ERROR_MODEL);
   CHECK(model == NULL && strstr(err, "/nonexistent/model.vdet") != NULL);
   CHECK(vedet_model_load_file(path, &model, err, sizeof err) == VEDET_OK);
@@ -34,6 +37,41 @@ int main(void) {
   CHECK(info.cameras > 0 && info.channels > 0 && info.frames == 2 && info.max_detections > 0);
   CHECK(vedet_model_class_name(model, 0) != NULL);
   CHECK(vedet_model_class_name(model, info.num_classes) == NULL);
+
+  /* The rig, and the past extrinsics from an ego motion. */
+  double* rig = calloc((size_t)info.cameras * 16, sizeof(double));
+  double* moved = calloc((size_t)info.cameras * 16, sizeof(double));
+  const char* name = NULL;
+  double k[9];
+  for (int c = 0; c < info.cameras; ++c) {
+    CHECK(vedet_model_camera(model, c, &name, rig + 16 * c, k) == VEDET_OK);
+    CHECK(name != NULL && name[0] != '\0');
+    CHECK(k[8] == 1.0 && k[0] > 0 && k[4] > 0);
+    const double* e = rig + 16 * c;
+    CHECK(e[12] == 0 && e[13] == 0 && e[14] == 0 && e[15] == 1);
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) {
+        double dot = 0;
+        for (int r = 0; r < 3; ++r) dot += e[r * 4 + i] * e[r * 4 + j];
+        CHECK(fabs(dot - (i == j ? 1.0 : 0.0)) < 1e-9);
+      }
+  }
+  CHECK(vedet_model_camera(model, info.cameras, NULL, NULL, NULL) == VEDET_ERROR_ARGUMENT);
+  CHECK(vedet_model_camera(model, -1, NULL, NULL, NULL) == VEDET_ERROR_ARGUMENT);
+  const double yaw = 0.1;
+  const double t[16] = {cos(yaw), -sin(yaw), 0, -2.5, sin(yaw), cos(yaw), 0, 0.3, 0, 0, 1, 0.02, 0, 0, 0, 1};
+  CHECK(vedet_past_cam2lidar_from_ego_motion(model, t, moved) == VEDET_OK);
+  double worst = 0;
+  for (int c = 0; c < info.cameras; ++c)
+    for (int i = 0; i < 4; ++i)
+      for (int j = 0; j < 4; ++j) {
+        double v = 0;
+        for (int r = 0; r < 4; ++r) v += t[i * 4 + r] * rig[16 * c + r * 4 + j];
+        const double d = fabs(v - moved[16 * c + i * 4 + j]);
+        if (d > worst) worst = d;
+      }
+  CHECK(worst < 1e-12);
+  CHECK(vedet_past_cam2lidar_from_ego_motion(model, NULL, moved) == VEDET_ERROR_ARGUMENT);
 
   const size_t need = vedet_session_arena_bytes(model, 1);
   CHECK(need == info.arena_bytes_1thread && need > 0);
@@ -52,13 +90,23 @@ int main(void) {
   vedet_detection* a = calloc((size_t)info.max_detections, sizeof(vedet_detection));
   vedet_detection* b = calloc((size_t)info.max_detections, sizeof(vedet_detection));
   int na = -1, nb = -1;
-  CHECK(vedet_session_run(session, feat, feat, past, 0.5, a, info.max_detections - 1, &na, err, sizeof err) == VEDET_ERROR_ARGUMENT);
   CHECK(vedet_session_run(session, feat, NULL, past, 0.5, a, info.max_detections, &na, err, sizeof err) == VEDET_ERROR_ARGUMENT);
+  CHECK(vedet_session_run(session, feat, feat, past, 0.5, NULL, 1, &na, err, sizeof err) == VEDET_ERROR_ARGUMENT);
+  CHECK(vedet_session_run(session, feat, feat, past, 0.5, a, -1, &na, err, sizeof err) == VEDET_ERROR_ARGUMENT);
   CHECK(vedet_session_run(session, feat, feat, past, 0.5, a, info.max_detections, &na, err, sizeof err) == VEDET_OK);
   CHECK(vedet_session_run(session, feat, feat, past, 0.5, b, info.max_detections, &nb, err, sizeof err) == VEDET_OK);
   CHECK(na >= 0 && na <= info.max_detections && na == nb);
   CHECK(memcmp(a, b, sizeof(vedet_detection) * (size_t)(na > 0 ? na : 0)) == 0);
   for (int i = 1; i < na; ++i) CHECK(a[i - 1].score >= a[i].score);
+  /* A smaller buffer: the best ones, and the count found; a NULL buffer of capacity 0: the count. */
+  int nc = -1;
+  vedet_detection* c3 = calloc(3, sizeof(vedet_detection));
+  CHECK(vedet_session_run(session, feat, feat, past, 0.5, c3, 3, &nc, err, sizeof err) == VEDET_OK);
+  CHECK(nc == na && memcmp(c3, a, sizeof(vedet_detection) * (size_t)(na < 3 ? na : 3)) == 0);
+  CHECK(vedet_session_run(session, feat, feat, past, 0.5, NULL, 0, &nc, err, sizeof err) == VEDET_OK);
+  CHECK(nc == na);
+  CHECK(na > 3);  /* the frame must have more detections than the small buffer holds */
+  free(c3);
   feat[n / 2] = NAN;
   CHECK(vedet_session_run(session, feat, feat, past, 0.5, a, info.max_detections, &na, err, sizeof err) == VEDET_ERROR_INPUT);
   CHECK(strstr(err, "features") != NULL);
@@ -68,6 +116,8 @@ int main(void) {
   free(arena);
   free(feat);
   free(past);
+  free(rig);
+  free(moved);
   free(a);
   free(b);
   if (failures) fprintf(stderr, "%d check(s) failed\n", failures);

@@ -7,8 +7,10 @@
 #include <string>
 #include <vector>
 
+#include "vedet/geometry.h"
 #include "vedet/int8/model.h"
 #include "vedet/int8/session.h"
+#include "vedet/version.h"
 
 struct vedet_model {
   vedet::int8::MappedFile file;  // when loaded from a path
@@ -36,6 +38,8 @@ int fail(char* err, size_t err_size, int code, const std::string& what) {
 }  // namespace
 
 extern "C" {
+
+const char* vedet_version(void) { return vedet::version_line(); }
 
 int vedet_model_load(const void* data, size_t size, vedet_model** model, char* err,
                      size_t err_size) {
@@ -80,6 +84,32 @@ int vedet_model_get_info(const vedet_model* model, vedet_model_info* info) {
 const char* vedet_model_class_name(const vedet_model* model, int label) {
   if (!model || label < 0 || label >= model->model.config().num_classes()) return nullptr;
   return model->model.config().classes[label].c_str();
+}
+
+int vedet_model_camera(const vedet_model* model, int camera, const char** name, double* cam2lidar,
+                       double* intrinsic) {
+  if (!model || camera < 0 || camera >= model->model.cameras()) return VEDET_ERROR_ARGUMENT;
+  const vedet::int8::Model& m = model->model;
+  const size_t c = static_cast<size_t>(camera);
+  if (name) *name = c < m.camera_names().size() ? m.camera_names()[c].c_str() : nullptr;
+  if (cam2lidar)
+    for (int i = 0; i < 16; ++i) cam2lidar[i] = m.cam2lidar()[c][i / 4][i % 4];
+  if (intrinsic)
+    for (int i = 0; i < 9; ++i) intrinsic[i] = m.intrinsics_used()[c][i / 3][i % 3];
+  return VEDET_OK;
+}
+
+int vedet_past_cam2lidar_from_ego_motion(const vedet_model* model, const double* cur_from_past,
+                                         double* past_cam2lidar) {
+  if (!model || !cur_from_past || !past_cam2lidar) return VEDET_ERROR_ARGUMENT;
+  const vedet::int8::Model& m = model->model;
+  vedet::Mat4 t{};
+  for (int i = 0; i < 16; ++i) t[i / 4][i % 4] = cur_from_past[i];
+  for (int c = 0; c < m.cameras(); ++c) {
+    const vedet::Mat4 e = vedet::mat4_mul(t, m.cam2lidar()[static_cast<size_t>(c)]);
+    for (int i = 0; i < 16; ++i) past_cam2lidar[c * 16 + i] = e[i / 4][i % 4];
+  }
+  return VEDET_OK;
 }
 
 size_t vedet_session_arena_bytes(const vedet_model* model, int threads) {
@@ -131,11 +161,9 @@ const char* vedet_backend_name(int i, int* available) {
 int vedet_session_run(vedet_session* session, const float* features, const float* prev_features,
                       const double* past_cam2lidar, double mean_dt, vedet_detection* out,
                       int capacity, int* count, char* err, size_t err_size) {
-  if (!session || !features || !out || !count)
-    return fail(err, err_size, VEDET_ERROR_ARGUMENT, "NULL argument");
+  if (!session || !features || !count || capacity < 0 || (!out && capacity > 0))
+    return fail(err, err_size, VEDET_ERROR_ARGUMENT, "NULL argument or negative capacity");
   const vedet::int8::Model& m = session->model->model;
-  if (capacity < m.config().max_num)
-    return fail(err, err_size, VEDET_ERROR_ARGUMENT, "detection capacity below max_detections");
   vedet::int8::FrameInput in;
   in.features = features;
   if (m.config().frames == 2) {
@@ -152,7 +180,7 @@ int vedet_session_run(vedet_session* session, const float* features, const float
   int n = 0;
   if (const char* e = session->session.run(in, session->detections.data(), m.config().max_num, &n))
     return fail(err, err_size, VEDET_ERROR_INPUT, e);
-  for (int i = 0; i < n; ++i) {
+  for (int i = 0; i < n && i < capacity; ++i) {
     const vedet::Detection& d = session->detections[i];
     vedet_detection& o = out[i];
     o.label = d.label;

@@ -50,12 +50,29 @@ typedef struct {
   size_t arena_bytes_1thread;
 } vedet_model_info;
 
+/* The version of the library: "0.1.0 (git 0123456789ab)" (static storage). */
+const char* vedet_version(void);
+
 /* data: the model bytes, 64-byte aligned (vedet_model_load_file maps the file). */
 int vedet_model_load(const void* data, size_t size, vedet_model** model, char* err, size_t err_size);
 int vedet_model_load_file(const char* path, vedet_model** model, char* err, size_t err_size);
 void vedet_model_free(vedet_model* model);
 int vedet_model_get_info(const vedet_model* model, vedet_model_info* info);
 const char* vedet_model_class_name(const vedet_model* model, int label); /* NULL if out of range */
+
+/* The rig the model was converted for, camera by camera (camera in [0, info.cameras)): its name
+ * (static storage of the model; may be NULL), cam2lidar (16 doubles, row-major 4x4: camera ->
+ * lidar frame) and the intrinsics of the network input (9 doubles, row-major, after the
+ * test-time resize and crop). Any output pointer may be NULL. */
+int vedet_model_camera(const vedet_model* model, int camera, const char** name, double* cam2lidar,
+                       double* intrinsic);
+
+/* For 2-frame models: the past cameras' extrinsics in the current lidar frame from the ego
+ * motion between the frames, cur_from_past (16 doubles, row-major 4x4: the past lidar frame ->
+ * the current one). Writes cameras x 16 doubles to past_cam2lidar (each camera's cam2lidar
+ * moved by cur_from_past), ready for vedet_session_run. */
+int vedet_past_cam2lidar_from_ego_motion(const vedet_model* model, const double* cur_from_past,
+                                         double* past_cam2lidar);
 
 /* Bytes of the arena a session with `threads` worker threads needs (threads <= 0: all cores). */
 size_t vedet_session_arena_bytes(const vedet_model* model, int threads);
@@ -79,7 +96,10 @@ const char* vedet_backend_name(int i, int* available);
 /* One frame. features: [cameras, C, H, W] float32. Two-frame models also take prev_features
  * (same shape), past_cam2lidar (cameras x 16 doubles, row-major 4x4: each past camera in the
  * current lidar frame) and mean_dt (seconds); single-frame models take NULL, NULL, 0.
- * Detections (at most max_detections, descending score) go to out; *count is their number. */
+ * Detections, in descending score, go to out: the first min(found, capacity) of them, and *count
+ * is the number found (at most max_detections). A capacity below that is not an error: a
+ * caller that wants every detection passes max_detections (vedet_model_info), one that wants
+ * the best k passes k. out may be NULL when capacity is 0. */
 int vedet_session_run(vedet_session* session, const float* features, const float* prev_features,
                       const double* past_cam2lidar, double mean_dt, vedet_detection* out,
                       int capacity, int* count, char* err, size_t err_size);
