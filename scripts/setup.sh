@@ -13,6 +13,8 @@ PKGS=(
   # fuzzing: clang, and libFuzzer with the sanitizer runtimes (libclang-rt-dev, which clang's
   # packages only recommend: --no-install-recommends would skip it)
   clang libclang-rt-dev
+  # the Python module (pybind11, for Debian's Python)
+  pybind11-dev python3-pybind11 python3-dev
   # PyTorch reference (run with /usr/bin/python3)
   python3 python3-torch python3-numpy libopenblas0-openmp
   # the synthetic model's scene generator (camera images) and training

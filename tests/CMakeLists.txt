@@ -26,3 +26,14 @@ if(NOT CMAKE_CROSSCOMPILING AND TARGET vedet-run)
   set_tests_properties(install.find_package PROPERTIES LABELS "install"
     FIXTURES_REQUIRED vedet_int8_model)
 endif()
+
+# The Python module (python/) against the tools, on the int8 tests' tiny model.
+if(VEDET_PYTHON_MODULE_DIR)
+  add_test(NAME python.module
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/python/test_vedet.py
+      --bin ${CMAKE_BINARY_DIR}/bin --fixture ${CMAKE_BINARY_DIR}/int8 --work ${CMAKE_BINARY_DIR}/python_test)
+  set_tests_properties(python.module PROPERTIES LABELS "python"
+    FIXTURES_REQUIRED vedet_int8_model
+    ENVIRONMENT "PYTHONPATH=${VEDET_PYTHON_MODULE_DIR};VEDET_MANIFEST_CASE=${CMAKE_BINARY_DIR}/nuscenes"
+    DEPENDS nuscenes.end_to_end)
+endif()

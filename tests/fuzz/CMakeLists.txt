@@ -13,9 +13,12 @@ set(FUZZ_WORK ${CMAKE_CURRENT_BINARY_DIR}/work)
 set(VEDET_FUZZ_TEST_RUNS 20000 CACHE STRING "libFuzzer -runs of each fuzz test in the test command")
 
 # vedet_fuzz_target(NAME SOURCE [SOURCES more...] LIBS... [SEEDS dir...] [FIXTURE name]
-#                   [ENV var=value])
+#                   [ENV var=value] [RUNS n])   RUNS: instead of VEDET_FUZZ_TEST_RUNS (slow inputs)
 function(vedet_fuzz_target name source)
-  cmake_parse_arguments(F "" "FIXTURE" "SOURCES;LIBS;SEEDS;ENV" ${ARGN})
+  cmake_parse_arguments(F "" "FIXTURE;RUNS" "SOURCES;LIBS;SEEDS;ENV" ${ARGN})
+  if(NOT F_RUNS)
+    set(F_RUNS ${VEDET_FUZZ_TEST_RUNS})
+  endif()
   set(exe vedet_fuzz_${name})
   add_executable(${exe} ${source} ${F_SOURCES})
   target_link_libraries(${exe} PRIVATE ${F_LIBS})
@@ -27,7 +30,7 @@ function(vedet_fuzz_target name source)
   endif()
   add_test(NAME fuzz.${name}
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/run_fuzz.sh $<TARGET_FILE:${exe}> ${name}
-      ${FUZZ_WORK}/${name} -runs=${VEDET_FUZZ_TEST_RUNS} -seed=1 ${extra})
+      ${FUZZ_WORK}/${name} -runs=${F_RUNS} -seed=1 ${extra})
   set_tests_properties(fuzz.${name} PROPERTIES LABELS "fuzz" TIMEOUT 600)
   if(F_FIXTURE)
     set_tests_properties(fuzz.${name} PROPERTIES FIXTURES_REQUIRED ${F_FIXTURE})
@@ -43,7 +46,8 @@ vedet_fuzz_target(rig fuzz_rig.cc LIBS vedet_host)
 vedet_fuzz_target(motion fuzz_motion.cc LIBS vedet_host)
 vedet_fuzz_target(eval_json fuzz_eval_json.cc LIBS vedet_host)
 vedet_fuzz_target(manifest fuzz_manifest.cc LIBS vedet_host)
-vedet_fuzz_target(nuscenes_tables fuzz_nuscenes_tables.cc LIBS vedet_host)
+# Six tables of tens of kilobytes per input: about 7 ms each under the sanitizers.
+vedet_fuzz_target(nuscenes_tables fuzz_nuscenes_tables.cc LIBS vedet_host RUNS 3000)
 vedet_fuzz_target(safetensors fuzz_safetensors.cc LIBS vedet_host)
 vedet_fuzz_target(torch_zip fuzz_torch_zip.cc LIBS vedet_host)
 # The model loader's seeds: the int8 fixture's tiny model and a few truncations of it

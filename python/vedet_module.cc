@@ -1,0 +1,318 @@
+// The native part of the Python module: thin bindings over the host library. The typed,
+// documented API is python/vedet/__init__.py.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "vedet/host/convert.h"
+#include "vedet/host/drift.h"
+#include "vedet/host/eval.h"
+#include "vedet/host/float_job.h"
+#include "vedet/host/int8_job.h"
+#include "vedet/host/manifest.h"
+#include "vedet/host/output_file.h"
+#include "vedet/version.h"
+
+namespace py = pybind11;
+
+namespace {
+
+using Features = py::array_t<float, py::array::c_style | py::array::forcecast>;
+
+vedet::NpyArray to_npy(const Features& a, const char* what, const std::vector<int64_t>& want) {
+  std::vector<int64_t> shape(a.shape(), a.shape() + a.ndim());
+  if (shape != want) {
+    std::string w = "[", g = "[";
+    for (size_t i = 0; i < want.size(); ++i) w += (i ? ", " : "") + std::to_string(want[i]);
+    for (size_t i = 0; i < shape.size(); ++i) g += (i ? ", " : "") + std::to_string(shape[i]);
+    throw py::value_error(std::string(what) + " has shape " + g + "], expected " + w +
+                          "] [cameras, C, H, W] for this model");
+  }
+  vedet::NpyArray n;
+  n.shape = shape;
+  n.data.assign(a.data(), a.data() + a.size());
+  return n;
+}
+
+vedet::Motion to_motion(const py::array_t<double, py::array::c_style | py::array::forcecast>& past,
+                        const std::vector<double>& dt, int cameras) {
+  if (past.ndim() != 3 || past.shape(0) != cameras || past.shape(1) != 4 || past.shape(2) != 4)
+    throw py::value_error("past_cam2lidar must have shape [" + std::to_string(cameras) + ", 4, 4]");
+  if (dt.size() != static_cast<size_t>(cameras))
+    throw py::value_error("dt must have " + std::to_string(cameras) + " values (seconds)");
+  vedet::Motion m;
+  for (int c = 0; c < cameras; ++c) {
+    vedet::Mat4 e{};
+    for (int i = 0; i < 16; ++i) e[i / 4][i % 4] = past.data()[c * 16 + i];
+    m.past_cam2lidar.push_back(e);
+  }
+  m.dt = dt;
+  if (!(m.mean_dt() > 0)) throw py::value_error("dt must be positive (t_current - t_past)");
+  return m;
+}
+
+py::list detections_list(const vedet::ModelConfig& cfg, const std::vector<vedet::Detection>& dets) {
+  py::list out;
+  for (const vedet::Detection& d : dets) {
+    py::dict o;
+    o["label"] = cfg.classes.at(static_cast<size_t>(d.label));
+    o["label_index"] = d.label;
+    o["score"] = d.score;
+    o["query"] = d.query;
+    o["center"] = py::make_tuple(d.center[0], d.center[1], d.center[2]);
+    o["size"] = py::make_tuple(d.size[0], d.size[1], d.size[2]);
+    o["yaw"] = d.yaw;
+    o["velocity"] = py::make_tuple(d.velocity[0], d.velocity[1]);
+    out.append(o);
+  }
+  return out;
+}
+
+py::dict config_dict(const vedet::ModelConfig& c) {
+  py::dict d;
+  d["name"] = c.name;
+  d["embed_dims"] = c.embed_dims;
+  d["num_layers"] = c.num_layers;
+  d["num_query"] = c.num_query;
+  d["classes"] = c.classes;
+  d["frames"] = c.frames;
+  d["max_num"] = c.max_num;
+  d["box_yaw"] = vedet::box_yaw_name(c.box_yaw);
+  return d;
+}
+
+// The int8 path: one model, one session; frames one after the other.
+class Int8Model {
+ public:
+  Int8Model(const std::string& path, int threads, const std::string& backend)
+      : job_(vedet::load_int8_model(path, threads, backend)) {}
+  py::dict info() const {
+    const vedet::int8::Model& m = *job_.model;
+    py::dict d = config_dict(m.config());
+    d["cameras"] = m.cameras();
+    d["feat_h"] = m.layout().feat_h;
+    d["feat_w"] = m.layout().feat_w;
+    d["backend"] = std::string(job_.session->backend());
+    d["threads"] = job_.session->threads();
+    py::list cams;
+    for (int c = 0; c < m.cameras(); ++c) {
+      py::array_t<double> e({4, 4});
+      for (int i = 0; i < 16; ++i) e.mutable_data()[i] = m.cam2lidar()[c][i / 4][i % 4];
+      py::dict cam;
+      cam["name"] = m.camera_names()[static_cast<size_t>(c)];
+      cam["cam2lidar"] = e;
+      cams.append(cam);
+    }
+    d["cameras_rig"] = cams;
+    return d;
+  }
+  py::list run(const Features& features, const py::object& prev, const py::object& past_cam2lidar,
+               const std::vector<double>& dt) {
+    const vedet::int8::Model& m = *job_.model;
+    const std::vector<int64_t> want = {m.cameras(), m.config().embed_dims, m.layout().feat_h, m.layout().feat_w};
+    const vedet::NpyArray cur = to_npy(features, "features", want);
+    vedet::NpyArray past;
+    vedet::Motion motion;
+    std::string prev_name, motion_name;
+    if (m.config().frames == 2) {
+      if (prev.is_none() || past_cam2lidar.is_none())
+        throw py::value_error("a 2-frame model needs prev_features and motion");
+      past = to_npy(prev.cast<Features>(), "prev_features", want);
+      motion = to_motion(past_cam2lidar.cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(), dt,
+                         m.cameras());
+      prev_name = "prev_features";
+      motion_name = "motion";
+    } else if (!prev.is_none() || !past_cam2lidar.is_none()) {
+      throw py::value_error("a single-frame model takes no prev_features or motion");
+    }
+    vedet::fp::FrameOutput out;
+    {
+      py::gil_scoped_release nogil;
+      vedet::load_int8_frame(job_, "features", prev_name, motion_name, motion_name.empty() ? nullptr : &motion,
+                             &cur, prev_name.empty() ? nullptr : &past);
+      vedet::run_int8_job(job_, false, out);
+    }
+    return detections_list(m.config(), out.detections);
+  }
+
+ private:
+  vedet::Int8Job job_;
+};
+
+// The float path (the yardstick).
+class FloatModel {
+ public:
+  FloatModel(const std::string& checkpoint, const std::string& config, const std::string& rig, int threads,
+             const std::string& kernels) {
+    vedet::fp::FloatOptions o;
+    o.threads = threads;
+    o.kernels = kernels;
+    job_ = std::make_unique<vedet::FloatJob>(vedet::load_float_model({checkpoint, config, rig, "", "", ""}, o));
+  }
+  py::dict info() const {
+    py::dict d = config_dict(job_->cfg);
+    const vedet::ImageLayout l = vedet::image_layout(job_->rig, job_->cfg.feature_stride);
+    d["cameras"] = static_cast<int>(job_->rig.cameras.size());
+    d["feat_h"] = l.feat_h;
+    d["feat_w"] = l.feat_w;
+    d["kernels"] = std::string(job_->decoder->kernels_name());
+    d["threads"] = job_->decoder->threads();
+    return d;
+  }
+  py::list run(const Features& features, const py::object& prev, const py::object& past_cam2lidar,
+               const std::vector<double>& dt) {
+    const vedet::ModelConfig& cfg = job_->cfg;
+    const vedet::ImageLayout l = vedet::image_layout(job_->rig, cfg.feature_stride);
+    const int cams = static_cast<int>(job_->rig.cameras.size());
+    const std::vector<int64_t> want = {cams, cfg.embed_dims, l.feat_h, l.feat_w};
+    const vedet::NpyArray cur = to_npy(features, "features", want);
+    vedet::NpyArray past;
+    vedet::Motion motion;
+    std::string prev_name, motion_name;
+    if (cfg.frames == 2) {
+      if (prev.is_none() || past_cam2lidar.is_none())
+        throw py::value_error("a 2-frame model needs prev_features and motion");
+      past = to_npy(prev.cast<Features>(), "prev_features", want);
+      motion = to_motion(past_cam2lidar.cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(), dt, cams);
+      prev_name = "prev_features";
+      motion_name = "motion";
+    } else if (!prev.is_none() || !past_cam2lidar.is_none()) {
+      throw py::value_error("a single-frame model takes no prev_features or motion");
+    }
+    vedet::fp::FrameOutput out;
+    {
+      py::gil_scoped_release nogil;
+      vedet::load_float_frame(*job_, "features", prev_name, motion_name, motion_name.empty() ? nullptr : &motion,
+                              &cur, prev_name.empty() ? nullptr : &past);
+      job_->decoder->run(job_->input(), out);
+    }
+    return detections_list(cfg, out.detections);
+  }
+
+ private:
+  std::unique_ptr<vedet::FloatJob> job_;
+};
+
+// Outputs never replace inputs (as the tools): checked before anything is read.
+void guard(const std::vector<vedet::NamedPath>& in, const std::vector<vedet::NamedPath>& out) {
+  const std::string p = vedet::same_file_problem(in, out);
+  if (!p.empty()) throw vedet::SameFileError(p);
+  std::vector<std::string> paths;
+  for (const vedet::NamedPath& n : in) paths.push_back(n.path);
+  vedet::protect_inputs(paths);
+}
+
+std::string convert(const vedet::ConvertOptions& o) {
+  std::vector<vedet::NamedPath> in = {{"checkpoint", o.checkpoint}, {"config", o.config}, {"rig", o.rig}};
+  for (const std::string& c : o.calib) in.push_back({"calib", c});
+  for (const std::string& c : o.calib_prev) in.push_back({"calib_prev", c});
+  for (const std::string& c : o.calib_motion) in.push_back({"calib_motion", c});
+  guard(in, {{"out", o.out}});
+  vedet::ConvertSummary s;
+  {
+    py::gil_scoped_release nogil;
+    s = vedet::convert_model(o);
+  }
+  return vedet::format_summary(s);
+}
+
+py::dict load_manifest(const std::string& path) {
+  const vedet::Manifest m = vedet::load_manifest(path);
+  py::dict d;
+  d["cameras"] = m.cameras;
+  py::list frames;
+  for (const vedet::ManifestFrame& f : m.frames) {
+    py::dict o;
+    o["id"] = f.id;
+    o["scene"] = f.scene;
+    o["timestamp"] = f.timestamp;
+    o["images"] = f.images;
+    o["features"] = f.features;
+    if (f.has_poses) {
+      o["lidar2ego"] = py::dict(py::arg("rotation_wxyz") = std::vector<double>(f.lidar2ego.rotation.begin(), f.lidar2ego.rotation.end()),
+                                py::arg("translation") = std::vector<double>(f.lidar2ego.translation.begin(), f.lidar2ego.translation.end()));
+      o["ego2global"] = py::dict(py::arg("rotation_wxyz") = std::vector<double>(f.ego2global.rotation.begin(), f.ego2global.rotation.end()),
+                                 py::arg("translation") = std::vector<double>(f.ego2global.translation.begin(), f.ego2global.translation.end()));
+    }
+    if (f.past) {
+      py::dict p;
+      p["images"] = f.past->images;
+      p["features"] = f.past->features;
+      p["sweep"] = f.past->sweep;
+      p["repeats_current"] = f.past->repeats_current;
+      const size_t n = f.past->motion.past_cam2lidar.size();
+      py::array_t<double> e({static_cast<py::ssize_t>(n), py::ssize_t{4}, py::ssize_t{4}});
+      for (size_t c = 0; c < n; ++c)
+        for (int i = 0; i < 16; ++i) e.mutable_data()[c * 16 + i] = f.past->motion.past_cam2lidar[c][i / 4][i % 4];
+      p["past_cam2lidar"] = e;
+      p["dt"] = f.past->motion.dt;
+      o["past"] = p;
+    }
+    frames.append(o);
+  }
+  d["frames"] = frames;
+  return d;
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_vedet, m) {
+  m.doc() = "vedet-rt native bindings (use the vedet package)";
+  static py::exception<vedet::Error> error(m, "Error", PyExc_RuntimeError);
+  py::register_exception_translator([](std::exception_ptr p) {
+    try {
+      if (p) std::rethrow_exception(p);
+    } catch (const vedet::Error& e) {
+      error(e.what());
+    }
+  });
+  m.def("version", [] { return std::string(vedet::version_line()); });
+  py::class_<Int8Model>(m, "Int8Model")
+      .def(py::init<const std::string&, int, const std::string&>())
+      .def("info", &Int8Model::info)
+      .def("run", &Int8Model::run);
+  py::class_<FloatModel>(m, "FloatModel")
+      .def(py::init<const std::string&, const std::string&, const std::string&, int, const std::string&>())
+      .def("info", &FloatModel::info)
+      .def("run", &FloatModel::run);
+  m.def("convert", [](const std::string& checkpoint, const std::string& config, const std::string& rig,
+                      const std::string& out, const std::vector<std::string>& calib,
+                      const std::vector<std::string>& calib_prev, const std::vector<std::string>& calib_motion,
+                      const std::string& method, int threads, int qk_bits, const std::string& weight_rounding,
+                      const std::vector<std::string>& int16, double smooth) {
+    vedet::ConvertOptions o;
+    o.checkpoint = checkpoint;
+    o.config = config;
+    o.rig = rig;
+    o.out = out;
+    o.calib = calib;
+    o.calib_prev = calib_prev;
+    o.calib_motion = calib_motion;
+    o.method = method;
+    o.threads = threads;
+    o.qk_bits = qk_bits;
+    o.weight_rounding = weight_rounding;
+    o.int16 = int16;
+    o.smooth_alpha = smooth;
+    return convert(o);
+  });
+  m.def("drift_json", [](const std::string& model, const std::string& checkpoint, const std::string& config,
+                         const std::string& rig, const std::string& features, const std::string& prev_features,
+                         const std::string& motion, int threads) {
+    vedet::DriftResult r;
+    {
+      py::gil_scoped_release nogil;
+      r = vedet::compute_drift({model, checkpoint, config, rig, features, prev_features, motion}, threads);
+    }
+    return vedet::drift_json(r);
+  });
+  m.def("evaluate_json", [](const std::string& gt, const std::string& pred, const std::string& frame,
+                            const std::string& manifest) {
+    return vedet::eval::result_json(vedet::eval::evaluate_files(gt, pred, frame, manifest));
+  });
+  m.def("load_manifest", &load_manifest);
+}
