@@ -1,5 +1,5 @@
 """Shared by the bad-input tests: run a tool and check its exit status and its error line
-(interfaces.md: a bad file gives exit status 1 and exactly one line on stderr naming the file
+(docs/formats.md, "Exit status": a bad file gives exit status 1 and exactly one line on stderr naming the file
 and the problem; bad usage exits 2)."""
 import subprocess
 

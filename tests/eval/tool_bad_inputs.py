@@ -1,6 +1,6 @@
 #!/usr/bin/python3
 """vedet-eval through the built binary: exit codes (1 bad file, 2 bad usage), one-line
-messages naming the file, and the OUT.json structure of interfaces.md."""
+messages naming the file, and the OUT.json structure of docs/evaluation.md."""
 import json
 import os
 import subprocess
@@ -76,7 +76,7 @@ run(["--pred", other_id, "--gt", gt], 1, other_id + ": frame id 'zz' is not in t
 run(["--pred", pred, "--gt", gt, "--json", "/nonexistent/dir/out.json"], 1,
     "/nonexistent/dir/out.json: cannot create file")
 
-# A good run: table on stdout, OUT.json with exactly the interfaces.md keys.
+# A good run: table on stdout, OUT.json with exactly the keys of docs/evaluation.md.
 out = os.path.join(work, "out.json")
 p = run(["--pred", pred, "--gt", gt, "--json", out], 0)
 if p.returncode == 0:

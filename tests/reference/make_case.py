@@ -57,7 +57,7 @@ DTYPES = {"fp32": torch.float32, "fp16": torch.float16, "bf16": torch.bfloat16}
 
 
 # ----------------------------------------------------------------------------------------------
-# Small geometry helpers (standard conventions, independent of the spec's quaternion rule)
+# Small geometry helpers (standard conventions, independent of the released code's quaternion rule)
 # ----------------------------------------------------------------------------------------------
 
 def rot_x(a):

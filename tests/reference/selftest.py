@@ -4,7 +4,7 @@
     /usr/bin/python3 tests/reference/selftest.py
 
 Where it can, a check is independent of vedet_ref.py's model code: hand-made rotations and
-pixels, a band-order example worked by hand, the spec's key table typed in, and a second
+pixels, a band-order example worked by hand, the released model's key table (docs/checkpoints.md) typed in, and a second
 implementation of the whole decoder in float64 written from the checkpoint's key names only
 (plain tensor ops, no nn modules), run against the golden outputs of generated cases.
 """
@@ -124,7 +124,7 @@ def cell_corner_rays():
 
 @check
 def token_geometry_loop_vs_vectorised():
-    # An explicit per-cell loop over the -small rig's cameras, written from the spec.
+    # An explicit per-cell loop over the -small rig's cameras, written from docs/inference.md.
     rig = ref.Rig(os.path.join(MODELS, "rigs", "nuscenes-scene0061-small.json"))
     cfg = ref.load_config(os.path.join(MODELS, "vedet_tiny_test.json"))
     H, W = rig.feature_size(cfg)
@@ -340,7 +340,7 @@ def mha_equals_hand_written_attention():
 
 
 def spec_section7_keys(L=6, C=256, F=2048, M=900, K=10, enc=1280, hid=1920, reg=(512, 512)):
-    """The spec's key table (section 7) for the released model, typed in."""
+    """The key table of docs/checkpoints.md for the released model, typed in."""
     keys = {}
     for p in ("input_ray_encoding", "output_det_encoding"):
         keys[f"{p}.mlp.0.weight"], keys[f"{p}.mlp.0.bias"] = (hid, enc), (hid,)
@@ -397,7 +397,7 @@ def released_state_dict_layout():
 # ---------------------------------------------------------------------------------------------
 
 def independent_decoder(sd, cfg, geometry, memory, mask, mean_dt):
-    """The whole function in float64 from the key names only (spec sections 3-6)."""
+    """The whole function in float64 from the key names only (docs/inference.md)."""
     P = lambda k: sd["pts_bbox_head." + k].double()   # noqa: E731
     C, Hh, L = cfg["embed_dims"], cfg["num_heads"], cfg["num_layers"]
     bands, f_max = cfg["fourier_bands"], cfg["max_frequency"]

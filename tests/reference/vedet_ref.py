@@ -135,7 +135,7 @@ def copysign_nonneg_zero(a, b):
 
 
 def quaternion_wxyz_of_matrix(M):
-    """The released code's matrix -> quaternion rule (spec section 3). Called with M = R^T."""
+    """The released code's matrix -> quaternion rule (docs/inference.md). Called with M = R^T."""
     m = np.asarray(M, dtype=np.float64)
     w = 0.5 * math.sqrt(max(0.0, 1 + m[0, 0] + m[1, 1] + m[2, 2]))
     x = copysign_nonneg_zero(0.5 * math.sqrt(max(0.0, 1 + m[0, 0] - m[1, 1] - m[2, 2])), m[2, 1] - m[1, 2])
@@ -233,7 +233,7 @@ def mean_dt(motion, time_range, num_cameras=None):
 
 
 # ----------------------------------------------------------------------------------------------
-# The network (float32). Module names give the official state_dict layout (spec section 7).
+# The network (float32). Module names give the official state_dict layout (docs/checkpoints.md).
 # ----------------------------------------------------------------------------------------------
 
 class PositionalMLP(nn.Module):

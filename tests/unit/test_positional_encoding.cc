@@ -1,4 +1,4 @@
-// The float path's positional encodings against the spec's formula written out plainly:
+// The float path's positional encodings against the formula of docs/inference.md written out plainly:
 // the full 2*10*bands Fourier vector (band order j*bands+k, sines then cosines) through the
 // whole first layer, in double. The decoder computes the same sum split per camera / token.
 #include <gtest/gtest.h>

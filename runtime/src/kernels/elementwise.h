@@ -28,7 +28,7 @@ void add_s16s16_s16_scalar(const int16_t* a, const int16_t* b, size_t n, const A
 void layernorm_s16s16_scalar(const int16_t* in, int rows, const quant::LayerNormParams& p,
                              int16_t* out);
 
-// Integer Fourier encoding (vedet-inference.md section 3): for d input values g_j (fixed point
+// Integer Fourier encoding (docs/inference.md, "Token geometry and positional encoding"): for d input values g_j (fixed point
 // Q.30 in int64, |g_j| < 8) and bands frequencies f_k (fixed point Q.24 in int64, f_k < 64),
 //   out[j * bands + k]            = sin_table[idx(g_j f_k)]          (sin(pi g_j f_k))
 //   out[d * bands + j * bands + k] = sin_table[idx(g_j f_k) + 2^14]  (cos)

@@ -41,7 +41,7 @@ struct DetectionDrift {
 
 struct DriftResult {
   ModelConfig cfg;
-  std::vector<TensorDrift> outputs;  // the dump tensors (interfaces.md), per layer
+  std::vector<TensorDrift> outputs;  // the dump tensors (docs/formats.md), per layer
   std::vector<TensorDrift> stages;   // every quantised activation, per layer
   DetectionDrift detections;
   std::vector<Detection> float_detections, int8_detections;

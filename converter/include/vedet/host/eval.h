@@ -79,7 +79,7 @@ std::vector<Frame> load_frames(const std::string& path, bool with_score);
 EvalResult evaluate_files(const std::string& gt_path, const std::string& pred_path,
                           const std::string& frame_id = "", const std::string& manifest_path = "");
 
-// The OUT.json of docs/evaluation.md / interfaces.md.
+// The OUT.json of docs/evaluation.md.
 std::string result_json(const EvalResult& r);
 void write_result_json(const std::string& path, const EvalResult& r);
 // Human-readable per-class table and summary.

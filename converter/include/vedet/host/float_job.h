@@ -33,7 +33,7 @@ void load_float_frame(FloatJob& job, const std::string& features, const std::str
                       const NpyArray* features_array = nullptr,
                       const NpyArray* prev_features_array = nullptr);
 
-// Writes the dump tensors of interfaces.md into dir (created if missing).
+// Writes the dump tensors (docs/formats.md, "Dumps") into dir (created if missing).
 void write_dumps(const std::string& dir, const ModelConfig& cfg, int tokens,
                  const fp::FrameOutput& out);
 // The files write_dumps writes into its directory.

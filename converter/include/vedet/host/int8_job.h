@@ -40,7 +40,7 @@ void load_int8_frame(Int8Job& job, const std::string& features, const std::strin
                      const NpyArray* features_array = nullptr,
                      const NpyArray* prev_features_array = nullptr);
 
-// Runs one frame; with dumps, fills every dump tensor of interfaces.md (dequantised; the
+// Runs one frame; with dumps, fills every dump tensor of docs/formats.md (dequantised; the
 // key_pos rows of padded cells, which the int8 path never computes, are 0). Throws
 // vedet::Error naming the features file on bad input.
 // on_stage (optional): also called with every intermediate activation (int8::DumpSink).
