@@ -26,9 +26,9 @@ add_custom_command(TARGET _vedet POST_BUILD
   COMMAND ${CMAKE_COMMAND} -E copy_if_different ${CMAKE_CURRENT_SOURCE_DIR}/vedet/py.typed
     ${VEDET_PY_DIR}/py.typed
   VERBATIM)
-execute_process(COMMAND ${Python_EXECUTABLE} -c
-  "import sysconfig; print(sysconfig.get_path('purelib', vars={'base': '', 'platbase': ''}).lstrip('/'))"
-  OUTPUT_VARIABLE VEDET_PY_SITE OUTPUT_STRIP_TRAILING_WHITESPACE)
+# Debian's layout: PREFIX/lib/python3.X/dist-packages is on the interpreter's path for the
+# prefixes /usr and /usr/local; elsewhere (e.g. /opt/vedet) add it to PYTHONPATH.
+set(VEDET_PY_SITE lib/python${Python_VERSION_MAJOR}.${Python_VERSION_MINOR}/dist-packages)
 install(TARGETS _vedet LIBRARY DESTINATION ${VEDET_PY_SITE}/vedet COMPONENT host)
 install(FILES vedet/__init__.py vedet/py.typed DESTINATION ${VEDET_PY_SITE}/vedet COMPONENT host)
 set(VEDET_PYTHON_MODULE_DIR ${CMAKE_BINARY_DIR}/python PARENT_SCOPE)

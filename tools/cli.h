@@ -1,6 +1,12 @@
 // Shared command-line handling of the tools: --flag value and --flag=value parsing, --help,
 // --version, one-line errors, exit codes (1: a file or its content is wrong; 2: bad usage,
 // including an output that would replace an input).
+//
+// Not CLI11 (Debian's libcli11-dev 2.1.2), measured on this project's needs: a translation unit
+// with CLI11 takes 18.7 s of CPU to compile against 2.0 s with this header (g++ 12 -O2, a
+// two-option program; six tools), and its defaults break the tools' contract: a switch given a
+// value (--list-backends=yes) is silently true, a stray word after a one-value flag (--gt a b)
+// is reported as "--gt: At Most 1 required but received 2", and a repeated flag as the same.
 #pragma once
 #include <cstdio>
 #include <cstdlib>

@@ -91,3 +91,24 @@ for prog in detect_cpp detect detect_pc; do
     { echo "FAIL: $prog's detections differ from vedet-run's"; diff "$work/want.txt" "$work/$prog.txt" | head; exit 1; }
 done
 echo "detect_cpp (runtime only), detect (C, CMake) and detect_pc (C, pkg-config): the same $n detections as vedet-run"
+
+# 5. The installed Python module (host component), outside the build tree: the same detections.
+site=$(ls -d "$prefix"/lib/python3*/dist-packages 2>/dev/null | head -1 || true)
+if [ -n "$site" ]; then
+  PYTHONPATH=$site /usr/bin/python3 - "$model" "$case" "$work/motion.json" "$work/want.txt" <<'PY'
+import sys
+import numpy as np
+import vedet
+model, case, motion, want = sys.argv[1:]
+assert "/dist-packages/vedet/" in vedet.__file__, vedet.__file__
+m = vedet.Model(model, threads=1)
+dets = m.run(np.load(f"{case}/features.npy"), np.load(f"{case}/prev_features.npy"), vedet.load_motion(motion))
+f32 = lambda v: "%.9g" % np.float32(v)
+got = [d["label"] + " " + " ".join(f32(v) for v in [d["score"], *d["center"], *d["size"], d["yaw"], *d["velocity"]])
+       for d in dets]
+assert got == open(want).read().splitlines(), "the installed Python module's detections differ from vedet-run's"
+print(f"installed Python module ({vedet.version()}): the same {len(got)} detections")
+PY
+else
+  echo "installed Python module: not built (no pybind11)"
+fi
