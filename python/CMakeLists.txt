@@ -2,7 +2,9 @@
 # the native part _vedet and the package vedet/__init__.py with the typed, documented API.
 # Importable from the build tree (PYTHONPATH=build/python) and installed into the interpreter's
 # dist-packages under the install prefix (component host).
-if(CMAKE_CROSSCOMPILING)
+# Not in sanitizer builds either: an instrumented extension cannot load into Debian's
+# uninstrumented interpreter (the sanitizer runtime must come first).
+if(CMAKE_CROSSCOMPILING OR VEDET_SANITIZE)
   return()
 endif()
 if(NOT DEFINED Python_EXECUTABLE AND EXISTS /usr/bin/python3)
