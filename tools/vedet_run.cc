@@ -94,6 +94,9 @@ std::vector<vedet::Detection> ground_truth(const std::string& path, const std::s
       }
     if (!f) throw vedet::Error(path, "has no frame '" + frame + "'");
   }
+  if (f->global_frame)
+    throw vedet::Error(path, "is in the nuScenes global frame; --gt draws lidar-frame ground truth "
+                             "({\"frames\": [...]}, docs/evaluation.md)");
   std::vector<vedet::Detection> out;
   for (const vedet::eval::Box& b : f->boxes) {
     const std::string name = vedet::eval::kClassNames[b.cls];

@@ -167,6 +167,7 @@ std::vector<Frame> devkit_frames(const std::string& path, const json& j, bool wi
     if (!boxes.is_array()) throw Error(path, "results['" + printable(token) + "'] must be an array of boxes");
     Frame f;
     f.id = token;
+    f.global_frame = true;
     for (size_t k = 0; k < boxes.size(); ++k) {
       Box b;
       if (parse_devkit_box(path, boxes[k], "results['" + printable(token) + "'][" + std::to_string(k) + "]",

@@ -79,12 +79,26 @@ std::string submission_classes_problem(const ModelConfig& cfg) {
   return "";
 }
 
-bool to_submission(const ModelConfig& cfg, const Detection& d, const Pose& lidar2ego,
+LidarBox lidar_box(const Detection& d) {
+  LidarBox b;
+  b.label = d.label;
+  b.score = d.score;
+  for (int i = 0; i < 3; ++i) {
+    b.center[i] = d.center[i];
+    b.size[i] = d.size[i];
+  }
+  b.yaw = d.yaw;
+  b.velocity[0] = d.velocity[0];
+  b.velocity[1] = d.velocity[1];
+  return b;
+}
+
+bool to_submission(const ModelConfig& cfg, const LidarBox& d, const Pose& lidar2ego,
                    const Pose& ego2global, const std::string& sample_token, SubmissionBox* out) {
   const std::string& name = cfg.classes.at(static_cast<size_t>(d.label));
   const Mat3 r_le = matrix_from_quat(lidar2ego.rotation), r_eg = matrix_from_quat(ego2global.rotation);
   // The box in the lidar frame: gravity centre, heading about z, velocity (vx, vy, 0).
-  Vec3 c = {d.center[0], d.center[1], static_cast<double>(d.center[2]) + 0.5 * d.size[2]};
+  Vec3 c = {d.center[0], d.center[1], d.center[2] + 0.5 * d.size[2]};
   Quat q = about_z(heading_of_yaw(cfg, d.yaw));
   Vec3 v = {d.velocity[0], d.velocity[1], 0};
   // Lidar -> ego, then the range filter of the export (BEV radius in the ego frame).
@@ -115,8 +129,8 @@ bool to_submission(const ModelConfig& cfg, const Detection& d, const Pose& lidar
   return true;
 }
 
-Detection from_submission(const ModelConfig& cfg, const SubmissionBox& b, const Pose& lidar2ego,
-                          const Pose& ego2global) {
+LidarBox from_submission(const ModelConfig& cfg, const SubmissionBox& b, const Pose& lidar2ego,
+                         const Pose& ego2global) {
   const Mat3 r_le = matrix_from_quat(lidar2ego.rotation), r_eg = matrix_from_quat(ego2global.rotation);
   Vec3 c = {b.translation[0], b.translation[1], b.translation[2]};
   for (int i = 0; i < 3; ++i) c[i] -= ego2global.translation[i];
@@ -129,18 +143,17 @@ Detection from_submission(const ModelConfig& cfg, const SubmissionBox& b, const 
   // The export keeps the first two global components of R (vx, vy, 0): solve that 2x2 system.
   const Mat3 r = mul3(r_eg, r_le);
   const double det = r[0][0] * r[1][1] - r[0][1] * r[1][0];
-  Detection d;
-  d.label = -1;
+  LidarBox d;
   for (int k = 0; k < cfg.num_classes(); ++k)
     if (cfg.classes[static_cast<size_t>(k)] == b.detection_name) d.label = k;
-  d.score = static_cast<float>(b.detection_score);
-  d.center[0] = static_cast<float>(c[0]);
-  d.center[1] = static_cast<float>(c[1]);
-  d.center[2] = static_cast<float>(c[2] - 0.5 * b.size[2]);
-  for (int i = 0; i < 3; ++i) d.size[i] = static_cast<float>(b.size[i]);
-  d.yaw = static_cast<float>(wrap(yaw_of_heading(cfg, std::atan2(x[1], x[0]))));
-  d.velocity[0] = static_cast<float>((r[1][1] * b.velocity[0] - r[0][1] * b.velocity[1]) / det);
-  d.velocity[1] = static_cast<float>((-r[1][0] * b.velocity[0] + r[0][0] * b.velocity[1]) / det);
+  d.score = b.detection_score;
+  d.center[0] = c[0];
+  d.center[1] = c[1];
+  d.center[2] = c[2] - 0.5 * b.size[2];
+  for (int i = 0; i < 3; ++i) d.size[i] = b.size[i];
+  d.yaw = wrap(yaw_of_heading(cfg, std::atan2(x[1], x[0])));
+  d.velocity[0] = (r[1][1] * b.velocity[0] - r[0][1] * b.velocity[1]) / det;
+  d.velocity[1] = (-r[1][0] * b.velocity[0] + r[0][0] * b.velocity[1]) / det;
   return d;
 }
 

@@ -325,6 +325,13 @@ def main():
     for k in ["mATE", "mASE", "mAOE"]:
         check(e[k] is not None and abs(e[k]) < 1e-6, f"predictions = ground truth: {k} = {e[k]}")
     run([B("vedet-eval"), "--gt", gt_same, "--pred", sub_i8, "--json", res], want_rc=1)  # no ego poses
+    # Pictures draw lidar-frame ground truth: the global form is refused, naming the file.
+    f0 = man["frames"][0]
+    r = run([B("vedet-run"), "--model", a.tiny_model, "--features", os.path.join(w, "features", f0["features"]),
+             "--prev-features", os.path.join(w, "features", f0["past"]["features"]),
+             "--motion", os.path.join(w, "motion_small", f0["id"] + ".json"), "--out", os.path.join(w, "p.json"),
+             "--bev", os.path.join(w, "p.png"), "--gt", gt_same, "--frame", f0["id"]], want_rc=1)
+    check(gt_same in r.stderr and "global frame" in r.stderr, f"--gt in the global frame: {r.stderr.strip()}")
     run([B("vedet-eval"), "--gt", gt_same, "--pred", frames_i8, "--manifest", man_path], want_rc=1)  # mixed frames
     # A perturbed ground truth: the metric against the devkit's own code.
     rng = np.random.default_rng(3)

@@ -46,13 +46,15 @@ double angle_diff(double a, double b) {
   return std::abs(d);
 }
 
-// A box goes to the submission and back to within 1e-6, for either yaw convention, with
-// realistic mountings and poses (tilted lidar, pitch and roll of the vehicle, far from the
-// global origin).
+// A box goes to the submission and back to within 1e-6 (in double precision, the conversions'
+// own), for either yaw convention, with realistic mountings and poses (tilted lidar, pitch and
+// roll of the vehicle, far from the global origin); a float32 Detection comes back as the
+// nearest float32 of that.
 TEST(NuscenesSubmission, BoxRoundTripsThroughTheSubmission) {
   std::mt19937 g(11);
   std::uniform_real_distribution<double> pos(-35, 35), sz(0.3, 12), vel(-15, 15), far(-2000, 2000);
   int kept = 0, dropped = 0;
+  double worst = 0, worst_float_steps = 0;
   for (BoxYaw yaw_kind : {BoxYaw::kHeading, BoxYaw::kMmdet3dV0}) {
     const ModelConfig cfg = config(yaw_kind);
     for (int i = 0; i < 2000; ++i) {
@@ -80,19 +82,32 @@ TEST(NuscenesSubmission, BoxRoundTripsThroughTheSubmission) {
       const double qn = std::sqrt(b.rotation[0] * b.rotation[0] + b.rotation[1] * b.rotation[1] +
                                   b.rotation[2] * b.rotation[2] + b.rotation[3] * b.rotation[3]);
       EXPECT_NEAR(qn, 1.0, 1e-12);
-      const Detection r = nuscenes::from_submission(cfg, b, l2e, e2g);
+      const nuscenes::LidarBox r = nuscenes::from_submission(cfg, b, l2e, e2g);
+      const nuscenes::LidarBox want = nuscenes::lidar_box(d);
       EXPECT_EQ(r.label, d.label);
+      EXPECT_EQ(r.score, want.score);
+      double err = angle_diff(r.yaw, want.yaw);
       for (int k = 0; k < 3; ++k) {
-        EXPECT_NEAR(r.center[k], d.center[k], 1e-6 * std::max(1.0, std::abs(d.center[k]) * 1e1));
-        EXPECT_EQ(r.size[k], d.size[k]);
+        err = std::max(err, std::abs(r.center[k] - want.center[k]));
+        err = std::max(err, std::abs(r.size[k] - want.size[k]));
       }
-      EXPECT_LT(angle_diff(r.yaw, d.yaw), 1e-6);
-      EXPECT_NEAR(r.velocity[0], d.velocity[0], 1e-5);
-      EXPECT_NEAR(r.velocity[1], d.velocity[1], 1e-5);
+      for (int k = 0; k < 2; ++k) err = std::max(err, std::abs(r.velocity[k] - want.velocity[k]));
+      EXPECT_LT(err, 1e-6);
+      worst = std::max(worst, err);
+      // Back in float32: the same values as the detection, to its own precision.
+      for (int k = 0; k < 3; ++k) {
+        const double step = std::nextafter(std::abs(d.center[k]), INFINITY) - std::abs(d.center[k]);
+        worst_float_steps = std::max(worst_float_steps,
+                                     std::abs(static_cast<float>(r.center[k]) - d.center[k]) / step);
+      }
     }
   }
+  // The double result is within 1e-13 of the float32 value it came from: it rounds back to it.
+  EXPECT_EQ(worst_float_steps, 0.0);
   EXPECT_GT(kept, 1000);
   EXPECT_GT(dropped, 100);  // beyond the class range in the ego frame
+  std::printf("round trip: %d boxes, largest error %.2e (double), %.0f float32 steps; %d beyond range\n",
+              kept, worst, worst_float_steps, dropped);
 }
 
 // The two conventions differ by the export's -yaw - pi/2 and nothing else.

@@ -41,6 +41,7 @@ struct Box {
 struct Frame {
   std::string id;
   std::vector<Box> boxes;
+  bool global_frame = false;  // read from one of the devkit's forms (nuScenes global frame)
 };
 
 struct ClassResult {

@@ -110,16 +110,32 @@ struct SubmissionBox {
 // The attribute mmdet3d's nuScenes export assigns from the class and the speed.
 std::string attribute_name(const std::string& detection_name, double vx, double vy);
 
-// A detection of the lidar frame in the global frame, as mmdet3d exports it
-// (output_to_nusc_box, lidar_nusc_box_to_global). Returns false when the box is beyond its
-// class's evaluation range in the ego frame (mmdet3d leaves such boxes out).
-bool to_submission(const ModelConfig& cfg, const Detection& d, const Pose& lidar2ego,
+// A box of the lidar frame in double precision: the conversions' own form (a Detection holds
+// float32, whose step at 50 m is 3.8e-6 m).
+struct LidarBox {
+  int label = -1;  // the model's class index
+  double score = 0;
+  double center[3] = {0, 0, 0};  // box bottom
+  double size[3] = {0, 0, 0};    // w, l, h
+  double yaw = 0;                // in the model's convention (ModelConfig::box_yaw)
+  double velocity[2] = {0, 0};
+};
+LidarBox lidar_box(const Detection& d);
+
+// A box of the lidar frame in the global frame, as mmdet3d exports it (output_to_nusc_box,
+// lidar_nusc_box_to_global). Returns false when the box is beyond its class's evaluation range
+// in the ego frame (mmdet3d leaves such boxes out).
+bool to_submission(const ModelConfig& cfg, const LidarBox& d, const Pose& lidar2ego,
                    const Pose& ego2global, const std::string& sample_token, SubmissionBox* out);
+inline bool to_submission(const ModelConfig& cfg, const Detection& d, const Pose& lidar2ego,
+                          const Pose& ego2global, const std::string& sample_token, SubmissionBox* out) {
+  return to_submission(cfg, lidar_box(d), lidar2ego, ego2global, sample_token, out);
+}
 
 // The inverse: a submission box back in the lidar frame of its sample (label = the model's
-// class index of detection_name, or -1).
-Detection from_submission(const ModelConfig& cfg, const SubmissionBox& b, const Pose& lidar2ego,
-                          const Pose& ego2global);
+// class index of detection_name, or -1; yaw in (-pi, pi]).
+LidarBox from_submission(const ModelConfig& cfg, const SubmissionBox& b, const Pose& lidar2ego,
+                         const Pose& ego2global);
 
 // Every class of the model must be a nuScenes detection class; "" or the problem.
 std::string submission_classes_problem(const ModelConfig& cfg);
