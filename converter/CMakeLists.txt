@@ -1,6 +1,7 @@
 # Host-side input library: model configuration, rig, motion, .npy, checkpoint readers,
 # and the mapping of a checkpoint's keys onto the float path's weights.
 add_library(vedet_host
+  io/json_util.cc
   io/config_json.cc
   io/rig_json.cc
   io/motion_json.cc

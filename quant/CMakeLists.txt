@@ -37,7 +37,8 @@ target_link_libraries(vedet_quant_host PUBLIC vedet_quant)
 vedet_warnings(vedet_quant_host)
 install(TARGETS vedet_quant_host EXPORT vedetHostTargets COMPONENT host)
 
-# ---- compile checks (part of the default build, nothing links them) ----
+# ---- compile checks (part of the default build, nothing links them; at -O0: the check is
+# what compiles, and -O0 never folds a floating-point operation away) ----
 # (Not in sanitizer builds: they check the ordinary compile, and clang rejects <cmath> under
 # -mgeneral-regs-only on x86.)
 if(NOT VEDET_SANITIZE)
@@ -46,7 +47,7 @@ if(NOT VEDET_SANITIZE)
     ${VEDET_QUANT_RUNTIME_SOURCES} ${VEDET_QUANT_BOUNDARY_SOURCES} ${VEDET_QUANT_HOST_SOURCES})
   target_include_directories(vedet_quant_noexcept_check PRIVATE
     ${CMAKE_CURRENT_SOURCE_DIR}/include)
-  target_compile_options(vedet_quant_noexcept_check PRIVATE -fno-exceptions -fno-rtti)
+  target_compile_options(vedet_quant_noexcept_check PRIVATE -fno-exceptions -fno-rtti -O0)
   vedet_warnings(vedet_quant_noexcept_check)
 
   # 2. The run-time sources and every inline run-time function of the headers contain no
@@ -56,7 +57,7 @@ if(NOT VEDET_SANITIZE)
     ${VEDET_QUANT_RUNTIME_SOURCES} src/check/runtime_headers.cc)
   target_include_directories(vedet_quant_integer_only_check PRIVATE
     ${CMAKE_CURRENT_SOURCE_DIR}/include)
-  target_compile_options(vedet_quant_integer_only_check PRIVATE -fno-exceptions -fno-rtti)
+  target_compile_options(vedet_quant_integer_only_check PRIVATE -fno-exceptions -fno-rtti -O0)
   check_cxx_compiler_flag(-mgeneral-regs-only VEDET_QUANT_HAS_GENERAL_REGS_ONLY)
   if(VEDET_QUANT_HAS_GENERAL_REGS_ONLY)
     target_compile_options(vedet_quant_integer_only_check PRIVATE -mgeneral-regs-only)

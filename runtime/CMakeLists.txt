@@ -81,6 +81,8 @@ install(TARGETS vedet EXPORT vedetRuntimeTargets COMPONENT runtime)
 
 # Compile check: everything a board runs (vedet_core without the host-side planner, and the
 # int8 runtime) builds with -fno-exceptions -fno-rtti. Not repeated in sanitizer builds.
+# Compiled at -O0: the check is what compiles, and the optimised objects are vedet_core's
+# (the AVX-512 VNNI GEMM alone takes 40 s at -O3 and 5 s at -O0).
 if(NOT VEDET_SANITIZE)
   get_target_property(vedet_core_sources vedet_core SOURCES)
   add_library(vedet_runtime_noexcept_check OBJECT ${vedet_core_sources} src/int8/model.cc
@@ -89,7 +91,7 @@ if(NOT VEDET_SANITIZE)
     Threads::Threads)
   target_include_directories(vedet_runtime_noexcept_check PRIVATE include)
   add_dependencies(vedet_runtime_noexcept_check vedet_git_hash)
-  target_compile_options(vedet_runtime_noexcept_check PRIVATE -fno-exceptions -fno-rtti)
+  target_compile_options(vedet_runtime_noexcept_check PRIVATE -fno-exceptions -fno-rtti -O0)
   vedet_warnings(vedet_runtime_noexcept_check)
 endif()
 

@@ -28,9 +28,11 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
   cmake --build build-aarch64 --parallel "$(nproc)"
   (cd build-aarch64 && ctest --output-on-failure --timeout 1500 -j 2)
   # The aarch64 float path against the PyTorch reference under qemu: the small 2-frame case
-  # and the R50 configuration's full widths (256 channels, 8 heads, 900 queries, 2048 FFN)
-  # on the small rig (960 cells, one padded column). The full-size rigs run on the host; under
-  # emulation the R50 rig's 9,504 tokens took 13 minutes of the test command.
+  # and the R50 configuration's widths (256 channels, 8 heads, 2048 FFN, PE MLP 1920, box MLP
+  # 512) with 2 layers and 300 queries on the small rig (960 cells, one padded column). The
+  # full-size cases run on the host; under emulation the R50 rig's 9,504 tokens took 13 minutes
+  # of the test command, and the 6 layers and 900 queries of the R50 configuration 270 s on the
+  # small rig (56 s with 2 and 300: the layers and queries repeat the same kernel calls).
   # Every aarch64 binary runs through targets/qemu-aarch64-run (sysroot and glibc pinned).
   qemu_run=targets/qemu-aarch64-run
   qrun=build-aarch64/vedet-run-qemu
@@ -39,9 +41,9 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
   /usr/bin/python3 tests/e2e/parity.py --vedet-run "$qrun" --work build-aarch64/e2e/tiny \
     --config models/vedet_tiny_test.json --rig models/rigs/nuscenes-scene0061-small.json \
     --seed 1 --dtype fp16
-  /usr/bin/python3 tests/e2e/parity.py --vedet-run "$qrun" --work build-aarch64/e2e/r50 \
-    --config models/vedet_r50_1056x384.json --rig models/rigs/nuscenes-scene0061-small.json \
-    --seed 7 --dtype fp16
+  /usr/bin/python3 tests/e2e/parity.py --vedet-run "$qrun" --work build-aarch64/e2e/r50_widths \
+    --config tests/e2e/configs/r50_widths_2layer.json \
+    --rig models/rigs/nuscenes-scene0061-small.json --seed 7 --dtype fp16
   # The int8 path is integer-only from the quantised features to the head accumulators: the
   # aarch64 build must give the x86 build's dumps and detections byte for byte (the tiny models
   # converted by the host tests: every int16 group and smoothing, and the converter's defaults).

@@ -6,8 +6,8 @@
 #include <fstream>
 #include <limits>
 #include <map>
-#include <nlohmann/json.hpp>
 
+#include "../io/json_util.h"
 #include "checkpoint_error.h"
 #include "dtype.h"
 #include "vedet/host/checkpoint.h"
@@ -122,13 +122,9 @@ TensorMap read_safetensors_file(const std::string& path) {
   if (static_cast<uint64_t>(file.gcount()) != header_size) throw FormatError("cannot read the safetensors header");
 
   json root;
-  try {
-    root = json::parse(header);
-  } catch (const json::exception& e) {
-    std::string detail = e.what();
-    if (detail.size() > 200) detail = detail.substr(0, 200) + "...";
+  std::string detail;
+  if (!json_util::parse_text(header, &root, &detail))
     throw FormatError("safetensors header is not valid JSON: " + detail);
-  }
   if (!root.is_object()) throw FormatError("safetensors header is not a JSON object");
 
   const uint64_t data_start = 8 + header_size;

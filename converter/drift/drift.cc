@@ -12,7 +12,7 @@
 #include <mutex>
 #include <sstream>
 
-#include <nlohmann/json.hpp>
+#include "../io/json_util.h"
 
 #include "vedet/host/float_job.h"
 #include "vedet/host/int8_job.h"
@@ -393,7 +393,7 @@ std::string drift_json(const DriftResult& r) {
   j["detections"] = det;
   j["int8_ms"] = r.int8_ms;
   j["float_ms"] = r.float_ms;
-  return j.dump(1) + "\n";
+  return json_util::dump(j, 1) + "\n";
 }
 
 }  // namespace vedet

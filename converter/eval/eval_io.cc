@@ -283,7 +283,7 @@ std::string result_json(const EvalResult& r) {
     pc[c.name] = o;
   }
   j["per_class"] = pc;
-  return j.dump(1) + "\n";
+  return json_util::dump(j, 1) + "\n";
 }
 
 void write_result_json(const std::string& path, const EvalResult& r) {

@@ -1,5 +1,5 @@
 
-#include <nlohmann/json.hpp>
+#include "json_util.h"
 
 #include "vedet/host/inputs.h"
 #include "vedet/host/output_file.h"
@@ -28,7 +28,7 @@ nlohmann::ordered_json detections_array(const ModelConfig& cfg, const std::vecto
 }  // namespace
 
 std::string detections_json_array(const ModelConfig& cfg, const std::vector<Detection>& dets) {
-  return detections_array(cfg, dets).dump(1);
+  return json_util::dump(detections_array(cfg, dets), 1);
 }
 
 void write_detections_json(const std::string& path, const std::string& precision,
@@ -36,7 +36,7 @@ void write_detections_json(const std::string& path, const std::string& precision
   nlohmann::ordered_json j;
   j["precision"] = precision;
   j["detections"] = detections_array(cfg, dets);
-  write_file_atomic(path, j.dump(1) + "\n");
+  write_file_atomic(path, json_util::dump(j, 1) + "\n");
 }
 
 void write_frames_detections_json(const std::string& path, const std::string& precision,
@@ -50,7 +50,7 @@ void write_frames_detections_json(const std::string& path, const std::string& pr
     o["detections"] = detections_array(cfg, f.detections);
     j["frames"].push_back(o);
   }
-  write_file_atomic(path, j.dump(1) + "\n");
+  write_file_atomic(path, json_util::dump(j, 1) + "\n");
 }
 
 }  // namespace vedet

@@ -2,8 +2,6 @@
 #pragma once
 #include <array>
 #include <cmath>
-#include <fstream>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -16,16 +14,15 @@ namespace json_util {
 
 using nlohmann::json;
 
-inline json parse_file(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) throw Error(path, "cannot open file");
-  std::stringstream ss;
-  ss << f.rdbuf();
-  json j = json::parse(ss.str(), nullptr, /*allow_exceptions=*/false);
-  if (j.is_discarded()) throw Error(path, "not valid JSON");
-  if (!j.is_object()) throw Error(path, "expected a JSON object at the top level");
-  return j;
-}
+// The parser and the serializer are instantiated once, in json_util.cc, not in every reader
+// and writer (they are most of a JSON reader's compile time).
+
+// The file's top-level JSON object; one line naming the file otherwise.
+json parse_file(const std::string& path);
+// text as JSON: false (and the parser's message in *error, at most 200 characters) when invalid.
+bool parse_text(const std::string& text, json* out, std::string* error);
+// j.dump(indent).
+std::string dump(const nlohmann::ordered_json& j, int indent = -1);
 
 inline const json& member(const std::string& path, const json& j, const char* key) {
   auto it = j.find(key);

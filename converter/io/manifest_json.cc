@@ -196,7 +196,7 @@ std::string manifest_json(const Manifest& m) {
     }
     j["frames"].push_back(o);
   }
-  return j.dump(1) + "\n";
+  return json_util::dump(j, 1) + "\n";
 }
 
 }  // namespace vedet

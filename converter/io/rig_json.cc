@@ -92,7 +92,7 @@ std::string rig_json(const Rig& r, const std::string& source) {
     o["cam2lidar"] = {{"matrix", m}};
     j["cameras"].push_back(o);
   }
-  return j.dump(1) + "\n";
+  return json_util::dump(j, 1) + "\n";
 }
 
 }  // namespace vedet

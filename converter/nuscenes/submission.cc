@@ -1,7 +1,7 @@
 // nuScenes out: detections of the lidar frame as a submission file, and back.
 #include <cmath>
 
-#include <nlohmann/json.hpp>
+#include "../io/json_util.h"
 
 #include "vedet/error.h"
 #include "vedet/host/eval.h"
@@ -182,7 +182,7 @@ std::string submission_json(
     }
     j["results"][token] = arr;
   }
-  return j.dump() + "\n";
+  return json_util::dump(j) + "\n";
 }
 
 }  // namespace nuscenes

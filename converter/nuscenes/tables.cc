@@ -1,7 +1,9 @@
 // nuScenes tables in: the rig, each sample's past frame and motion, the frame manifest.
 #include <algorithm>
 #include <cmath>
+#include <fstream>
 #include <set>
+#include <sstream>
 
 #include "../io/json_util.h"
 #include "vedet/host/nuscenes.h"
@@ -33,8 +35,8 @@ json table(const std::string& dir, const char* name) {
   if (!f) throw Error(path, "cannot open file (is this a nuScenes dataroot and version?)");
   std::stringstream ss;
   ss << f.rdbuf();
-  json j = json::parse(ss.str(), nullptr, false);
-  if (j.is_discarded()) throw Error(path, "not valid JSON");
+  json j;
+  if (!ju::parse_text(ss.str(), &j, nullptr)) throw Error(path, "not valid JSON");
   if (!j.is_array()) throw Error(path, "expected a JSON array of records");
   return j;
 }

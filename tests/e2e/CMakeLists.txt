@@ -37,9 +37,10 @@ parity_test(v299_2frame_fp32 ${MODELS}/vedet_v299_1600x640_2frame.json
   ${MODELS}/rigs/nuscenes-scene0061.json 8 fp32 pth)
 parity_test(v299_2frame_fp16 ${MODELS}/vedet_v299_1600x640_2frame.json
   ${MODELS}/rigs/nuscenes-scene0061.json 10 fp16 pth)
-# The full-size cases need ~5 GB each in the reference: one at a time.
-set_tests_properties(parity.v299_2frame_fp32 parity.v299_2frame_fp16 parity.r50_fp16
-  parity.r50_fp32_safetensors PROPERTIES RUN_SERIAL ON)
+# The full-size cases need up to ~5 GB each in the reference (two at a time under ctest -j 2).
+# Costs (seconds, measured) make ctest start the longest tests first.
+set_tests_properties(parity.v299_2frame_fp32 parity.v299_2frame_fp16 PROPERTIES COST 60)
+set_tests_properties(parity.r50_fp16 parity.r50_fp32_safetensors PROPERTIES COST 15)
 
 add_test(NAME bad_inputs.vedet_run
   COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/bad_inputs.py --vedet-run $<TARGET_FILE:vedet-run>
@@ -52,7 +53,7 @@ add_test(NAME cli.conventions
 set_tests_properties(cli.conventions PROPERTIES LABELS "e2e")
 
 add_test(NAME reference.selftest COMMAND ${VEDET_TORCH_PYTHON} ${PROJECT_SOURCE_DIR}/tests/reference/selftest.py)
-set_tests_properties(reference.selftest PROPERTIES LABELS "e2e")
+set_tests_properties(reference.selftest PROPERTIES LABELS "e2e" COST 22)
 
 # int8 drift against the float path (tests/e2e/drift.py): convert with calibration frames
 # distinct from the test frame, then vedet-drift with thresholds. The thresholds are the
@@ -76,14 +77,20 @@ drift_test(tiny_agreement ${TINY} ${SMALL_RIG} 21 8 35 0.95 ${AGREEMENT})
 # Token-side smoothing (--smooth 0.5; off by default, docs/quantization.md): 37.5 dB, 93.6%.
 drift_test(tiny_smooth ${TINY} ${SMALL_RIG} 21 8 33 0.85 --smooth 0.5)
 # The released 2-frame configuration at full size, with the defaults (36.9 dB, 88.0%) and with
-# the agreement profile; one generated case for both (they run serially).
+# the agreement profile; one generated case for both (made by the fixture drift.v299_case).
 set(V299_CASE --case ${WORK}/case_v299_seed11)
-drift_test(v299_2frame ${MODELS}/vedet_v299_1600x640_2frame.json
-  ${MODELS}/rigs/nuscenes-scene0061.json 11 4 33 0.85 ${V299_CASE})
-drift_test(v299_2frame_agreement ${MODELS}/vedet_v299_1600x640_2frame.json
-  ${MODELS}/rigs/nuscenes-scene0061.json 11 4 36 0.95 ${AGREEMENT} ${V299_CASE})
-set_tests_properties(drift.v299_2frame drift.v299_2frame_agreement PROPERTIES RUN_SERIAL ON
-  TIMEOUT 1500)
+set(V299 ${MODELS}/vedet_v299_1600x640_2frame.json ${MODELS}/rigs/nuscenes-scene0061.json 11 4)
+add_test(NAME drift.v299_case
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/drift.py --bin $<TARGET_FILE_DIR:vedet-drift>
+    --work ${WORK}/case_v299_seed11 --config ${MODELS}/vedet_v299_1600x640_2frame.json
+    --rig ${MODELS}/rigs/nuscenes-scene0061.json --seed 11 --calib-frames 4 --make-case-only
+    ${V299_CASE})
+set_tests_properties(drift.v299_case PROPERTIES LABELS "e2e;drift" FIXTURES_SETUP v299_case
+  COST 200)
+drift_test(v299_2frame ${V299} 33 0.85 ${V299_CASE})
+drift_test(v299_2frame_agreement ${V299} 36 0.95 ${AGREEMENT} ${V299_CASE})
+set_tests_properties(drift.v299_2frame drift.v299_2frame_agreement PROPERTIES
+  FIXTURES_REQUIRED v299_case TIMEOUT 1500 COST 150)
 
 # The trained synthetic model (models/synthetic) on its 16 validation frames: PyTorch and the
 # C++ float path give the same mAP / NDS (within 0.001); the int8 model, calibrated on frames
@@ -95,7 +102,7 @@ add_test(NAME synthetic.eval_float_int8
   COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/synthetic_eval.py --bin $<TARGET_FILE_DIR:vedet-run>
     --work ${WORK}/synthetic_eval --min-float-map 0.30 --map-tolerance 0.001
     --max-int8-map-drop 0.002 --min-sqnr 28 --min-matched 0.95)
-set_tests_properties(synthetic.eval_float_int8 PROPERTIES LABELS "e2e;synthetic")
+set_tests_properties(synthetic.eval_float_int8 PROPERTIES LABELS "e2e;synthetic" COST 28)
 
 # vedet-run --picture: the boxes projected into the camera images of a synthetic frame, checked
 # against the projection of its ground truth computed in Python (tests/e2e/camera_picture.py).
@@ -110,5 +117,5 @@ set_tests_properties(picture.cameras PROPERTIES LABELS "e2e")
 add_test(NAME reliability.output_safety
   COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/output_safety.py --bin $<TARGET_FILE_DIR:vedet-run>
     --fixture ${CMAKE_BINARY_DIR}/int8 --work ${WORK}/output_safety)
-set_tests_properties(reliability.output_safety PROPERTIES LABELS "e2e;reliability"
+set_tests_properties(reliability.output_safety PROPERTIES LABELS "e2e;reliability" COST 30
   FIXTURES_REQUIRED vedet_int8_model TIMEOUT 600)

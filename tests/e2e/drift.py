@@ -31,9 +31,11 @@ def main():
     ap.add_argument("--calib-method", default=None, help="default: vedet-convert's")
     ap.add_argument("--int16", default=None, help="vedet-convert --int16 (default: vedet-convert's)")
     ap.add_argument("--smooth", default=None, help="vedet-convert --smooth ALPHA")
-    ap.add_argument("--min-sqnr", type=float, required=True)
-    ap.add_argument("--min-matched", type=float, required=True)
+    ap.add_argument("--min-sqnr", type=float, default=None, help="required unless --make-case-only")
+    ap.add_argument("--min-matched", type=float, default=None, help="required unless --make-case-only")
     ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--make-case-only", action="store_true",
+                    help="only generate the case (the fixture of the tests that share it)")
     a = ap.parse_args()
     case = a.case or a.work
     os.makedirs(a.work, exist_ok=True)
@@ -44,6 +46,11 @@ def main():
     if not (os.path.exists(stamp) and json.load(open(stamp)) == make[1:]):
         subprocess.run(make, check=True)
         json.dump(make[1:], open(stamp, "w"))
+    if a.make_case_only:
+        print(f"case {case}: made with {' '.join(make[1:])}")
+        return 0
+    if a.min_sqnr is None or a.min_matched is None:
+        ap.error("--min-sqnr and --min-matched are required")
     two = json.load(open(a.config)).get("frames", 1) == 2
     calib = os.path.join(case, "calib")
     n = a.calib_frames
