@@ -56,11 +56,27 @@ struct Int8Kernels {
 // Every entry of Int8Kernels, in order. tests/kernels/test_kernel_tables.cc checks each entry of
 // every backend against the scalar table (a test per entry is required to compile), and no
 // table may leave one empty.
-#define VEDET_INT8_KERNEL_ENTRIES(X)                                                           \
-  X(gemm_s8s8_s32) X(gemm_s8s8_requant) X(gemm_s8s8_requant_s16) X(gemm_dual_s8s8_requant)     \
-  X(gemm_dual_s8s8_requant_s16) X(gemm_s16s8_requant) X(gemm_s16s8_requant_s16)                \
-  X(gemm_s16s16_requant) X(gemm_s16s16_requant_s16) X(gemm_s16s8_s64) X(attention_s8)          \
-  X(attention_s16) X(add_s16s16_s16) X(layernorm_s16s16)
+#define VEDET_INT8_KERNEL_ENTRIES(X) VEDET_INT8_KERNEL_ENTRIES_A(VEDET_INT8_APPLY_, X)
+// The same list with one extra argument passed to every X(entry, a).
+#define VEDET_INT8_KERNEL_ENTRIES_A(X, a)                                                       \
+  X(gemm_s8s8_s32, a) X(gemm_s8s8_requant, a) X(gemm_s8s8_requant_s16, a)                      \
+  X(gemm_dual_s8s8_requant, a) X(gemm_dual_s8s8_requant_s16, a) X(gemm_s16s8_requant, a)       \
+  X(gemm_s16s8_requant_s16, a) X(gemm_s16s16_requant, a) X(gemm_s16s16_requant_s16, a)         \
+  X(gemm_s16s8_s64, a) X(attention_s8, a) X(attention_s16, a) X(add_s16s16_s16, a)             \
+  X(layernorm_s16s16, a)
+#define VEDET_INT8_APPLY_(e, X) X(e)
+
+// A backend table whose every entry is the kernel of the entry's name with _SUFFIX (e.g.
+// gemm_s8s8_s32_avx2), named "SUFFIX". A backend that covers only some entries starts from
+// another backend's table and overrides those.
+#define VEDET_INT8_SET_ENTRY_(e, suffix) k.e = e##_##suffix;
+#define VEDET_INT8_FULL_TABLE(SUFFIX)                                \
+  [] {                                                               \
+    Int8Kernels k{};                                                 \
+    k.name = #SUFFIX;                                                \
+    VEDET_INT8_KERNEL_ENTRIES_A(VEDET_INT8_SET_ENTRY_, SUFFIX)       \
+    return k;                                                        \
+  }()
 
 // The reference table (always available).
 const Int8Kernels& int8_kernels_scalar();

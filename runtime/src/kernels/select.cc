@@ -21,14 +21,7 @@ namespace kernels {
 
 // The reference: every entry is the scalar kernel of the same name.
 const Int8Kernels& int8_kernels_scalar() {
-  static const Int8Kernels t = [] {
-    Int8Kernels k{};
-    k.name = "scalar";
-#define VEDET_SCALAR_ENTRY(e) k.e = e##_scalar;
-    VEDET_INT8_KERNEL_ENTRIES(VEDET_SCALAR_ENTRY)
-#undef VEDET_SCALAR_ENTRY
-    return k;
-  }();
+  static const Int8Kernels t = VEDET_INT8_FULL_TABLE(scalar);
   return t;
 }
 

@@ -9,14 +9,7 @@ namespace kernels {
 // the adds and LayerNorm stay NEON on every ARM backend (smlal is as fast as anything dotprod or
 // i8mm offer there).
 const Int8Kernels& int8_kernels_neon() {
-  static const Int8Kernels t = [] {
-    Int8Kernels k = int8_kernels_scalar();
-    k.name = "neon";
-#define VEDET_NEON_ENTRY(e) k.e = e##_neon;
-    VEDET_INT8_KERNEL_ENTRIES(VEDET_NEON_ENTRY)
-#undef VEDET_NEON_ENTRY
-    return k;
-  }();
+  static const Int8Kernels t = VEDET_INT8_FULL_TABLE(neon);
   return t;
 }
 

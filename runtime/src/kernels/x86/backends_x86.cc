@@ -9,14 +9,7 @@ namespace kernels {
 
 // AVX2 (Haswell and later; with FMA): every entry.
 const Int8Kernels& int8_kernels_avx2() {
-  static const Int8Kernels t = [] {
-    Int8Kernels k = int8_kernels_scalar();
-    k.name = "avx2";
-#define VEDET_AVX2_ENTRY(e) k.e = e##_avx2;
-    VEDET_INT8_KERNEL_ENTRIES(VEDET_AVX2_ENTRY)
-#undef VEDET_AVX2_ENTRY
-    return k;
-  }();
+  static const Int8Kernels t = VEDET_INT8_FULL_TABLE(avx2);
   return t;
 }
 
@@ -45,14 +38,7 @@ const Int8Kernels& int8_kernels_avxvnni() {
 
 // AVX-512 VNNI (F, BW, DQ, VL and VNNI: Cascade Lake, Ice Lake, Zen 4 and later): every entry.
 const Int8Kernels& int8_kernels_avx512vnni() {
-  static const Int8Kernels t = [] {
-    Int8Kernels k = int8_kernels_scalar();
-    k.name = "avx512vnni";
-#define VEDET_AVX512VNNI_ENTRY(e) k.e = e##_avx512vnni;
-    VEDET_INT8_KERNEL_ENTRIES(VEDET_AVX512VNNI_ENTRY)
-#undef VEDET_AVX512VNNI_ENTRY
-    return k;
-  }();
+  static const Int8Kernels t = VEDET_INT8_FULL_TABLE(avx512vnni);
   return t;
 }
 
