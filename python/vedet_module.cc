@@ -5,6 +5,7 @@
 #include <pybind11/stl.h>
 
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -271,6 +272,26 @@ PYBIND11_MODULE(_vedet, m) {
     }
   });
   m.def("version", [] { return std::string(vedet::version_line()); });
+  // The C++ motion reader (every form of docs/formats.md): (past_cam2lidar [n, 4, 4], dt [n]).
+  m.def("load_motion", [](const std::string& path,
+                          const std::optional<py::array_t<double, py::array::c_style | py::array::forcecast>>& cam2lidar) {
+    std::vector<vedet::Mat4> cams;
+    if (cam2lidar) {
+      const auto& a = *cam2lidar;
+      if (a.ndim() != 3 || a.shape(1) != 4 || a.shape(2) != 4)
+        throw py::value_error("cam2lidar must have shape [cameras, 4, 4]");
+      for (py::ssize_t c = 0; c < a.shape(0); ++c) {
+        vedet::Mat4 e{};
+        for (int i = 0; i < 16; ++i) e[i / 4][i % 4] = a.data()[c * 16 + i];
+        cams.push_back(e);
+      }
+    }
+    const vedet::Motion mo = vedet::load_motion(path, cams);
+    py::array_t<double> past({static_cast<py::ssize_t>(mo.past_cam2lidar.size()), py::ssize_t(4), py::ssize_t(4)});
+    for (size_t c = 0; c < mo.past_cam2lidar.size(); ++c)
+      for (int i = 0; i < 16; ++i) past.mutable_data()[c * 16 + i] = mo.past_cam2lidar[c][i / 4][i % 4];
+    return py::make_tuple(past, mo.dt);
+  }, py::arg("path"), py::arg("cam2lidar") = py::none());
   py::class_<Int8Model>(m, "Int8Model")
       .def(py::init<const std::string&, int, const std::string&>())
       .def("info", &Int8Model::info)

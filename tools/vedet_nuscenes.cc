@@ -102,28 +102,8 @@ int run(int argc, char** argv) {
   if (a.has("motion-dir")) {
     const std::string dir = a.get("motion-dir");
     if (mkdir(dir.c_str(), 0755) != 0 && errno != EEXIST) throw vedet::Error(dir, "cannot create directory");
-    for (const vedet::ManifestFrame& f : p.manifest.frames) {
-      std::string text = "{\"past_cam2lidar\": [";
-      const vedet::Motion& m = f.past->motion;
-      for (size_t c = 0; c < m.past_cam2lidar.size(); ++c) {
-        text += c ? ", {\"matrix\": [" : "{\"matrix\": [";
-        for (int r = 0; r < 4; ++r) {
-          char row[160];
-          const auto& e = m.past_cam2lidar[c][r];
-          std::snprintf(row, sizeof row, "%s[%.17g, %.17g, %.17g, %.17g]", r ? ", " : "", e[0], e[1], e[2], e[3]);
-          text += row;
-        }
-        text += "]}";
-      }
-      text += "], \"dt\": [";
-      for (size_t c = 0; c < m.dt.size(); ++c) {
-        char v[40];
-        std::snprintf(v, sizeof v, "%s%.17g", c ? ", " : "", m.dt[c]);
-        text += v;
-      }
-      text += "]}\n";
-      vedet::write_file_atomic(dir + "/" + f.id + ".json", text);
-    }
+    for (const vedet::ManifestFrame& f : p.manifest.frames)
+      vedet::write_file_atomic(dir + "/" + f.id + ".json", vedet::motion_json(f.past->motion));
   }
   vedet::write_file_atomic(rig_out, vedet::rig_json(p.rig, source));
   vedet::write_file_atomic(manifest_out, vedet::manifest_json(p.manifest));

@@ -183,15 +183,7 @@ std::string manifest_json(const Manifest& m) {
       if (!f.past->features.empty()) p["features"] = f.past->features;
       p["sweep"] = f.past->sweep;
       p["repeats_current"] = f.past->repeats_current;
-      ojson mo;
-      mo["past_cam2lidar"] = ojson::array();
-      for (const Mat4& e : f.past->motion.past_cam2lidar) {
-        ojson mat = ojson::array();
-        for (const auto& row : e) mat.push_back({row[0], row[1], row[2], row[3]});
-        mo["past_cam2lidar"].push_back({{"matrix", mat}});
-      }
-      mo["dt"] = f.past->motion.dt;
-      p["motion"] = mo;
+      p["motion"] = motion_object(f.past->motion);
       o["past"] = p;
     }
     j["frames"].push_back(o);

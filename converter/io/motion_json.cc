@@ -17,15 +17,20 @@ double Motion::mean_dt() const {
 
 Motion parse_motion(const std::string& path, const json& j, const std::vector<Mat4>& cam2lidar,
                     const std::string& where) {
-  const size_t n = cam2lidar.size();
+  size_t n = cam2lidar.size();
   const std::string pre = where.empty() ? "" : where + ".";
   if (!j.is_object()) throw Error(path, "'" + where + "' must be an object");
   Motion m;
+  if (n == 0 && j.contains("past_cam2lidar") && j["past_cam2lidar"].is_array())
+    n = j["past_cam2lidar"].size();
   if (j.contains("cur_from_past")) {
+    if (cam2lidar.empty())
+      throw Error(path, "'" + pre + "cur_from_past' needs the rig's camera extrinsics");
     const Mat4 t = matrix<4, 4>(path, j["cur_from_past"], pre + "cur_from_past");
     for (const Mat4& c : cam2lidar) m.past_cam2lidar.push_back(mat4_mul(t, c));
   } else if (j.contains("past_cam2lidar")) {
     const json& a = j["past_cam2lidar"];
+    if (n == 0) throw Error(path, "'" + pre + "past_cam2lidar' must list the cameras' extrinsics");
     if (!a.is_array() || a.size() != n)
       throw Error(path, "'" + pre + "past_cam2lidar' must list " + std::to_string(n) +
                             " extrinsics, one per camera of the rig");
@@ -50,10 +55,28 @@ Motion parse_motion(const std::string& path, const json& j, const std::vector<Ma
   return m;
 }
 
+nlohmann::ordered_json motion_object(const Motion& m) {
+  nlohmann::ordered_json mo;
+  mo["past_cam2lidar"] = nlohmann::ordered_json::array();
+  for (const Mat4& e : m.past_cam2lidar) {
+    nlohmann::ordered_json mat = nlohmann::ordered_json::array();
+    for (const auto& row : e) mat.push_back({row[0], row[1], row[2], row[3]});
+    mo["past_cam2lidar"].push_back({{"matrix", mat}});
+  }
+  mo["dt"] = m.dt;
+  return mo;
+}
+
+std::string motion_json(const Motion& m) { return dump(motion_object(m), 1) + "\n"; }
+
+Motion load_motion(const std::string& path, const std::vector<Mat4>& cam2lidar) {
+  return parse_motion(path, parse_file(path), cam2lidar, "");
+}
+
 Motion load_motion(const std::string& path, const Rig& rig) {
   std::vector<Mat4> cams;
   for (const RigCamera& c : rig.cameras) cams.push_back(c.cam2lidar);
-  return parse_motion(path, parse_file(path), cams, "");
+  return load_motion(path, cams);
 }
 
 }  // namespace vedet

@@ -64,29 +64,10 @@ class Motion:
 
 
 def load_motion(path: PathLike, cam2lidar: Optional[np.ndarray] = None) -> Motion:
-    """A motion file (docs/formats.md). Its cur_from_past form needs the rig's cam2lidar
-    ([cameras, 4, 4], e.g. Model.cam2lidar)."""
-    with open(path) as f:
-        j = json.load(f)
-    if "past_cam2lidar" in j:
-        mats = []
-        for e in j["past_cam2lidar"]:
-            if "matrix" in e:
-                mats.append(np.array(e["matrix"], dtype=np.float64))
-            else:
-                w, x, y, z = np.array(e["rotation_wxyz"], dtype=np.float64) / np.linalg.norm(e["rotation_wxyz"])
-                m = np.eye(4)
-                m[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                             [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
-                m[:3, 3] = e["translation"]
-                mats.append(m)
-        return Motion(np.stack(mats), j["dt"])
-    if "cur_from_past" in j:
-        if cam2lidar is None:
-            raise ValueError(f"{path}: cur_from_past needs the rig's cam2lidar (pass Model.cam2lidar)")
-        return Motion.from_ego_motion(np.array(j["cur_from_past"]), cam2lidar, j["dt"])
-    raise Error(f"{path}: needs 'cur_from_past' or 'past_cam2lidar'")
+    """A motion file (docs/formats.md), read by the C++ reader the tools use. Its cur_from_past
+    form needs the rig's cam2lidar ([cameras, 4, 4], e.g. Model.cam2lidar)."""
+    past, dt = _vedet.load_motion(os.fspath(path), None if cam2lidar is None else np.asarray(cam2lidar, dtype=np.float64))
+    return Motion(past, dt)
 
 
 class _Runner:

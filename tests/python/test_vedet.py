@@ -96,6 +96,27 @@ class Int8(unittest.TestCase):
         with self.assertRaisesRegex(vedet.Error, "backend"):
             vedet.Model(os.path.join(A.fixture, "tiny.vdet"), backend="no-such")
 
+    def test_load_motion_is_the_tools_reader(self):
+        # cur_from_past composed with the rig: past = T @ cam2lidar, camera by camera (numpy).
+        j = load_json(case("motion.json"))
+        want = np.einsum("ij,cjk->cik", np.array(j["cur_from_past"]), self.m.cam2lidar)
+        np.testing.assert_allclose(self.motion.past_cam2lidar, want, rtol=0, atol=1e-12)
+        # The past_cam2lidar form needs no rig, and gives those matrices back exactly.
+        path = os.path.join(A.work, "motion_past.json")
+        with open(path, "w") as f:
+            json.dump({"past_cam2lidar": [{"matrix": m.tolist()} for m in want], "dt": 0.5}, f)
+        m = vedet.load_motion(path)
+        np.testing.assert_array_equal(m.past_cam2lidar, want)
+        self.assertEqual(list(m.dt), [0.5] * len(want))
+        # Refusals are the C++ reader's one line naming the file.
+        with self.assertRaisesRegex(vedet.Error, "^" + case("motion.json") + ": .*cur_from_past"):
+            vedet.load_motion(case("motion.json"))
+        bad = os.path.join(A.work, "motion_bad.json")
+        with open(bad, "w") as f:
+            f.write('{"past_cam2lidar": [], "dt": 0.5}')
+        with self.assertRaisesRegex(vedet.Error, "^" + bad + ": "):
+            vedet.load_motion(bad)
+
     def test_info(self):
         i = self.m.info
         self.assertEqual(self.m.input_shape, (6, 32, 8, 20))

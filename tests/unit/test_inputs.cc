@@ -1,6 +1,7 @@
 // The readers of user files: each bad input gives one line naming the file and the problem.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 
@@ -112,6 +113,26 @@ TEST(MotionJson, CurFromPastComposesWithTheRig) {
   const std::string dt = temp_file("motion_dt.json",
       R"({"cur_from_past": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]], "dt": [0.5]})");
   expect_one_line_naming(error_of([&] { load_motion(dt, r); }), dt, "'dt'");
+}
+
+// motion_json writes what load_motion reads back bit for bit (values with 17 significant
+// digits' worth of information: a rotation about z by an irrational angle, dt of 1/3).
+TEST(MotionJson, WrittenFileReadsBackExactly) {
+  const Rig r = load_rig(temp_file("rig3.json", kRig));
+  Motion m;
+  const double a = 0.1234567890123456789, c = std::cos(a), s = std::sin(a);
+  for (int cam = 0; cam < 2; ++cam)
+    m.past_cam2lidar.push_back(
+        Mat4{{{c, -s, 0, 1.0 / 7 + cam}, {s, c, 0, -2.0 / 3}, {0, 0, 1, 1e-17}, {0, 0, 0, 1}}});
+  m.dt = {1.0 / 3, 0.5 + 1e-15};
+  const std::string p = temp_file("motion_rt.json", motion_json(m));
+  const Motion back = load_motion(p, r);
+  ASSERT_EQ(back.past_cam2lidar.size(), 2u);
+  for (int cam = 0; cam < 2; ++cam)
+    for (int i = 0; i < 4; ++i)
+      for (int j = 0; j < 4; ++j)
+        EXPECT_EQ(back.past_cam2lidar[cam][i][j], m.past_cam2lidar[cam][i][j]) << cam << i << j;
+  EXPECT_EQ(back.dt, m.dt);
 }
 
 TEST(Npy, RoundTripAndRefusals) {

@@ -27,6 +27,11 @@ struct Motion {
   double mean_dt() const;
 };
 Motion load_motion(const std::string& path, const Rig& rig);
+// The same for cameras with these extrinsics; with none, the file must give past_cam2lidar and
+// sets the number of cameras.
+Motion load_motion(const std::string& path, const std::vector<Mat4>& cam2lidar);
+// The motion file's text (past_cam2lidar form, per-camera dt), read back exactly by load_motion.
+std::string motion_json(const Motion& m);
 
 struct NpyArray {
   std::vector<int64_t> shape;
