@@ -2,16 +2,19 @@
 # A fuzzing campaign: each fuzz target of the sanitizer build (scripts/test_sanitizers.sh builds
 # build-asan) for SECONDS, one after another, nice'd. The corpus each target grows is kept in
 # build-asan/fuzz_campaign/<target>/corpus, so a later campaign resumes from it; the log of each
-# run (libFuzzer's final stats: executions, coverage) is build-asan/fuzz_campaign/<target>.log,
-# crashing inputs go to build-asan/fuzz_campaign/<target>/artifacts.
+# run (libFuzzer's final stats: executions, coverage) is
+# build-asan/fuzz_campaign/<target>.<UTC start time>.log (one per campaign, so the time a target
+# has had adds up across campaigns), crashing inputs go to build-asan/fuzz_campaign/<target>/artifacts.
 #   scripts/fuzz_campaign.sh SECONDS [TARGET...]     (default: every target)
-# Targets: npy config rig motion eval_json safetensors torch_zip model_loader camera_image
+# Targets: npy config rig motion eval_json manifest nuscenes_tables safetensors torch_zip
+#          torch_pickle model_loader camera_image
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=${1:?usage: fuzz_campaign.sh SECONDS [TARGET...]}
 shift
 targets=("$@")
-[ ${#targets[@]} -eq 0 ] && targets=(npy config rig motion eval_json safetensors torch_zip model_loader camera_image)
+[ ${#targets[@]} -eq 0 ] && targets=(npy config rig motion eval_json manifest nuscenes_tables safetensors torch_zip
+  torch_pickle model_loader camera_image)
 root=build-asan/fuzz_campaign
 mkdir -p "$root"
 export ASAN_OPTIONS=abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
@@ -20,8 +23,10 @@ for t in "${targets[@]}"; do
   [ -x "$bin" ] || { echo "fuzz_campaign: $bin missing: run scripts/test_sanitizers.sh first" >&2; exit 1; }
   extra=()
   [ "$t" = model_loader ] && extra=(-- build-asan/int8/fuzz_seeds)
-  echo "== $t: $secs s ($(date -u +%FT%TZ))"
+  stamp=$(date -u +%FT%TZ)
+  log=$root/$t.$stamp.log
+  echo "== $t: $secs s ($stamp)"
   VEDET_FUZZ_KEEP_CORPUS=1 nice -n 19 bash tests/fuzz/run_fuzz.sh "$bin" "$t" "$root/$t" \
-    -max_total_time="$secs" "${extra[@]}" > "$root/$t.log" 2>&1 || echo "$t: FINDING (see $root/$t.log)"
-  { grep -a -E "^stat::|Done [0-9]+ runs" "$root/$t.log" || true; } | tail -4
+    -max_total_time="$secs" "${extra[@]}" > "$log" 2>&1 || echo "$t: FINDING (see $log)"
+  { grep -a -E "^stat::|Done [0-9]+ runs" "$log" || true; } | tail -4
 done

@@ -50,6 +50,9 @@ vedet_fuzz_target(manifest fuzz_manifest.cc LIBS vedet_host)
 vedet_fuzz_target(nuscenes_tables fuzz_nuscenes_tables.cc LIBS vedet_host RUNS 3000)
 vedet_fuzz_target(safetensors fuzz_safetensors.cc LIBS vedet_host)
 vedet_fuzz_target(torch_zip fuzz_torch_zip.cc LIBS vedet_host)
+# The pickle machine fed directly (inside a valid zip): about 600 inputs per second under the
+# sanitizers, so 5,000 runs in the test command (cov 1,474 after 20,000, torch_zip's 958).
+vedet_fuzz_target(torch_pickle fuzz_torch_pickle.cc LIBS vedet_host RUNS 5000)
 # The model loader's seeds: the int8 fixture's tiny model and a few truncations of it
 # (tests/int8/bad_model_inputs.py make).
 vedet_fuzz_target(model_loader fuzz_model_loader.cc LIBS vedet_int8

@@ -12,6 +12,7 @@ import struct
 import subprocess
 import sys
 import tempfile
+import zipfile
 
 import cv2
 import numpy as np
@@ -145,6 +146,13 @@ def main():
     base = torch.arange(12, dtype=torch.float32)
     torch.save({"view": base.view(3, 4)[:, 1:], "bf16": torch.randn(2, 2).bfloat16()},
                os.path.join(d, "views_bf16.pth"))
+    # The pickle machine's own seeds: each archive's data.pkl (fuzz_torch_pickle.cc supplies
+    # the storage records).
+    zd = d
+    d = target("torch_pickle")
+    for name in ("mmcv_dict", "views_bf16"):
+        with zipfile.ZipFile(os.path.join(zd, name + ".pth")) as z:
+            open(os.path.join(d, name + ".pkl"), "wb").write(z.read(name + "/data.pkl"))
 
     d = target("camera_image")
     img = (rng.integers(0, 255, (18, 32, 3))).astype(np.uint8)

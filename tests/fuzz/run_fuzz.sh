@@ -23,6 +23,7 @@ dict=()
 case $name in
   config|rig|motion|eval_json|manifest|nuscenes_tables) dict=(-dict="$here/dict/json.dict") ;;
   npy|safetensors|torch_zip) dict=(-dict="$here/dict/$name.dict") ;;
+  torch_pickle) dict=(-dict="$here/dict/torch_zip.dict") ;;
 esac
 [ "${VEDET_FUZZ_KEEP_CORPUS:-0}" = 1 ] || rm -rf "$work/corpus"
 mkdir -p "$work/corpus" "$work/artifacts"
