@@ -4,11 +4,19 @@
 // counted while a warmed-up session decodes a frame, with 1 and 2 threads, with an arena
 // allocated by init() and with the caller's.
 //
+// LongRun: 10,000 frames in one session, with no allocation and no growth of the resident
+// memory after the first frames, and the same detections for the same input every time.
+//
 // Inputs (set by tests/int8/CMakeLists.txt): VEDET_INT8_MODEL, VEDET_INT8_CASE.
 #include <gtest/gtest.h>
 
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <new>
@@ -212,6 +220,95 @@ TEST_P(NoAllocRun, SecondRunAllocatesNothing) {
     EXPECT_EQ(first[i].score, out[i].score);
   }
   std::free(arena);
+}
+
+// Resident pages of this process (/proc/self/statm), read without allocating.
+long resident_pages() {
+  char buf[128];
+  const int fd = ::open("/proc/self/statm", O_RDONLY);
+  if (fd < 0) return -1;
+  const ssize_t n = ::read(fd, buf, sizeof buf - 1);
+  ::close(fd);
+  if (n <= 0) return -1;
+  buf[n] = '\0';
+  char* p = buf;
+  std::strtol(p, &p, 10);  // size
+  return std::strtol(p, &p, 10);
+}
+
+// Two different frames (the case's frames swapped for the second), alternating for 10,000 frames
+// on 2 threads: after a warm-up of each, not one allocation or free, the resident memory never
+// above what it was after the warm-up, and every frame's detections equal to that frame's first.
+TEST(LongRun, TenThousandFramesWithoutAllocationOrGrowth) {
+  const char* model_path = std::getenv("VEDET_INT8_MODEL");
+  const char* dir = std::getenv("VEDET_INT8_CASE");
+  ASSERT_TRUE(model_path && dir) << "set VEDET_INT8_MODEL and VEDET_INT8_CASE";
+  MappedFile file;
+  std::string err;
+  ASSERT_TRUE(file.open(model_path, &err)) << err;
+  Model model;
+  ASSERT_TRUE(model.load(file.data(), file.size(), &err)) << err;
+  const NpyArray a = load_npy(std::string(dir) + "/features.npy");
+  const NpyArray b = load_npy(std::string(dir) + "/prev_features.npy");
+  Rig rig;
+  for (int c = 0; c < model.cameras(); ++c) {
+    RigCamera cam;
+    cam.cam2lidar = model.cam2lidar()[c];
+    rig.cameras.push_back(cam);
+  }
+  const Motion motion = load_motion(std::string(dir) + "/motion.json", rig);
+  Session session;
+  ASSERT_TRUE(session.init(model, SessionOptions{2, nullptr, 0}, &err)) << err;
+
+  FrameInput in[2];
+  for (int f = 0; f < 2; ++f) {
+    in[f].features = (f == 0 ? a : b).data.data();
+    in[f].prev_features = (f == 0 ? b : a).data.data();
+    in[f].past_cam2lidar = motion.past_cam2lidar.data();
+    in[f].past_cameras = static_cast<int>(motion.past_cam2lidar.size());
+    in[f].mean_dt = motion.mean_dt();
+  }
+  const int cap = model.config().max_num;
+  std::vector<Detection> want[2], out(static_cast<size_t>(cap));
+  for (int f = 0; f < 2; ++f) {
+    int n = 0;
+    const char* e = session.run(in[f], out.data(), cap, &n);
+    ASSERT_EQ(e, nullptr) << e;
+    want[f].assign(out.begin(), out.begin() + n);
+  }
+  ASSERT_NE(std::memcmp(want[0].data(), want[1].data(),
+                        std::min(want[0].size(), want[1].size()) * sizeof(Detection)), 0)
+      << "the two frames must differ";
+  for (int f = 0; f < 2; ++f) {  // a second warm-up of each (pages first touched by the other)
+    int n = 0;
+    ASSERT_EQ(session.run(in[f], out.data(), cap, &n), nullptr);
+  }
+
+  constexpr int kFrames = 10000;
+  const long rss0 = resident_pages();
+  ASSERT_GT(rss0, 0);
+  long rss_max = rss0;
+  int mismatched = 0;
+  const Counts before = now();
+  for (int i = 0; i < kFrames; ++i) {
+    const int f = i % 2;
+    int n = 0;
+    const char* e = session.run(in[f], out.data(), cap, &n);
+    if (e || n != static_cast<int>(want[f].size()) ||
+        std::memcmp(out.data(), want[f].data(), static_cast<size_t>(n) * sizeof(Detection)) != 0)
+      ++mismatched;
+    if (i % 500 == 499) rss_max = std::max(rss_max, resident_pages());
+  }
+  const Counts after = now();
+  const long page_kib = ::sysconf(_SC_PAGESIZE) / 1024;
+  EXPECT_EQ(mismatched, 0) << "frames whose detections differ from that frame's first";
+  EXPECT_EQ(after.news - before.news, 0) << "operator new calls in " << kFrames << " frames";
+  EXPECT_EQ(after.mallocs - before.mallocs, 0) << "malloc calls in " << kFrames << " frames";
+  EXPECT_EQ(after.frees - before.frees, 0) << "frees in " << kFrames << " frames";
+  EXPECT_LE(rss_max, rss0) << "resident memory grew from " << rss0 * page_kib << " KiB to "
+                           << rss_max * page_kib << " KiB";
+  std::printf("%d frames: resident %ld KiB after the warm-up, at most %ld KiB during the run\n",
+              kFrames, rss0 * page_kib, rss_max * page_kib);
 }
 
 INSTANTIATE_TEST_SUITE_P(Threads, NoAllocRun,
