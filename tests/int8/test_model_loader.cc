@@ -887,6 +887,8 @@ TEST(ModelLoader, CheckedValuesAreRefusedWithTheirReason) {
                      "3 frames");
     c.expect_refused(c.field(cfg, fb::ModelConfig::VT_EMBED_DIMS), int32_t(1) << 20,
                      "model configuration", "embed_dims 2^20");
+    c.expect_refused(c.field(cfg, fb::ModelConfig::VT_NUM_QUERY), int32_t(1) << 30,
+                     "model configuration", "num_query 2^30");
     c.expect_refused(c.field(cfg, fb::ModelConfig::VT_FFN_DIMS), cfg->ffn_dims() * 2,
                      "buffer ffn_hidden does not match", "twice the FFN width");
   }
@@ -901,6 +903,8 @@ TEST(ModelLoader, CheckedValuesAreRefusedWithTheirReason) {
     ASSERT_TRUE(q);
     c.expect_refused(c.at(q->shape()->Data()), int64_t(q->shape()->Get(0) + 1),
                      "tensor query_points has shape", "query_points with a row too many");
+    c.expect_refused(c.at(q->shape()->Data()), int64_t(1) << 40, "tensor query_points has shape",
+                     "query_points declaring 2^40 rows");
     c.expect_refused(c.at(q->data()->Data()) + 8, std::numeric_limits<float>::quiet_NaN(),
                      "query_points: non-finite", "a NaN query point");
     const fb::Tensor* bias = c.tensor("l0.ffn1.b");
@@ -930,6 +934,12 @@ TEST(ModelLoader, CheckedValuesAreRefusedWithTheirReason) {
     const fb::MemoryPlan* plan = m->memory();
     const size_t arena = c.field(plan, fb::MemoryPlan::VT_ARENA_SIZE);
     c.expect_refused(arena, c.get<uint64_t>(arena) / 2, "memory plan:", "half the arena");
+    // Absurd sizes are refused by arithmetic against the configuration (nothing is allocated
+    // by load(); Session::init allocates only the verified plan's arena).
+    c.expect_refused(arena, uint64_t(100) << 30, "memory plan: an arena of 107374182400 bytes, but its buffers end at", "a 100 GiB arena");
+    c.expect_refused(arena, c.get<uint64_t>(arena) + 64, "but its buffers end at",
+                     "64 bytes more arena than the buffers reach");
+    c.expect_refused(arena, ~uint64_t(0), "memory plan:", "an arena of 2^64 - 1 bytes");
     const size_t scratch = c.field(plan, fb::MemoryPlan::VT_SCRATCH_SIZE);
     c.expect_refused(scratch, c.get<uint64_t>(scratch) + 64, "scratch size",
                      "64 more bytes of scratch");
@@ -941,6 +951,10 @@ TEST(ModelLoader, CheckedValuesAreRefusedWithTheirReason) {
                      "q misaligned");
     c.expect_refused(c.field(q, fb::ArenaBuffer::VT_SIZE), q->size() + 64, "buffer q",
                      "q larger than the decoder's");
+    c.expect_refused(c.field(q, fb::ArenaBuffer::VT_SIZE), uint64_t(1) << 40, "buffer q",
+                     "a 1 TiB buffer");
+    c.expect_refused(c.field(q, fb::ArenaBuffer::VT_OFFSET), uint64_t(1) << 62,
+                     "past the end of the arena", "q at offset 2^62");
   }
   {
     const fb::Calibration* cal = m->calibration();

@@ -63,4 +63,8 @@ const char* check_buffer_request(const BufferRequest& request);
 const char* verify_arena_plan(const BufferRequest* bufs, const uint64_t* offsets, size_t n,
                               uint64_t arena_size);
 
+// The arena a plan needs: max over buffers of offset + footprint (0 when n == 0), which is the
+// arena_size plan_arena reports. Only for a plan verify_arena_plan accepted (no overflow).
+uint64_t arena_plan_extent(const BufferRequest* bufs, const uint64_t* offsets, size_t n);
+
 }  // namespace vedet

@@ -339,6 +339,11 @@ bool Model::load(const void* data, size_t size, std::string* error) {
   if (plan->arena_size() > (uint64_t(1) << 40)) return fail(error, "memory plan: arena too large");
   if (const char* e = verify_arena_plan(req.data(), offs.data(), req.size(), plan->arena_size()))
     return fail(error, std::string("memory plan: ") + e);
+  // An arena larger than its buffers reach would only make a session allocate more.
+  if (const uint64_t end = arena_plan_extent(req.data(), offs.data(), req.size());
+      plan->arena_size() != end)
+    return fail(error, "memory plan: an arena of " + std::to_string(plan->arena_size()) +
+                           " bytes, but its buffers end at " + std::to_string(end));
   if (plan->scratch_size() != worker_scratch_bytes(dims_))
     return fail(error, "memory plan: per-worker scratch size does not match the decoder");
   arena_size_ = plan->arena_size();

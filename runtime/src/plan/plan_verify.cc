@@ -2,6 +2,8 @@
 // -fno-rtti (see sources.cmake) and allocation-free: every sum is checked before it is formed.
 #include "vedet/plan.h"
 
+#include <algorithm>
+
 namespace vedet {
 namespace {
 
@@ -23,6 +25,12 @@ const char* check_buffer_request(const BufferRequest& request) {
   if (request.size > UINT64_MAX - (uint64_t{request.alignment} - 1))
     return "buffer size rounded up to its alignment overflows uint64";
   return nullptr;
+}
+
+uint64_t arena_plan_extent(const BufferRequest* bufs, const uint64_t* offsets, size_t n) {
+  uint64_t end = 0;
+  for (size_t i = 0; i < n; ++i) end = std::max(end, offsets[i] + footprint(bufs[i]));
+  return end;
 }
 
 const char* verify_arena_plan(const BufferRequest* bufs, const uint64_t* offsets, size_t n,
