@@ -56,6 +56,34 @@ vedet::Motion to_motion(const py::array_t<double, py::array::c_style | py::array
   return m;
 }
 
+// One frame's arrays from Python, checked against the model: features [cameras, C, H, W], and for
+// a 2-frame model the past frame's and its motion (names as vedet-run's flags would give them).
+struct PyFrame {
+  vedet::NpyArray cur, past;
+  vedet::Motion motion;
+  std::string prev_name, motion_name;
+  const vedet::Motion* motion_or_null() const { return motion_name.empty() ? nullptr : &motion; }
+  const vedet::NpyArray* past_or_null() const { return prev_name.empty() ? nullptr : &past; }
+};
+
+PyFrame to_frame(const Features& features, const py::object& prev, const py::object& past_cam2lidar,
+                 const std::vector<double>& dt, int frames, const std::vector<int64_t>& want) {
+  PyFrame f;
+  f.cur = to_npy(features, "features", want);
+  if (frames == 2) {
+    if (prev.is_none() || past_cam2lidar.is_none())
+      throw py::value_error("a 2-frame model needs prev_features and motion");
+    f.past = to_npy(prev.cast<Features>(), "prev_features", want);
+    f.motion = to_motion(past_cam2lidar.cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(), dt,
+                         static_cast<int>(want[0]));
+    f.prev_name = "prev_features";
+    f.motion_name = "motion";
+  } else if (!prev.is_none() || !past_cam2lidar.is_none()) {
+    throw py::value_error("a single-frame model takes no prev_features or motion");
+  }
+  return f;
+}
+
 py::list detections_list(const vedet::ModelConfig& cfg, const std::vector<vedet::Detection>& dets) {
   py::list out;
   for (const vedet::Detection& d : dets) {
@@ -115,26 +143,12 @@ class Int8Model {
                const std::vector<double>& dt) {
     const vedet::int8::Model& m = *job_.model;
     const std::vector<int64_t> want = {m.cameras(), m.config().embed_dims, m.layout().feat_h, m.layout().feat_w};
-    const vedet::NpyArray cur = to_npy(features, "features", want);
-    vedet::NpyArray past;
-    vedet::Motion motion;
-    std::string prev_name, motion_name;
-    if (m.config().frames == 2) {
-      if (prev.is_none() || past_cam2lidar.is_none())
-        throw py::value_error("a 2-frame model needs prev_features and motion");
-      past = to_npy(prev.cast<Features>(), "prev_features", want);
-      motion = to_motion(past_cam2lidar.cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(), dt,
-                         m.cameras());
-      prev_name = "prev_features";
-      motion_name = "motion";
-    } else if (!prev.is_none() || !past_cam2lidar.is_none()) {
-      throw py::value_error("a single-frame model takes no prev_features or motion");
-    }
+    const PyFrame f = to_frame(features, prev, past_cam2lidar, dt, m.config().frames, want);
     vedet::fp::FrameOutput out;
     {
       py::gil_scoped_release nogil;
-      vedet::load_int8_frame(job_, "features", prev_name, motion_name, motion_name.empty() ? nullptr : &motion,
-                             &cur, prev_name.empty() ? nullptr : &past);
+      vedet::load_int8_frame(job_, "features", f.prev_name, f.motion_name, f.motion_or_null(), &f.cur,
+                             f.past_or_null());
       vedet::run_int8_job(job_, false, out);
     }
     return detections_list(m.config(), out.detections);
@@ -170,25 +184,12 @@ class FloatModel {
     const vedet::ImageLayout l = vedet::image_layout(job_->rig, cfg.feature_stride);
     const int cams = static_cast<int>(job_->rig.cameras.size());
     const std::vector<int64_t> want = {cams, cfg.embed_dims, l.feat_h, l.feat_w};
-    const vedet::NpyArray cur = to_npy(features, "features", want);
-    vedet::NpyArray past;
-    vedet::Motion motion;
-    std::string prev_name, motion_name;
-    if (cfg.frames == 2) {
-      if (prev.is_none() || past_cam2lidar.is_none())
-        throw py::value_error("a 2-frame model needs prev_features and motion");
-      past = to_npy(prev.cast<Features>(), "prev_features", want);
-      motion = to_motion(past_cam2lidar.cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(), dt, cams);
-      prev_name = "prev_features";
-      motion_name = "motion";
-    } else if (!prev.is_none() || !past_cam2lidar.is_none()) {
-      throw py::value_error("a single-frame model takes no prev_features or motion");
-    }
+    const PyFrame f = to_frame(features, prev, past_cam2lidar, dt, cfg.frames, want);
     vedet::fp::FrameOutput out;
     {
       py::gil_scoped_release nogil;
-      vedet::load_float_frame(*job_, "features", prev_name, motion_name, motion_name.empty() ? nullptr : &motion,
-                              &cur, prev_name.empty() ? nullptr : &past);
+      vedet::load_float_frame(*job_, "features", f.prev_name, f.motion_name, f.motion_or_null(), &f.cur,
+                              f.past_or_null());
       job_->decoder->run(job_->input(), out);
     }
     return detections_list(cfg, out.detections);

@@ -28,18 +28,29 @@ void check_finite(const std::string& path, const NpyArray& a) {
       throw Error(path, "non-finite value (NaN or Inf) at flat index " + std::to_string(i));
 }
 
-}  // namespace
-
-FloatJob load_float_model(const FloatJobFiles& f, const fp::FloatOptions& options) {
+// The configuration and rig of a job (checked against each other).
+FloatJob load_float_setup(const FloatJobFiles& f) {
   FloatJob job;
   job.cfg = load_config(f.config);
   job.rig = load_rig(f.rig);
   if (std::string e = validate_rig(job.rig, job.cfg.feature_stride); !e.empty())
     throw Error(f.rig, e);
   job.config_path = f.config;
+  return job;
+}
+
+// The checkpoint's decoder weights, and the float decoder on them.
+void load_float_weights(FloatJob& job, const FloatJobFiles& f, const fp::FloatOptions& options) {
   const TensorMap tensors = read_checkpoint(f.checkpoint);
   fp::FloatWeights w = decoder_weights(tensors, job.cfg, f.checkpoint);
   job.decoder.reset(new fp::FloatDecoder(job.cfg, job.rig, std::move(w), options));
+}
+
+}  // namespace
+
+FloatJob load_float_model(const FloatJobFiles& f, const fp::FloatOptions& options) {
+  FloatJob job = load_float_setup(f);
+  load_float_weights(job, f, options);
   return job;
 }
 
@@ -69,16 +80,9 @@ void load_float_frame(FloatJob& job, const std::string& features, const std::str
 
 FloatJob load_float_job(const FloatJobFiles& f, const fp::FloatOptions& options) {
   // The frame's files are read before the checkpoint, so that a bad input fails fast.
-  FloatJob job;
-  job.cfg = load_config(f.config);
-  job.rig = load_rig(f.rig);
-  if (std::string e = validate_rig(job.rig, job.cfg.feature_stride); !e.empty())
-    throw Error(f.rig, e);
-  job.config_path = f.config;
+  FloatJob job = load_float_setup(f);
   load_float_frame(job, f.features, f.prev_features, f.motion);
-  const TensorMap tensors = read_checkpoint(f.checkpoint);
-  fp::FloatWeights w = decoder_weights(tensors, job.cfg, f.checkpoint);
-  job.decoder.reset(new fp::FloatDecoder(job.cfg, job.rig, std::move(w), options));
+  load_float_weights(job, f, options);
   return job;
 }
 
