@@ -21,6 +21,16 @@ using nlohmann::json;
 
 namespace {
 
+// The optional velocity [vx, vy] (absent or null: none).
+void read_velocity(const std::string& path, const json& d, const std::string& where, Box* b) {
+  auto v = d.find("velocity");
+  if (v == d.end() || v->is_null()) return;
+  const std::vector<double> vel = ju::numbers(path, *v, where + ".velocity", 2);
+  b->has_velocity = true;
+  b->velocity[0] = vel[0];
+  b->velocity[1] = vel[1];
+}
+
 Box parse_box(const std::string& path, const json& d, const std::string& where, bool with_score) {
   if (!d.is_object()) throw Error(path, where + " must be an object");
   Box b;
@@ -39,13 +49,7 @@ Box parse_box(const std::string& path, const json& d, const std::string& where, 
     if (!(b.size[k] > 0)) throw Error(path, where + ".size must be positive");
   }
   b.yaw = ju::number(path, ju::member(path, d, "yaw"), where + ".yaw");
-  auto v = d.find("velocity");
-  if (v != d.end() && !v->is_null()) {
-    const std::vector<double> vel = ju::numbers(path, *v, where + ".velocity", 2);
-    b.has_velocity = true;
-    b.velocity[0] = vel[0];
-    b.velocity[1] = vel[1];
-  }
+  read_velocity(path, d, where, &b);
   return b;
 }
 
@@ -132,13 +136,7 @@ bool parse_devkit_box(const std::string& path, const json& d, const std::string&
   // The devkit's quaternion_yaw: the heading of the rotated x axis in the xy plane.
   const Mat3 r = matrix_from_quat({q[0], q[1], q[2], q[3]});
   b.yaw = std::atan2(r[1][0], r[0][0]);
-  auto v = d.find("velocity");
-  if (v != d.end() && !v->is_null()) {
-    const std::vector<double> vel = ju::numbers(path, *v, where + ".velocity", 2);
-    b.has_velocity = true;
-    b.velocity[0] = vel[0];
-    b.velocity[1] = vel[1];
-  }
+  read_velocity(path, d, where, &b);
   auto e = d.find("ego_translation");
   if (e != d.end()) {
     const std::vector<double> et = ju::numbers(path, *e, where + ".ego_translation", 3);

@@ -343,8 +343,6 @@ def main():
             b["rotation"] = qmul(np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)]), np.array(b["rotation"])).tolist()
             b["size"] = (np.array(b["size"]) * rng.uniform(0.8, 1.2, 3)).tolist()
             b["velocity"] = (np.array(b["velocity"]) + rng.normal(0, 0.5, 2)).tolist()
-            e_t = np.array(b["ego_translation"])
-            b["ego_translation"] = e_t.tolist()
     man_by = {f["id"]: f for f in man["frames"]}
     for tok, boxes in gt_moved.items():
         e0 = np.array(man_by[tok]["ego2global"]["translation"])
