@@ -41,6 +41,12 @@ function(int8_gtests target)
   file(WRITE ${include_file} "if(${target}_TESTS)
   set_tests_properties(\${${target}_TESTS} PROPERTIES LABELS \"int8;unit\"
     FIXTURES_REQUIRED vedet_int8_model ENVIRONMENT \"${INT8_ENV}\" TIMEOUT 300)
+  # The 10,000-frame run (about a minute on 2 threads) starts early, not at the tail.
+  foreach(t \${${target}_TESTS})
+    if(t MATCHES \"LongRun\")
+      set_tests_properties(\${t} PROPERTIES COST 60)
+    endif()
+  endforeach()
 endif()
 ")
   set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${include_file})
