@@ -375,7 +375,7 @@ class Tensors {
   // Plain linear: int8 out = requant(W a + bias), input zero point folded into the bias.
   void linear(const std::string& name, const QuantLinear& q, const ActQ& in, const ActQ& out,
               bool relu) {
-    packed_weights(name + ".w", q);
+    packed_weights(name + constant::kWeights, q);
     std::vector<int32_t> bias(q.n), mult(2 * static_cast<size_t>(q.n));
     for (int o = 0; o < q.n; ++o) {
       int64_t wsum = 0;
@@ -386,18 +386,18 @@ class Tensors {
       mult[2 * o] = m.multiplier();
       mult[2 * o + 1] = m.shift();
     }
-    values(name + ".b", fb::DType::Int32, {q.n}, bias, true);
-    values(name + ".m", fb::DType::Int32, {q.n, 2}, mult, true);
+    values(name + constant::kBias, fb::DType::Int32, {q.n}, bias, true);
+    values(name + constant::kMultipliers, fb::DType::Int32, {q.n, 2}, mult, true);
     const int32_t omin = out.bits == 16 ? -32768 : (out.bits == 13 ? -4095 : -128);
     const int32_t omax = out.bits == 16 ? 32767 : (out.bits == 13 ? 4095 : 127);
     const int32_t lo = relu ? std::max(out.zp, omin) : omin;
-    values(name + ".out", fb::DType::Int32, {3}, std::vector<int32_t>{out.zp, lo, omax}, true);
+    values(name + constant::kOutput, fb::DType::Int32, {3}, std::vector<int32_t>{out.zp, lo, omax}, true);
   }
 
   // Linear whose int32 accumulator leaves the integer domain (class logits, box code):
   // value = (acc + b) * scale[o].
   void linear_acc(const std::string& name, const QuantLinear& q, const ActQ& in) {
-    packed_weights(name + ".w", q);
+    packed_weights(name + constant::kWeights, q);
     std::vector<int32_t> bias(q.n);
     std::vector<float> scale(q.n);
     for (int o = 0; o < q.n; ++o) {
@@ -407,19 +407,19 @@ class Tensors {
       bias[o] = checked_bias(q.bias[o] / acc_scale - static_cast<double>(in.zp) * wsum, name);
       scale[o] = static_cast<float>(acc_scale);
     }
-    values(name + ".b", fb::DType::Int32, {q.n}, bias, true);
-    values(name + ".scale", fb::DType::Float32, {q.n}, scale, true);
+    values(name + constant::kBias, fb::DType::Int32, {q.n}, bias, true);
+    values(name + constant::kScale, fb::DType::Float32, {q.n}, scale, true);
   }
 
   // Dual linear W a + W b (symmetric inputs), bias in a's accumulator units. Multipliers are
-  // written for each scale of b given (the cross-attention key has one per frame).
+  // written for each (name suffix, scale of b) given (the cross-attention key has one per frame).
   void dual_linear(const std::string& name, const QuantLinear& q, const ActQ& a,
                    const std::vector<std::pair<std::string, ActQ>>& bs, const ActQ& out) {
-    packed_weights(name + ".w", q);
+    packed_weights(name + constant::kWeights, q);
     std::vector<int32_t> bias(q.n);
     for (int o = 0; o < q.n; ++o)
       bias[o] = checked_bias(q.bias[o] / (a.scale * q.w_scale[o]), name);
-    values(name + ".b", fb::DType::Int32, {q.n}, bias, true);
+    values(name + constant::kBias, fb::DType::Int32, {q.n}, bias, true);
     for (const auto& [suffix, b] : bs) {
       std::vector<int32_t> mult(3 * static_cast<size_t>(q.n));
       for (int o = 0; o < q.n; ++o) {
@@ -429,10 +429,10 @@ class Tensors {
         mult[3 * o + 1] = m.mb;
         mult[3 * o + 2] = m.n;
       }
-      values(name + ".m" + suffix, fb::DType::Int32, {q.n, 3}, mult, true);
+      values(name + suffix, fb::DType::Int32, {q.n, 3}, mult, true);
     }
     const int32_t lo = out.bits == 13 ? -4095 : -128, hi = out.bits == 13 ? 4095 : 127;
-    values(name + ".out", fb::DType::Int32, {3}, std::vector<int32_t>{out.zp, lo, hi}, true);
+    values(name + constant::kOutput, fb::DType::Int32, {3}, std::vector<int32_t>{out.zp, lo, hi}, true);
   }
 
   void layernorm(const std::string& name, const fp::LayerNormW& ln, const ActQ& in,
@@ -442,10 +442,10 @@ class Tensors {
                                   static_cast<int32_t>(ln.gamma.size()), in.scale, out.scale,
                                   out.zp, in.bits, 1e-5, &q))
       throw Error("quantisation: LayerNorm " + name + " parameters are out of range");
-    values(name + ".g", fb::DType::Int32, {q.channels}, q.gamma, true);
-    values(name + ".b", fb::DType::Int32, {q.channels}, q.beta, true);
-    values(name + ".eps", fb::DType::Int64, {1}, std::vector<int64_t>{q.eps_term}, true);
-    values(name + ".p", fb::DType::Int32, {3},
+    values(name + constant::kGamma, fb::DType::Int32, {q.channels}, q.gamma, true);
+    values(name + constant::kBeta, fb::DType::Int32, {q.channels}, q.beta, true);
+    values(name + constant::kEpsilon, fb::DType::Int64, {1}, std::vector<int64_t>{q.eps_term}, true);
+    values(name + constant::kLayerNormParams, fb::DType::Int32, {3},
            std::vector<int32_t>{q.input_bits, q.gamma_shift, q.out_zero_point}, true);
   }
 
@@ -532,8 +532,12 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     throw Error("--qk-bits: expected 8 or 13, got " + std::to_string(opt.qk_bits));
   const int reg_bits = int16_group("box-hidden") ? 16 : 8;
   const int token_bits = int16_group("token-weights") ? 16 : 8;
-  const int8::DecoderDims d =
-      int8::decoder_dims(cfg, cams, layout, nvalid, opt.qk_bits, reg_bits, token_bits);
+  const int8::DecoderDims d = [&] {
+    int8::DecoderDims dd =
+        int8::decoder_dims(cfg, cams, layout, nvalid, opt.qk_bits, reg_bits, token_bits);
+    dd.smoothing = opt.smooth_alpha > 0;
+    return dd;
+  }();
   const Kind qk_kind = opt.qk_bits == 8 ? Kind::kSymmetric : Kind::kQk13;
   const int C = d.C, M = d.M, L = d.L;
 
@@ -700,8 +704,8 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     for (int i = 0; i < kernels::kSinTableSize; ++i)
       sin_table[i] = static_cast<int8_t>(quant::round_half_up(
           127.0 * std::sin(2.0 * M_PI * i / kernels::kSinTableSize)));
-    t.values("valid_cells", fb::DType::Int32, {nvalid}, valid);
-    if (smooth) t.values("token_smooth", fb::DType::Float32, {C}, smooth_s);
+    t.values(constant::kValidCells, fb::DType::Int32, {nvalid}, valid);
+    if (smooth) t.values(constant::kTokenSmooth, fb::DType::Float32, {C}, smooth_s);
     t.values(stage::kKeyPosCur, fb::DType::Int8, {d.tokens_per_frame(), C},
              quantize_values(kp_cur, q_kpc));
     {
@@ -711,15 +715,15 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
             quant::quantize_value(first.query_pos[i], q_qp.scale, 0, -32768, 32767));
       t.values(stage::kQueryPos, fb::DType::Int16, {M, C}, qp);
     }
-    t.values("query_points", fb::DType::Float32, {M, 3}, w.query_points);
+    t.values(constant::kQueryPoints, fb::DType::Float32, {M, 3}, w.query_points);
     if (two) {
       const ActQ q_fourier{1.0 / 127.0, 0, 8};
       std::vector<int64_t> freq(d.bands);
       for (int b = 0; b < d.bands; ++b)
         freq[b] = quant::round_half_up(std::ldexp(
             fourier_frequency(b, d.bands, cfg.max_frequency), kernels::kFourierFreqFracBits));
-      t.values("pe.freq", fb::DType::Int64, {d.bands}, freq);
-      t.values("pe.sin", fb::DType::Int8, {kernels::kSinTableSize}, sin_table);
+      t.values(constant::kPeFreq, fb::DType::Int64, {d.bands}, freq);
+      t.values(constant::kPeSin, fb::DType::Int8, {kernels::kSinTableSize}, sin_table);
       // Unit viewing directions of every unpadded cell in camera coordinates, Q.30.
       std::vector<int32_t> dirs(static_cast<size_t>(cams) * nvalid * 3);
       const Mat3 identity{{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
@@ -733,7 +737,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
                 quant::round_half_up(std::ldexp(r[j], kernels::kGeomFracBits)));
         }
       }
-      t.values("pe.dirs", fb::DType::Int32, {cams, nvalid, 3}, dirs);
+      t.values(constant::kPeDirs, fb::DType::Int32, {cams, nvalid, 3}, dirs);
 
       // First layer, split into the per-camera columns (centre, quaternion) and the per-token
       // ray columns, with one per-channel scale over the whole row.
@@ -747,10 +751,10 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       for (int half = 0; half < 2; ++half)
         for (int j = gc; j < g; ++j)
           for (int b = 0; b < d.bands; ++b) ray_cols.push_back(half * g * d.bands + j * d.bands + b);
-      t.packed_weights("pe.l0.cam.w", select_columns(w1, cam_cols));
+      t.packed_weights(constant::kPeCameraWeights, select_columns(w1, cam_cols));
       const QuantLinear w1r = select_columns(w1, ray_cols);
-      t.linear("pe.l0", w1r, q_fourier, q_pe_pre[0], false);  // .w = the ray columns
-      t.lut("pe.gelu0", q_pe_pre[0], q_pe_h[0]);
+      t.linear(constant::kPeLinear + std::string("0"), w1r, q_fourier, q_pe_pre[0], false);  // .w = the ray columns
+      t.lut(constant::kPeGelu + std::string("0"), q_pe_pre[0], q_pe_h[0]);
       for (size_t i = 1; i < w.input_pe.size(); ++i) {
         const bool last = i + 1 == w.input_pe.size();
         fp::LinearW li = w.input_pe[i];
@@ -760,9 +764,9 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
             li.b[o] /= smooth_s[o];
           }
         const QuantLinear qi = quantize_linear(li, 0, li.out);
-        t.linear("pe.l" + std::to_string(i), qi, q_pe_h[i - 1], last ? q_kpp : q_pe_pre[i],
+        t.linear(constant::kPeLinear + std::to_string(i), qi, q_pe_h[i - 1], last ? q_kpp : q_pe_pre[i],
                  false);
-        if (!last) t.lut("pe.gelu" + std::to_string(i), q_pe_pre[i], q_pe_h[i]);
+        if (!last) t.lut(constant::kPeGelu + std::to_string(i), q_pe_pre[i], q_pe_h[i]);
       }
     }
   }
@@ -796,15 +800,15 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       std::vector<int16_t> row(C);
       for (int c = 0; c < C; ++c)
         row[c] = static_cast<int16_t>(quant::quantize_value(x0v[c], x0.scale, 0, -32768, 32767));
-      t.values(n("x0.const"), fb::DType::Int16, {C}, row, true);
+      t.values(n(constant::kX0Const), fb::DType::Int16, {C}, row, true);
       const std::vector<float>& q0 = observer.constant(l0_cross_q);
       if (cq.bits == 13) {
         std::vector<int16_t> v(q0.size());
         for (size_t i = 0; i < v.size(); ++i)
           v[i] = static_cast<int16_t>(quant::quantize_value(q0[i], cq.scale, 0, -4095, 4095));
-        t.values(n("cross.q.const"), fb::DType::Int16, {M, C}, v, true);
+        t.values(n(constant::kCrossQConst), fb::DType::Int16, {M, C}, v, true);
       } else {
-        t.values(n("cross.q.const"), fb::DType::Int8, {M, C}, quantize_values(q0, cq), true);
+        t.values(n(constant::kCrossQConst), fb::DType::Int8, {M, C}, quantize_values(q0, cq), true);
       }
     } else {
       // self-attention: query = key = x + query_pos, value = x
@@ -819,10 +823,10 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
       t.linear(n(stage::kSelfQ), qlin(dl.self_attn.in_proj, 0, C, n(stage::kSelfQin), qw), sqin, sq, false);
       t.linear(n(stage::kSelfK), qlin(dl.self_attn.in_proj, C, C, n(stage::kSelfQin), qw), sqin, sk, false);
       t.linear(n(stage::kSelfV), qlin(dl.self_attn.in_proj, 2 * C, C, int8::layer_tensor(l - 1, stage::kX2), qw), q_x, sv, false);
-      t.softmax(n("self.softmax"), sq, sk, sv, satt, d.hd, prob_one, M);
+      t.softmax(n(constant::kSelfSoftmax), sq, sk, sv, satt, d.hd, prob_one, M);
       t.linear(n(stage::kSelfOut), qlin(dl.self_attn.out_proj, 0, C, n(stage::kSelfAtt), qw), satt, sout, false);
-      t.add(n("add0"), q_x, sout, r0);
-      t.layernorm(n("norm0"), dl.norm_self, r0, x0);
+      t.add(n(constant::kAdd0), q_x, sout, r0);
+      t.layernorm(n(constant::kNorm0), dl.norm_self, r0, x0);
       const ActQ cqin = from_stats(n(stage::kCrossQin), Kind::kResidual16);
       t.add(n(stage::kCrossQin), x0, q_qp, cqin);
       t.linear(n(stage::kCrossQ), qlin(dl.cross_attn.in_proj, 0, C, n(stage::kCrossQin), qw), cqin, cq, false);
@@ -839,46 +843,55 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     const ActQ cout = from_stats(n(stage::kCrossOut), Kind::kResidual16);
     const ActQ r1 = from_stats(n(stage::kRes1), Kind::kResidual16);
     const ActQ x1 = from_stats(n(stage::kX1), Kind::kResidual16);
-    std::vector<std::pair<std::string, ActQ>> kpos = {{"", q_kpc}};
-    if (two) kpos.push_back({"_past", q_kpp});
+    // Per frame: the key's positional encoding, and the names of its multipliers (dual
+    // linear) or of its concatenated-key linear (12-bit token weights).
+    struct FrameKey {
+      const char* mult_suffix;
+      const char* cat_stem;
+      ActQ pos;
+    };
+    std::vector<FrameKey> kpos = {{constant::kMultipliers, constant::kCrossKCat, q_kpc}};
+    if (two) kpos.push_back({constant::kMultipliersPast, constant::kCrossKCatPast, q_kpp});
     if (token_bits == 16) {
       // K = W_a X + W_b P as one s16s16 GEMM over [X | P] (widened to int16 at run time):
       // per frame, the two halves of the weights carry the inputs' scales (see concat_key).
-      for (const auto& [suffix, b] : kpos) {
-        const QuantLinear qc = concat_key(cross_in, C, C, q_feat, b,
+      for (const FrameKey& f : kpos) {
+        const QuantLinear qc = concat_key(cross_in, C, C, q_feat, f.pos,
                                           gptq ? observer.gram(stage::kFeatures) : nullptr, &gptq_pool);
-        t.linear(n("cross.k.cat") + suffix, qc, ActQ{q_feat.scale, 0, 16}, ck, false);
+        t.linear(n(f.cat_stem), qc, ActQ{q_feat.scale, 0, 16}, ck, false);
       }
       t.linear(n(stage::kCrossV), qlin(cross_in, 2 * C, C, stage::kFeatures, 16), q_feat, cv,
                false);
     } else {
-      t.dual_linear(n(stage::kCrossK), qlin(cross_in, C, C, stage::kTokensXp), q_feat, kpos,
+      std::vector<std::pair<std::string, ActQ>> mults;
+      for (const FrameKey& f : kpos) mults.push_back({f.mult_suffix, f.pos});
+      t.dual_linear(n(stage::kCrossK), qlin(cross_in, C, C, stage::kTokensXp), q_feat, mults,
                     ck);
       t.linear(n(stage::kCrossV), qlin(cross_in, 2 * C, C, stage::kFeatures), q_feat, cv,
                false);
     }
-    t.softmax(n("cross.softmax"), cq, ck, cv, catt, d.hd, prob_one, d.tokens());
+    t.softmax(n(constant::kCrossSoftmax), cq, ck, cv, catt, d.hd, prob_one, d.tokens());
     t.linear(n(stage::kCrossOut), qlin(dl.cross_attn.out_proj, 0, C, n(stage::kCrossAtt), qw), catt, cout, false);
-    t.add(n("add1"), x0, cout, r1);
-    t.layernorm(n("norm1"), dl.norm_cross, r1, x1);
+    t.add(n(constant::kAdd1), x0, cout, r1);
+    t.layernorm(n(constant::kNorm1), dl.norm_cross, r1, x1);
     // FFN
     const ActQ fh = from_stats(n(stage::kFfnHidden), Kind::kRelu16);
     const ActQ fout = from_stats(n(stage::kFfnOut), Kind::kResidual16);
     const ActQ r2 = from_stats(n(stage::kRes2), Kind::kResidual16);
     const ActQ x2 = from_stats(n(stage::kX2), Kind::kResidual16);
-    t.linear(n("ffn1"), qlin(dl.ffn1, 0, dl.ffn1.out, n(stage::kX1), qw), x1, fh, true);
-    t.linear(n("ffn2"), qlin(dl.ffn2, 0, C, n(stage::kFfnHidden), qw), fh, fout, false);
-    t.add(n("add2"), x1, fout, r2);
-    t.layernorm(n("norm2"), dl.norm_ffn, r2, x2);
+    t.linear(n(constant::kFfn1), qlin(dl.ffn1, 0, dl.ffn1.out, n(stage::kX1), qw), x1, fh, true);
+    t.linear(n(constant::kFfn2), qlin(dl.ffn2, 0, C, n(stage::kFfnHidden), qw), fh, fout, false);
+    t.add(n(constant::kAdd2), x1, fout, r2);
+    t.layernorm(n(constant::kNorm2), dl.norm_ffn, r2, x2);
     // post norm and heads
     const ActQ o = from_stats(n(stage::kLayerOut), Kind::kResidual16);
-    t.layernorm(n("post_norm"), w.post_norm, x2, o);
+    t.layernorm(n(constant::kPostNorm), w.post_norm, x2, o);
     // Head weights in int16 (--int16 head-weights) where the input is int16: the class head and
     // the box branch's first layer always, the later ones with int16 hidden activations.
-    t.linear_acc(n("cls"), qlin(dl.cls, 0, dl.cls.out, n(stage::kLayerOut), hw), o);
+    t.linear_acc(n(constant::kCls), qlin(dl.cls, 0, dl.cls.out, n(stage::kLayerOut), hw), o);
     ActQ rin = o;
     for (size_t i = 0; i < dl.reg.size(); ++i) {
-      const std::string rn = n("reg") + std::to_string(i);
+      const std::string rn = n(constant::kReg) + std::to_string(i);
       const QuantLinear qr = qlin(dl.reg[i], 0, dl.reg[i].out,
                                   i == 0 ? n(stage::kLayerOut) : n(stage::kRegHidden) + std::to_string(i - 1),
                                   i == 0 || reg_bits == 16 ? hw : 8);

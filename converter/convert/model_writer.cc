@@ -1,7 +1,7 @@
 #include "model_writer.h"
 
 #include <cstdio>
-#include <set>
+#include <map>
 
 #include "vedet/error.h"
 #include "vedet/host/output_file.h"
@@ -15,9 +15,26 @@ void ModelWriter::add_tensor(const std::string& name, fb::DType dtype, std::vect
 }
 
 uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
-  std::set<std::string> names;
+  std::map<std::string, int32_t> index;
   for (const Pending& p : tensors_)
-    if (!names.insert(p.name).second) throw Error("converter: tensor " + p.name + " written twice");
+    if (!index.emplace(p.name, static_cast<int32_t>(index.size())).second)
+      throw Error("converter: tensor " + p.name + " written twice");
+  // Every operator's constants by index; every tensor read by some operator.
+  std::vector<std::vector<int32_t>> constants;
+  std::vector<bool> read(tensors_.size(), false);
+  for (const int8::OpSpec& o : m.operators) {
+    constants.emplace_back();
+    for (const std::string& c : o.constants) {
+      auto it = index.find(c);
+      if (it == index.end())
+        throw Error("converter: operator " + std::string(o.name) + " reads tensor " + c +
+                    ", which was not written");
+      constants.back().push_back(it->second);
+      read[it->second] = true;
+    }
+  }
+  for (size_t i = 0; i < tensors_.size(); ++i)
+    if (!read[i]) throw Error("converter: tensor " + tensors_[i].name + " is read by no operator");
 
   flatbuffers::FlatBufferBuilder b(1 << 20);
   std::vector<flatbuffers::Offset<fb::Tensor>> tensors;
@@ -80,11 +97,12 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
   const auto acts_vec = b.CreateVector(acts);
 
   std::vector<flatbuffers::Offset<fb::Operator>> ops;
-  for (const int8::OpSpec& o : m.operators) {
+  for (size_t i = 0; i < m.operators.size(); ++i) {
+    const int8::OpSpec& o = m.operators[i];
     std::vector<int32_t> in(o.reads.begin(), o.reads.end()), out(o.writes.begin(), o.writes.end());
     ops.push_back(fb::CreateOperator(b, static_cast<fb::OpKind>(o.kind), b.CreateString(o.name),
                                      o.layer, b.CreateVector(in), b.CreateVector(out),
-                                     o.dumps_only));
+                                     o.dumps_only, b.CreateVector(constants[i])));
   }
   const auto ops_vec = b.CreateVector(ops);
 

@@ -539,10 +539,12 @@ ByteMap map_model(const uint8_t* buf, size_t size) {
                   {O::VT_LAYER, 4, C, "layer"},
                   {O::VT_INPUTS, 4, S, "inputs"},
                   {O::VT_OUTPUTS, 4, S, "outputs"},
-                  {O::VT_DUMPS_ONLY, 1, C, "dumps_only"}});
+                  {O::VT_DUMPS_ONLY, 1, C, "dumps_only"},
+                  {O::VT_CONSTANTS, 4, S, "constants"}});
       mark_string(map, o->name(), S, C, w + " name");
       mark_vector(map, o->inputs(), C, C, w + " inputs");
       mark_vector(map, o->outputs(), C, C, w + " outputs");
+      mark_vector(map, o->constants(), C, C, w + " constants");
     }
   }
 
@@ -774,6 +776,74 @@ TEST(ModelLoader, OperatorListIsVerified) {
     EXPECT_TRUE(one_line(err));
   }
   // Unpatched, it loads.
+  Model m;
+  std::string err;
+  EXPECT_TRUE(m.load(g.place(orig.data(), orig.size()), orig.size(), &err)) << err;
+}
+
+// The operators' constants (indices into the tensors), patched in place: an index out of
+// range, an index naming another tensor, a list one too short, and a tensor no operator reads.
+TEST(ModelLoader, OperatorConstantsAreVerified) {
+  REQUIRE_CASE();
+  const std::vector<uint8_t>& orig = the_case().bytes;
+  const fb::Model* m0 = fb::GetModel(orig.data());
+  auto at = [&](const void* p) {
+    return static_cast<size_t>(static_cast<const uint8_t*>(p) - orig.data());
+  };
+  const auto* ts = m0->tensors();
+  int32_t query_points = -1;
+  for (flatbuffers::uoffset_t i = 0; i < ts->size(); ++i)
+    if (ts->Get(i)->name()->str() == "query_points") query_points = static_cast<int32_t>(i);
+  ASSERT_GE(query_points, 0);
+  // Operator 0 quantises the features: it reads valid_cells and (a smoothed model) token_smooth.
+  const fb::Operator* first = m0->operators()->Get(0);
+  ASSERT_EQ(first->constants()->size(), 2u);
+  ASSERT_EQ(ts->Get(first->constants()->Get(0))->name()->str(), "valid_cells");
+  ASSERT_EQ(ts->Get(first->constants()->Get(1))->name()->str(), "token_smooth");
+  const size_t list = at(first->constants()->data());
+  const size_t length = list - 4;  // a flatbuffers vector's element count precedes its data
+  const int32_t ntensors = static_cast<int32_t>(ts->size());
+  struct Patch {
+    const char* what;
+    std::vector<std::pair<size_t, int32_t>> values;
+    const char* expect;
+  };
+  const size_t smoothing = [&] {
+    const auto* cal = reinterpret_cast<const flatbuffers::Table*>(m0->calibration());
+    const auto fo = cal->GetOptionalFieldOffset(fb::Calibration::VT_SMOOTHING);
+    return fo ? at(m0->calibration()) + fo : size_t(0);
+  }();
+  ASSERT_NE(smoothing, 0u);
+  const std::vector<Patch> patches = {
+      {"constant index out of range", {{list, ntensors}}, "constant index"},
+      {"negative constant index", {{list, -1}}, "out of range"},
+      {"an index naming another tensor", {{list, query_points}},
+       "constant 0 is tensor query_points, the decoder's schedule reads valid_cells there"},
+      {"a list one too short", {{length, 1}}, "lists 1 constants, the decoder's schedule 2"},
+  };
+  GuardedBuffer g(orig.size());
+  for (const Patch& p : patches) {
+    std::vector<uint8_t> b = orig;
+    for (const auto& [off, v] : p.values) std::memcpy(b.data() + off, &v, 4);
+    Model m;
+    std::string err;
+    EXPECT_FALSE(m.load(g.place(b.data(), b.size()), b.size(), &err)) << p.what;
+    EXPECT_NE(err.find(p.expect), std::string::npos) << p.what << ": " << err;
+    EXPECT_NE(err.find("operator"), std::string::npos) << p.what << ": " << err;
+    EXPECT_TRUE(one_line(err)) << p.what;
+  }
+  // Smoothing off and operator 0's list shortened to match: token_smooth is read by nobody.
+  {
+    std::vector<uint8_t> b = orig;
+    b[smoothing] = 0;
+    const int32_t one = 1;
+    std::memcpy(b.data() + length, &one, 4);
+    Model m;
+    std::string err;
+    EXPECT_FALSE(m.load(g.place(b.data(), b.size()), b.size(), &err));
+    EXPECT_NE(err.find("tensor token_smooth is read by no operator"), std::string::npos) << err;
+    EXPECT_TRUE(one_line(err));
+  }
   Model m;
   std::string err;
   EXPECT_TRUE(m.load(g.place(orig.data(), orig.size()), orig.size(), &err)) << err;

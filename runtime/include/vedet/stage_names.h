@@ -44,4 +44,56 @@ constexpr const char* kLayerOut = "o";  // the post-norm output the heads read
 constexpr const char* kRegHidden = "reg.h";
 
 }  // namespace stage
+
+// The model file's constants: each operator lists the tensors it reads (Operator.constants),
+// named "<stem><suffix>", a layer's prefixed by layer_tensor(): "l3.ffn1.w". Stems that are not
+// stage names are written here; the suffixes of each parameter group are the order in which
+// decoder_schedule() lists them and Model::prepare binds them.
+namespace constant {
+
+constexpr const char* kValidCells = "valid_cells";    // int32: the unpadded cells of a camera
+constexpr const char* kTokenSmooth = "token_smooth";  // float: per-channel smoothing factors
+constexpr const char* kQueryPoints = "query_points";  // float [M x 3]: the reference points
+// The past frame's positional encoding.
+constexpr const char* kPeFreq = "pe.freq";
+constexpr const char* kPeSin = "pe.sin";
+constexpr const char* kPeDirs = "pe.dirs";
+constexpr const char* kPeCameraWeights = "pe.l0.cam.w";
+constexpr const char* kPeLinear = "pe.l";  // followed by the layer index: "pe.l0"
+constexpr const char* kPeGelu = "pe.gelu";  // followed by the hidden layer index
+// Layer 0's constants.
+constexpr const char* kX0Const = "x0.const";
+constexpr const char* kCrossQConst = "cross.q.const";
+// A layer's other parameter groups.
+constexpr const char* kSelfSoftmax = "self.softmax";
+constexpr const char* kCrossSoftmax = "cross.softmax";
+constexpr const char* kAdd0 = "add0";
+constexpr const char* kAdd1 = "add1";
+constexpr const char* kAdd2 = "add2";
+constexpr const char* kNorm0 = "norm0";
+constexpr const char* kNorm1 = "norm1";
+constexpr const char* kNorm2 = "norm2";
+constexpr const char* kFfn1 = "ffn1";
+constexpr const char* kFfn2 = "ffn2";
+constexpr const char* kPostNorm = "post_norm";
+constexpr const char* kCls = "cls";
+constexpr const char* kReg = "reg";  // followed by the layer index: "reg0"
+// 12-bit token weights: the key as one GEMM over [X | P], per frame.
+constexpr const char* kCrossKCat = "cross.k.cat";
+constexpr const char* kCrossKCatPast = "cross.k.cat_past";
+
+// Suffixes. A requantised linear: weights, bias, multipliers, output zero point and clamp.
+constexpr const char* kWeights = ".w";
+constexpr const char* kBias = ".b";
+constexpr const char* kMultipliers = ".m";
+constexpr const char* kMultipliersPast = ".m_past";  // a dual linear's past-frame multipliers
+constexpr const char* kOutput = ".out";
+constexpr const char* kScale = ".scale";  // a linear whose accumulator leaves the integers
+// LayerNorm: gamma, beta, the epsilon term, and (input bits, gamma shift, output zero point).
+constexpr const char* kGamma = ".g";
+constexpr const char* kBeta = ".b";
+constexpr const char* kEpsilon = ".eps";
+constexpr const char* kLayerNormParams = ".p";
+
+}  // namespace constant
 }  // namespace vedet

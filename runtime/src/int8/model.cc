@@ -271,7 +271,7 @@ bool Model::load(const void* data, size_t size, std::string* error) {
 
   // ---- valid cells and dimensions ----
   {
-    auto it = tensor_index_.find("valid_cells");
+    auto it = tensor_index_.find(constant::kValidCells);
     if (it == tensor_index_.end()) return fail(error, "model lacks tensor valid_cells");
     const fb::Tensor* t = m->tensors()->Get(it->second);
     if (!t->data() || !t->shape() || t->shape()->size() != 1 || t->dtype() != fb::DType::Int32 ||
@@ -299,6 +299,7 @@ bool Model::load(const void* data, size_t size, std::string* error) {
                              std::to_string(tw_bits));
     dims_ = decoder_dims(cfg_, static_cast<int>(r->cameras()->size()), l, n, qk_bits, reg_bits,
                          tw_bits);
+    dims_.smoothing = m->calibration() && m->calibration()->smoothing();
     if (int64_t(dims_.tokens()) * dims_.C > (int64_t(1) << 31))
       return fail(error, "model: too many tokens for this runtime");
   }
@@ -361,21 +362,44 @@ bool Model::load(const void* data, size_t size, std::string* error) {
 // ---- operator preparation ----------------------------------------------------------------
 
 struct Model::TensorRef {
+  TensorRef(const Model* m, std::string* e) : model(m), error(e) {}
   const Model* model;
   std::string* error;
   bool ok = true;
+  // The operator being prepared: its constants (indices into the file's tensors, verified by
+  // verify_operators) are bound in order, each group by its kind's suffix order.
+  const flatbuffers::Vector<int32_t>* list = nullptr;
+  flatbuffers::uoffset_t next = 0;
+  std::string who;  // "operator 7 (self.q)"
+  std::string name;  // of the constant get() bound last
 
-  // The tensor `name` with dtype `dt` and shape `shape` (data of exactly that size; int8
-  // weights "packed" in the canonical layout). Records the first failure.
+  void begin(const flatbuffers::Vector<int32_t>* constants, size_t index, const OpSpec& spec) {
+    list = constants;
+    next = 0;
+    who = "operator " + std::to_string(index) + " (" + spec.name + ")";
+  }
+  // Every listed constant bound: the schedule's list and this preparation agree.
+  void end() {
+    if (ok && list && next != list->size())
+      bad(who + ": " + std::to_string(list->size()) + " constants listed, " + std::to_string(next) +
+          " bound");
+  }
+  const fb::Tensor* peek() const {
+    if (!list || next >= list->size()) return nullptr;
+    return model->root_->tensors()->Get(static_cast<flatbuffers::uoffset_t>(list->Get(next)));
+  }
+
+  // The operator's next constant, with dtype `dt` and shape `shape` (data of exactly that
+  // size; int8 weights "packed" in the canonical layout). Records the first failure.
   // packed: 0 plain, 8 int8 canonical weight packing, 16 int16 weight packing. Packed weights
   // are range-checked: the SIMD kernels' exact int32 partial sums rely on |w| <= 127 (int8)
   // and |w| <= kWeight16Max (int16).
-  const void* get(const std::string& name, fb::DType dt, const std::vector<int64_t>& shape,
-                  int packed = 0) {
+  const void* get(fb::DType dt, const std::vector<int64_t>& shape, int packed = 0) {
     if (!ok) return nullptr;
-    auto it = model->tensor_index_.find(name);
-    if (it == model->tensor_index_.end()) return bad("model lacks tensor " + name);
-    const fb::Tensor* t = model->root_->tensors()->Get(it->second);
+    const fb::Tensor* t = peek();
+    if (!t) return bad(who + ": fewer constants listed than it reads");
+    ++next;
+    name = t->name()->str();
     if (t->dtype() != dt)
       return bad("tensor " + name + " is " + dtype_name(t->dtype()) + ", expected " + dtype_name(dt));
     std::vector<int64_t> s;
@@ -409,11 +433,10 @@ struct Model::TensorRef {
     }
     return data;
   }
-  // The stored type of a tensor (Int8 when it is missing: get() then reports it).
-  fb::DType dtype_of(const std::string& name) const {
-    auto it = model->tensor_index_.find(name);
-    if (it == model->tensor_index_.end()) return fb::DType::Int8;
-    return model->root_->tensors()->Get(it->second)->dtype();
+  // The stored type of the next constant (Int8 when there is none: get() then reports it).
+  fb::DType next_dtype() const {
+    const fb::Tensor* t = peek();
+    return t ? t->dtype() : fb::DType::Int8;
   }
   std::nullptr_t bad(const std::string& what) {
     if (ok) *error = what;
@@ -421,70 +444,79 @@ struct Model::TensorRef {
     return nullptr;
   }
 
-  void linear(const std::string& name, int n, int k, bool relu_allowed, LinearOp* op,
-              int input_bits = 8, int output_bits = 8) {
+  // Weights, then bias: int16 weights are allowed where the input is int16 (the query side).
+  template <class Op>
+  void weights_and_bias(int n, int k, int input_bits, Op* op) {
+    if (input_bits == 16 && next_dtype() == fb::DType::Int16) {
+      op->weight_bits = 16;
+      op->w16 = static_cast<const int16_t*>(get(fb::DType::Int16, {n, k}, 16));
+    } else {
+      op->w = static_cast<const int8_t*>(get(fb::DType::Int8, {n, k}, 8));
+    }
+    op->bias = static_cast<const int32_t*>(get(fb::DType::Int32, {n}));
+    check_bias(op->bias, n);
+  }
+
+  // .w .b .m .out. qk13: the output feeds 13-bit attention (clamped to +-4095).
+  void linear(int n, int k, bool relu_allowed, LinearOp* op, int input_bits = 8,
+              int output_bits = 8, bool qk13 = false) {
     op->n = n;
     op->k = k;
     op->input_bits = input_bits;
     op->output_bits = output_bits;
-    // int16 weights are allowed where the input is int16 (the query side).
-    if (input_bits == 16 && dtype_of(name + ".w") == fb::DType::Int16) {
-      op->weight_bits = 16;
-      op->w16 = static_cast<const int16_t*>(get(name + ".w", fb::DType::Int16, {n, k}, 16));
-    } else {
-      op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, 8));
-    }
-    op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
-    const int32_t* m = static_cast<const int32_t*>(get(name + ".m", fb::DType::Int32, {n, 2}));
-    const int32_t* out = static_cast<const int32_t*>(get(name + ".out", fb::DType::Int32, {3}));
-    if (!ok) return;
-    check_bias(name, op->bias, n);
+    weights_and_bias(n, k, input_bits, op);
+    const int32_t* m = static_cast<const int32_t*>(get(fb::DType::Int32, {n, 2}));
+    const std::string m_name = name;
     op->mult.resize(n);
     for (int o = 0; o < n && ok; ++o)
       if (!quant::QuantMultiplier::from_parts(m[2 * o], m[2 * o + 1], &op->mult[o]))
-        bad("tensor " + name + ".m: invalid requantisation multiplier at channel " + std::to_string(o));
+        bad("tensor " + m_name + ": invalid requantisation multiplier at channel " + std::to_string(o));
+    const int32_t* out = static_cast<const int32_t*>(get(fb::DType::Int32, {3}));
+    if (!ok) return;
     op->zero_point = out[0];
     op->out_min = out[1];
     op->out_max = out[2];
-    check_out(name, out, output_bits, relu_allowed);
+    check_out(out, output_bits, relu_allowed);
+    if (qk13) require_qk13(op->out_min, op->out_max);
   }
 
-  void dual(const std::string& name, int n, int k, bool with_past, DualLinearOp* op,
-            int op_output_bits) {
+  // .w .b .m [.m_past] .out: K = W X + W P with separate scales.
+  void dual(int n, int k, bool with_past, DualLinearOp* op, int op_output_bits) {
     op->n = n;
     op->k = k;
     op->output_bits = op_output_bits;
-    op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, 8));
-    op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
-    const int32_t* out = static_cast<const int32_t*>(get(name + ".out", fb::DType::Int32, {3}));
-    dual_mult(name + ".m", n, &op->mult);
-    if (with_past) dual_mult(name + ".m_past", n, &op->mult_past);
+    op->w = static_cast<const int8_t*>(get(fb::DType::Int8, {n, k}, 8));
+    op->bias = static_cast<const int32_t*>(get(fb::DType::Int32, {n}));
+    check_bias(op->bias, n);
+    dual_mult(n, &op->mult);
+    if (with_past) dual_mult(n, &op->mult_past);
+    const int32_t* out = static_cast<const int32_t*>(get(fb::DType::Int32, {3}));
     if (!ok) return;
-    check_bias(name, op->bias, n);
     op->zero_point = out[0];
     op->out_min = out[1];
     op->out_max = out[2];
-    check_out(name, out, op_output_bits, false);
+    check_out(out, op_output_bits, false);
+    if (op_output_bits == 16) require_qk13(op->out_min, op->out_max);
   }
-  // Output zero point and clamp: inside the output type; clamps other than the type's range
-  // are a fused ReLU (out_min = zero point) or the symmetric 13-bit clamp of attention
-  // queries and keys.
-  void check_out(const std::string& name, const int32_t* out, int bits, bool relu_allowed) {
+  // Output zero point and clamp (the constant bound last): inside the output type; clamps
+  // other than the type's range are a fused ReLU (out_min = zero point) or the symmetric
+  // 13-bit clamp of attention queries and keys.
+  void check_out(const int32_t* out, int bits, bool relu_allowed) {
     const int32_t lo = bits == 16 ? -32768 : -128, hi = bits == 16 ? 32767 : 127;
     const bool full = out[1] == lo && out[2] == hi;
     const bool relu = relu_allowed && out[1] == std::max(out[0], lo) && out[2] == hi;
     const bool qk13 = bits == 16 && out[0] == 0 && out[1] == -kernels::kAttentionQk16Max &&
                       out[2] == kernels::kAttentionQk16Max;
     if (out[0] < lo || out[0] > hi || !(full || relu || qk13))
-      bad("tensor " + name + ".out: invalid output zero point or clamp");
+      bad("tensor " + name + ": invalid output zero point or clamp");
   }
   // Attention operands of 13-bit attention must be clamped to +-4095 by their producer.
-  void require_qk13(const std::string& name, int32_t out_min, int32_t out_max) {
-    if (out_min < -kernels::kAttentionQk16Max || out_max > kernels::kAttentionQk16Max)
-      bad("tensor " + name + ".out: 13-bit attention operands must be clamped to +-4095");
+  void require_qk13(int32_t out_min, int32_t out_max) {
+    if (ok && (out_min < -kernels::kAttentionQk16Max || out_max > kernels::kAttentionQk16Max))
+      bad("tensor " + name + ": 13-bit attention operands must be clamped to +-4095");
   }
-  void dual_mult(const std::string& name, int n, std::vector<quant::DualMultiplier>* v) {
-    const int32_t* m = static_cast<const int32_t*>(get(name, fb::DType::Int32, {n, 3}));
+  void dual_mult(int n, std::vector<quant::DualMultiplier>* v) {
+    const int32_t* m = static_cast<const int32_t*>(get(fb::DType::Int32, {n, 3}));
     if (!ok) return;
     v->resize(n);
     for (int o = 0; o < n && ok; ++o) {
@@ -496,52 +528,47 @@ struct Model::TensorRef {
     }
   }
 
-  void acc(const std::string& name, int n, int k, int input_bits, AccLinearOp* op) {
+  // .w .b .scale: the accumulator leaves the integer domain.
+  void acc(int n, int k, int input_bits, AccLinearOp* op) {
     op->n = n;
     op->k = k;
     op->input_bits = input_bits;
-    if (input_bits == 16 && dtype_of(name + ".w") == fb::DType::Int16) {
-      op->weight_bits = 16;
-      op->w16 = static_cast<const int16_t*>(get(name + ".w", fb::DType::Int16, {n, k}, 16));
-    } else {
-      op->w = static_cast<const int8_t*>(get(name + ".w", fb::DType::Int8, {n, k}, 8));
-    }
-    op->bias = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {n}));
-    op->scale = static_cast<const float*>(get(name + ".scale", fb::DType::Float32, {n}));
+    weights_and_bias(n, k, input_bits, op);
+    op->scale = static_cast<const float*>(get(fb::DType::Float32, {n}));
     if (!ok) return;
-    check_bias(name, op->bias, n);
     for (int o = 0; o < n; ++o)
       if (!std::isfinite(op->scale[o])) {
-        bad("tensor " + name + ".scale: non-finite output scale");
+        bad("tensor " + name + ": non-finite output scale");
         return;
       }
   }
 
-  void check_bias(const std::string& name, const int32_t* b, int n) {
+  void check_bias(const int32_t* b, int n) {
+    if (!ok) return;
     for (int o = 0; o < n; ++o)
       if (b[o] <= -kMaxBias || b[o] >= kMaxBias) {
-        bad("tensor " + name + ".b: bias out of range at channel " + std::to_string(o));
+        bad("tensor " + name + ": bias out of range at channel " + std::to_string(o));
         return;
       }
   }
 
-  // out_bits: 8 or 16 (the output zero point's range).
-  void layernorm(const std::string& name, int c, int input_bits, int out_bits,
-                 quant::LayerNormParams* p) {
-    const int32_t* g = static_cast<const int32_t*>(get(name + ".g", fb::DType::Int32, {c}));
-    const int32_t* b = static_cast<const int32_t*>(get(name + ".b", fb::DType::Int32, {c}));
-    const int64_t* e = static_cast<const int64_t*>(get(name + ".eps", fb::DType::Int64, {1}));
-    const int32_t* q = static_cast<const int32_t*>(get(name + ".p", fb::DType::Int32, {3}));
+  // .g .b .eps .p; out_bits: 8 or 16 (the output zero point's range).
+  void layernorm(int c, int input_bits, int out_bits, quant::LayerNormParams* p) {
+    const int32_t* g = static_cast<const int32_t*>(get(fb::DType::Int32, {c}));
+    const int32_t* b = static_cast<const int32_t*>(get(fb::DType::Int32, {c}));
+    const int64_t* e = static_cast<const int64_t*>(get(fb::DType::Int64, {1}));
+    const int32_t* q = static_cast<const int32_t*>(get(fb::DType::Int32, {3}));
     if (!ok) return;
+    const std::string stem = name.substr(0, name.size() - std::strlen(constant::kLayerNormParams));
     if (q[0] != input_bits || q[1] < 0 || q[1] > quant::kLayerNormMaxGammaShift || e[0] < 0 ||
         e[0] > (int64_t(1) << 61) || q[2] < (out_bits == 8 ? -128 : -32768) ||
         q[2] > (out_bits == 8 ? 127 : 32767)) {
-      bad("tensor " + name + ".p: invalid LayerNorm parameters");
+      bad("tensor " + name + ": invalid LayerNorm parameters");
       return;
     }
     for (int i = 0; i < c; ++i)
       if (g[i] < -(1 << 30) || g[i] > (1 << 30) || b[i] < -(1 << 30) || b[i] > (1 << 30)) {
-        bad("tensor " + name + ": LayerNorm gamma or beta out of range");
+        bad("tensor " + stem + ": LayerNorm gamma or beta out of range");
         return;
       }
     p->channels = c;
@@ -554,8 +581,8 @@ struct Model::TensorRef {
   }
 
   // keys: the longest row; base / (keys * prob_one) must stay representable (>= 2^-32).
-  void softmax(const std::string& name, int64_t keys, SoftmaxOp* s) {
-    const int32_t* v = static_cast<const int32_t*>(get(name, fb::DType::Int32, {6}));
+  void softmax(int64_t keys, SoftmaxOp* s) {
+    const int32_t* v = static_cast<const int32_t*>(get(fb::DType::Int32, {6}));
     if (!ok) return;
     quant::QuantMultiplier to_exp2, base;
     if (!quant::QuantMultiplier::from_parts(v[0], v[1], &to_exp2) || to_exp2.is_zero() ||
@@ -580,8 +607,8 @@ struct Model::TensorRef {
     s->out_zero_point = v[5];
   }
 
-  void add(const std::string& name, AddOp* a) {
-    const int32_t* v = static_cast<const int32_t*>(get(name, fb::DType::Int32, {6}));
+  void add(AddOp* a) {
+    const int32_t* v = static_cast<const int32_t*>(get(fb::DType::Int32, {6}));
     if (!ok) return;
     if (!quant::DualMultiplier::is_valid(v[0], v[1], v[2]) || v[3] < -32768 || v[3] > 32767 ||
         v[4] < -32768 || v[4] > 32767 || v[5] < -32768 || v[5] > 32767) {
@@ -624,8 +651,12 @@ bool Model::verify_operators(const fb::Model* m, const std::vector<BufferRequest
     const int at = static_cast<int>(i);
     const std::string who = "operator " + std::to_string(i) + " (" +
                             (o && o->name() ? printable(o->name()->str()) : std::string("?")) + ")";
-    if (!o || !o->name() || !o->inputs() || !o->outputs())
-      return fail(error, who + ": missing name, inputs or outputs");
+    if (!o || !o->name() || !o->inputs() || !o->outputs() || !o->constants())
+      return fail(error, who + ": missing name, inputs, outputs or constants");
+    for (int32_t c : *o->constants())
+      if (c < 0 || c >= static_cast<int64_t>(m->tensors()->size()))
+        return fail(error, who + ": constant index " + std::to_string(c) + " out of range (" +
+                               std::to_string(m->tensors()->size()) + " tensors)");
     if (static_cast<int>(o->kind()) > static_cast<int>(fb::OpKind::MAX))
       return fail(error, who + ": unknown kind " + std::to_string(static_cast<int>(o->kind())));
     if (o->layer() < -1 || o->layer() >= dims_.L)
@@ -666,6 +697,38 @@ bool Model::verify_operators(const fb::Model* m, const std::vector<BufferRequest
                              ") is not the decoder's operator " + w.name + " of layer " +
                              std::to_string(w.layer) + " for this configuration");
   }
+  // Constants: each operator's indices name the tensors its schedule entry reads, in order;
+  // every tensor of the file is read by some operator.
+  const auto* ts = m->tensors();
+  std::vector<bool> read(ts->size(), false);
+  for (size_t i = 0; i < want.size(); ++i) {
+    const auto* c = ops->Get(static_cast<flatbuffers::uoffset_t>(i))->constants();
+    const OpSpec& w = want[i];
+    const std::string who = "operator " + std::to_string(i) + " (" + w.name + ")";
+    for (size_t j = 0; j < c->size() && j < w.constants.size(); ++j) {
+      const int32_t at = c->Get(static_cast<flatbuffers::uoffset_t>(j));
+      const std::string have = ts->Get(static_cast<flatbuffers::uoffset_t>(at))->name()->str();
+      if (have != w.constants[j]) {
+        if (!tensor_index_.count(w.constants[j]))
+          return fail(error, "model lacks tensor " + w.constants[j] + " (read by " + who + ")");
+        return fail(error, who + ": constant " + std::to_string(j) + " is tensor " +
+                               printable(have) + ", the decoder's schedule reads " +
+                               w.constants[j] + " there");
+      }
+      read[at] = true;
+    }
+    if (c->size() != w.constants.size()) {
+      if (c->size() < w.constants.size() && !tensor_index_.count(w.constants[c->size()]))
+        return fail(error, "model lacks tensor " + w.constants[c->size()] + " (read by " + who + ")");
+      return fail(error, who + " lists " + std::to_string(c->size()) +
+                             " constants, the decoder's schedule " +
+                             std::to_string(w.constants.size()));
+    }
+  }
+  for (flatbuffers::uoffset_t i = 0; i < ts->size(); ++i)
+    if (!read[i])
+      return fail(error, "tensor " + printable(ts->Get(i)->name()->str()) +
+                             " is read by no operator");
   schedule_ = std::move(want);
   return true;
 }
@@ -685,134 +748,160 @@ bool Model::prepare(std::string* error) {
   act(stage::kFeatures, &features_);
   act(stage::kKeyPosCur, &key_pos_cur_q_);
   act(stage::kQueryPos, &query_pos_q_);
-  key_pos_cur_ = static_cast<const int8_t*>(
-      t.get(stage::kKeyPosCur, fb::DType::Int8, {d.tokens_per_frame(), C}));
-  query_pos_ = static_cast<const int16_t*>(t.get(stage::kQueryPos, fb::DType::Int16, {M, C}));
-  query_points_ = static_cast<const float*>(t.get("query_points", fb::DType::Float32, {M, 3}));
-  if (t.ok)
-    for (int i = 0; i < 3 * M; ++i)
-      if (!std::isfinite(query_points_[i])) t.bad("tensor query_points: non-finite value");
-  // Token-side smoothing: positive finite factors that keep every channel's entry scale in the
-  // range the quantiser handles.
+  if (d.frames == 2) act(stage::kKeyPosPast, &key_pos_past_q_);
   token_smooth_ = nullptr;
-  if (root_->calibration() && root_->calibration()->smoothing()) {
-    token_smooth_ = static_cast<const float*>(t.get("token_smooth", fb::DType::Float32, {C}));
-    if (t.ok)
-      for (int c = 0; c < C; ++c)
-        if (!(token_smooth_[c] >= 1e-4f && token_smooth_[c] <= 1e4f)) {
-          t.bad("tensor token_smooth: factor outside [1e-4, 1e4] at channel " + std::to_string(c));
-          break;
-        }
-  }
-
   pe_ = PastEncodingOps();
-  if (d.frames == 2) {
-    act(stage::kKeyPosPast, &key_pos_past_q_);
-    const int h0 = d.pe_hidden[0];
-    pe_.freq = static_cast<const int64_t*>(t.get("pe.freq", fb::DType::Int64, {d.bands}));
-    pe_.sin_table = static_cast<const int8_t*>(
-        t.get("pe.sin", fb::DType::Int8, {kernels::kSinTableSize}));
-    pe_.dirs = static_cast<const int32_t*>(
-        t.get("pe.dirs", fb::DType::Int32, {d.cameras, d.valid_cells, 3}));
-    pe_.w1_camera = static_cast<const int8_t*>(
-        t.get("pe.l0.cam.w", fb::DType::Int8, {h0, d.camera_fourier()}, 8));
-    t.linear("pe.l0", h0, d.ray_fourier(), false, &pe_.l0);
-    if (t.ok)
-      for (int b = 0; b < d.bands; ++b)
-        if (pe_.freq[b] <= 0 || pe_.freq[b] >= (int64_t(64) << kernels::kFourierFreqFracBits))
-          t.bad("tensor pe.freq: frequency out of range");
-    if (t.ok)
-      for (int64_t i = 0; i < int64_t(d.cameras) * d.valid_cells * 3; ++i)
-        if (pe_.dirs[i] < -(1 << 30) || pe_.dirs[i] > (1 << 30)) {
-          t.bad("tensor pe.dirs: a direction is not a unit vector in Q.30");
-          break;
-        }
-    const size_t nh = d.pe_hidden.size();
-    pe_.gelu.resize(nh);
-    for (size_t i = 0; i < nh; ++i) {
-      const void* lut = t.get("pe.gelu" + std::to_string(i), fb::DType::Int8, {256});
-      if (lut) std::memcpy(pe_.gelu[i].table, lut, 256);
-    }
-    pe_.rest.resize(nh);
-    for (size_t i = 1; i <= nh; ++i) {
-      const int out = i < nh ? d.pe_hidden[i] : C;
-      t.linear("pe.l" + std::to_string(i), out, d.pe_hidden[i - 1], false, &pe_.rest[i - 1]);
-    }
-  }
-
   layers_.assign(d.L, LayerOps());
   const int qk_out = d.qk_bits == 8 ? 8 : 16;  // storage bits of attention queries and keys
-  for (int l = 0; l < d.L && t.ok; ++l) {
-    LayerOps& o = layers_[l];
-    auto n = [&](const char* what) { return layer_tensor(l, what); };
-    if (l == 0) {
-      o.x0_const = static_cast<const int16_t*>(t.get(n("x0.const"), fb::DType::Int16, {C}));
-      o.cross_q_const = t.get(n("cross.q.const"), qk_out == 16 ? fb::DType::Int16 : fb::DType::Int8, {M, C});
-      if (o.cross_q_const && qk_out == 16) {
-        const int16_t* v = static_cast<const int16_t*>(o.cross_q_const);
-        for (int64_t i = 0; i < int64_t(M) * C; ++i)
-          if (v[i] < -kernels::kAttentionQk16Max || v[i] > kernels::kAttentionQk16Max) {
-            t.bad("tensor " + n("cross.q.const") + ": value outside the 13-bit range");
-            break;
+  const bool qk13 = qk_out == 16;
+
+  // Each operator binds the constants it lists, in the order of its kind's groups.
+  const auto* ops = root_->operators();
+  for (size_t i = 0; i < schedule_.size() && t.ok; ++i) {
+    const OpSpec& sp = schedule_[i];
+    t.begin(ops->Get(static_cast<flatbuffers::uoffset_t>(i))->constants(), i, sp);
+    LayerOps* o = sp.layer >= 0 ? &layers_[sp.layer] : nullptr;
+    switch (sp.kind) {
+      case OpKind::kQuantizeFeatures:
+        t.get(fb::DType::Int32, {d.valid_cells});  // valid_cells_, checked with the layout
+        // Token-side smoothing: positive finite factors that keep every channel's entry scale
+        // in the range the quantiser handles.
+        if (d.smoothing) {
+          token_smooth_ = static_cast<const float*>(t.get(fb::DType::Float32, {C}));
+          if (t.ok)
+            for (int c = 0; c < C; ++c)
+              if (!(token_smooth_[c] >= 1e-4f && token_smooth_[c] <= 1e4f)) {
+                t.bad("tensor " + t.name + ": factor outside [1e-4, 1e4] at channel " +
+                      std::to_string(c));
+                break;
+              }
+        }
+        break;
+      case OpKind::kPastEncoding: {
+        const int h0 = d.pe_hidden[0];
+        pe_.freq = static_cast<const int64_t*>(t.get(fb::DType::Int64, {d.bands}));
+        if (t.ok)
+          for (int b = 0; b < d.bands; ++b)
+            if (pe_.freq[b] <= 0 || pe_.freq[b] >= (int64_t(64) << kernels::kFourierFreqFracBits))
+              t.bad("tensor " + t.name + ": frequency out of range");
+        pe_.sin_table =
+            static_cast<const int8_t*>(t.get(fb::DType::Int8, {kernels::kSinTableSize}));
+        pe_.dirs = static_cast<const int32_t*>(
+            t.get(fb::DType::Int32, {d.cameras, d.valid_cells, 3}));
+        if (t.ok)
+          for (int64_t j = 0; j < int64_t(d.cameras) * d.valid_cells * 3; ++j)
+            if (pe_.dirs[j] < -(1 << 30) || pe_.dirs[j] > (1 << 30)) {
+              t.bad("tensor " + t.name + ": a direction is not a unit vector in Q.30");
+              break;
+            }
+        pe_.w1_camera =
+            static_cast<const int8_t*>(t.get(fb::DType::Int8, {h0, d.camera_fourier()}, 8));
+        t.linear(h0, d.ray_fourier(), false, &pe_.l0);
+        const size_t nh = d.pe_hidden.size();
+        pe_.gelu.resize(nh);
+        for (size_t j = 0; j < nh; ++j)
+          if (const void* lut = t.get(fb::DType::Int8, {256}))
+            std::memcpy(pe_.gelu[j].table, lut, 256);
+        pe_.rest.resize(nh);
+        for (size_t j = 1; j <= nh; ++j)
+          t.linear(j < nh ? d.pe_hidden[j] : C, d.pe_hidden[j - 1], false, &pe_.rest[j - 1]);
+        break;
+      }
+      case OpKind::kLayerZeroConstants:
+        o->x0_const = static_cast<const int16_t*>(t.get(fb::DType::Int16, {C}));
+        o->cross_q_const = t.get(qk13 ? fb::DType::Int16 : fb::DType::Int8, {M, C});
+        if (o->cross_q_const && qk13) {
+          const int16_t* v = static_cast<const int16_t*>(o->cross_q_const);
+          for (int64_t j = 0; j < int64_t(M) * C; ++j)
+            if (v[j] < -kernels::kAttentionQk16Max || v[j] > kernels::kAttentionQk16Max) {
+              t.bad("tensor " + t.name + ": value outside the 13-bit range");
+              break;
+            }
+        }
+        query_pos_ = static_cast<const int16_t*>(t.get(fb::DType::Int16, {M, C}));
+        break;
+      case OpKind::kAddQueryPos:
+        query_pos_ = static_cast<const int16_t*>(t.get(fb::DType::Int16, {M, C}));
+        t.add(sp.param == LayerParam::kSelfQin ? &o->self_qin : &o->cross_qin);
+        break;
+      case OpKind::kLinear:
+        switch (sp.param) {
+          case LayerParam::kSelfQ: t.linear(C, C, false, &o->self_q, 16, qk_out, qk13); break;
+          case LayerParam::kSelfK: t.linear(C, C, false, &o->self_k, 16, qk_out, qk13); break;
+          case LayerParam::kSelfV: t.linear(C, C, false, &o->self_v, 16); break;
+          case LayerParam::kSelfOut: t.linear(C, C, false, &o->self_out, 16, 16); break;
+          case LayerParam::kCrossQ: t.linear(C, C, false, &o->cross_q, 16, qk_out, qk13); break;
+          case LayerParam::kCrossOut: t.linear(C, C, false, &o->cross_out, 16, 16); break;
+          case LayerParam::kFfn1: t.linear(d.ffn, C, true, &o->ffn1, 16, 16); break;
+          case LayerParam::kFfn2: t.linear(C, d.ffn, false, &o->ffn2, 16, 16); break;
+          default: t.bad(t.who + ": not a linear of a layer"); break;
+        }
+        break;
+      case OpKind::kSelfAttention:
+        t.softmax(M, &o->self_softmax);
+        break;
+      case OpKind::kTokenProjection:
+        key_pos_cur_ =
+            static_cast<const int8_t*>(t.get(fb::DType::Int8, {d.tokens_per_frame(), C}));
+        if (d.token_weight_bits == 16) {
+          // The token rows are widened to int16 for these GEMMs (input_bits 16); their weights
+          // must then be the int16 ones.
+          o->cross_k.output_bits = qk_out;
+          for (int f = 0; f < d.frames && t.ok; ++f) {
+            t.linear(C, 2 * C, false, &o->cross_k.cat[f], 16, qk_out, qk13);
+            if (t.ok && o->cross_k.cat[f].weight_bits != 16)
+              t.bad(t.who +
+                    ": int16 weights expected (token_weight_bits 16)");
           }
+          t.linear(C, C, false, &o->cross_v, 16);
+          if (t.ok && o->cross_v.weight_bits != 16)
+            t.bad(t.who +
+                  ": int16 weights expected (token_weight_bits 16)");
+        } else {
+          t.dual(C, C, d.frames == 2, &o->cross_k, qk_out);
+          t.linear(C, C, false, &o->cross_v);
+        }
+        break;
+      case OpKind::kCrossAttention:
+        t.softmax(d.tokens(), &o->cross_softmax);
+        break;
+      case OpKind::kAddNorm:
+        if (sp.param == LayerParam::kAdd0) {
+          t.add(&o->add0);
+          t.layernorm(C, 16, 16, &o->norm0);
+        } else if (sp.param == LayerParam::kAdd1) {
+          t.add(&o->add1);
+          t.layernorm(C, 16, 16, &o->norm1);
+        } else {
+          t.add(&o->add2);
+          t.layernorm(C, 16, 16, &o->norm2);
+        }
+        break;
+      case OpKind::kHeads: {
+        t.layernorm(C, 16, 16, &o->post_norm);
+        t.acc(d.classes, C, 16, &o->cls);
+        int in = C;
+        const int rb = d.reg_hidden_bits;
+        o->reg_hidden.resize(d.reg_hidden.size());
+        for (size_t j = 0; j < d.reg_hidden.size(); ++j) {
+          t.linear(d.reg_hidden[j], in, true, &o->reg_hidden[j], j == 0 ? 16 : rb, rb);
+          in = d.reg_hidden[j];
+        }
+        t.acc(ModelConfig::kCodeSize, in, d.reg_hidden.empty() ? 16 : rb, &o->reg_out);
+        query_points_ = static_cast<const float*>(t.get(fb::DType::Float32, {M, 3}));
+        if (t.ok)
+          for (int j = 0; j < 3 * M; ++j)
+            if (!std::isfinite(query_points_[j])) {
+              t.bad("tensor " + t.name + ": non-finite value");
+              break;
+            }
+        act(layer_tensor(sp.layer, stage::kLayerOut), &o->layer_out);
+        break;
       }
-    } else {
-      t.add(n(stage::kSelfQin), &o.self_qin);
-      t.linear(n(stage::kSelfQ), C, C, false, &o.self_q, 16, qk_out);
-      t.linear(n(stage::kSelfK), C, C, false, &o.self_k, 16, qk_out);
-      if (qk_out == 16) {
-        t.require_qk13(n(stage::kSelfQ), o.self_q.out_min, o.self_q.out_max);
-        t.require_qk13(n(stage::kSelfK), o.self_k.out_min, o.self_k.out_max);
-      }
-      t.linear(n(stage::kSelfV), C, C, false, &o.self_v, 16);
-      t.softmax(n("self.softmax"), M, &o.self_softmax);
-      t.linear(n(stage::kSelfOut), C, C, false, &o.self_out, 16, 16);
-      t.add(n("add0"), &o.add0);
-      t.layernorm(n("norm0"), C, 16, 16, &o.norm0);
-      t.add(n(stage::kCrossQin), &o.cross_qin);
-      t.linear(n(stage::kCrossQ), C, C, false, &o.cross_q, 16, qk_out);
-      if (qk_out == 16) t.require_qk13(n(stage::kCrossQ), o.cross_q.out_min, o.cross_q.out_max);
+      case OpKind::kDecode:
+        break;
     }
-    if (d.token_weight_bits == 16) {
-      // The token rows are widened to int16 for these GEMMs (input_bits 16); their weights
-      // must then be the int16 ones.
-      o.cross_k.output_bits = qk_out;
-      for (int f = 0; f < d.frames && t.ok; ++f) {
-        const std::string cn = n(f == 0 ? "cross.k.cat" : "cross.k.cat_past");
-        t.linear(cn, C, 2 * C, false, &o.cross_k.cat[f], 16, qk_out);
-        if (t.ok && o.cross_k.cat[f].weight_bits != 16)
-          t.bad("tensor " + cn + ".w: int16 weights expected (token_weight_bits 16)");
-        if (qk_out == 16) t.require_qk13(cn, o.cross_k.cat[f].out_min, o.cross_k.cat[f].out_max);
-      }
-      t.linear(n(stage::kCrossV), C, C, false, &o.cross_v, 16);
-      if (t.ok && o.cross_v.weight_bits != 16)
-        t.bad("tensor " + n(stage::kCrossV) + ".w: int16 weights expected (token_weight_bits 16)");
-    } else {
-      t.dual(n(stage::kCrossK), C, C, d.frames == 2, &o.cross_k, qk_out);
-      if (qk_out == 16) t.require_qk13(n(stage::kCrossK), o.cross_k.out_min, o.cross_k.out_max);
-      t.linear(n(stage::kCrossV), C, C, false, &o.cross_v);
-    }
-    t.softmax(n("cross.softmax"), d.tokens(), &o.cross_softmax);
-    t.linear(n(stage::kCrossOut), C, C, false, &o.cross_out, 16, 16);
-    t.add(n("add1"), &o.add1);
-    t.layernorm(n("norm1"), C, 16, 16, &o.norm1);
-    t.linear(n("ffn1"), d.ffn, C, true, &o.ffn1, 16, 16);
-    t.linear(n("ffn2"), C, d.ffn, false, &o.ffn2, 16, 16);
-    t.add(n("add2"), &o.add2);
-    t.layernorm(n("norm2"), C, 16, 16, &o.norm2);
-    t.layernorm(n("post_norm"), C, 16, 16, &o.post_norm);
-    t.acc(n("cls"), d.classes, C, 16, &o.cls);
-    int in = C;
-    const int rb = d.reg_hidden_bits;
-    o.reg_hidden.resize(d.reg_hidden.size());
-    for (size_t i = 0; i < d.reg_hidden.size(); ++i) {
-      t.linear(n("reg") + std::to_string(i), d.reg_hidden[i], in, true, &o.reg_hidden[i],
-               i == 0 ? 16 : rb, rb);
-      in = d.reg_hidden[i];
-    }
-    t.acc(n("reg") + std::to_string(d.reg_hidden.size()), ModelConfig::kCodeSize, in,
-          d.reg_hidden.empty() ? 16 : rb, &o.reg_out);
-    act(n(stage::kLayerOut), &o.layer_out);
+    t.end();
   }
   if (!t.ok) {
     root_ = nullptr;

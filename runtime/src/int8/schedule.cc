@@ -4,6 +4,110 @@
 namespace vedet {
 namespace int8 {
 
+namespace {
+
+using Names = std::vector<std::string>;
+namespace k = constant;
+
+void group(Names* v, const std::string& stem, std::initializer_list<const char*> suffixes) {
+  for (const char* s : suffixes) v->push_back(stem + s);
+}
+// The parameter groups, in the order Model::prepare binds them.
+void linear_group(Names* v, const std::string& stem) {
+  group(v, stem, {k::kWeights, k::kBias, k::kMultipliers, k::kOutput});
+}
+void layernorm_group(Names* v, const std::string& stem) {
+  group(v, stem, {k::kGamma, k::kBeta, k::kEpsilon, k::kLayerNormParams});
+}
+void acc_group(Names* v, const std::string& stem) {
+  group(v, stem, {k::kWeights, k::kBias, k::kScale});
+}
+
+// The tensor stem of a layer's linear operator.
+const char* linear_stem(LayerParam p) {
+  switch (p) {
+    case LayerParam::kSelfQ: return stage::kSelfQ;
+    case LayerParam::kSelfK: return stage::kSelfK;
+    case LayerParam::kSelfV: return stage::kSelfV;
+    case LayerParam::kSelfOut: return stage::kSelfOut;
+    case LayerParam::kCrossQ: return stage::kCrossQ;
+    case LayerParam::kCrossOut: return stage::kCrossOut;
+    case LayerParam::kFfn1: return k::kFfn1;
+    case LayerParam::kFfn2: return k::kFfn2;
+    default: return "";
+  }
+}
+
+// The constants each operator reads.
+Names op_constants(const DecoderDims& d, const OpSpec& o) {
+  Names v;
+  const int l = o.layer;
+  auto n = [&](const char* what) { return layer_tensor(l, what); };
+  switch (o.kind) {
+    case OpKind::kQuantizeFeatures:
+      v.push_back(k::kValidCells);
+      if (d.smoothing) v.push_back(k::kTokenSmooth);
+      break;
+    case OpKind::kPastEncoding: {
+      v = {k::kPeFreq, k::kPeSin, k::kPeDirs, k::kPeCameraWeights};
+      linear_group(&v, std::string(k::kPeLinear) + "0");
+      const size_t nh = d.pe_hidden.size();
+      for (size_t i = 0; i < nh; ++i) v.push_back(k::kPeGelu + std::to_string(i));
+      for (size_t i = 1; i <= nh; ++i) linear_group(&v, k::kPeLinear + std::to_string(i));
+      break;
+    }
+    case OpKind::kLayerZeroConstants:
+      // query_pos too: the query side's positional encoding, dumped as a stage of its own
+      // (the only reader in a one-layer decoder).
+      v = {n(k::kX0Const), n(k::kCrossQConst), stage::kQueryPos};
+      break;
+    case OpKind::kAddQueryPos:
+      v = {stage::kQueryPos, n(o.param == LayerParam::kSelfQin ? stage::kSelfQin : stage::kCrossQin)};
+      break;
+    case OpKind::kLinear:
+      linear_group(&v, n(linear_stem(o.param)));
+      break;
+    case OpKind::kSelfAttention:
+      v = {n(k::kSelfSoftmax)};
+      break;
+    case OpKind::kTokenProjection:
+      v = {stage::kKeyPosCur};
+      if (d.token_weight_bits == 16) {
+        linear_group(&v, n(k::kCrossKCat));
+        if (d.frames == 2) linear_group(&v, n(k::kCrossKCatPast));
+      } else {
+        group(&v, n(stage::kCrossK), {k::kWeights, k::kBias, k::kMultipliers});
+        if (d.frames == 2) v.push_back(n(stage::kCrossK) + k::kMultipliersPast);
+        v.push_back(n(stage::kCrossK) + k::kOutput);
+      }
+      linear_group(&v, n(stage::kCrossV));
+      break;
+    case OpKind::kCrossAttention:
+      v = {n(k::kCrossSoftmax)};
+      break;
+    case OpKind::kAddNorm: {
+      const bool a0 = o.param == LayerParam::kAdd0, a1 = o.param == LayerParam::kAdd1;
+      v = {n(a0 ? k::kAdd0 : a1 ? k::kAdd1 : k::kAdd2)};
+      layernorm_group(&v, n(a0 ? k::kNorm0 : a1 ? k::kNorm1 : k::kNorm2));
+      break;
+    }
+    case OpKind::kHeads: {
+      layernorm_group(&v, n(k::kPostNorm));
+      acc_group(&v, n(k::kCls));
+      const size_t nr = d.reg_hidden.size();
+      for (size_t i = 0; i < nr; ++i) linear_group(&v, n(k::kReg) + std::to_string(i));
+      acc_group(&v, n(k::kReg) + std::to_string(nr));
+      v.push_back(k::kQueryPoints);
+      break;
+    }
+    case OpKind::kDecode:
+      break;
+  }
+  return v;
+}
+
+}  // namespace
+
 std::vector<OpSpec> decoder_schedule(const DecoderDims& d) {
   const uint64_t M = d.M, C = d.C, T = d.tokens(), T1 = d.tokens_per_frame();
   const uint64_t mc = M * C;
@@ -76,6 +180,7 @@ std::vector<OpSpec> decoder_schedule(const DecoderDims& d) {
   }
   op(OpKind::kDecode, -1, "decode", LayerParam::kNone, {kBufClsFloat, kBufBoxFloat}, {kBufOrder},
      {});
+  for (OpSpec& o : s) o.constants = op_constants(d, o);
   return s;
 }
 

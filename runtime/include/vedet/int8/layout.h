@@ -28,6 +28,8 @@ struct DecoderDims {
   // Cross-attention key/value projection weights: 8, or 16 (12-bit in int16; the token rows
   // are widened to int16 in the worker's scratch and run through the s16s16 GEMMs).
   int token_weight_bits = 8;
+  // Token-side smoothing (vedet-convert --smooth): the features' operator reads the factors.
+  bool smoothing = false;
   int tokens_per_frame() const { return cameras * valid_cells; }
   int tokens() const { return frames * tokens_per_frame(); }
   int camera_fourier() const { return 2 * ModelConfig::kCameraGeomDims * bands; }

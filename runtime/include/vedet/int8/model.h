@@ -42,9 +42,10 @@ namespace int8 {
 
 // Version of the file layout this runtime reads; files with a larger version are refused, and
 // so are files older than kOldestSchemaVersion (layout 1: a memory plan whose lifetimes were
-// not the operator schedule's), with a line that says to convert again.
-constexpr uint32_t kSchemaVersion = 2;
-constexpr uint32_t kOldestSchemaVersion = 2;
+// not the operator schedule's; layout 2: constants looked up by name, not listed by the
+// operators), with a line that says to convert again.
+constexpr uint32_t kSchemaVersion = 3;
+constexpr uint32_t kOldestSchemaVersion = 3;
 
 // FNV-1a 64 over the rig as the converter used it (sizes and every camera's intrinsics as used
 // and extrinsics); stored in the file and re-checked on load.

@@ -1,11 +1,13 @@
 // The int8 decoder as one list of operators, built from the dimensions: each operator's kind,
 // its stable name stem (e.g. "self.q" of layer 3: "l3.self.q"), the activation buffers it reads
-// and writes, and the stages it hands to a dump sink. Every consumer reads this list: the
+// and writes, the constants of the model file it reads (by name here; the file stores their
+// indices) and the stages it hands to a dump sink. Every consumer reads this list: the
 // session prepares it once (kernel variants chosen, buffers and parameters bound) and runs it
 // as a loop; the memory plan takes each buffer's lifetime from the operators that write and
 // read it; --dump-stages and vedet-drift take the stage names from it.
 #pragma once
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "vedet/int8/layout.h"
@@ -47,6 +49,9 @@ struct OpSpec {
   const char* name = "";
   LayerParam param = LayerParam::kNone;
   std::vector<BufferId> reads, writes;
+  // The model file's tensors this operator reads, in the order Model::prepare binds them
+  // (parameter groups in the suffix order of vedet/stage_names.h, namespace constant).
+  std::vector<std::string> constants;
   std::vector<StageSpec> stages;
   // The heads of a layer before the last run only when a dump sink asks for every layer.
   bool dumps_only = false;
