@@ -39,18 +39,29 @@ vedet::NpyArray to_npy(const Features& a, const char* what, const std::vector<in
   return n;
 }
 
-vedet::Motion to_motion(const py::array_t<double, py::array::c_style | py::array::forcecast>& past,
-                        const std::vector<double>& dt, int cameras) {
+using DoubleArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+// 4x4 matrices between an [n, 4, 4] array (row-major, shape checked by the caller) and Mat4s.
+std::vector<vedet::Mat4> mats_from_array(const DoubleArray& a) {
+  std::vector<vedet::Mat4> v(static_cast<size_t>(a.shape(0)));
+  for (size_t c = 0; c < v.size(); ++c)
+    for (int i = 0; i < 16; ++i) v[c][i / 4][i % 4] = a.data()[c * 16 + i];
+  return v;
+}
+py::array_t<double> array_from_mats(const std::vector<vedet::Mat4>& v) {
+  py::array_t<double> a({static_cast<py::ssize_t>(v.size()), py::ssize_t{4}, py::ssize_t{4}});
+  for (size_t c = 0; c < v.size(); ++c)
+    for (int i = 0; i < 16; ++i) a.mutable_data()[c * 16 + i] = v[c][i / 4][i % 4];
+  return a;
+}
+
+vedet::Motion to_motion(const DoubleArray& past, const std::vector<double>& dt, int cameras) {
   if (past.ndim() != 3 || past.shape(0) != cameras || past.shape(1) != 4 || past.shape(2) != 4)
     throw py::value_error("past_cam2lidar must have shape [" + std::to_string(cameras) + ", 4, 4]");
   if (dt.size() != static_cast<size_t>(cameras))
     throw py::value_error("dt must have " + std::to_string(cameras) + " values (seconds)");
   vedet::Motion m;
-  for (int c = 0; c < cameras; ++c) {
-    vedet::Mat4 e{};
-    for (int i = 0; i < 16; ++i) e[i / 4][i % 4] = past.data()[c * 16 + i];
-    m.past_cam2lidar.push_back(e);
-  }
+  m.past_cam2lidar = mats_from_array(past);
   m.dt = dt;
   if (!(m.mean_dt() > 0)) throw py::value_error("dt must be positive (t_current - t_past)");
   return m;
@@ -74,7 +85,7 @@ PyFrame to_frame(const Features& features, const py::object& prev, const py::obj
     if (prev.is_none() || past_cam2lidar.is_none())
       throw py::value_error("a 2-frame model needs prev_features and motion");
     f.past = to_npy(prev.cast<Features>(), "prev_features", want);
-    f.motion = to_motion(past_cam2lidar.cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(), dt,
+    f.motion = to_motion(past_cam2lidar.cast<DoubleArray>(), dt,
                          static_cast<int>(want[0]));
     f.prev_name = "prev_features";
     f.motion_name = "motion";
@@ -246,11 +257,7 @@ py::dict load_manifest(const std::string& path) {
       p["features"] = f.past->features;
       p["sweep"] = f.past->sweep;
       p["repeats_current"] = f.past->repeats_current;
-      const size_t n = f.past->motion.past_cam2lidar.size();
-      py::array_t<double> e({static_cast<py::ssize_t>(n), py::ssize_t{4}, py::ssize_t{4}});
-      for (size_t c = 0; c < n; ++c)
-        for (int i = 0; i < 16; ++i) e.mutable_data()[c * 16 + i] = f.past->motion.past_cam2lidar[c][i / 4][i % 4];
-      p["past_cam2lidar"] = e;
+      p["past_cam2lidar"] = array_from_mats(f.past->motion.past_cam2lidar);
       p["dt"] = f.past->motion.dt;
       o["past"] = p;
     }
@@ -274,24 +281,16 @@ PYBIND11_MODULE(_vedet, m) {
   });
   m.def("version", [] { return std::string(vedet::version_line()); });
   // The C++ motion reader (every form of docs/formats.md): (past_cam2lidar [n, 4, 4], dt [n]).
-  m.def("load_motion", [](const std::string& path,
-                          const std::optional<py::array_t<double, py::array::c_style | py::array::forcecast>>& cam2lidar) {
+  m.def("load_motion", [](const std::string& path, const std::optional<DoubleArray>& cam2lidar) {
     std::vector<vedet::Mat4> cams;
     if (cam2lidar) {
       const auto& a = *cam2lidar;
       if (a.ndim() != 3 || a.shape(1) != 4 || a.shape(2) != 4)
         throw py::value_error("cam2lidar must have shape [cameras, 4, 4]");
-      for (py::ssize_t c = 0; c < a.shape(0); ++c) {
-        vedet::Mat4 e{};
-        for (int i = 0; i < 16; ++i) e[i / 4][i % 4] = a.data()[c * 16 + i];
-        cams.push_back(e);
-      }
+      cams = mats_from_array(a);
     }
     const vedet::Motion mo = vedet::load_motion(path, cams);
-    py::array_t<double> past({static_cast<py::ssize_t>(mo.past_cam2lidar.size()), py::ssize_t(4), py::ssize_t(4)});
-    for (size_t c = 0; c < mo.past_cam2lidar.size(); ++c)
-      for (int i = 0; i < 16; ++i) past.mutable_data()[c * 16 + i] = mo.past_cam2lidar[c][i / 4][i % 4];
-    return py::make_tuple(past, mo.dt);
+    return py::make_tuple(array_from_mats(mo.past_cam2lidar), mo.dt);
   }, py::arg("path"), py::arg("cam2lidar") = py::none());
   py::class_<Int8Model>(m, "Int8Model")
       .def(py::init<const std::string&, int, const std::string&>())

@@ -163,28 +163,44 @@ TEST(NoAlloc, CountersWork) {
 
 class NoAllocRun : public ::testing::TestWithParam<std::tuple<int, bool>> {};
 
-TEST_P(NoAllocRun, SecondRunAllocatesNothing) {
-  const int threads = std::get<0>(GetParam());
-  const bool caller_arena = std::get<1>(GetParam());
+// The int8 fixture (VEDET_INT8_MODEL, VEDET_INT8_CASE): the model mapped and loaded, the
+// case's two frames of features and its motion.
+struct Fixture {
+  MappedFile file;
+  Model model;
+  NpyArray features, prev;
+  Motion motion;
+};
+
+void load_fixture(Fixture* c) {
   const char* model_path = std::getenv("VEDET_INT8_MODEL");
   const char* dir = std::getenv("VEDET_INT8_CASE");
   ASSERT_TRUE(model_path && dir) << "set VEDET_INT8_MODEL and VEDET_INT8_CASE";
-
-  MappedFile file;
   std::string err;
-  ASSERT_TRUE(file.open(model_path, &err)) << err;
-  Model model;
-  ASSERT_TRUE(model.load(file.data(), file.size(), &err)) << err;
-  const NpyArray features = load_npy(std::string(dir) + "/features.npy");
-  const NpyArray prev = load_npy(std::string(dir) + "/prev_features.npy");
+  ASSERT_TRUE(c->file.open(model_path, &err)) << err;
+  ASSERT_TRUE(c->model.load(c->file.data(), c->file.size(), &err)) << err;
+  c->features = load_npy(std::string(dir) + "/features.npy");
+  c->prev = load_npy(std::string(dir) + "/prev_features.npy");
   Rig rig;
-  for (int c = 0; c < model.cameras(); ++c) {
-    RigCamera cam;
-    cam.name = "camera " + std::to_string(c);
-    cam.cam2lidar = model.cam2lidar()[c];
-    rig.cameras.push_back(cam);
+  for (int cam = 0; cam < c->model.cameras(); ++cam) {
+    RigCamera rc;
+    rc.name = "camera " + std::to_string(cam);
+    rc.cam2lidar = c->model.cam2lidar()[cam];
+    rig.cameras.push_back(rc);
   }
-  const Motion motion = load_motion(std::string(dir) + "/motion.json", rig);
+  c->motion = load_motion(std::string(dir) + "/motion.json", rig);
+}
+
+TEST_P(NoAllocRun, SecondRunAllocatesNothing) {
+  const int threads = std::get<0>(GetParam());
+  const bool caller_arena = std::get<1>(GetParam());
+  Fixture c;
+  ASSERT_NO_FATAL_FAILURE(load_fixture(&c));
+  const Model& model = c.model;
+  const NpyArray& features = c.features;
+  const NpyArray& prev = c.prev;
+  const Motion& motion = c.motion;
+  std::string err;
 
   const uint64_t need = Session::required_arena_bytes(model, threads);
   void* arena = caller_arena ? std::aligned_alloc(64, (need + 63) / 64 * 64) : nullptr;
@@ -240,23 +256,13 @@ long resident_pages() {
 // on 2 threads: after a warm-up of each, not one allocation or free, the resident memory never
 // above what it was after the warm-up, and every frame's detections equal to that frame's first.
 TEST(LongRun, TenThousandFramesWithoutAllocationOrGrowth) {
-  const char* model_path = std::getenv("VEDET_INT8_MODEL");
-  const char* dir = std::getenv("VEDET_INT8_CASE");
-  ASSERT_TRUE(model_path && dir) << "set VEDET_INT8_MODEL and VEDET_INT8_CASE";
-  MappedFile file;
+  Fixture c;
+  ASSERT_NO_FATAL_FAILURE(load_fixture(&c));
+  const Model& model = c.model;
+  const NpyArray& a = c.features;
+  const NpyArray& b = c.prev;
+  const Motion& motion = c.motion;
   std::string err;
-  ASSERT_TRUE(file.open(model_path, &err)) << err;
-  Model model;
-  ASSERT_TRUE(model.load(file.data(), file.size(), &err)) << err;
-  const NpyArray a = load_npy(std::string(dir) + "/features.npy");
-  const NpyArray b = load_npy(std::string(dir) + "/prev_features.npy");
-  Rig rig;
-  for (int c = 0; c < model.cameras(); ++c) {
-    RigCamera cam;
-    cam.cam2lidar = model.cam2lidar()[c];
-    rig.cameras.push_back(cam);
-  }
-  const Motion motion = load_motion(std::string(dir) + "/motion.json", rig);
   Session session;
   ASSERT_TRUE(session.init(model, SessionOptions{2, nullptr, 0}, &err)) << err;
 
