@@ -89,11 +89,28 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
                                            m.qk_bits, m.reg_hidden_bits, m.token_weight_bits,
                                            m.smoothing_alpha);
 
+  // The activations that live in the arena: every stage instance of the operator list.
+  std::map<std::string, const int8::StageSpec*> stages;
+  for (const int8::OpSpec& o : m.operators)
+    for (const int8::StageSpec& st : o.stages)
+      stages[o.layer < 0 ? std::string(st.name) : int8::layer_tensor(o.layer, st.name)] = &st;
   std::vector<flatbuffers::Offset<fb::Activation>> acts;
-  for (const ActivationSummary& a : m.activations)
-    acts.push_back(fb::CreateActivation(b, b.CreateString(a.name),
-                                        a.bits == 8 ? fb::DType::Int8 : fb::DType::Int16,
-                                        a.scale, a.zero_point, a.saturation, a.min, a.max));
+  size_t placed = 0;
+  for (const ActivationSummary& a : m.activations) {
+    const auto it = stages.find(a.name);
+    const int8::StageSpec* st = it == stages.end() ? nullptr : it->second;
+    if (st && (st->bits == 8) != (a.bits == 8))
+      throw Error("converter: activation " + a.name + " is calibrated at " +
+                  std::to_string(a.bits) + " bits, its stage holds " + std::to_string(st->bits));
+    placed += st != nullptr;
+    acts.push_back(fb::CreateActivation(
+        b, b.CreateString(a.name), a.bits == 8 ? fb::DType::Int8 : fb::DType::Int16, a.scale,
+        a.zero_point, a.saturation, a.min, a.max, st ? st->buffer : -1,
+        st ? b.CreateVector(st->shape) : 0));
+  }
+  if (placed != stages.size())
+    throw Error("converter: " + std::to_string(stages.size() - placed) +
+                " stages of the operator list have no calibrated activation");
   const auto acts_vec = b.CreateVector(acts);
 
   std::vector<flatbuffers::Offset<fb::Operator>> ops;

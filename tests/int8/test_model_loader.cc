@@ -521,8 +521,11 @@ ByteMap map_model(const uint8_t* buf, size_t size) {
                   {A::VT_ZERO_POINT, 4, V, "zero_point"},
                   {A::VT_SATURATION, 8, I, "saturation"},
                   {A::VT_FLOAT_MIN, 8, I, "float_min"},
-                  {A::VT_FLOAT_MAX, 8, I, "float_max"}});
+                  {A::VT_FLOAT_MAX, 8, I, "float_max"},
+                  {A::VT_BUFFER, 4, C, "buffer"},
+                  {A::VT_SHAPE, 4, S, "shape"}});
       mark_string(map, a->name(), S, V, w + " name");
+      mark_vector(map, a->shape(), C, C, w + " shape");
     }
   }
 
@@ -1056,6 +1059,39 @@ TEST(ModelLoader, CheckedValuesAreRefusedWithTheirReason) {
                          "features scale inf");
       }
   }
+}
+
+// The activations that live in the arena (the operators' stages): buffer and shape patched.
+TEST(ModelLoader, ActivationInstancesAreVerified) {
+  REQUIRE_CASE();
+  SemanticCorruption c;
+  const fb::Model* m = c.model();
+  const fb::Activation* q = nullptr;  // layer 1's self-attention query, in buffer q
+  const fb::Activation* inner = nullptr;  // calibrated, but only inside a kernel
+  for (const fb::Activation* a : *m->activations()) {
+    if (a->name()->str() == "l1.self.q") q = a;
+    if (a->name()->str() == "pe.pre0") inner = a;  // the PE MLP's first pre-activation
+  }
+  ASSERT_TRUE(q && inner);
+  EXPECT_EQ(q->buffer(), kBufQ);
+  ASSERT_TRUE(q->shape());
+  ASSERT_EQ(q->shape()->size(), 2u);
+  EXPECT_EQ(q->shape()->Get(0), m->config()->num_query());
+  EXPECT_EQ(q->shape()->Get(1), m->config()->embed_dims());
+  EXPECT_EQ(inner->buffer(), -1);
+  EXPECT_EQ(inner->shape(), nullptr);
+  const size_t b = c.field(q, fb::Activation::VT_BUFFER);
+  c.expect_refused(b, int32_t(kBufKSelf), "activation l1.self.q is not the one operator self.q writes",
+                   "l1.self.q in buffer k_self");
+  c.expect_refused(b, int32_t(kNumBuffers), "buffer index", "a buffer index out of range");
+  c.expect_refused(b, int32_t(-2), "buffer index", "a buffer index of -2");
+  c.expect_refused(c.at(q->shape()->Data()), int64_t(q->shape()->Get(0) + 1),
+                   "is not the one operator self.q writes", "a row too many");
+  const size_t dt = c.field(q, fb::Activation::VT_DTYPE);
+  if (q->dtype() == fb::DType::Int8)
+    c.expect_refused(dt, fb::DType::Int16, "is not the one operator", "int16 instead of int8");
+  else
+    c.expect_refused(dt, fb::DType::Int8, "is not the one operator", "int8 instead of int16");
 }
 
 // Corrupted bytes: every byte of the first 4 KiB, a strided sample of the whole file, and every

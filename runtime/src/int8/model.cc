@@ -7,6 +7,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 
@@ -729,6 +730,41 @@ bool Model::verify_operators(const fb::Model* m, const std::vector<BufferRequest
     if (!read[i])
       return fail(error, "tensor " + printable(ts->Get(i)->name()->str()) +
                              " is read by no operator");
+  // Activations in the arena: every stage of the schedule has its entry, in the stage's buffer
+  // with its type and shape; no other entry claims a buffer.
+  std::unordered_map<std::string, const fb::Activation*> entries;
+  size_t claiming = 0;
+  if (m->activations())
+    for (const fb::Activation* a : *m->activations()) {
+      entries.emplace(a->name()->str(), a);
+      if (a->buffer() < -1 || a->buffer() >= nbuf)
+        return fail(error, "activation " + printable(a->name()->str()) + ": buffer index " +
+                               std::to_string(a->buffer()) + " out of range");
+      claiming += a->buffer() >= 0;
+    }
+  size_t stages = 0;
+  const std::vector<BufferSpec> buffers = decoder_buffers(dims_);
+  for (const OpSpec& w : want)
+    for (const StageSpec& st : w.stages) {
+      ++stages;
+      const std::string name = w.layer < 0 ? std::string(st.name) : layer_tensor(w.layer, st.name);
+      const auto it = entries.find(name);
+      if (it == entries.end())
+        return fail(error, "model lacks the quantisation of activation " + name);
+      const fb::Activation* a = it->second;
+      const bool shape_ok =
+          a->shape() && a->shape()->size() == st.shape.size() &&
+          std::equal(st.shape.begin(), st.shape.end(), a->shape()->begin());
+      if (a->buffer() != st.buffer || a->dtype() != (st.bits == 8 ? fb::DType::Int8 : fb::DType::Int16) ||
+          !shape_ok)
+        return fail(error, "activation " + name + " is not the one operator " + w.name +
+                               " writes (buffer " + buffers[st.buffer].name + ", " +
+                               (st.bits == 8 ? "int8 " : "int16 ") + shape_text(st.shape) + ")");
+    }
+  if (claiming != stages)
+    return fail(error, "activations: " + std::to_string(claiming) +
+                           " entries claim an arena buffer, the operator list has " +
+                           std::to_string(stages) + " stages");
   schedule_ = std::move(want);
   return true;
 }

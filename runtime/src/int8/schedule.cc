@@ -110,7 +110,6 @@ Names op_constants(const DecoderDims& d, const OpSpec& o) {
 
 std::vector<OpSpec> decoder_schedule(const DecoderDims& d) {
   const uint64_t M = d.M, C = d.C, T = d.tokens(), T1 = d.tokens_per_frame();
-  const uint64_t mc = M * C;
   const int qkb = d.qk_bits == 8 ? 8 : 16;
   std::vector<OpSpec> s;
   auto op = [&](OpKind kind, int layer, const char* name, LayerParam param,
@@ -126,56 +125,63 @@ std::vector<OpSpec> decoder_schedule(const DecoderDims& d) {
     o.stages = std::move(stages);
     s.push_back(std::move(o));
   };
+  // A stage of `rows` x `cols`, or head-major over `rows` tokens (the cross-attention K and V).
+  auto rows = [&](const char* name, BufferId b, int bits, uint64_t r, uint64_t cols) {
+    return StageSpec{name, b, bits, r * cols, {int64_t(r), int64_t(cols)}};
+  };
+  auto head_major = [&](const char* name, BufferId b, int bits, uint64_t tokens) {
+    return StageSpec{name, b, bits, tokens * C, {d.heads, int64_t(tokens), d.hd}};
+  };
   auto linear = [&](int l, const char* name, LayerParam p, BufferId in, BufferId out, int bits,
-                    uint64_t count) {
-    op(OpKind::kLinear, l, name, p, {in}, {out}, {{name, out, bits, count}});
+                    uint64_t cols) {
+    op(OpKind::kLinear, l, name, p, {in}, {out}, {rows(name, out, bits, M, cols)});
   };
   op(OpKind::kQuantizeFeatures, -1, stage::kFeatures, LayerParam::kNone, {}, {kBufFeatures},
-     {{stage::kFeatures, kBufFeatures, 8, T * C}});
+     {rows(stage::kFeatures, kBufFeatures, 8, T, C)});
   if (d.frames == 2)
     op(OpKind::kPastEncoding, -1, stage::kKeyPosPast, LayerParam::kNone, {},
-       {kBufCamBias, kBufKeyPosPast}, {{stage::kKeyPosPast, kBufKeyPosPast, 8, T1 * C}});
+       {kBufCamBias, kBufKeyPosPast}, {rows(stage::kKeyPosPast, kBufKeyPosPast, 8, T1, C)});
   const std::vector<BufferId> kv_reads =
       d.frames == 2 ? std::vector<BufferId>{kBufFeatures, kBufKeyPosPast}
                     : std::vector<BufferId>{kBufFeatures};
   for (int l = 0; l < d.L; ++l) {
     if (l == 0) {
       op(OpKind::kLayerZeroConstants, l, stage::kX0, LayerParam::kNone, {}, {kBufX16, kBufQ},
-         {{stage::kX0, kBufX16, 16, mc}, {stage::kCrossQ, kBufQ, qkb, mc}});
+         {rows(stage::kX0, kBufX16, 16, M, C), rows(stage::kCrossQ, kBufQ, qkb, M, C)});
     } else {
       // 1. self-attention: query = key = x + query_pos, value = x
       op(OpKind::kAddQueryPos, l, stage::kSelfQin, LayerParam::kSelfQin, {kBufX16}, {kBufQueryIn},
-         {{stage::kSelfQin, kBufQueryIn, 16, mc}});
-      linear(l, stage::kSelfQ, LayerParam::kSelfQ, kBufQueryIn, kBufQ, qkb, mc);
-      linear(l, stage::kSelfK, LayerParam::kSelfK, kBufQueryIn, kBufKSelf, qkb, mc);
-      linear(l, stage::kSelfV, LayerParam::kSelfV, kBufX16, kBufVSelf, 8, mc);
+         {rows(stage::kSelfQin, kBufQueryIn, 16, M, C)});
+      linear(l, stage::kSelfQ, LayerParam::kSelfQ, kBufQueryIn, kBufQ, qkb, C);
+      linear(l, stage::kSelfK, LayerParam::kSelfK, kBufQueryIn, kBufKSelf, qkb, C);
+      linear(l, stage::kSelfV, LayerParam::kSelfV, kBufX16, kBufVSelf, 8, C);
       op(OpKind::kSelfAttention, l, stage::kSelfAtt, LayerParam::kNone, {kBufQ, kBufKSelf, kBufVSelf},
-         {kBufAttention}, {{stage::kSelfAtt, kBufAttention, 16, mc}});
-      linear(l, stage::kSelfOut, LayerParam::kSelfOut, kBufAttention, kBufSublayer, 16, mc);
+         {kBufAttention}, {rows(stage::kSelfAtt, kBufAttention, 16, M, C)});
+      linear(l, stage::kSelfOut, LayerParam::kSelfOut, kBufAttention, kBufSublayer, 16, C);
       op(OpKind::kAddNorm, l, stage::kRes0, LayerParam::kAdd0, {kBufX16, kBufSublayer},
-         {kBufResidual, kBufX16}, {{stage::kRes0, kBufResidual, 16, mc}, {stage::kX0, kBufX16, 16, mc}});
+         {kBufResidual, kBufX16}, {rows(stage::kRes0, kBufResidual, 16, M, C), rows(stage::kX0, kBufX16, 16, M, C)});
       // 2. cross-attention over the tokens of every frame: query = x + query_pos
       op(OpKind::kAddQueryPos, l, stage::kCrossQin, LayerParam::kCrossQin, {kBufX16}, {kBufQueryIn},
-         {{stage::kCrossQin, kBufQueryIn, 16, mc}});
-      linear(l, stage::kCrossQ, LayerParam::kCrossQ, kBufQueryIn, kBufQ, qkb, mc);
+         {rows(stage::kCrossQin, kBufQueryIn, 16, M, C)});
+      linear(l, stage::kCrossQ, LayerParam::kCrossQ, kBufQueryIn, kBufQ, qkb, C);
     }
     op(OpKind::kTokenProjection, l, stage::kCrossK, LayerParam::kNone, kv_reads,
        {kBufKCross, kBufVCross},
-       {{stage::kCrossK, kBufKCross, qkb, T * C}, {stage::kCrossV, kBufVCross, 8, T * C}});
+       {head_major(stage::kCrossK, kBufKCross, qkb, T), head_major(stage::kCrossV, kBufVCross, 8, T)});
     op(OpKind::kCrossAttention, l, stage::kCrossAtt, LayerParam::kNone, {kBufQ, kBufKCross, kBufVCross},
-       {kBufAttention}, {{stage::kCrossAtt, kBufAttention, 16, mc}});
-    linear(l, stage::kCrossOut, LayerParam::kCrossOut, kBufAttention, kBufSublayer, 16, mc);
+       {kBufAttention}, {rows(stage::kCrossAtt, kBufAttention, 16, M, C)});
+    linear(l, stage::kCrossOut, LayerParam::kCrossOut, kBufAttention, kBufSublayer, 16, C);
     op(OpKind::kAddNorm, l, stage::kRes1, LayerParam::kAdd1, {kBufX16, kBufSublayer},
-       {kBufResidual, kBufX16}, {{stage::kRes1, kBufResidual, 16, mc}, {stage::kX1, kBufX16, 16, mc}});
+       {kBufResidual, kBufX16}, {rows(stage::kRes1, kBufResidual, 16, M, C), rows(stage::kX1, kBufX16, 16, M, C)});
     // 3. FFN
-    linear(l, stage::kFfnHidden, LayerParam::kFfn1, kBufX16, kBufFfnHidden, 16, M * d.ffn);
-    linear(l, stage::kFfnOut, LayerParam::kFfn2, kBufFfnHidden, kBufSublayer, 16, mc);
+    linear(l, stage::kFfnHidden, LayerParam::kFfn1, kBufX16, kBufFfnHidden, 16, d.ffn);
+    linear(l, stage::kFfnOut, LayerParam::kFfn2, kBufFfnHidden, kBufSublayer, 16, C);
     op(OpKind::kAddNorm, l, stage::kRes2, LayerParam::kAdd2, {kBufX16, kBufSublayer},
-       {kBufResidual, kBufX16}, {{stage::kRes2, kBufResidual, 16, mc}, {stage::kX2, kBufX16, 16, mc}});
+       {kBufResidual, kBufX16}, {rows(stage::kRes2, kBufResidual, 16, M, C), rows(stage::kX2, kBufX16, 16, M, C)});
     // 4. heads: every layer for dumps, else the last only
     op(OpKind::kHeads, l, stage::kLayerOut, LayerParam::kNone, {kBufX16},
        {kBufLayerOut, kBufClsAcc, kBufClsFloat, kBufRegA, kBufRegB, kBufBoxAcc, kBufBoxFloat},
-       {{stage::kLayerOut, kBufLayerOut, 16, mc}});
+       {rows(stage::kLayerOut, kBufLayerOut, 16, M, C)});
     s.back().dumps_only = l + 1 < d.L;
   }
   op(OpKind::kDecode, -1, "decode", LayerParam::kNone, {kBufClsFloat, kBufBoxFloat}, {kBufOrder},

@@ -35,12 +35,14 @@ enum class LayerParam : uint8_t {
   kAdd1, kFfn1, kFfn2, kAdd2,
 };
 
-// A tensor handed to the dump sink after its operator ran.
+// A tensor handed to the dump sink after its operator ran: one instance of an activation
+// (the file's Activation entry of its layer's name records the same buffer, type and shape).
 struct StageSpec {
   const char* name;  // "self.q", "x0", ...
   BufferId buffer;
   int bits;          // 8: int8_t, 16: int16_t
   uint64_t count;    // elements
+  std::vector<int64_t> shape;  // as stored in the buffer: [rows, cols] or head-major [heads, tokens, hd]
 };
 
 struct OpSpec {
