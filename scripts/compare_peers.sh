@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Times this runtime's int8 path (every backend the CPU runs), its float path, PyTorch fp32,
-# PyTorch dynamic int8 (oneDNN) and Debian's XNNPACK qs8 on the released model's shapes, in one
-# run, and writes docs/performance.md and docs/performance.png. About 15-25 minutes on 2 cores.
+# PyTorch dynamic int8 (oneDNN), Debian's XNNPACK qs8 and ONNX Runtime (fp32 and its own int8
+# quantisation of the exported decoder) on the released model's shapes, in one run; scores the
+# int8 paths on the trained synthetic model; writes docs/performance.md and
+# docs/performance.png. About 20-30 minutes on 2 cores.
 #   scripts/compare_peers.sh [CONFIG RIG]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -79,9 +81,53 @@ echo "== PyTorch fp32 decoder" >&2
 env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE /usr/bin/python3 tests/reference/bench_torch.py \
   --config "$CFG" --rig "$RIG" --threads 1 2 --repeats 3 --json "$OUT/torch.json" >/dev/null
 
+# ONNX Runtime from PyPI, pinned, in a virtual environment under build/ (never needed by the
+# build or the tests). The decoder is a plain torch.onnx.export of the PyTorch reference.
+VENV=build/peers-venv
+PEER_PIP=(onnxruntime==1.32.0 onnx==1.24.0)
+[ -x "$VENV/bin/python" ] || /usr/bin/python3 -m venv "$VENV"
+"$VENV/bin/pip" install -q --disable-pip-version-check "${PEER_PIP[@]}" >&2
+PY="$VENV/bin/python"
+echo "== ONNX Runtime: the exported decoder, fp32 and its own int8 (quantize_static)" >&2
+cprev=(); [ -f "$OUT/case/prev_features.npy" ] && cprev=(--prev-features "$OUT/case/prev_features.npy" \
+  --motion "$OUT/case/motion.json" --calib-prev "$OUT/case/calib/prev_features_0.npy" \
+  --calib-motion "$OUT/case/calib/motion_0.json")
+/usr/bin/python3 bench/peers/onnx_export.py --config "$CFG" --rig "$RIG" \
+  --checkpoint "$OUT/case/checkpoint.pth" --features "$OUT/case/features.npy" \
+  --calib "$OUT/case/calib/features_0.npy" "${cprev[@]}" --out "$OUT/onnx" >/dev/null
+# int8 as ONNX Runtime documents it (QDQ, per-channel int8 weights, MinMax), with only MatMul
+# and Gemm quantised: quantising every operator type takes the attention mask's -inf into a
+# quantised tensor (on the trained model below: mAP 0).
+"$PY" bench/peers/ort_quantize.py --model "$OUT/onnx/decoder.onnx" --calib "$OUT/onnx"/calib_*.npz \
+  --out "$OUT/onnx/decoder_int8.onnx" --ops MatMul Gemm >/dev/null 2>&1
+"$PY" bench/peers/ort_decoder.py --dir "$OUT/onnx" --threads 1 2 --repeats 3 --label fp32 > "$OUT/peers.jsonl"
+"$PY" bench/peers/ort_decoder.py --dir "$OUT/onnx" --threads 1 2 --repeats 3 \
+  --model decoder_int8.onnx --label "int8 (QDQ, MatMul/Gemm)" >> "$OUT/peers.jsonl"
+
+echo "== accuracy of the int8 paths on the trained synthetic model" >&2
+S=models/synthetic
+/usr/bin/python3 tests/e2e/synthetic_eval.py --bin build/bin --work "$OUT/syn-eval" \
+  --min-float-map 0.30 --max-int8-map-drop 0.002 --min-sqnr 28 --min-matched 0.95 >/dev/null
+/usr/bin/python3 bench/peers/onnx_export.py --config $S/vedet_synthetic.json --rig $S/rig.json \
+  --checkpoint $S/checkpoint.pth --features $S/val/features/syn0001000.npy \
+  --calib $S/calib/features_*.npy --frames $S/val/features/*.npy --out "$OUT/onnx_syn" >/dev/null
+"$PY" bench/peers/ort_quantize.py --model "$OUT/onnx_syn/decoder.onnx" --calib "$OUT/onnx_syn"/calib_*.npz \
+  --out "$OUT/onnx_syn/decoder_int8_all.onnx" >/dev/null 2>&1
+"$PY" bench/peers/ort_quantize.py --model "$OUT/onnx_syn/decoder.onnx" --calib "$OUT/onnx_syn"/calib_*.npz \
+  --out "$OUT/onnx_syn/decoder_int8_matmul.onnx" --ops MatMul Gemm >/dev/null 2>&1
+for v in "decoder.onnx fp32" "decoder_int8_all.onnx int8_all" "decoder_int8_matmul.onnx int8_matmul"; do
+  set -- $v
+  "$PY" bench/peers/ort_decoder.py --dir "$OUT/onnx_syn" --model "$1" --label "$2" --run-frames >/dev/null
+done
+/usr/bin/python3 bench/peers/peer_accuracy.py --dir "$OUT/onnx_syn" --labels fp32 int8_all int8_matmul \
+  --bin build/bin --json "$OUT/peer_accuracy.json" >/dev/null
+ORT_VERSION=$("$PY" -c 'import onnxruntime; print(onnxruntime.__version__)')
+
 /usr/bin/python3 scripts/perf_report.py --out docs/performance.md --plot docs/performance.png \
   --bench "$OUT/bench.json" --bench-scalar "$OUT/bench_scalar.json" --torch "$OUT/torch.json" \
   --torch-linear "$OUT/torch_linear.jsonl" --xnnpack "$OUT/xnnpack.jsonl" --rss "$OUT/rss.json" \
   --convert "$OUT/convert.txt" --checkpoint "$OUT/case/checkpoint.pth" --model "$OUT/model.vdet" \
+  --peers "$OUT/peers.jsonl" --peer-accuracy "$OUT/peer_accuracy.json" \
+  --vedet-accuracy "$OUT/syn-eval/summary.json" --ort-version "$ORT_VERSION" \
   --command "scripts/compare_peers.sh $CFG $RIG"
 echo "wrote docs/performance.md and docs/performance.png"

@@ -62,7 +62,11 @@ def main():
     for f in ("out", "plot", "bench", "bench-scalar", "torch", "torch-linear", "xnnpack", "rss",
               "convert", "checkpoint", "model", "command"):
         ap.add_argument("--" + f, required=True)
+    # ONNX Runtime (bench/peers/ort_decoder.py lines; peer_accuracy.py; synthetic_eval.py's summary)
+    for f in ("peers", "peer-accuracy", "vedet-accuracy", "ort-version"):
+        ap.add_argument("--" + f)
     a = ap.parse_args()
+    peers = jsonl(a.peers) if a.peers else []
     ctx, B = bench_rows(a.bench)
     cv = bench_cv(a.bench)
     _, S = bench_rows(a.bench_scalar)
@@ -301,7 +305,62 @@ def main():
         p(f"| float path ({flt[1].get('label', '')}) | {t1:.0f} | {t2:.0f} | {t1 / t2:.2f}x |")
     t1, t2 = th["ms"]["1"]["end_to_end"], th["ms"].get("2", th["ms"]["1"])["end_to_end"]
     p(f"| PyTorch fp32 | {t1:.0f} | {t2:.0f} | {t1 / t2:.2f}x |")
+    peer_ms = {}
+    for r in peers:
+        peer_ms.setdefault(r["peer"], {})[r["threads"]] = r
+    for name, by_t in peer_ms.items():
+        if 1 in by_t:
+            t1, t2 = by_t[1]["ms"], by_t.get(2, by_t[1])["ms"]
+            p(f"| {name} | {t1:.0f} | {t2:.0f} | {t1 / t2:.2f}x |")
     p("")
+    if peers:
+        p("ONNX Runtime runs a plain `torch.onnx.export` of the PyTorch reference decoder "
+          "(bench/peers/onnx_export.py: opset 17; the token positional-encoding MLP, the layers "
+          "and every layer's heads; the box correction and decode left out), with its default "
+          "graph optimisation (`ORT_ENABLE_ALL`), `intra_op_num_threads` = the thread count; the "
+          "int8 graph is its own `quantize_static` (QDQ, per-channel int8 weights, int8 "
+          "activations, MinMax calibration on the same calibration frame as `vedet-convert`, "
+          "MatMul and Gemm only: bench/peers/ort_quantize.py). Each is checked against PyTorch "
+          "on the frame before it is timed (largest difference of the outputs over their RMS): " +
+          "; ".join(f"{r['peer']} {r['threads']} thr: cls {r['max_diff_over_rms']['cls']:.1e}, "
+                    f"box code {r['max_diff_over_rms']['reg']:.1e}" for r in peers if r["threads"] == 1) +
+          ". Median of 3 runs after a warm-up; ranges: " +
+          "; ".join(f"{r['peer']} {r['threads']} thr {r['min_ms']:.0f}-{r['max_ms']:.0f} ms" for r in peers) + ".")
+        p("")
+    if a.peer_accuracy and a.vedet_accuracy:
+        pa = json.load(open(a.peer_accuracy))
+        va = json.load(open(a.vedet_accuracy))
+        p("## int8 accuracy on the trained synthetic model")
+        p("")
+        p(f"The trained synthetic VEDet (models/synthetic) on its {pa['frames']} committed validation "
+          "frames, scored by `vedet-eval` against their ground truth; each int8 path calibrated on the "
+          "model's 8 calibration frames; agreement = the fraction of the fp32 detections (score >= "
+          "0.3) that the int8 path also makes (same class, centre within 0.5 m; vedet-drift's rule; "
+          "for ONNX Runtime against PyTorch fp32 on the same inputs, for this runtime against its "
+          "float path).")
+        p("")
+        p("| runtime | mAP | NDS | agreement with fp32 |")
+        p("|---|---|---|---|")
+        ev = va["eval"]
+        p(f"| PyTorch fp32 (reference) | {ev['torch']['mAP']:.4f} | {ev['torch']['NDS']:.4f} | - |")
+        p(f"| vedet-rt float path | {ev['float']['mAP']:.4f} | {ev['float']['NDS']:.4f} | - |")
+        p(f"| **vedet-rt int8** (`vedet-convert` defaults) | **{ev['int8']['mAP']:.4f}** | "
+          f"**{ev['int8']['NDS']:.4f}** | {100 * va['agreement']['matched_fraction']:.1f}% |")
+        ver = a.ort_version or ""
+        for key, name in (("fp32", f"ONNX Runtime {ver} fp32"),
+                          ("int8_all", f"ONNX Runtime {ver} int8, every operator type quantised"),
+                          ("int8_matmul", f"ONNX Runtime {ver} int8, MatMul and Gemm only")):
+            if key in pa:
+                r = pa[key]
+                p(f"| {name} | {r['mAP']:.4f} | {r['NDS']:.4f} | "
+                  f"{100 * r['agreement']['matched_fraction']:.1f}% |")
+        p("")
+        p("ONNX Runtime's default int8 (every operator type it quantises) also quantises the "
+          "cross-attention's additive key-padding mask (`-inf` at the padded cells) and the masked "
+          "scores: MinMax calibration gives both a scale of infinity (the `QuantizeLinear` scales "
+          "of `attn/Where_1` and `attn/Add_3` in every layer), and the attention is lost. With only "
+          "MatMul and Gemm quantised (the rest in fp32) it keeps most of the accuracy.")
+        p("")
     if best:
         p(f"Stages of the int8 decoder ({best}) and the float path, ms per frame:")
         p("")
@@ -382,6 +441,11 @@ def main():
     names.append("PyTorch fp32")
     t1s.append(th["ms"]["1"]["end_to_end"])
     t2s.append(th["ms"].get("2", th["ms"]["1"])["end_to_end"])
+    for name, by_t in peer_ms.items():
+        if 1 in by_t:
+            names.append(name.replace("ONNX Runtime", "ORT").split(" (")[0])
+            t1s.append(by_t[1]["ms"])
+            t2s.append(by_t.get(2, by_t[1])["ms"])
     xs = range(len(names))
     axes[1].bar([x - 0.2 for x in xs], t1s, 0.4, label="1 thread")
     axes[1].bar([x + 0.2 for x in xs], t2s, 0.4, label="2 threads")
