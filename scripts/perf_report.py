@@ -324,7 +324,11 @@ def main():
           "on the frame before it is timed (largest difference of the outputs over their RMS): " +
           "; ".join(f"{r['peer']} {r['threads']} thr: cls {r['max_diff_over_rms']['cls']:.1e}, "
                     f"box code {r['max_diff_over_rms']['reg']:.1e}" for r in peers if r["threads"] == 1) +
-          ". Median of 3 runs after a warm-up; ranges: " +
+          ". Like the PyTorch row, these graphs compute the token positional encoding of both "
+          f"frames in every frame (PyTorch's `pos_enc` stage, which also holds the query encoding: "
+          f"{th['ms']['1']['pos_enc']:.0f} ms at 1 thread in this run); this runtime's int8 and float "
+          "paths hold the current frame's as a table of the fixed rig and compute only the past "
+          "frame's. Median of 3 runs after a warm-up; ranges: " +
           "; ".join(f"{r['peer']} {r['threads']} thr {r['min_ms']:.0f}-{r['max_ms']:.0f} ms" for r in peers) + ".")
         p("")
     if a.peer_accuracy and a.vedet_accuracy:
