@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Times this runtime's int8 path (every backend the CPU runs), its float path, PyTorch fp32,
-# PyTorch dynamic int8 (oneDNN), Debian's XNNPACK qs8 and ONNX Runtime (fp32 and its own int8
-# quantisation of the exported decoder) on the released model's shapes, in one run; scores the
+# PyTorch dynamic int8 (oneDNN), Debian's XNNPACK qs8, ONNX Runtime and OpenVINO (fp32 and each
+# one's own int8 quantisation of the exported decoder) on the released model's shapes, in one run; scores the
 # int8 paths on the trained synthetic model; writes docs/performance.md and
 # docs/performance.png. About 20-30 minutes on 2 cores.
 #   scripts/compare_peers.sh [CONFIG RIG]
@@ -81,10 +81,11 @@ echo "== PyTorch fp32 decoder" >&2
 env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE /usr/bin/python3 tests/reference/bench_torch.py \
   --config "$CFG" --rig "$RIG" --threads 1 2 --repeats 3 --json "$OUT/torch.json" >/dev/null
 
-# ONNX Runtime from PyPI, pinned, in a virtual environment under build/ (never needed by the
-# build or the tests). The decoder is a plain torch.onnx.export of the PyTorch reference.
+# ONNX Runtime and OpenVINO (with NNCF) from PyPI, pinned, in a virtual environment under
+# build/ (never needed by the build or the tests). Both run a plain torch.onnx.export of the
+# PyTorch reference decoder.
 VENV=build/peers-venv
-PEER_PIP=(onnxruntime==1.32.0 onnx==1.24.0)
+PEER_PIP=(onnxruntime==1.32.0 onnx==1.24.0 openvino==2026.5.1 nncf==3.4.0)
 [ -x "$VENV/bin/python" ] || /usr/bin/python3 -m venv "$VENV"
 "$VENV/bin/pip" install -q --disable-pip-version-check "${PEER_PIP[@]}" >&2
 PY="$VENV/bin/python"
@@ -103,6 +104,12 @@ cprev=(); [ -f "$OUT/case/prev_features.npy" ] && cprev=(--prev-features "$OUT/c
 "$PY" bench/peers/ort_decoder.py --dir "$OUT/onnx" --threads 1 2 --repeats 3 --label fp32 > "$OUT/peers.jsonl"
 "$PY" bench/peers/ort_decoder.py --dir "$OUT/onnx" --threads 1 2 --repeats 3 \
   --model decoder_int8.onnx --label "int8 (QDQ, MatMul/Gemm)" >> "$OUT/peers.jsonl"
+echo "== OpenVINO: the exported decoder, fp32 and NNCF int8" >&2
+"$PY" bench/peers/ov_decoder.py quantize --dir "$OUT/onnx" --out decoder_ov_int8.xml >/dev/null 2>&1
+"$PY" bench/peers/ov_decoder.py time --dir "$OUT/onnx" --model decoder.onnx --label fp32 \
+  --threads 1 2 --repeats 3 >> "$OUT/peers.jsonl"
+"$PY" bench/peers/ov_decoder.py time --dir "$OUT/onnx" --model decoder_ov_int8.xml \
+  --label "int8 (NNCF)" --threads 1 2 --repeats 3 >> "$OUT/peers.jsonl"
 
 echo "== accuracy of the int8 paths on the trained synthetic model" >&2
 S=models/synthetic
@@ -119,15 +126,20 @@ for v in "decoder.onnx fp32" "decoder_int8_all.onnx int8_all" "decoder_int8_matm
   set -- $v
   "$PY" bench/peers/ort_decoder.py --dir "$OUT/onnx_syn" --model "$1" --label "$2" --run-frames >/dev/null
 done
-/usr/bin/python3 bench/peers/peer_accuracy.py --dir "$OUT/onnx_syn" --labels fp32 int8_all int8_matmul \
-  --bin build/bin --json "$OUT/peer_accuracy.json" >/dev/null
+"$PY" bench/peers/ov_decoder.py quantize --dir "$OUT/onnx_syn" --out decoder_ov_int8.xml >/dev/null 2>&1
+"$PY" bench/peers/ov_decoder.py run-frames --dir "$OUT/onnx_syn" --model decoder.onnx --label ov_fp32 >/dev/null
+"$PY" bench/peers/ov_decoder.py run-frames --dir "$OUT/onnx_syn" --model decoder_ov_int8.xml \
+  --label ov_int8 >/dev/null
+/usr/bin/python3 bench/peers/peer_accuracy.py --dir "$OUT/onnx_syn" \
+  --labels fp32 int8_all int8_matmul ov_fp32 ov_int8 --bin build/bin --json "$OUT/peer_accuracy.json" >/dev/null
 ORT_VERSION=$("$PY" -c 'import onnxruntime; print(onnxruntime.__version__)')
+OV_VERSION=$("$PY" -c 'import openvino, nncf; print(openvino.__version__.split("-")[0], "/ NNCF", nncf.__version__)')
 
 /usr/bin/python3 scripts/perf_report.py --out docs/performance.md --plot docs/performance.png \
   --bench "$OUT/bench.json" --bench-scalar "$OUT/bench_scalar.json" --torch "$OUT/torch.json" \
   --torch-linear "$OUT/torch_linear.jsonl" --xnnpack "$OUT/xnnpack.jsonl" --rss "$OUT/rss.json" \
   --convert "$OUT/convert.txt" --checkpoint "$OUT/case/checkpoint.pth" --model "$OUT/model.vdet" \
   --peers "$OUT/peers.jsonl" --peer-accuracy "$OUT/peer_accuracy.json" \
-  --vedet-accuracy "$OUT/syn-eval/summary.json" --ort-version "$ORT_VERSION" \
+  --vedet-accuracy "$OUT/syn-eval/summary.json" --ort-version "$ORT_VERSION" --ov-version "$OV_VERSION" \
   --command "scripts/compare_peers.sh $CFG $RIG"
 echo "wrote docs/performance.md and docs/performance.png"

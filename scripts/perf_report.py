@@ -63,7 +63,7 @@ def main():
               "convert", "checkpoint", "model", "command"):
         ap.add_argument("--" + f, required=True)
     # ONNX Runtime (bench/peers/ort_decoder.py lines; peer_accuracy.py; synthetic_eval.py's summary)
-    for f in ("peers", "peer-accuracy", "vedet-accuracy", "ort-version"):
+    for f in ("peers", "peer-accuracy", "vedet-accuracy", "ort-version", "ov-version"):
         ap.add_argument("--" + f)
     a = ap.parse_args()
     peers = jsonl(a.peers) if a.peers else []
@@ -320,7 +320,11 @@ def main():
           "graph optimisation (`ORT_ENABLE_ALL`), `intra_op_num_threads` = the thread count; the "
           "int8 graph is its own `quantize_static` (QDQ, per-channel int8 weights, int8 "
           "activations, MinMax calibration on the same calibration frame as `vedet-convert`, "
-          "MatMul and Gemm only: bench/peers/ort_quantize.py). Each is checked against PyTorch "
+          "MatMul and Gemm only: bench/peers/ort_quantize.py). OpenVINO reads the same ONNX file "
+          "(CPU plugin, `PERFORMANCE_HINT` LATENCY, `INFERENCE_NUM_THREADS` = the thread count, "
+          "inference precision pinned to f32: it would otherwise run bf16 where the CPU has it); its "
+          "int8 graph is NNCF's `nncf.quantize` (model type TRANSFORMER) on the same calibration "
+          "frame (bench/peers/ov_decoder.py). Each is checked against PyTorch "
           "on the frame before it is timed (largest difference of the outputs over their RMS): " +
           "; ".join(f"{r['peer']} {r['threads']} thr: cls {r['max_diff_over_rms']['cls']:.1e}, "
                     f"box code {r['max_diff_over_rms']['reg']:.1e}" for r in peers if r["threads"] == 1) +
@@ -351,9 +355,12 @@ def main():
         p(f"| **vedet-rt int8** (`vedet-convert` defaults) | **{ev['int8']['mAP']:.4f}** | "
           f"**{ev['int8']['NDS']:.4f}** | {100 * va['agreement']['matched_fraction']:.1f}% |")
         ver = a.ort_version or ""
+        ov = a.ov_version or ""
         for key, name in (("fp32", f"ONNX Runtime {ver} fp32"),
                           ("int8_all", f"ONNX Runtime {ver} int8, every operator type quantised"),
-                          ("int8_matmul", f"ONNX Runtime {ver} int8, MatMul and Gemm only")):
+                          ("int8_matmul", f"ONNX Runtime {ver} int8, MatMul and Gemm only"),
+                          ("ov_fp32", f"OpenVINO {ov.split(' /')[0]} fp32"),
+                          ("ov_int8", f"OpenVINO {ov} int8")):
             if key in pa:
                 r = pa[key]
                 p(f"| {name} | {r['mAP']:.4f} | {r['NDS']:.4f} | "
