@@ -964,6 +964,12 @@ TEST(ModelLoader, CheckedValuesAreRefusedWithTheirReason) {
                      "model configuration", "num_query 2^30");
     c.expect_refused(c.field(cfg, fb::ModelConfig::VT_FFN_DIMS), cfg->ffn_dims() * 2,
                      "buffer ffn_hidden does not match", "twice the FFN width");
+    // A longer list of hidden layers (its length field patched: the Verifier accepts the bytes
+    // that follow as entries) is refused before the schedule names their constants.
+    ASSERT_TRUE(cfg->reg_hidden_dims());
+    const size_t reg_len = c.at(cfg->reg_hidden_dims()->Data()) - 4;
+    c.expect_refused(reg_len, uint32_t(17), "more than 16 hidden layers",
+                     "17 box-branch hidden layers");
   }
   {
     const fb::Tensor* v = c.tensor("valid_cells");

@@ -60,6 +60,7 @@ std::string shape_text(const std::vector<int64_t>& s) {
 }
 
 constexpr int64_t kMaxDim = int64_t(1) << 24;   // any single dimension
+constexpr size_t kMaxHiddenLayers = 16;         // of the PE MLP and of the box branch
 constexpr int32_t kMaxBias = int32_t(1) << 30;  // |bias| bound the GEMMs are proven for
 
 }  // namespace
@@ -119,6 +120,9 @@ bool wide_vectors_aligned(const fb::Model* m) {
   if (m->tensors())
     for (const fb::Tensor* t : *m->tensors())
       if (t && !aligned_vector(t->shape())) return false;
+  if (m->activations())
+    for (const fb::Activation* a : *m->activations())
+      if (a && !aligned_vector(a->shape())) return false;
   return true;
 }
 
@@ -182,6 +186,11 @@ bool Model::load(const void* data, size_t size, std::string* error) {
   cfg.time_range = c->time_range();
   cfg.feature_stride = c->feature_stride();
   cfg.box_yaw = static_cast<BoxYaw>(c->box_yaw());
+  // The schedule names every hidden layer's constants in every decoder layer: bound the lists
+  // before anything builds it.
+  if (cfg.pe_hidden_dims.size() > kMaxHiddenLayers || cfg.reg_hidden_dims.size() > kMaxHiddenLayers)
+    return fail(error, "model configuration: more than " + std::to_string(kMaxHiddenLayers) +
+                           " hidden layers in pe_hidden_dims or reg_hidden_dims");
   if (std::string e = validate_config(cfg); !e.empty()) return fail(error, "model configuration: " + e);
   if (cfg.embed_dims > 2048 || cfg.ffn_dims > 16384 || cfg.num_query > 65536 ||
       cfg.num_layers > 64 || cfg.fourier_bands > 1024 || cfg.max_frequency >= 64 ||
@@ -267,7 +276,7 @@ bool Model::load(const void* data, size_t size, std::string* error) {
     const fb::Tensor* t = m->tensors()->Get(i);
     if (!t || !t->name()) return fail(error, "tensor " + std::to_string(i) + " has no name");
     if (!tensor_index_.emplace(t->name()->str(), static_cast<int>(i)).second)
-      return fail(error, "tensor " + t->name()->str() + " appears twice");
+      return fail(error, "tensor " + printable(t->name()->str()) + " appears twice");
   }
 
   // ---- valid cells and dimensions ----
@@ -312,10 +321,11 @@ bool Model::load(const void* data, size_t size, std::string* error) {
       if (!a || !a->name()) return fail(error, "an activation entry has no name");
       if (!(a->scale() > 0) || !std::isfinite(a->scale()) || a->zero_point() < -32768 ||
           a->zero_point() > 32767)
-        return fail(error, "activation " + a->name()->str() + " has an invalid scale or zero point");
+        return fail(error, "activation " + printable(a->name()->str()) +
+                               " has an invalid scale or zero point");
       // A second entry of one name would silently replace the first one's scale.
       if (!activations_.emplace(a->name()->str(), ActQuant{a->scale(), a->zero_point()}).second)
-        return fail(error, "activation " + a->name()->str() + " is listed twice");
+        return fail(error, "activation " + printable(a->name()->str()) + " is listed twice");
     }
 
   // ---- memory plan ----
