@@ -19,12 +19,12 @@ session per thread count with intra_op_num_threads set and inter-op parallelism 
 import argparse
 import json
 import os
-import statistics
 import sys
-import time
 
 import numpy as np
 import onnxruntime as ort
+
+from peer_timing import check_and_time
 
 
 def main(argv=None):
@@ -64,20 +64,9 @@ def main(argv=None):
     for t in a.threads:
         sess = session(t)
         feed = {i.name: inputs[i.name] for i in sess.get_inputs()}
-        out = sess.run(None, feed)  # warm-up
-        got = dict(zip([o.name for o in sess.get_outputs()], out))
-        diff = {}
-        for k in ("cls", "reg"):
-            rms = float(np.sqrt(np.mean(want[k].astype(np.float64) ** 2)))
-            diff[k] = float(np.max(np.abs(got[k] - want[k]))) / rms
-        ms = []
-        for _ in range(a.repeats):
-            t0 = time.perf_counter()
-            sess.run(None, feed)
-            ms.append((time.perf_counter() - t0) * 1e3)
-        print(json.dumps({"peer": f"ONNX Runtime {ort.__version__} {a.label}", "threads": t,
-                          "ms": statistics.median(ms), "min_ms": min(ms), "max_ms": max(ms),
-                          "repeats": a.repeats, "max_diff_over_rms": diff}), flush=True)
+        names = [o.name for o in sess.get_outputs()]
+        check_and_time(f"ONNX Runtime {ort.__version__} {a.label}", t,
+                       lambda: dict(zip(names, sess.run(None, feed))), want, a.repeats)
     return 0
 
 

@@ -19,12 +19,12 @@ import argparse
 import glob
 import json
 import os
-import statistics
 import sys
-import time
 
 import numpy as np
 import openvino as ov
+
+from peer_timing import check_and_time
 
 INPUTS = ("memory", "token_encoding", "key_padding_mask")
 
@@ -82,19 +82,7 @@ def main(argv=None):
     want = np.load(os.path.join(a.dir, "reference.npz"))
     for t in a.threads:
         model = compiled(path, t)
-        got = outputs(model, feed)  # warm-up
-        diff = {}
-        for k in ("cls", "reg"):
-            rms = float(np.sqrt(np.mean(want[k].astype(np.float64) ** 2)))
-            diff[k] = float(np.max(np.abs(got[k] - want[k]))) / rms
-        ms = []
-        for _ in range(a.repeats):
-            t0 = time.perf_counter()
-            model(feed)
-            ms.append((time.perf_counter() - t0) * 1e3)
-        print(json.dumps({"peer": name, "threads": t, "ms": statistics.median(ms), "min_ms": min(ms),
-                          "max_ms": max(ms), "repeats": a.repeats, "max_diff_over_rms": diff}),
-              flush=True)
+        check_and_time(name, t, lambda: outputs(model, feed), want, a.repeats)
     return 0
 
 
