@@ -3,6 +3,7 @@
 add_library(vedet_core
   src/common/config.cc
   src/common/rig.cc
+  src/common/image_graph.cc
   src/common/geometry.cc
   src/common/decode.cc
   src/common/cpu_features.cc

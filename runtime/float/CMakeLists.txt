@@ -2,6 +2,7 @@
 # file with its own flags; select_float_kernels picks one at run time from the CPU's features.
 add_library(vedet_float
   src/decoder.cc
+  src/image_net.cc
   src/float_kernels_select.cc
   src/float_kernels_generic.cc)
 if(NOT VEDET_SIMD_KERNELS)
@@ -19,6 +20,6 @@ target_include_directories(vedet_float PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 # Eigen is header-only and private: kept out of the exported link interface, so that a board
 # application linking the float path does not need Eigen installed.
-target_link_libraries(vedet_float PUBLIC vedet_core PRIVATE $<BUILD_INTERFACE:Eigen3::Eigen>)
+target_link_libraries(vedet_float PUBLIC vedet_core PRIVATE vedet_plan_host $<BUILD_INTERFACE:Eigen3::Eigen>)
 vedet_warnings(vedet_float)
 install(TARGETS vedet_float EXPORT vedetRuntimeTargets COMPONENT runtime)

@@ -18,6 +18,29 @@ enum class BoxYaw : int {
   kMmdet3dV0 = 1,
 };
 
+// The image backbone and neck that turn camera images into the decoder's features (the
+// configuration's "backbone" section; docs/formats.md). Without it the model starts from
+// features.
+enum class BackboneKind : int {
+  kNone = 0,
+  // VoVNetCP (TRI-ML/VEDet's vovnetcp.py) with a named stage spec, stage4 and stage5 into a
+  // CPFPN neck whose level 0 (stride 16) feeds the head: the released models.
+  kVoVNetCP = 1,
+  // The bundled synthetic model's ResNet-like backbone and FPN-like neck
+  // (models/synthetic/train.py), widths as listed.
+  kSynthetic = 2,
+};
+
+struct BackboneConfig {
+  BackboneKind kind = BackboneKind::kNone;
+  std::string spec;           // kVoVNetCP: "V-99-eSE", "V-57-eSE", "V-39-eSE", "V-19-eSE", ...
+  std::vector<int> widths;    // kSynthetic: stem, /4, /8, /16, /32 channels
+  // Input normalisation, per channel in the order the network reads (channel_order):
+  // (pixel - mean) / std, in float32, before zero padding.
+  std::array<double, 3> mean{}, std{};
+  bool rgb = false;           // false: the network reads B, G, R (mmcv to_rgb=False)
+};
+
 struct ModelConfig {
   std::string name;
   int embed_dims = 0;    // C
@@ -37,6 +60,7 @@ struct ModelConfig {
   double time_range = 3.0;
   int feature_stride = 16;
   BoxYaw box_yaw = BoxYaw::kHeading;
+  BackboneConfig backbone;  // kind kNone: the model starts from features
 
   // Length of the geometry vector g = [centre(3), quat(4), ray(3)]: fixed by its definition.
   static constexpr int kGeomDims = 10;
@@ -55,6 +79,9 @@ double heading_of_yaw(const ModelConfig& cfg, double yaw);
 double yaw_of_heading(const ModelConfig& cfg, double heading);
 // "heading" / "mmdet3d_v0", the configuration JSON's spelling; nullptr for an unknown value.
 const char* box_yaw_name(BoxYaw b);
+
+// "vovnet_cp" / "synthetic", the configuration JSON's spelling; nullptr for kNone or unknown.
+const char* backbone_kind_name(BackboneKind k);
 
 // Empty when the configuration is consistent; otherwise what is wrong with it.
 std::string validate_config(const ModelConfig& cfg);

@@ -1,6 +1,7 @@
 #include <string>
 
 #include "vedet/config.h"
+#include "vedet/image_graph.h"
 
 namespace vedet {
 
@@ -20,6 +21,15 @@ const char* box_yaw_name(BoxYaw b) {
   switch (b) {
     case BoxYaw::kHeading: return "heading";
     case BoxYaw::kMmdet3dV0: return "mmdet3d_v0";
+  }
+  return nullptr;
+}
+
+const char* backbone_kind_name(BackboneKind k) {
+  switch (k) {
+    case BackboneKind::kVoVNetCP: return "vovnet_cp";
+    case BackboneKind::kSynthetic: return "synthetic";
+    case BackboneKind::kNone: break;
   }
   return nullptr;
 }
@@ -50,6 +60,9 @@ std::string validate_config(const ModelConfig& c) {
   if (!(c.time_range > 0)) return "time_range must be positive";
   if (!positive(c.feature_stride)) return "feature_stride must be positive";
   if (!box_yaw_name(c.box_yaw)) return "box_yaw must be heading or mmdet3d_v0";
+  if (c.backbone.kind != BackboneKind::kNone) {
+    if (std::string e = backbone_config_error(c.backbone); !e.empty()) return e;
+  }
   // Guard the products that size buffers against overflow of int (computed in long long:
   // the values may come from an untrusted model file).
   const long long tokens_bound = 1LL << 30;
