@@ -8,6 +8,7 @@ add_library(vedet_host
   io/npy.cc
   io/tensor_map.cc
   io/decoder_weights.cc
+  io/image_weights.cc
   io/detections_json.cc
   io/float_job.cc
   io/int8_job.cc

@@ -165,9 +165,10 @@ std::vector<int> tile_order(const PictureCameras& cams) {
 }  // namespace
 
 std::vector<cv::Mat> load_camera_images(const PictureCameras& cams,
-                                        const std::vector<std::string>& files) {
+                                        const std::vector<std::string>& files,
+                                        const std::string& flag) {
   if (files.size() != cams.cameras.size())
-    throw Error("--camera-images", std::to_string(files.size()) + " image(s) given; the rig has " +
+    throw Error("--" + flag, std::to_string(files.size()) + " image(s) given; the rig has " +
                                        std::to_string(cams.cameras.size()) +
                                        " cameras (one image per camera, in rig order)");
   const ImageLayout& l = cams.layout;

@@ -26,9 +26,10 @@ struct PictureCameras {
 
 // Reads one image per camera (rig order) and brings it to the network input size: an image
 // at the original size gets the test-time resize and crop, one at the input size is taken
-// as it is. Throws vedet::Error naming the file (or --camera-images for a wrong count).
+// as it is. Throws vedet::Error naming the file (or --FLAG for a wrong count).
 std::vector<cv::Mat> load_camera_images(const PictureCameras& cams,
-                                        const std::vector<std::string>& files);
+                                        const std::vector<std::string>& files,
+                                        const std::string& flag = "camera-images");
 
 // Projects the boxes of every layer (score >= min_score; ground truth always) into each
 // camera image, arranges the cameras as a driver sees them (front row left to right, back

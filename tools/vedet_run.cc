@@ -31,12 +31,17 @@ const char kUsage[] =
     "                 --manifest FILE [--samples ID...] [--out FRAMES.json]\n"
     "                 [--nuscenes-out SUBMISSION.json] [--threads N] [--backend NAME]\n"
     "   or: vedet-run --list-backends\n"
-    "   or: vedet-run --checkpoint FILE --config FILE --rig FILE --features FILE\n"
-    "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
+    "   or: vedet-run --checkpoint FILE --config FILE --rig FILE\n"
+    "                 (--features FILE [--prev-features FILE] | --images IMG... [--prev-images IMG...])\n"
+    "                 [--motion FILE] --out DETS.json [--dump DIR] [--features-out FEATURES.npy]\n"
     "                 [--threads N] [--float-kernels auto|generic|avx2|avx512]\n"
     "                 [PICTURES]\n"
     "PICTURES: [--bev BEV.png] [--picture OUT.png --camera-images IMG...]\n"
     "          [--gt GT.json [--frame ID]] [--min-score S]\n"
+    "--images (float path): one camera image per camera in rig order, at the rig's original\n"
+    "size or at the network input size; the checkpoint's backbone and neck (the configuration's\n"
+    "backbone section) make the features, which --features-out writes. --prev-images: the past\n"
+    "frame of a 2-frame model.\n"
     "--model runs the int8 path; --checkpoint the float path. --dump-stages (int8): every\n"
     "intermediate activation, dequantised, as DIR/<name>.npy (flat float32).\n"
     "--backend (int8): auto (the best this CPU runs) or one of the backends that\n"
@@ -298,16 +303,16 @@ int run(int argc, char** argv) {
   const Args a(argc, argv,
                {"checkpoint", "config", "rig", "features", "prev-features", "motion", "out",
                 "dump", "threads", "float-kernels", "model", "backend", "bev", "min-score",
-                "dump-stages", "picture", "gt", "frame", "manifest", "nuscenes-out"},
-               {"camera-images", "samples"}, {"list-backends"});
+                "dump-stages", "picture", "gt", "frame", "manifest", "nuscenes-out", "features-out"},
+               {"camera-images", "samples", "images", "prev-images"}, {"list-backends"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
     return 0;
   }
   vedet::cli::check_outputs(a,
                             {"checkpoint", "config", "rig", "features", "prev-features", "motion",
-                             "model", "gt", "camera-images", "manifest"},
-                            {"out", "bev", "picture", "nuscenes-out"},
+                             "model", "gt", "camera-images", "manifest", "images", "prev-images"},
+                            {"out", "bev", "picture", "nuscenes-out", "features-out"},
                             {{"dump", vedet::dump_file_names()}});
   if (a.has("list-backends")) {
     for (int i = 0; i < vedet::int8::int8_backend_count(); ++i) {
@@ -318,14 +323,30 @@ int run(int argc, char** argv) {
   }
   const bool int8 = a.has("model");
   if (int8) {
-    for (const char* f : {"checkpoint", "config", "rig", "float-kernels"})
+    for (const char* f : {"checkpoint", "config", "rig", "float-kernels", "images", "prev-images",
+                          "features-out"})
       if (a.has(f))
         throw vedet::cli::UsageError{std::string("--") + f + " belongs to the float path; the "
                                      "int8 model holds its configuration and rig"};
   } else if (a.has("backend")) {
     throw vedet::cli::UsageError{"--backend selects int8 kernels; it needs --model"};
   }
-  if (a.has("manifest")) return run_manifest(a, int8);
+  if (a.has("images") && a.has("features"))
+    throw vedet::cli::UsageError{"--images and --features are two sources of one frame; give one"};
+  if (a.has("prev-images") && !a.has("images"))
+    throw vedet::cli::UsageError{"--prev-images belongs to --images"};
+  if (a.has("images") && a.has("prev-features"))
+    throw vedet::cli::UsageError{"--images takes the past frame as --prev-images"};
+  if (a.has("features-out") && !a.has("images"))
+    throw vedet::cli::UsageError{"--features-out writes the features made from --images"};
+#ifndef VEDET_HAVE_OPENCV
+  if (a.has("images")) throw vedet::cli::UsageError{"--images needs a build with OpenCV"};
+#endif
+  if (a.has("manifest")) {
+    if (a.has("images") || a.has("features-out"))
+      throw vedet::cli::UsageError{"--images is for one frame; the manifest names each frame's inputs"};
+    return run_manifest(a, int8);
+  }
   if (a.has("samples")) throw vedet::cli::UsageError{"--samples selects frames of --manifest"};
   if (a.has("nuscenes-out"))
     throw vedet::cli::UsageError{"--nuscenes-out needs the frames' poses: run with --manifest "
@@ -375,15 +396,15 @@ int run(int argc, char** argv) {
     tokens = cfg.frames * job.model->cameras() * job.model->dims().cells;
     what = std::string("int8 path (") + job.session->backend() + " kernels, " + std::to_string(job.session->threads()) + " threads)";
   } else {
+    const bool from_images = a.has("images");
     vedet::FloatJobFiles files{a.need("checkpoint"), a.need("config"),       a.need("rig"),
-                               a.need("features"),   a.get("prev-features"), a.get("motion")};
+                               from_images ? std::string() : a.need("features"),
+                               a.get("prev-features"), a.get("motion"), from_images};
     vedet::fp::FloatOptions opt;
     opt.threads = a.get_int("threads", 0);
     opt.kernels = a.get("float-kernels", "auto");
-    vedet::FloatJob job = vedet::load_float_job(files, opt);
-    const auto t0 = std::chrono::steady_clock::now();
-    job.decoder->run(job.input(), out);
-    ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    vedet::FloatJob job = from_images ? vedet::load_float_model(files, opt)
+                                      : vedet::load_float_job(files, opt);
     cfg = job.cfg;
 #ifdef VEDET_HAVE_OPENCV
     cams.layout = vedet::image_layout(job.rig, cfg.feature_stride);
@@ -392,9 +413,42 @@ int run(int argc, char** argv) {
     for (const vedet::RigCamera& c : job.rig.cameras)
       cams.cameras.push_back({c.name, vedet::intrinsics_as_used(c.intrinsic, cams.layout), c.cam2lidar});
 #endif
+    const auto t0 = std::chrono::steady_clock::now();
+    double backbone_ms = 0;
+#ifdef VEDET_HAVE_OPENCV
+    if (from_images) {
+      if (cfg.frames == 2 && (!a.has("prev-images") || !a.has("motion")))
+        throw vedet::Error(files.config, "is a 2-frame model: give the past frame as --prev-images "
+                                         "and its poses as --motion");
+      if (cfg.frames == 1 && (a.has("prev-images") || a.has("motion")))
+        throw vedet::Error(files.config, "is a single-frame model: it takes no --prev-images or --motion");
+      auto features_of = [&](const char* flag) {
+        const std::vector<cv::Mat> mats = vedet::load_camera_images(cams, a.all(flag), flag);
+        std::vector<vedet::fp::CameraImage> images;
+        for (const cv::Mat& m : mats)
+          images.push_back({m.data, m.rows, m.cols, static_cast<int64_t>(m.step[0])});
+        return vedet::float_features_from_images(job, images);
+      };
+      const vedet::NpyArray cur = features_of("images");
+      const vedet::NpyArray prev = cfg.frames == 2 ? features_of("prev-images") : vedet::NpyArray{};
+      backbone_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      vedet::load_float_frame(job, "--images", cfg.frames == 2 ? "--prev-images" : "",
+                              a.get("motion"), nullptr, &cur, cfg.frames == 2 ? &prev : nullptr);
+      if (a.has("features-out"))
+        vedet::save_npy(a.get("features-out"), cur.data.data(), cur.shape);
+    }
+#endif
+    job.decoder->run(job.input(), out);
+    ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     tokens = job.decoder->tokens();
     what = std::string("float path (") + job.decoder->kernels_name() + " kernels, " +
-           std::to_string(job.decoder->threads()) + " threads)";
+           std::to_string(job.decoder->threads()) + " threads";
+    if (from_images) {
+      char buf[64];
+      std::snprintf(buf, sizeof buf, "; backbone and neck %.1f ms", backbone_ms);
+      what += buf;
+    }
+    what += ")";
   }
   vedet::write_detections_json(out_path, int8 ? "int8" : "float", cfg, out.detections);
   if (a.has("dump")) vedet::write_dumps(a.get("dump"), cfg, tokens, out);
@@ -409,7 +463,8 @@ int run(int argc, char** argv) {
     std::vector<vedet::BevLayer> layers = {{&out.detections, int8 ? "int8 path" : "float path", 2, false}};
     if (a.has("gt")) layers.push_back({&gt, "ground truth", 1, true, true});
     if (a.has("picture")) {
-      const std::vector<cv::Mat> images = vedet::load_camera_images(cams, a.all("camera-images"));
+      const std::vector<cv::Mat> images =
+          vedet::load_camera_images(cams, a.all("camera-images"), "camera-images");
       vedet::write_camera_picture_png(a.get("picture"), cfg, cams, images, layers, min_score);
     }
     if (a.has("bev")) vedet::write_bev_png(a.get("bev"), cfg, layers, min_score);

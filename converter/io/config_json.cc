@@ -7,6 +7,45 @@ namespace vedet {
 
 using namespace json_util;
 
+namespace {
+
+// "backbone": {"kind", "spec" | "widths", "mean", "std", "channel_order"} (docs/formats.md).
+BackboneConfig backbone_section(const std::string& path, const json& j) {
+  if (!j.is_object()) throw Error(path, "'backbone' must be an object");
+  BackboneConfig b;
+  const json& kind = member(path, j, "kind");
+  const std::string k = kind.is_string() ? kind.get<std::string>() : std::string();
+  if (k == "vovnet_cp") {
+    b.kind = BackboneKind::kVoVNetCP;
+    const json& spec = member(path, j, "spec");
+    if (!spec.is_string()) throw Error(path, "'backbone.spec' must be a string such as \"V-99-eSE\"");
+    b.spec = spec.get<std::string>();
+  } else if (k == "synthetic") {
+    b.kind = BackboneKind::kSynthetic;
+    const json& a = member(path, j, "widths");
+    if (!a.is_array()) throw Error(path, "'backbone.widths' must be an array of integers");
+    for (size_t i = 0; i < a.size() && i < 16; ++i)
+      b.widths.push_back(integer(path, a[i], "backbone.widths[" + std::to_string(i) + "]"));
+    if (a.size() >= 16) b.widths.push_back(0);  // refused by validate_config: not 5 entries
+  } else {
+    throw Error(path, "'backbone.kind' must be \"vovnet_cp\" or \"synthetic\"");
+  }
+  const std::vector<double> mean = numbers(path, member(path, j, "mean"), "backbone.mean", 3);
+  const std::vector<double> sd = numbers(path, member(path, j, "std"), "backbone.std", 3);
+  for (int i = 0; i < 3; ++i) {
+    b.mean[i] = mean[i];
+    b.std[i] = sd[i];
+  }
+  const json& order = member(path, j, "channel_order");
+  const std::string o = order.is_string() ? order.get<std::string>() : std::string();
+  if (o == "bgr") b.rgb = false;
+  else if (o == "rgb") b.rgb = true;
+  else throw Error(path, "'backbone.channel_order' must be \"bgr\" or \"rgb\"");
+  return b;
+}
+
+}  // namespace
+
 ModelConfig load_config(const std::string& path) {
   const json j = parse_file(path);
   ModelConfig c;
@@ -54,6 +93,7 @@ ModelConfig load_config(const std::string& path) {
     else if (v == "mmdet3d_v0") c.box_yaw = BoxYaw::kMmdet3dV0;
     else throw Error(path, "'box_yaw' must be \"heading\" or \"mmdet3d_v0\"");
   }
+  if (j.contains("backbone")) c.backbone = backbone_section(path, j["backbone"]);
   if (std::string e = validate_config(c); !e.empty()) throw Error(path, e);
   return c;
 }

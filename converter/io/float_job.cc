@@ -43,6 +43,29 @@ FloatJob load_float_setup(const FloatJobFiles& f) {
 void load_float_weights(FloatJob& job, const FloatJobFiles& f, const fp::FloatOptions& options) {
   const TensorMap tensors = read_checkpoint(f.checkpoint);
   fp::FloatWeights w = decoder_weights(tensors, job.cfg, f.checkpoint);
+  if (f.images) {
+    const BackboneConfig& bb = job.cfg.backbone;
+    if (bb.kind == BackboneKind::kNone)
+      throw Error(f.config, "has no \"backbone\" section: camera images need one (docs/formats.md); "
+                            "without it the model runs from --features");
+    const ImageLayout layout = image_layout(job.rig, job.cfg.feature_stride);
+    ImageGraph graph;
+    if (std::string e = build_image_graph(bb, job.cfg.embed_dims, layout.pad_h, layout.pad_w, &graph);
+        !e.empty())
+      throw Error(f.config, e);
+    const ImageTensor& o = graph.tensors[graph.output];
+    if (o.h != layout.feat_h || o.w != layout.feat_w)
+      throw Error(f.rig, "its padded input " + std::to_string(layout.pad_h) + "x" +
+                             std::to_string(layout.pad_w) + " gives the backbone a " +
+                             std::to_string(o.h) + "x" + std::to_string(o.w) +
+                             " feature map; the decoder expects " + std::to_string(layout.feat_h) +
+                             "x" + std::to_string(layout.feat_w));
+    const std::string what = bb.kind == BackboneKind::kVoVNetCP ? bb.spec + " backbone and CPFPN neck"
+                                                                : "synthetic backbone and neck";
+    fp::ImageNetWeights iw = image_net_weights(tensors, graph, what, f.checkpoint);
+    job.image_net.reset(new fp::FloatImageNet(bb, std::move(graph), std::move(iw), layout.input_h,
+                                              layout.input_w, options));
+  }
   job.decoder.reset(new fp::FloatDecoder(job.cfg, job.rig, std::move(w), options));
 }
 
@@ -84,6 +107,20 @@ FloatJob load_float_job(const FloatJobFiles& f, const fp::FloatOptions& options)
   load_float_frame(job, f.features, f.prev_features, f.motion);
   load_float_weights(job, f, options);
   return job;
+}
+
+NpyArray float_features_from_images(FloatJob& job, const std::vector<fp::CameraImage>& images) {
+  if (!job.image_net) throw Error("float job: loaded without images");
+  const int cams = static_cast<int>(job.rig.cameras.size());
+  if (static_cast<int>(images.size()) != cams)
+    throw Error(std::to_string(images.size()) + " image(s) given; the rig has " +
+                std::to_string(cams) + " cameras (one image per camera, in rig order)");
+  const ImageTensor& o = job.image_net->graph().tensors[job.image_net->graph().output];
+  NpyArray a;
+  a.shape = {cams, o.c, o.h, o.w};
+  a.data.assign(static_cast<size_t>(cams) * o.numel(), 0.f);
+  job.image_net->run(images, a.data.data());
+  return a;
 }
 
 const std::vector<std::string>& dump_file_names() {

@@ -84,6 +84,8 @@ CONFIG = OrderedDict([
 ])
 
 PIXEL_MEAN, PIXEL_STD = 128.0, 64.0       # uint8 BGR -> network input; padding is 0 afterwards
+PIXEL_MEAN_INT, PIXEL_STD_INT = int(PIXEL_MEAN), int(PIXEL_STD)   # as the configuration writes them
+BACKBONE_WIDTHS = (24, 32, 64, 128, 160)
 
 
 def write_config(path, cfg=CONFIG):
@@ -103,9 +105,14 @@ def write_config(path, cfg=CONFIG):
             f'  "post_center_range": {j(c["post_center_range"])},\n'
             f'  "max_num": {c["max_num"]},\n'
             f'  "frames": {c["frames"]}, "time_range": {c["time_range"]},\n'
-            f'  "feature_stride": {c["feature_stride"]}\n'
+            f'  "feature_stride": {c["feature_stride"]},\n'
+            '  "box_yaw": "heading",\n'
+            f'  "backbone": {{"kind": "synthetic", "widths": {j(list(BACKBONE_WIDTHS))},\n'
+            f'               "mean": {j([PIXEL_MEAN_INT] * 3)}, "std": {j([PIXEL_STD_INT] * 3)}, '
+            '"channel_order": "bgr"}\n'
             "}\n")
-    assert json.loads(text) == json.loads(json.dumps(c))
+    parsed = json.loads(text)
+    assert {k: parsed[k] for k in c} == json.loads(json.dumps(c))
     with open(path, "w") as f:
         f.write(text)
 
@@ -135,7 +142,7 @@ class BasicBlock(nn.Module):
 class Backbone(nn.Module):
     """stem /2, then four strided stages to /4, /8, /16, /32."""
 
-    def __init__(self, widths=(24, 32, 64, 128, 160)):
+    def __init__(self, widths=BACKBONE_WIDTHS):
         super().__init__()
         self.stem = ConvBN(3, widths[0], 2)
         # /4: the strided conv only (the high-resolution block would cost a fifth of the

@@ -4,12 +4,16 @@
 #include <string>
 
 #include "vedet/float/decoder.h"
+#include "vedet/float/image_net.h"
 #include "vedet/host/inputs.h"
 
 namespace vedet {
 
 struct FloatJobFiles {
   std::string checkpoint, config, rig, features, prev_features, motion;
+  // The frame comes as camera images: the checkpoint's backbone and neck (the configuration's
+  // "backbone" section) make the features; `features` and `prev_features` are then unused.
+  bool images = false;
 };
 
 struct FloatJob {
@@ -17,6 +21,7 @@ struct FloatJob {
   std::string config_path;
   Rig rig;
   std::unique_ptr<fp::FloatDecoder> decoder;
+  std::unique_ptr<fp::FloatImageNet> image_net;  // only when loaded with files.images
   NpyArray features, prev_features;
   Motion motion;
   fp::FrameInput input() const;
@@ -32,6 +37,11 @@ void load_float_frame(FloatJob& job, const std::string& features, const std::str
                       const std::string& motion_name, const Motion* motion = nullptr,
                       const NpyArray* features_array = nullptr,
                       const NpyArray* prev_features_array = nullptr);
+
+// The features of one frame, [cameras, C, H, W], from its camera images (rig order, at the
+// network input size) through the image network (pass them to load_float_frame). Throws
+// vedet::Error for a wrong count or size.
+NpyArray float_features_from_images(FloatJob& job, const std::vector<fp::CameraImage>& images);
 
 // Writes the dump tensors (docs/formats.md, "Dumps") into dir (created if missing).
 void write_dumps(const std::string& dir, const ModelConfig& cfg, int tokens,

@@ -8,6 +8,7 @@
 #include "vedet/config.h"
 #include "vedet/detection.h"
 #include "vedet/error.h"
+#include "vedet/float/image_net.h"
 #include "vedet/float/weights.h"
 #include "vedet/host/tensor_map.h"
 #include "vedet/rig.h"
@@ -50,6 +51,13 @@ void check_features(const std::string& path, const NpyArray& a, int cameras, int
 // with the key, the expected and the found shape.
 fp::FloatWeights decoder_weights(const TensorMap& tensors, const ModelConfig& cfg,
                                  const std::string& path);
+
+// Maps a checkpoint's img_backbone.* and img_neck.* keys onto the ops of an image graph (the
+// keys the graph names, mmcv / official layout), every BatchNorm folded into its convolution.
+// A missing key or a shape other than the graph's is refused with the key, the expected and the
+// found shape; `what` names the network in that line ("V-99-eSE backbone").
+fp::ImageNetWeights image_net_weights(const TensorMap& tensors, const ImageGraph& graph,
+                                      const std::string& what, const std::string& path);
 
 // The detections of one frame as the array of the detections file.
 std::string detections_json_array(const ModelConfig& cfg, const std::vector<Detection>& dets);
