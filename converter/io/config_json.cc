@@ -28,7 +28,8 @@ BackboneConfig backbone_section(const std::string& path, const json& j) {
       b.widths.push_back(integer(path, a[i], "backbone.widths[" + std::to_string(i) + "]"));
     if (a.size() >= 16) b.widths.push_back(0);  // refused by validate_config: not 5 entries
   } else {
-    throw Error(path, "'backbone.kind' must be \"vovnet_cp\" or \"synthetic\"");
+    throw Error(path, "'backbone.kind' is " + (kind.is_string() ? "\"" + printable(k) + "\"" : "not a string") +
+                          "; it must be \"vovnet_cp\" or \"synthetic\"");
   }
   const std::vector<double> mean = numbers(path, member(path, j, "mean"), "backbone.mean", 3);
   const std::vector<double> sd = numbers(path, member(path, j, "std"), "backbone.std", 3);
@@ -40,7 +41,10 @@ BackboneConfig backbone_section(const std::string& path, const json& j) {
   const std::string o = order.is_string() ? order.get<std::string>() : std::string();
   if (o == "bgr") b.rgb = false;
   else if (o == "rgb") b.rgb = true;
-  else throw Error(path, "'backbone.channel_order' must be \"bgr\" or \"rgb\"");
+  else
+    throw Error(path, "'backbone.channel_order' is " +
+                          (order.is_string() ? "\"" + printable(o) + "\"" : "not a string") +
+                          "; it must be \"bgr\" or \"rgb\"");
   return b;
 }
 

@@ -104,6 +104,25 @@ add_test(NAME synthetic.eval_float_int8
     --max-int8-map-drop 0.002 --min-sqnr 28 --min-matched 0.95)
 set_tests_properties(synthetic.eval_float_int8 PROPERTIES LABELS "e2e;synthetic" COST 28)
 
+# Camera images in, boxes out (tests/e2e/images.py). synthetic: the trained model's 16
+# validation frames rendered from their seeds, the C++ backbone + neck against PyTorch's
+# (features within 1e-4 max|diff|/RMS; measured 3.4e-6), detections equal to the PyTorch
+# reference's, thread count bit-exact, and the bad images / configurations / checkpoints.
+# vovnet: the released V-99-eSE + CPFPN (tests/reference/vovnet_ref.py, released keys) with
+# random weights on a reduced random rig, 2 frames, fp32 and fp16 checkpoints (measured 9.7e-6
+# and 1.1e-5); sizes chosen so that the ceil-mode pooling windows overhang.
+add_test(NAME images.synthetic
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/images.py synthetic --bin $<TARGET_FILE_DIR:vedet-run>
+    --work ${WORK}/images_synthetic)
+add_test(NAME images.vovnet_fp32
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/images.py vovnet --bin $<TARGET_FILE_DIR:vedet-run>
+    --work ${WORK}/images_vovnet_fp32 --seed 5 --input-size 120 352 --dtype fp32)
+add_test(NAME images.vovnet_fp16
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/images.py vovnet --bin $<TARGET_FILE_DIR:vedet-run>
+    --work ${WORK}/images_vovnet_fp16 --seed 6 --input-size 96 288 --dtype fp16)
+set_tests_properties(images.synthetic images.vovnet_fp32 images.vovnet_fp16 PROPERTIES
+  LABELS "e2e;images" COST 20)
+
 # vedet-run --picture: the boxes projected into the camera images of a synthetic frame, checked
 # against the projection of its ground truth computed in Python (tests/e2e/camera_picture.py).
 add_test(NAME picture.cameras

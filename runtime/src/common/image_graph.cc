@@ -199,12 +199,14 @@ void build_vovnet_cp(Builder& b, const VoVNetSpec& s, int embed_dims) {
       std::vector<int> parts = {x};
       int y = x;
       for (int l = 0; l < s.layer_per_block; ++l) {
-        const std::string layer = path + "." + mod + "_" + std::to_string(l);
+        // The released module tree: OSA{n}_{b}.layers.{l}.OSA{n}_{b}_{l}/conv, .../norm.
+        const std::string layer =
+            path + ".layers." + std::to_string(l) + "." + mod + "_" + std::to_string(l);
         y = b.conv_bn(y, layer, s.stage_conv_ch[st], 3, 1, true, layer + "/conv", layer + "/norm");
         parts.push_back(y);
       }
       const int cat = b.concat(parts, path + ".cat");
-      const std::string agg = path + "." + mod + "_concat";
+      const std::string agg = path + ".concat." + mod + "_concat";
       const int z = b.conv_bn(cat, agg, s.stage_out_ch[st], 1, 1, true, agg + "/conv",
                               agg + "/norm");
       const int gated = b.gate(z, path + ".ese", path + ".ese.fc");

@@ -1,0 +1,299 @@
+#!/usr/bin/python3
+"""Camera images in, boxes out: the float path's backbone and neck against PyTorch.
+
+synthetic: the trained synthetic model (models/synthetic) on its validation seeds. Each frame is
+  rendered (generate.py), written as six PNGs and
+  1. run through the PyTorch model of train.py (backbone + neck from the checkpoint): these
+     features must equal the committed val/features/<id>.npy (the validation set is reproducible
+     from its seeds);
+  2. run through `vedet-run --checkpoint --images` (--features-out): the C++ features must match
+     PyTorch's (max|diff| / RMS <= --rtol) and its detections the PyTorch reference's on the
+     committed features (val/dets_torch.json; tests/reference/compare.py's matching rule);
+  3. the first frame again with --threads 1 and 2: byte-identical features (threads split output
+     pixels, never a sum).
+
+vovnet: the released backbone (VoVNetCP V-99-eSE + CPFPN, tests/reference/vovnet_ref.py) with
+  random weights and BatchNorm statistics, in a checkpoint with the released keys beside a random
+  2-frame decoder (make_case.py, the released configuration, a reduced random rig), stored in
+  --dtype; random camera images for the current and the past frame. The C++ features must match
+  PyTorch's on the same (rounded) weights, and `vedet-run --images --prev-images` must give the
+  detections of `vedet-run --features --prev-features` on PyTorch's features (so the past frame's
+  images reach the past frame's slot).
+
+Run with Debian's /usr/bin/python3 (python3-torch, python3-opencv). Exit 0 when everything holds.
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from types import SimpleNamespace
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+SYN = os.path.join(ROOT, "models", "synthetic")
+sys.path.insert(0, os.path.join(ROOT, "tests", "reference"))
+sys.path.insert(0, SYN)
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+import compare  # noqa: E402
+import vedet_ref as ref  # noqa: E402
+
+
+def run(cmd):
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0:
+        sys.stderr.write(p.stdout + p.stderr)
+        raise SystemExit(f"failed ({p.returncode}): {' '.join(cmd)}")
+    return p.stdout
+
+
+def write_pngs(images, directory, prefix="cam"):
+    os.makedirs(directory, exist_ok=True)
+    paths = []
+    for i, im in enumerate(images):
+        path = os.path.join(directory, f"{prefix}{i}.png")
+        if not cv2.imwrite(path, np.ascontiguousarray(im)):
+            raise SystemExit(f"cannot write {path}")
+        paths.append(path)
+    return paths
+
+
+def feature_error(name, got, want, rtol, failures):
+    if got.shape != want.shape:
+        failures.append(f"{name}: shape {got.shape}, expected {want.shape}")
+        return float("inf")
+    rel, diff = compare.relative_error(got, want)
+    if not rel <= rtol:
+        failures.append(f"{name}: max|diff| / RMS = {rel:.3g} (max|diff| {diff:.3g}) > {rtol:g}")
+    return rel
+
+
+def match_detections(name, golden, dets_path, work, failures):
+    """compare.py's detection rule: every golden detection above the cut is in the run."""
+    gdir = os.path.join(work, "golden_" + name)
+    os.makedirs(gdir, exist_ok=True)
+    with open(os.path.join(gdir, "dets.json"), "w") as f:
+        json.dump({"detections": golden}, f)
+    opts = SimpleNamespace(score_tol=1e-4, box_tol=1e-3, yaw_tol=1e-3, margin=1e-4)
+    local = []
+    required, matched = compare.compare_dets(gdir, dets_path, opts, local)
+    failures += [f"{name}: {x}" for x in local]
+    if required == 0:
+        failures.append(f"{name}: no detections to compare")
+    return required, matched
+
+
+def synthetic(a):
+    import generate as gen
+    import train as T
+    torch.set_num_threads(a.threads)
+    config = os.path.join(SYN, "vedet_synthetic.json")
+    rig_path = os.path.join(SYN, "rig.json")
+    checkpoint = os.path.join(SYN, "checkpoint.pth")
+    cfg = ref.load_config(config)
+    rig = ref.Rig(rig_path)
+    model = T.load_trained(checkpoint, cfg)
+    with open(os.path.join(SYN, "val", "dets_torch.json")) as f:
+        torch_dets = {fr["id"]: fr["detections"] for fr in json.load(f)["frames"]}
+    failures, worst_ref, worst_cpp, dets_total, ms = [], 0.0, 0.0, 0, []
+    vedet_run = os.path.join(a.bin, "vedet-run")
+    common = ["--checkpoint", checkpoint, "--config", config, "--rig", rig_path]
+    first = None
+    for seed in range(a.first_seed, a.first_seed + a.frames):
+        fid = gen.frame_id(seed)
+        _, images, _, _, _ = gen.render_frame(seed, rig)
+        with torch.no_grad():
+            want = model.image_features(T.prepare_images(images[None], rig)).numpy()
+        committed = np.load(os.path.join(SYN, "val", "features", fid + ".npy"))
+        worst_ref = max(worst_ref, feature_error(f"{fid} PyTorch vs committed", want, committed,
+                                                 a.rtol, failures))
+        d = os.path.join(a.work, fid)
+        pngs = write_pngs(images, d)
+        feats, dets = os.path.join(d, "features.npy"), os.path.join(d, "dets.json")
+        t0 = time.time()
+        run([vedet_run] + common + ["--images"] + pngs + ["--out", dets, "--features-out", feats,
+                                                          "--threads", str(a.threads)])
+        ms.append(1e3 * (time.time() - t0))
+        worst_cpp = max(worst_cpp, feature_error(f"{fid} C++ vs PyTorch", np.load(feats), want,
+                                                 a.rtol, failures))
+        required, _ = match_detections(fid, torch_dets[fid], dets, a.work, failures)
+        dets_total += required
+        if first is None:
+            first = (d, pngs)
+    # Thread count does not change a bit.
+    d, pngs = first
+    outs = []
+    for threads in (1, 2):
+        f = os.path.join(d, f"features_t{threads}.npy")
+        run([vedet_run] + common + ["--images"] + pngs + ["--out", os.path.join(d, f"dets_t{threads}.json"),
+                                                          "--features-out", f, "--threads", str(threads)])
+        outs.append(open(f, "rb").read())
+    if outs[0] != outs[1]:
+        failures.append("features with --threads 1 and --threads 2 differ")
+    bad_inputs(vedet_run, checkpoint, config, rig_path, pngs, d, failures)
+    print(f"{a.frames} frames: PyTorch vs committed features worst max|diff|/RMS {worst_ref:.3g}; "
+          f"C++ vs PyTorch worst {worst_cpp:.3g} (rtol {a.rtol:g}); {dets_total} detections compared; "
+          f"vedet-run per frame {np.median(ms):.0f} ms median (load + backbone + decoder)")
+    return failures
+
+
+def bad_inputs(vedet_run, checkpoint, config, rig_path, pngs, work, failures):
+    """Bad images, configurations and checkpoints: one line naming the file and the problem,
+    exit 1 (2 for bad usage)."""
+    from tool_check import check_error
+    out = os.path.join(work, "bad_dets.json")
+
+    def args(ck=checkpoint, cfg=config, images=pngs, extra=()):
+        return ["--checkpoint", ck, "--config", cfg, "--rig", rig_path, "--images"] + list(images) + \
+               ["--out", out] + list(extra)
+
+    def check(name, argv, rc, needles):
+        check_error(failures, "bad input: " + name, vedet_run, argv, rc, needles)
+
+    with open(config) as f:
+        cfg_json = json.load(f)
+    no_backbone = os.path.join(work, "no_backbone.json")
+    with open(no_backbone, "w") as f:
+        json.dump({k: v for k, v in cfg_json.items() if k != "backbone"}, f)
+    check("configuration without a backbone section", args(cfg=no_backbone), 1, [no_backbone, "backbone"])
+    for name, section, needle in (
+            ("unknown backbone kind", {"kind": "resnet50"}, "resnet50"),
+            ("depthwise VoVNet spec", {"kind": "vovnet_cp", "spec": "V-19-dw-eSE", "mean": [0, 0, 0],
+                                       "std": [1, 1, 1], "channel_order": "bgr"}, "V-19-dw-eSE"),
+            ("unknown channel order", dict(cfg_json["backbone"], channel_order="yuv"), "yuv"),
+            ("zero std", dict(cfg_json["backbone"], std=[64, 0, 64]), "std")):
+        p = os.path.join(work, name.replace(" ", "_") + ".json")
+        with open(p, "w") as f:
+            json.dump(dict(cfg_json, backbone=section), f)
+        check(name, args(cfg=p), 1, [p, needle])
+    obj = torch.load(checkpoint, map_location="cpu")
+    sd = obj["state_dict"]
+    key = sorted(k for k in sd if k.startswith("img_backbone.") and k.endswith("running_var"))[-1]
+    for name, change in (("missing backbone key", lambda d: d.pop(key)),
+                         ("backbone key of the wrong shape", lambda d: d.__setitem__(key, d[key][:-1]))):
+        bad = dict(obj, state_dict=type(sd)(sd))
+        change(bad["state_dict"])
+        p = os.path.join(work, name.replace(" ", "_") + ".pth")
+        torch.save(bad, p)
+        check(name, args(ck=p), 1, [p, key])
+    check("five images for six cameras", args(images=pngs[:5]), 1, ["--images", "6 cameras"])
+    small = os.path.join(work, "small.png")
+    cv2.imwrite(small, np.zeros((50, 60, 3), np.uint8))
+    check("image of the wrong size", args(images=[small] + pngs[1:]), 1, [small, "60x50"])
+    text = os.path.join(work, "not_an_image.png")
+    with open(text, "w") as f:
+        f.write("not an image\n")
+    check("text file as image", args(images=pngs[:2] + [text] + pngs[3:]), 1, [text])
+    check("missing image", args(images=pngs[:5] + [os.path.join(work, "nope.png")]), 1, ["nope.png"])
+    check("--images and --features", args(extra=["--features", os.path.join(SYN, "calib", "features_0.npy")]),
+          2, ["--features"])
+    check("--prev-images on a single-frame model", args(extra=["--prev-images"] + pngs), 1, [config, "single-frame"])
+    check("--features-out onto an image", args(extra=["--features-out", pngs[0]]), 2, [pngs[0]])
+
+
+def vovnet(a):
+    import make_case
+    import vovnet_ref as vv
+    torch.set_num_threads(a.threads)
+    config = os.path.join(ROOT, "models", "vedet_v299_1600x640_2frame.json")
+    with open(config) as f:
+        cfg_json = json.load(f)
+    bb = cfg_json["backbone"]
+    case = os.path.join(a.work, "case")
+    make_case.main(["--config", config, "--rig", "random", "--out", case, "--seed", str(a.seed),
+                    "--input-size", str(a.input_size[0]), str(a.input_size[1]), "--no-golden",
+                    "--threads", str(a.threads)])
+    rig_path = os.path.join(case, "rig.json")
+    rig = ref.Rig(rig_path)
+    cfg = ref.load_config(config)
+    dtype = make_case.DTYPES[a.dtype]
+
+    gen = torch.Generator().manual_seed(a.seed)
+    net = vv.randomize_(vv.ImageNet(bb["spec"], cfg["embed_dims"]), gen).eval()
+    with torch.no_grad():           # the reference runs on the weights as stored
+        for t in net.state_dict().values():
+            if t.is_floating_point():
+                t.copy_(t.to(dtype).float())
+    obj = torch.load(os.path.join(case, "checkpoint.pth"), map_location="cpu")
+    sd = obj["state_dict"]
+    for k in [k for k in sd if k.startswith(("img_backbone.", "img_neck."))]:
+        del sd[k]                   # make_case's placeholder backbone keys
+    for k, t in net.state_dict().items():
+        sd[k] = t.to(dtype) if t.is_floating_point() else t.clone()
+    checkpoint = os.path.join(a.work, "checkpoint.pth")
+    torch.save(obj, checkpoint)
+
+    rng = np.random.default_rng(a.seed)
+    H, W = rig.input_size
+    failures, feats_torch = [], {}
+    pngs = {}
+    for frame in ("cur", "prev"):
+        # Smooth random scenes (blurred noise plus edges), so that the features are not flat.
+        imgs = rng.integers(0, 256, size=(rig.num_cameras, H, W, 3), dtype=np.uint8)
+        imgs = np.stack([cv2.GaussianBlur(im, (0, 0), 2.0) for im in imgs])
+        pngs[frame] = write_pngs(imgs, os.path.join(a.work, frame))
+        x = vv.prepare(imgs, bb["mean"], bb["std"], bb.get("channel_order", "bgr") == "rgb", rig.pad_size)
+        with torch.no_grad():
+            feats_torch[frame] = net(x).numpy()
+        np.save(os.path.join(a.work, f"features_{frame}_torch.npy"), feats_torch[frame])
+    expected = (rig.num_cameras, cfg["embed_dims"]) + rig.feature_size(cfg)
+    if feats_torch["cur"].shape != expected:
+        failures.append(f"reference features {feats_torch['cur'].shape}, expected {expected}")
+    vedet_run = os.path.join(a.bin, "vedet-run")
+    common = ["--checkpoint", checkpoint, "--config", config, "--rig", rig_path,
+              "--motion", os.path.join(case, "motion.json"), "--threads", str(a.threads)]
+    feats_cpp = os.path.join(a.work, "features_cur_cpp.npy")
+    dets_images = os.path.join(a.work, "dets_images.json")
+    t0 = time.time()
+    out = run([vedet_run] + common + ["--images"] + pngs["cur"] + ["--prev-images"] + pngs["prev"] +
+              ["--out", dets_images, "--features-out", feats_cpp])
+    seconds = time.time() - t0
+    rel = feature_error("C++ vs PyTorch features", np.load(feats_cpp), feats_torch["cur"], a.rtol, failures)
+    dets_features = os.path.join(a.work, "dets_features.json")
+    run([vedet_run] + common + ["--features", os.path.join(a.work, "features_cur_torch.npy"),
+                                "--prev-features", os.path.join(a.work, "features_prev_torch.npy"),
+                                "--out", dets_features])
+    with open(dets_features) as f:
+        golden = json.load(f)["detections"]
+    required, matched = match_detections("images vs features", golden, dets_images, a.work, failures)
+    rms = float(np.sqrt(np.mean(feats_torch["cur"].astype(np.float64) ** 2)))
+    print(f"{bb['spec']} + CPFPN, {a.dtype} checkpoint, {rig.num_cameras} cameras x 2 frames at "
+          f"{H}x{W} (padded {rig.pad_size[0]}x{rig.pad_size[1]}): features RMS {rms:.3g}, C++ vs "
+          f"PyTorch max|diff|/RMS {rel:.3g} (rtol {a.rtol:g}); {matched}/{required} detections of "
+          f"--features matched by --images; vedet-run {seconds:.1f} s")
+    print(out.strip().splitlines()[-1] if out.strip() else "")
+    return failures
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("mode", choices=["synthetic", "vovnet"])
+    p.add_argument("--bin", required=True, help="directory of vedet-run")
+    p.add_argument("--work", required=True)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--rtol", type=float, default=1e-4, help="features: max|diff| / RMS")
+    p.add_argument("--frames", type=int, default=16, help="synthetic: validation frames")
+    p.add_argument("--first-seed", type=int, default=1000, help="synthetic: first validation seed")
+    p.add_argument("--seed", type=int, default=5, help="vovnet: weights, rig and images")
+    p.add_argument("--input-size", type=int, nargs=2, default=[120, 352], metavar=("H", "W"),
+                   help="vovnet: the random rig's network input (padded to 32)")
+    p.add_argument("--dtype", choices=["fp32", "fp16", "bf16"], default="fp32", help="vovnet: checkpoint dtype")
+    a = p.parse_args()
+    os.makedirs(a.work, exist_ok=True)
+    failures = synthetic(a) if a.mode == "synthetic" else vovnet(a)
+    if failures:
+        print(f"FAIL: {len(failures)} problem(s)")
+        for line in failures[:20]:
+            print("  - " + line)
+        return 1
+    print("OK")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
