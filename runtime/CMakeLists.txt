@@ -4,6 +4,7 @@ add_library(vedet_core
   src/common/config.cc
   src/common/rig.cc
   src/common/image_graph.cc
+  src/common/image_resize.cc
   src/common/geometry.cc
   src/common/decode.cc
   src/common/cpu_features.cc
@@ -29,6 +30,9 @@ add_custom_target(vedet_git_hash
     -P ${PROJECT_SOURCE_DIR}/cmake/version.cmake
   BYPRODUCTS ${VEDET_GIT_HASH_HEADER} VERBATIM)
 add_dependencies(vedet_core vedet_git_hash)
+# The camera-image resize computes its fixed-point coefficients in double: no fused
+# multiply-adds, so that every target rounds them alike (byte-identical prepared images).
+set_source_files_properties(src/common/image_resize.cc PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 set_source_files_properties(src/common/version.cc PROPERTIES
   COMPILE_DEFINITIONS "VEDET_VERSION=\"${PROJECT_VERSION}\""
   INCLUDE_DIRECTORIES ${CMAKE_CURRENT_BINARY_DIR}/generated)

@@ -19,6 +19,8 @@ PKGS=(
   python3 python3-torch python3-numpy libopenblas0-openmp
   # the synthetic model's scene generator (camera images) and training
   python3-opencv python3-scipy
+  # the released test pipeline's resize (PIL, bicubic), the reference of vedet-rt's
+  python3-pil
   # ARM cross build and emulation
   g++-aarch64-linux-gnu qemu-user
 )

@@ -1,6 +1,10 @@
 #include "camera_picture.h"
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <cstdio>
 #include <cmath>
 #include <fstream>
 #include <iterator>
@@ -8,6 +12,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "vedet/error.h"
+#include "vedet/image_resize.h"
 
 namespace vedet {
 
@@ -164,6 +169,34 @@ std::vector<int> tile_order(const PictureCameras& cams) {
 
 }  // namespace
 
+namespace {
+
+// Points file descriptor 2 at /dev/null for its lifetime (decoders that print to stderr).
+class QuietStderr {
+ public:
+  QuietStderr() {
+    std::fflush(stderr);
+    saved_ = ::dup(2);
+    const int null_fd = ::open("/dev/null", O_WRONLY);
+    if (saved_ >= 0 && null_fd >= 0) ::dup2(null_fd, 2);
+    if (null_fd >= 0) ::close(null_fd);
+  }
+  ~QuietStderr() {
+    std::fflush(stderr);
+    if (saved_ >= 0) {
+      ::dup2(saved_, 2);
+      ::close(saved_);
+    }
+  }
+  QuietStderr(const QuietStderr&) = delete;
+  QuietStderr& operator=(const QuietStderr&) = delete;
+
+ private:
+  int saved_ = -1;
+};
+
+}  // namespace
+
 std::vector<cv::Mat> load_camera_images(const PictureCameras& cams,
                                         const std::vector<std::string>& files,
                                         const std::string& flag) {
@@ -185,23 +218,53 @@ std::vector<cv::Mat> load_camera_images(const PictureCameras& cams,
     const std::vector<unsigned char> bytes((std::istreambuf_iterator<char>(in)),
                                            std::istreambuf_iterator<char>());
     if (in.bad()) throw Error(f, "cannot read the image file");
+    // A truncated PNG or JPEG decodes to a partly grey image with only a decoder warning:
+    // refuse it by its container first (a PNG ends with its IEND chunk, a JPEG with EOI).
+    static const unsigned char kPng[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+    static const unsigned char kIend[12] = {0, 0, 0, 0, 'I', 'E', 'N', 'D', 0xae, 0x42, 0x60, 0x82};
+    if (bytes.size() >= 8 && std::equal(kPng, kPng + 8, bytes.begin()) &&
+        (bytes.size() < 20 || !std::equal(kIend, kIend + 12, bytes.end() - 12)))
+      throw Error(f, "truncated PNG (no IEND chunk at the end)");
+    if (bytes.size() >= 2 && bytes[0] == 0xff && bytes[1] == 0xd8) {
+      size_t end = bytes.size();
+      while (end > 2 && bytes[end - 1] == 0) --end;  // some writers pad with zeros
+      if (end < 4 || bytes[end - 2] != 0xff || bytes[end - 1] != 0xd9)
+        throw Error(f, "truncated JPEG (no end-of-image marker)");
+    }
     cv::Mat img;
     try {
-      if (!bytes.empty()) img = cv::imdecode(bytes, cv::IMREAD_COLOR);
+      // As decoded, not converted: a grey, 16-bit or 4-channel file is refused below rather
+      // than silently made into the 8-bit colour image the network was trained on.
+      // libpng prints its own "libpng error: ..." for a corrupt file: keep stderr to the one
+      // line of the tool while decoding.
+      const QuietStderr quiet;
+      if (!bytes.empty()) img = cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
     } catch (const cv::Exception&) {
       img.release();
     }
-    if (img.empty()) throw Error(f, "not an image OpenCV can read");
+    if (img.empty()) throw Error(f, "not an image OpenCV can read (or truncated)");
+    if (img.depth() != CV_8U)
+      throw Error(f, "has " + std::string(img.depth() == CV_16U ? "16" : "non-8") +
+                         "-bit samples; camera images must be 8-bit colour");
+    if (img.channels() != 3)
+      throw Error(f, "has " + std::to_string(img.channels()) + " channel(s) (" +
+                         (img.channels() == 1 ? "grey" : img.channels() == 4 ? "with alpha" : "not colour") +
+                         "); camera images must be 8-bit colour with 3 channels");
     if (img.cols == l.input_w && img.rows == l.input_h) {
       out.push_back(img);
       continue;
     }
     if (img.cols == cams.original_w && img.rows == cams.original_h && can_resize) {
-      // The test-time preparation: resize by `scale`, then crop to the input size.
-      cv::Mat resized;
-      cv::resize(img, resized, cv::Size(l.resized_w, l.resized_h), 0, 0,
-                 l.scale < 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
-      out.push_back(resized(cv::Rect(l.crop_left, l.crop_top, l.input_w, l.input_h)).clone());
+      // The test-time preparation of the released pipeline: PIL's bicubic resize by `scale`,
+      // then the crop to the input size (vedet/image_resize.h).
+      CameraImageResizer resizer;
+      const std::string e = resizer.prepare(img.rows, img.cols, l);
+      if (!e.empty()) throw Error(f, e);
+      std::vector<uint8_t> scratch(resizer.scratch_bytes());
+      cv::Mat prepared(l.input_h, l.input_w, CV_8UC3);
+      resizer.run(img.data, static_cast<int64_t>(img.step[0]), prepared.data,
+                  static_cast<int64_t>(prepared.step[0]), scratch.data());
+      out.push_back(prepared);
       continue;
     }
     if (!can_resize)

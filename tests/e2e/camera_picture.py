@@ -191,7 +191,7 @@ def main():
     # Images at the rig's original size: vedet-run resizes (scale) and crops (crop_top rows at
     # the top, centred horizontally) them to the input. Built here so that the crop removes
     # exactly the red band added on top: the tiles must then show the input images again.
-    s, crop_top, crop_left = ref.resize_crop(rig.original_size, rig.input_size)
+    s, crop_top, crop_left, _, _ = ref.resize_crop(rig.original_size, rig.input_size)
     band = int(round(crop_top / s))
     if crop_left != 0 or band * s != crop_top:
         fail(f"unexpected rig layout for this check (crop_left {crop_left}, crop_top {crop_top})")

@@ -136,6 +136,8 @@ def synthetic(a):
     if outs[0] != outs[1]:
         failures.append("features with --threads 1 and --threads 2 differ")
     bad_inputs(vedet_run, checkpoint, config, rig_path, pngs, d, failures)
+    for rig_name in ("synthetic", "nuscenes-scene0061-small"):
+        resize_check(a, vedet_run, checkpoint, config, rig_name, failures)
     print(f"{a.frames} frames: PyTorch vs committed features worst max|diff|/RMS {worst_ref:.3g}; "
           f"C++ vs PyTorch worst {worst_cpp:.3g} (rtol {a.rtol:g}); {dets_total} detections compared; "
           f"vedet-run per frame {np.median(ms):.0f} ms median (load + backbone + decoder)")
@@ -190,10 +192,85 @@ def bad_inputs(vedet_run, checkpoint, config, rig_path, pngs, work, failures):
         f.write("not an image\n")
     check("text file as image", args(images=pngs[:2] + [text] + pngs[3:]), 1, [text])
     check("missing image", args(images=pngs[:5] + [os.path.join(work, "nope.png")]), 1, ["nope.png"])
+    im = cv2.imread(pngs[0])
+    for name, make, needle in (
+            ("grey image", lambda p: cv2.imwrite(p, im[..., 1]), "grey"),
+            ("16-bit image", lambda p: cv2.imwrite(p, im.astype(np.uint16) * 257), "16-bit"),
+            ("image with alpha", lambda p: cv2.imwrite(p, np.dstack([im, im[..., :1]])), "alpha")):
+        p = os.path.join(work, name.replace(" ", "_") + ".png")
+        make(p)
+        check(name, args(images=[p] + pngs[1:]), 1, [p, needle])
+    jpg = os.path.join(work, "cam0.jpg")
+    cv2.imwrite(jpg, im)
+    check("JPEG image", args(images=[jpg] + pngs[1:]), 0, [])
+    for src, ext, needle in ((pngs[0], "png", "truncated PNG"), (jpg, "jpg", "truncated JPEG")):
+        data = open(src, "rb").read()
+        p = os.path.join(work, "truncated." + ext)
+        with open(p, "wb") as f:
+            f.write(data[: len(data) * 2 // 3])
+        check("truncated " + ext, args(images=[p] + pngs[1:]), 1, [p, needle])
+    data = bytearray(open(pngs[0], "rb").read())
+    data[len(data) // 2: len(data) // 2 + 64] = b"x" * 64     # complete, corrupt inside
+    p = os.path.join(work, "corrupt.png")
+    with open(p, "wb") as f:
+        f.write(bytes(data))
+    check("corrupt PNG (one line, no decoder chatter)", args(images=[p] + pngs[1:]), 1, [p])
     check("--images and --features", args(extra=["--features", os.path.join(SYN, "calib", "features_0.npy")]),
           2, ["--features"])
     check("--prev-images on a single-frame model", args(extra=["--prev-images"] + pngs), 1, [config, "single-frame"])
     check("--features-out onto an image", args(extra=["--features-out", pngs[0]]), 2, [pngs[0]])
+
+
+def resize_check(a, vedet_run, checkpoint, config, rig_name, failures):
+    """Original-size images: vedet-run's preparation (resize + crop) must be the released
+    pipeline's, PIL's Image.resize default (bicubic) then crop: the features from the original
+    images and from the PIL-prepared input-size images must be byte-identical. Also prints how
+    far OpenCV's resizes (what a user might substitute) move the features."""
+    from PIL import Image
+    rig_path = os.path.join(SYN, "rig.json") if rig_name == "synthetic" else \
+        os.path.join(ROOT, "models", "rigs", rig_name + ".json")
+    rig = ref.Rig(rig_path)
+    H, W = rig.original_size
+    h, w = rig.input_size
+    work = os.path.join(a.work, "resize_" + rig_name)
+    rng = np.random.default_rng(17)
+    # Texture at several scales, so that the filter's shape matters.
+    originals = []
+    for _ in range(rig.num_cameras):
+        im = np.zeros((H, W, 3), np.float32)
+        for cell, amp in ((64, 90.0), (9, 50.0), (2, 30.0)):
+            coarse = rng.uniform(-amp, amp, size=(H // cell + 2, W // cell + 2, 3)).astype(np.float32)
+            im += cv2.resize(coarse, (W + 2 * cell, H + 2 * cell), interpolation=cv2.INTER_CUBIC)[:H, :W]
+        originals.append(np.clip(im + 128, 0, 255).astype(np.uint8))
+    crop = (rig.crop_left, rig.crop_top, rig.crop_left + w, rig.crop_top + h)
+    prepared = {
+        "pil": [np.asarray(Image.fromarray(o).resize((rig.resized_w, rig.resized_h)).crop(crop)) for o in originals],
+        "cv2_linear": [cv2.resize(o, (rig.resized_w, rig.resized_h), interpolation=cv2.INTER_LINEAR)
+                       [crop[1]:crop[3], crop[0]:crop[2]] for o in originals],
+        "cv2_area": [cv2.resize(o, (rig.resized_w, rig.resized_h), interpolation=cv2.INTER_AREA)
+                     [crop[1]:crop[3], crop[0]:crop[2]] for o in originals],
+    }
+    common = ["--checkpoint", checkpoint, "--config", config, "--rig", rig_path, "--threads", str(a.threads)]
+
+    def features(name, images):
+        pngs = write_pngs(images, os.path.join(work, name))
+        f = os.path.join(work, name + "_features.npy")
+        run([vedet_run] + common + ["--images"] + pngs + ["--out", os.path.join(work, name + "_dets.json"),
+                                                          "--features-out", f])
+        return f
+
+    original = features("original", originals)
+    feats = {k: features(k, v) for k, v in prepared.items()}
+    if open(original, "rb").read() != open(feats["pil"], "rb").read():
+        rel, _ = compare.relative_error(np.load(original), np.load(feats["pil"]))
+        failures.append(f"{rig_name}: features from the original images differ from those of the PIL-"
+                        f"prepared images (max|diff|/RMS {rel:.3g}): the resize is not PIL's")
+    ref_f = np.load(feats["pil"]).astype(np.float64)
+    rms = np.sqrt(np.mean(ref_f ** 2))
+    moved = {k: float(np.sqrt(np.mean((np.load(feats[k]) - ref_f) ** 2)) / rms) for k in ("cv2_linear", "cv2_area")}
+    print(f"resize {H}x{W} -> {rig.resized_h}x{rig.resized_w}, crop to {h}x{w}: features from the original "
+          f"images byte-identical to PIL's resize + crop; OpenCV instead moves them by RMS "
+          f"{moved['cv2_linear']:.3g} (INTER_LINEAR), {moved['cv2_area']:.3g} (INTER_AREA) of their RMS")
 
 
 def vovnet(a):

@@ -147,18 +147,21 @@ def token_geometry_loop_vs_vectorised():
 
 @check
 def resize_crop_and_intrinsics():
-    for name, s, top, left in (("nuscenes-scene0061.json", 1.0, 260, 0),
-                               ("nuscenes-scene0061-1056x384.json", 0.66, 210, 0),
-                               ("nuscenes-scene0061-small.json", 0.1875, 48, 0)):
+    # The rows of K scale by the resized image's size over the original's (ResizeCropFlipImage-
+    # Full3D): 900 x 0.1875 = 168.75 truncates to 168, so the small rig's second row scales by
+    # 168 / 900, not by s.
+    for name, s, top, left, sx, sy in (("nuscenes-scene0061.json", 1.0, 260, 0, 1.0, 1.0),
+                                       ("nuscenes-scene0061-1056x384.json", 0.66, 210, 0, 0.66, 0.66),
+                                       ("nuscenes-scene0061-small.json", 0.1875, 48, 0, 0.1875, 168 / 900)):
         path = os.path.join(MODELS, "rigs", name)
         rig = ref.Rig(path)
         assert abs(rig.scale - s) < 1e-12 and rig.crop_top == top and rig.crop_left == left, \
             (name, rig.scale, rig.crop_top, rig.crop_left)
         K0 = np.array(json.load(open(path))["cameras"][0]["intrinsic"])
-        expect = [[K0[0, 0] * s, 0, K0[0, 2] * s - left], [0, K0[1, 1] * s, K0[1, 2] * s - top], [0, 0, 1]]
+        expect = [[K0[0, 0] * sx, 0, K0[0, 2] * sx - left], [0, K0[1, 1] * sy, K0[1, 2] * sy - top], [0, 0, 1]]
         close(rig.K[0], expect, 1e-9, name)
     # crop_left: a wider resize than the input (s from the height)
-    assert ref.resize_crop((900, 1600), (900, 1200)) == (1.0, 0, 200)
+    assert ref.resize_crop((900, 1600), (900, 1200)) == (1.0, 0, 200, 900, 1600)
 
 
 @check

@@ -81,14 +81,15 @@ def extrinsic_matrix(entry):
 
 
 def resize_crop(original_size, input_size):
-    """Test-time image preparation: returns (s, crop_top, crop_left)."""
+    """Test-time image preparation (ResizeCropFlipImageFull3D._sample_augmentation, training
+    False, bot_pct_lim (0, 0)): returns (s, crop_top, crop_left, resized_h, resized_w)."""
     H_o, W_o = original_size
     H_in, W_in = input_size
     s = max(H_in / H_o, W_in / W_o)
     resized_w, resized_h = int(W_o * s), int(H_o * s)
     crop_top = resized_h - H_in
     crop_left = int((resized_w - W_in) / 2)
-    return s, crop_top, crop_left
+    return s, crop_top, crop_left, resized_h, resized_w
 
 
 class Rig:
@@ -101,11 +102,15 @@ class Rig:
         self.input_size = tuple(int(v) for v in rig["input_size"])
         div = int(rig.get("pad_divisor", 32))
         self.pad_size = tuple(int(math.ceil(v / div) * div) for v in self.input_size)
-        self.scale, self.crop_top, self.crop_left = resize_crop(self.original_size, self.input_size)
-        # The released ResizeCropFlipImage multiplies K by this matrix: fx, fy, cx, cy scale
-        # by s, then the crop shifts cx, cy (docs/inference.md, "Image geometry").
-        A = np.array([[self.scale, 0.0, -self.crop_left],
-                      [0.0, self.scale, -self.crop_top],
+        self.scale, self.crop_top, self.crop_left, self.resized_h, self.resized_w = \
+            resize_crop(self.original_size, self.input_size)
+        # The released ResizeCropFlipImageFull3D scales K's first row by resized_w / W_o and its
+        # second by resized_h / H_o (the PIL image's size over the original's), then the crop
+        # shifts cx, cy (docs/inference.md, "Image geometry").
+        sx = self.resized_w / self.original_size[1]
+        sy = self.resized_h / self.original_size[0]
+        A = np.array([[sx, 0.0, -self.crop_left],
+                      [0.0, sy, -self.crop_top],
                       [0.0, 0.0, 1.0]])
         self.names, self.K, self.E = [], [], []
         for cam in rig["cameras"]:

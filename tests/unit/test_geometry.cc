@@ -98,6 +98,22 @@ TEST(ImageLayout, ResizeAndBottomCropOfR50) {
   EXPECT_DOUBLE_EQ(k[1][2], 450 * 0.66 - 210);
 }
 
+TEST(ImageLayout, IntrinsicsScalePerAxisWhenIntTruncates) {
+  // 450x800 -> 230x680: s = max(230/450, 680/800) = 0.85, resized (int(800 s), int(450 s)) =
+  // 680x382 (382.5 truncated). The released ResizeCropFlipImageFull3D scales K's rows by
+  // 680/800 and 382/450 (the PIL image's size over the original's), not both by s.
+  const ImageLayout l = image_layout(test_rig(450, 800, 230, 680), 16);
+  EXPECT_EQ(l.resized_w, 680);
+  EXPECT_EQ(l.resized_h, 382);
+  EXPECT_EQ(l.crop_top, 152);
+  const Mat3 k = intrinsics_as_used(Mat3{{{500, 0, 400}, {0, 500, 225}, {0, 0, 1}}}, l);
+  EXPECT_DOUBLE_EQ(k[0][0], 500.0 * 680 / 800);
+  EXPECT_DOUBLE_EQ(k[0][2], 400.0 * 680 / 800);
+  EXPECT_DOUBLE_EQ(k[1][1], 500.0 * 382 / 450);
+  EXPECT_DOUBLE_EQ(k[1][2], 225.0 * 382 / 450 - 152);
+  EXPECT_NE(k[1][1], 500 * 0.85);
+}
+
 TEST(ImageLayout, HorizontalCropIsCentred) {
   // 900x1600 -> 900x1200: s = 1, crop_left = (1600 - 1200) / 2 = 200.
   const ImageLayout l = image_layout(test_rig(900, 1600, 900, 1200), 16);

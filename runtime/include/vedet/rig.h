@@ -26,7 +26,10 @@ struct Rig {
 // The resize / crop / pad of the network input, and the resulting feature map.
 struct ImageLayout {
   double scale = 1;          // resize factor s
-  int resized_h = 0, resized_w = 0;
+  int resized_h = 0, resized_w = 0;  // (int(H_o s), int(W_o s))
+  // What the intrinsics scale by: resized / original per axis (the released test pipeline's
+  // factor_x, factor_y); they differ from s when int() truncates.
+  double scale_x = 1, scale_y = 1;
   int crop_top = 0, crop_left = 0;
   int input_h = 0, input_w = 0;
   int pad_h = 0, pad_w = 0;  // input padded to a multiple of pad_divisor

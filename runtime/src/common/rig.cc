@@ -34,6 +34,8 @@ ImageLayout image_layout(const Rig& r, int stride) {
                      static_cast<double>(r.input_w) / r.original_w);
   l.resized_w = static_cast<int>(r.original_w * l.scale);
   l.resized_h = static_cast<int>(r.original_h * l.scale);
+  l.scale_x = r.original_w > 0 ? static_cast<double>(l.resized_w) / r.original_w : 1.0;
+  l.scale_y = r.original_h > 0 ? static_cast<double>(l.resized_h) / r.original_h : 1.0;
   l.crop_top = l.resized_h - r.input_h;
   l.crop_left = static_cast<int>((l.resized_w - r.input_w) / 2.0);
   l.input_h = r.input_h;
@@ -48,10 +50,11 @@ ImageLayout image_layout(const Rig& r, int stride) {
 
 Mat3 intrinsics_as_used(const Mat3& k, const ImageLayout& l) {
   Mat3 out = k;
-  // One scalar for both axes, as the released test-time ResizeCropFlipImage does.
+  // Row 0 by the width's factor, row 1 by the height's, as the released test-time
+  // ResizeCropFlipImageFull3D does (intrinsics[0] *= resized_w / W_o, [1] *= resized_h / H_o).
   for (int c = 0; c < 3; ++c) {
-    out[0][c] = k[0][c] * l.scale;
-    out[1][c] = k[1][c] * l.scale;
+    out[0][c] = k[0][c] * l.scale_x;
+    out[1][c] = k[1][c] * l.scale_y;
   }
   out[0][2] -= l.crop_left;
   out[1][2] -= l.crop_top;

@@ -231,6 +231,8 @@ bool Model::load(const void* data, size_t size, std::string* error) {
     const ImageLayout d = image_layout(rig, cfg.feature_stride);
     if (d.resized_h >= l.input_h && d.resized_w >= l.input_w) {
       l.scale = d.scale;
+      l.scale_x = d.scale_x;
+      l.scale_y = d.scale_y;
       l.resized_h = d.resized_h;
       l.resized_w = d.resized_w;
       l.crop_top = d.crop_top;
