@@ -4,7 +4,8 @@
 # features). Converts the checkpoint to an int8 model (calibrated on 8 frames that are not
 # validation frames), runs the int8 and the float path on a validation frame, prints both
 # evaluations against its ground truth and the int8-against-float drift, and draws the
-# detections on the six camera images and in a bird's-eye view.
+# detections on the six camera images and in a bird's-eye view. The float path also runs from
+# the frame's six camera images (the checkpoint's backbone and neck).
 #   scripts/demo.sh [FRAME_ID]     a validation frame, syn0001000 .. syn0001015 (default the first)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -37,7 +38,11 @@ echo "== float path on $ID"
 build/bin/vedet-run --checkpoint $S/checkpoint.pth --config "$CFG" --rig "$RIG" --features "$FEATS" \
   --out "$OUT/dets_float_$ID.json" --picture "$OUT/float_$ID.png" "${PICTURE[@]}" | head -5
 
-for path in float int8; do
+echo "== float path from the six camera images on $ID (backbone + neck + decoder)"
+build/bin/vedet-run --checkpoint $S/checkpoint.pth --config "$CFG" --rig "$RIG" --images "${IMAGES[@]}" \
+  --out "$OUT/dets_float_images_$ID.json" --features-out "$OUT/features_images_$ID.npy" | head -3
+
+for path in float float_images int8; do
   echo "== evaluation of the $path path on $ID against its ground truth (nuScenes metric)"
   build/bin/vedet-eval --pred "$OUT/dets_${path}_$ID.json" --gt "$GT" --frame "$ID"
 done

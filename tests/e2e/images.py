@@ -284,8 +284,15 @@ def vovnet(a):
     case = os.path.join(a.work, "case")
     make_case.main(["--config", config, "--rig", "random", "--out", case, "--seed", str(a.seed),
                     "--input-size", str(a.input_size[0]), str(a.input_size[1]), "--no-golden",
-                    "--threads", str(a.threads)])
+                    "--dt-form", "scalar", "--threads", str(a.threads)])
     rig_path = os.path.join(case, "rig.json")
+    if a.cameras:                   # the first N cameras of the random rig (full-size runs)
+        with open(rig_path) as f:
+            rig_json = json.load(f)
+        rig_json["cameras"] = rig_json["cameras"][:a.cameras]
+        rig_path = os.path.join(case, f"rig_{a.cameras}cam.json")
+        with open(rig_path, "w") as f:
+            json.dump(rig_json, f)
     rig = ref.Rig(rig_path)
     cfg = ref.load_config(config)
     dtype = make_case.DTYPES[a.dtype]
@@ -339,7 +346,7 @@ def vovnet(a):
         golden = json.load(f)["detections"]
     required, matched = match_detections("images vs features", golden, dets_images, a.work, failures)
     rms = float(np.sqrt(np.mean(feats_torch["cur"].astype(np.float64) ** 2)))
-    print(f"{bb['spec']} + CPFPN, {a.dtype} checkpoint, {rig.num_cameras} cameras x 2 frames at "
+    print(f"{bb['spec']} + CPFPN, {a.dtype} checkpoint, {rig.num_cameras} camera(s) x 2 frames at "
           f"{H}x{W} (padded {rig.pad_size[0]}x{rig.pad_size[1]}): features RMS {rms:.3g}, C++ vs "
           f"PyTorch max|diff|/RMS {rel:.3g} (rtol {a.rtol:g}); {matched}/{required} detections of "
           f"--features matched by --images; vedet-run {seconds:.1f} s")
@@ -360,6 +367,7 @@ def main():
     p.add_argument("--input-size", type=int, nargs=2, default=[120, 352], metavar=("H", "W"),
                    help="vovnet: the random rig's network input (padded to 32)")
     p.add_argument("--dtype", choices=["fp32", "fp16", "bf16"], default="fp32", help="vovnet: checkpoint dtype")
+    p.add_argument("--cameras", type=int, default=0, help="vovnet: keep only the rig's first N cameras")
     a = p.parse_args()
     os.makedirs(a.work, exist_ok=True)
     failures = synthetic(a) if a.mode == "synthetic" else vovnet(a)
