@@ -19,12 +19,14 @@ add_library(vedet_host
   convert/convert.cc
   convert/model_writer.cc
   convert/gptq.cc
+  convert/image_quant.cc
   drift/drift.cc)
 add_subdirectory(checkpoint)
 target_include_directories(vedet_host PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(vedet_host PUBLIC vedet_float vedet_int8 vedet_quant_host vedet_plan_host
+  vedet_image_int8
   PRIVATE nlohmann_json::nlohmann_json libzip::zip Eigen3::Eigen)
 # The converter writes weights in the kernels' packing (runtime/src/kernels/gemm.h).
 target_include_directories(vedet_host PRIVATE ${PROJECT_SOURCE_DIR}/runtime/src)

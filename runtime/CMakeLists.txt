@@ -16,6 +16,7 @@ add_library(vedet_core
   src/kernels/select.cc
   src/int8/layout.cc
   src/int8/schedule.cc
+  src/int8/image_ops.cc
   src/common/version.cc)
 target_include_directories(vedet_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>

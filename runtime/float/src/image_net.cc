@@ -342,7 +342,8 @@ const ImageGraph& FloatImageNet::graph() const { return impl_->g; }
 int FloatImageNet::threads() const { return impl_->pool.size(); }
 uint64_t FloatImageNet::arena_bytes() const { return impl_->arena_floats * sizeof(float); }
 
-void FloatImageNet::run(const std::vector<CameraImage>& images, float* features) {
+void FloatImageNet::run(const std::vector<CameraImage>& images, float* features,
+                        ImageObserver* observer) {
   Impl& m = *impl_;
   const ImageTensor& o = m.g.tensors[m.g.output];
   const size_t per_cam = static_cast<size_t>(o.numel());
@@ -354,12 +355,19 @@ void FloatImageNet::run(const std::vector<CameraImage>& images, float* features)
                   "x" + std::to_string(img.width) + ", the network input is " +
                   std::to_string(m.input_h) + "x" + std::to_string(m.input_w));
     m.normalise(img);
+    auto observe = [&](int t) {
+      if (!observer) return;
+      const ImageTensor& x = m.g.tensors[t];
+      observer->observe(t, m.at(t), static_cast<int64_t>(x.h) * x.w, x.c, m.views[t].ld);
+    };
+    observe(0);
     for (size_t i = 0; i < m.g.ops.size(); ++i) {
       const ImageOp& op = m.g.ops[i];
       if (op.kind == ImageOpKind::kConv)
         m.conv(op, i);
       else
         m.run_op(op);
+      observe(op.output);
     }
     // channels-last -> the decoder's [C, H, W]
     const float* src = m.at(m.g.output);

@@ -31,6 +31,14 @@ struct CameraImage {
   int64_t row_stride = 0;  // bytes between rows (>= 3 * width)
 };
 
+// Sees every tensor of the graph after it is computed, one camera at a time (calibration):
+// `data` holds pixels x c values, channels-last with row stride ld.
+class ImageObserver {
+ public:
+  virtual ~ImageObserver() = default;
+  virtual void observe(int tensor, const float* data, int64_t pixels, int c, int ld) = 0;
+};
+
 class FloatImageNet {
  public:
   // input_h, input_w: the unpadded network input of the rig; the graph's input is the padded
@@ -47,7 +55,8 @@ class FloatImageNet {
 
   // images: one per camera; features: [cameras, C, H, W] (the decoder's layout). Throws
   // vedet::Error if an image is not input_h x input_w.
-  void run(const std::vector<CameraImage>& images, float* features);
+  void run(const std::vector<CameraImage>& images, float* features,
+           ImageObserver* observer = nullptr);
 
  private:
   struct Impl;
