@@ -47,4 +47,13 @@ if(VEDET_BUILD_BENCH)
   target_compile_definitions(vedet-bench PRIVATE VEDET_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
   vedet_warnings(vedet-bench)
   install(TARGETS vedet-bench)
+  # A measurement of the int8 image backbone against the float path (not installed).
+  if(OpenCV_FOUND)
+    add_executable(vedet-image-int8-study bench/image_int8_study.cc)
+    target_link_libraries(vedet-image-int8-study PRIVATE vedet_host opencv_core opencv_imgcodecs)
+    target_include_directories(vedet-image-int8-study PRIVATE ${PROJECT_SOURCE_DIR}/runtime/src
+      ${PROJECT_SOURCE_DIR}/converter)
+    target_include_directories(vedet-image-int8-study SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+    vedet_warnings(vedet-image-int8-study)
+  endif()
 endif()
