@@ -32,12 +32,13 @@ if [[ $which == *asan* ]]; then
   cmake --build build-asan --parallel "$jobs"
   t1=$(date +%s)
   # The tests that stay quick under the sanitizers: everything but the PyTorch parity and
-  # drift cases, the trained-model evaluation, the pictures, the install test and the
-  # command-line conventions (the ordinary build runs those), the released model's attention shapes and the loader's whole-model
+  # drift cases, the trained-model evaluation, the pictures, camera images in (the image
+  # backbones' PyTorch parity: minutes of convolutions on the generic kernels), the install test
+  # and the command-line conventions (the ordinary build runs those), the released model's attention shapes and the loader's whole-model
   # corruption sweep that decodes every corrupted model (fuzz.model_loader_sweep loads the same
   # corruptions under the sanitizers).
   (cd build-asan && ctest --output-on-failure --timeout 1200 -j "$jobs" \
-    -E '^(parity|drift|synthetic|install|picture|cli)\.|ReleasedShapes|CorruptedBytesAreRefusedOrHarmless')
+    -E '^(parity|drift|synthetic|install|picture|cli|images)\.|ReleasedShapes|CorruptedBytesAreRefusedOrHarmless')
   t2=$(date +%s)
   echo "== sanitizers: ASan+UBSan build $((t1 - t0)) s, tests and fuzzing $((t2 - t1)) s"
 fi

@@ -1,5 +1,6 @@
 // vedet-run: decode one frame. Float path from a checkpoint (--checkpoint --config --rig), or
 // the int8 path from a converted model (--model).
+#include <dirent.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -41,7 +42,8 @@ const char kUsage[] =
     "--images (float path): one camera image per camera in rig order, at the rig's original\n"
     "size or at the network input size; the checkpoint's backbone and neck (the configuration's\n"
     "backbone section) make the features, which --features-out writes. --prev-images: the past\n"
-    "frame of a 2-frame model.\n"
+    "frame of a 2-frame model. --images-dir DIR: DIR/<camera name>.png (.jpg, .jpeg) for every\n"
+    "camera of the rig.\n"
     "--model runs the int8 path; --checkpoint the float path. --dump-stages (int8): every\n"
     "intermediate activation, dequantised, as DIR/<name>.npy (flat float32).\n"
     "--backend (int8): auto (the best this CPU runs) or one of the backends that\n"
@@ -298,12 +300,48 @@ int run_manifest(const vedet::cli::Args& a, bool int8) {
   return failed ? 1 : 0;
 }
 
+// The regular files of a directory (for the same-file check); a missing directory is reported
+// when its images are read.
+std::vector<std::string> directory_files(const std::string& dir) {
+  std::vector<std::string> out;
+  if (DIR* d = opendir(dir.c_str())) {
+    while (const dirent* e = readdir(d)) {
+      const std::string name = e->d_name;
+      if (name != "." && name != "..") out.push_back(dir + "/" + name);
+    }
+    closedir(d);
+  }
+  return out;
+}
+
+// --images-dir: DIR/<camera name>.png, .jpg or .jpeg for every camera of the rig, in rig order.
+std::vector<std::string> camera_files_in(const std::string& dir, const vedet::Rig& rig) {
+  struct stat st;
+  if (stat(dir.c_str(), &st) != 0 || !S_ISDIR(st.st_mode))
+    throw vedet::Error(dir, "is not a directory of camera images");
+  std::vector<std::string> out;
+  for (const vedet::RigCamera& c : rig.cameras) {
+    std::string found;
+    for (const char* ext : {".png", ".jpg", ".jpeg", ".PNG", ".JPG", ".JPEG"})
+      if (stat((dir + "/" + c.name + ext).c_str(), &st) == 0) {
+        found = dir + "/" + c.name + ext;
+        break;
+      }
+    if (found.empty())
+      throw vedet::Error(dir, "has no image for camera " + vedet::printable(c.name) + " (" +
+                                  vedet::printable(c.name) + ".png, .jpg or .jpeg)");
+    out.push_back(found);
+  }
+  return out;
+}
+
 int run(int argc, char** argv) {
   using vedet::cli::Args;
   const Args a(argc, argv,
                {"checkpoint", "config", "rig", "features", "prev-features", "motion", "out",
                 "dump", "threads", "float-kernels", "model", "backend", "bev", "min-score",
-                "dump-stages", "picture", "gt", "frame", "manifest", "nuscenes-out", "features-out"},
+                "dump-stages", "picture", "gt", "frame", "manifest", "nuscenes-out", "features-out",
+                "images-dir", "prev-images-dir"},
                {"camera-images", "samples", "images", "prev-images"}, {"list-backends"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
@@ -314,6 +352,23 @@ int run(int argc, char** argv) {
                              "model", "gt", "camera-images", "manifest", "images", "prev-images"},
                             {"out", "bev", "picture", "nuscenes-out", "features-out"},
                             {{"dump", vedet::dump_file_names()}});
+  // --images-dir: every file of the directory counts as an input here (the rig, which names
+  // the ones read, is not read before this check).
+  for (const char* flag : {"images-dir", "prev-images-dir"}) {
+    if (!a.has(flag)) continue;
+    std::vector<vedet::NamedPath> in, out;
+    for (const std::string& p : directory_files(a.get(flag))) in.push_back({flag, p});
+    for (const char* o : {"out", "bev", "picture", "nuscenes-out", "features-out"})
+      for (const std::string& p : a.all(o)) out.push_back({o, p});
+    const std::string problem = vedet::same_file_problem(in, out);
+    if (!problem.empty()) throw vedet::SameFileError(problem);
+  }
+  if (a.has("images") && a.has("images-dir"))
+    throw vedet::cli::UsageError{"--images and --images-dir name the same images; give one"};
+  if (a.has("prev-images") && a.has("prev-images-dir"))
+    throw vedet::cli::UsageError{"--prev-images and --prev-images-dir name the same images; give one"};
+  const bool images_given = a.has("images") || a.has("images-dir");
+  const bool prev_images_given = a.has("prev-images") || a.has("prev-images-dir");
   if (a.has("list-backends")) {
     for (int i = 0; i < vedet::int8::int8_backend_count(); ++i) {
       const vedet::int8::BackendInfo b = vedet::int8::int8_backend(i);
@@ -324,26 +379,26 @@ int run(int argc, char** argv) {
   const bool int8 = a.has("model");
   if (int8) {
     for (const char* f : {"checkpoint", "config", "rig", "float-kernels", "images", "prev-images",
-                          "features-out"})
+                          "images-dir", "prev-images-dir", "features-out"})
       if (a.has(f))
         throw vedet::cli::UsageError{std::string("--") + f + " belongs to the float path; the "
                                      "int8 model holds its configuration and rig"};
   } else if (a.has("backend")) {
     throw vedet::cli::UsageError{"--backend selects int8 kernels; it needs --model"};
   }
-  if (a.has("images") && a.has("features"))
+  if (images_given && a.has("features"))
     throw vedet::cli::UsageError{"--images and --features are two sources of one frame; give one"};
-  if (a.has("prev-images") && !a.has("images"))
+  if (prev_images_given && !images_given)
     throw vedet::cli::UsageError{"--prev-images belongs to --images"};
-  if (a.has("images") && a.has("prev-features"))
+  if (images_given && a.has("prev-features"))
     throw vedet::cli::UsageError{"--images takes the past frame as --prev-images"};
-  if (a.has("features-out") && !a.has("images"))
+  if (a.has("features-out") && !images_given)
     throw vedet::cli::UsageError{"--features-out writes the features made from --images"};
 #ifndef VEDET_HAVE_OPENCV
-  if (a.has("images")) throw vedet::cli::UsageError{"--images needs a build with OpenCV"};
+  if (images_given) throw vedet::cli::UsageError{"--images needs a build with OpenCV"};
 #endif
   if (a.has("manifest")) {
-    if (a.has("images") || a.has("features-out"))
+    if (images_given || a.has("features-out"))
       throw vedet::cli::UsageError{"--images is for one frame; the manifest names each frame's inputs"};
     return run_manifest(a, int8);
   }
@@ -396,7 +451,7 @@ int run(int argc, char** argv) {
     tokens = cfg.frames * job.model->cameras() * job.model->dims().cells;
     what = std::string("int8 path (") + job.session->backend() + " kernels, " + std::to_string(job.session->threads()) + " threads)";
   } else {
-    const bool from_images = a.has("images");
+    const bool from_images = images_given;
     vedet::FloatJobFiles files{a.need("checkpoint"), a.need("config"),       a.need("rig"),
                                from_images ? std::string() : a.need("features"),
                                a.get("prev-features"), a.get("motion"), from_images};
@@ -417,13 +472,16 @@ int run(int argc, char** argv) {
     double backbone_ms = 0;
 #ifdef VEDET_HAVE_OPENCV
     if (from_images) {
-      if (cfg.frames == 2 && (!a.has("prev-images") || !a.has("motion")))
+      if (cfg.frames == 2 && (!prev_images_given || !a.has("motion")))
         throw vedet::Error(files.config, "is a 2-frame model: give the past frame as --prev-images "
                                          "and its poses as --motion");
-      if (cfg.frames == 1 && (a.has("prev-images") || a.has("motion")))
+      if (cfg.frames == 1 && (prev_images_given || a.has("motion")))
         throw vedet::Error(files.config, "is a single-frame model: it takes no --prev-images or --motion");
       auto features_of = [&](const char* flag) {
-        const std::vector<cv::Mat> mats = vedet::load_camera_images(cams, a.all(flag), flag);
+        const std::string dir_flag = std::string(flag) + "-dir";
+        const std::vector<std::string> files_of =
+            a.has(dir_flag) ? camera_files_in(a.get(dir_flag), job.rig) : a.all(flag);
+        const std::vector<cv::Mat> mats = vedet::load_camera_images(cams, files_of, flag);
         std::vector<vedet::fp::CameraImage> images;
         for (const cv::Mat& m : mats)
           images.push_back({m.data, m.rows, m.cols, static_cast<int64_t>(m.step[0])});

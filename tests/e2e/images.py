@@ -135,6 +135,25 @@ def synthetic(a):
         outs.append(open(f, "rb").read())
     if outs[0] != outs[1]:
         failures.append("features with --threads 1 and --threads 2 differ")
+    # --images-dir: the same images by camera name (one a JPEG-named PNG would be wrong: PNGs).
+    named = os.path.join(d, "named")
+    os.makedirs(named, exist_ok=True)
+    for name, png in zip(rig.names, pngs):
+        dst = os.path.join(named, name + ".png")
+        if not os.path.exists(dst):
+            os.symlink(png, dst)
+    f = os.path.join(d, "features_dir.npy")
+    run([vedet_run] + common + ["--images-dir", named, "--out", os.path.join(d, "dets_dir.json"),
+                                "--features-out", f, "--threads", "2"])
+    if open(f, "rb").read() != outs[1]:
+        failures.append("--images-dir gives other features than --images with the same files")
+    from tool_check import check_error
+    os.remove(os.path.join(named, rig.names[3] + ".png"))
+    check_error(failures, "bad input: --images-dir without one camera", vedet_run,
+                common + ["--images-dir", named, "--out", os.path.join(d, "x.json")], 1, [named, rig.names[3]])
+    check_error(failures, "bad input: --out into --images-dir's image", vedet_run,
+                common + ["--images-dir", named, "--out", os.path.join(named, rig.names[0] + ".png")], 2,
+                [rig.names[0] + ".png"])
     bad_inputs(vedet_run, checkpoint, config, rig_path, pngs, d, failures)
     for rig_name in ("synthetic", "nuscenes-scene0061-small"):
         resize_check(a, vedet_run, checkpoint, config, rig_name, failures)
