@@ -7,6 +7,7 @@
 
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -16,7 +17,9 @@
 #include <string>
 #include <vector>
 
+#include "../../runtime/src/int8/image_ops.h"
 #include "../../runtime/src/kernels/int8_kernels.h"
+#include "vedet/image_graph.h"
 #include "peak.h"
 #include "vedet/int8/model.h"
 #include "vedet/int8/session.h"
@@ -254,6 +257,68 @@ void register_add_norm(const Int8BenchShapes& s) {
   }
 }
 
+// The image backbone's convolutions: every distinct convolution shape of V-99-eSE + CPFPN at
+// one 640x1600 camera (from the image graph), as the int8 image network runs it (implicit GEMM
+// in 64-pixel tiles, one thread); GOPS over the whole layer. The label counts how often the
+// shape occurs; the sum over shapes of count x time is the backbone's convolution time.
+void register_image_convs() {
+  BackboneConfig bb;
+  bb.kind = BackboneKind::kVoVNetCP;
+  bb.spec = "V-99-eSE";
+  bb.mean = {103.530, 116.280, 123.675};
+  bb.std = {57.375, 57.120, 58.395};
+  ImageGraph g;
+  if (!build_image_graph(bb, 256, 640, 1600, &g).empty()) return;
+  std::map<std::string, std::pair<int8::Conv2dShape, int>> shapes;
+  for (const ImageOp& op : g.ops) {
+    if (op.kind != ImageOpKind::kConv) continue;
+    const ImageTensor& x = g.tensors[op.inputs[0]];
+    int8::Conv2dShape s;
+    s.in_h = x.h, s.in_w = x.w, s.cin = x.c, s.cout = g.tensors[op.output].c;
+    s.kernel = op.kernel, s.stride = op.stride, s.pad = op.pad;
+    const std::string key = std::to_string(s.in_h) + "x" + std::to_string(s.in_w) + "x" +
+                            std::to_string(s.cin) + "/k" + std::to_string(s.kernel) + "s" +
+                            std::to_string(s.stride) + "/" + std::to_string(s.cout);
+    auto it = shapes.find(key);
+    if (it == shapes.end()) shapes[key] = {s, 1};
+    else ++it->second.second;
+  }
+  for (const Int8Kernels* k : backends_here())
+    for (const auto& [key, entry] : shapes) {
+      const int8::Conv2dShape s = entry.first;
+      const int count = entry.second;
+      const std::string name = std::string("BM_Int8Conv/") + k->name + "/" + key;
+      benchmark::RegisterBenchmark(name.c_str(), [k, s, count](benchmark::State& st) {
+        const int pixels = s.out_h() * s.out_w();
+        const std::vector<int8_t> in = random_values<int8_t>(static_cast<size_t>(s.in_h) * s.in_w * s.cin, -128, 127, 3);
+        const std::vector<int8_t> w = random_values<int8_t>(static_cast<size_t>(s.cout) * s.k_dim(), -127, 127, 4);
+        std::vector<int8_t> packed(kernels::packed_weight_bytes(s.cout, s.k_dim()));
+        kernels::pack_weights_s8(w.data(), s.cout, s.k_dim(), packed.data());
+        std::vector<int32_t> bias(s.cout, 1000);
+        std::vector<quant::QuantMultiplier> mult(s.cout, quant::quantize_multiplier(1e-4));
+        kernels::RequantParams p;
+        p.bias = bias.data();
+        p.multiplier = mult.data();
+        p.out_zero_point = -128;
+        std::vector<int8_t> out(static_cast<size_t>(pixels) * s.cout);
+        std::vector<int8_t> scratch(std::max<size_t>(1, int8::conv2d_scratch_bytes(s, 64)));
+        auto once = [&] {
+          for (int p0 = 0; p0 < pixels; p0 += 64)
+            int8::conv2d_s8_requant(*k, s, in.data(), s.cin, -128, packed.data(), p, out.data(), s.cout,
+                                    p0, std::min(pixels, p0 + 64), scratch.data(), 64);
+        };
+        once();
+        for (auto _ : st) {
+          once();
+          benchmark::ClobberMemory();
+        }
+        set_gops(st, 2.0 * pixels * s.k_dim() * s.cout);
+        st.counters["per_camera"] = count;
+        st.SetLabel(std::to_string(count) + "x in V-99-eSE + CPFPN");
+      })->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(0.2);
+    }
+}
+
 void register_peaks() {
   for (const PeakLoop& l : peak_loops()) {
     const std::string name = std::string("BM_Int8Peak/") + l.backend;
@@ -380,6 +445,7 @@ void register_int8_benchmarks(const Int8BenchShapes& shapes, const std::string& 
   register_gemms(shapes);
   register_attention(shapes);
   register_add_norm(shapes);
+  register_image_convs();
   if (!model_path.empty()) register_decoder(model_path);
 }
 
