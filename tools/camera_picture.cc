@@ -175,6 +175,9 @@ namespace {
 class QuietStderr {
  public:
   QuietStderr() {
+#ifdef VEDET_FUZZING
+    return;  // a crash inside a decoder must keep its report
+#endif
     std::fflush(stderr);
     saved_ = ::dup(2);
     const int null_fd = ::open("/dev/null", O_WRONLY);
@@ -218,14 +221,19 @@ std::vector<cv::Mat> load_camera_images(const PictureCameras& cams,
     const std::vector<unsigned char> bytes((std::istreambuf_iterator<char>(in)),
                                            std::istreambuf_iterator<char>());
     if (in.bad()) throw Error(f, "cannot read the image file");
+    // Only PNG and JPEG reach OpenCV's decoders: its others (DICOM, TIFF, JPEG 2000, ...) are
+    // no camera format, and one of them aborts the process on a malformed file (a GDCM
+    // assertion; tests/fuzz/regressions/camera_image).
+    static const unsigned char kPng[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+    const bool is_png = bytes.size() >= 8 && std::equal(kPng, kPng + 8, bytes.begin());
+    const bool is_jpeg = bytes.size() >= 3 && bytes[0] == 0xff && bytes[1] == 0xd8 && bytes[2] == 0xff;
+    if (!is_png && !is_jpeg) throw Error(f, "not a PNG or JPEG file");
     // A truncated PNG or JPEG decodes to a partly grey image with only a decoder warning:
     // refuse it by its container first (a PNG ends with its IEND chunk, a JPEG with EOI).
-    static const unsigned char kPng[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
     static const unsigned char kIend[12] = {0, 0, 0, 0, 'I', 'E', 'N', 'D', 0xae, 0x42, 0x60, 0x82};
-    if (bytes.size() >= 8 && std::equal(kPng, kPng + 8, bytes.begin()) &&
-        (bytes.size() < 20 || !std::equal(kIend, kIend + 12, bytes.end() - 12)))
+    if (is_png && (bytes.size() < 20 || !std::equal(kIend, kIend + 12, bytes.end() - 12)))
       throw Error(f, "truncated PNG (no IEND chunk at the end)");
-    if (bytes.size() >= 2 && bytes[0] == 0xff && bytes[1] == 0xd8) {
+    if (is_jpeg) {
       size_t end = bytes.size();
       while (end > 2 && bytes[end - 1] == 0) --end;  // some writers pad with zeros
       if (end < 4 || bytes[end - 2] != 0xff || bytes[end - 1] != 0xd9)

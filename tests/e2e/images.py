@@ -234,6 +234,12 @@ def bad_inputs(vedet_run, checkpoint, config, rig_path, pngs, work, failures):
     with open(p, "wb") as f:
         f.write(bytes(data))
     check("corrupt PNG (one line, no decoder chatter)", args(images=[p] + pngs[1:]), 1, [p])
+    bmp = os.path.join(work, "cam0.bmp")
+    cv2.imwrite(bmp, im)
+    check("BMP image (PNG and JPEG only)", args(images=[bmp] + pngs[1:]), 1, [bmp, "not a PNG or JPEG"])
+    dicom = os.path.join(ROOT, "tests", "fuzz", "regressions", "camera_image", "dicom_preamble_aborts_gdcm.bin")
+    check("DICOM preamble (aborted OpenCV's GDCM decoder)", args(images=[dicom] + pngs[1:]), 1,
+          [dicom, "not a PNG or JPEG"])
     check("--images and --features", args(extra=["--features", os.path.join(SYN, "calib", "features_0.npy")]),
           2, ["--features"])
     check("--prev-images on a single-frame model", args(extra=["--prev-images"] + pngs), 1, [config, "single-frame"])

@@ -67,4 +67,6 @@ if(OpenCV_FOUND)
     SOURCES ${PROJECT_SOURCE_DIR}/tools/camera_picture.cc ${PROJECT_SOURCE_DIR}/tools/bev_picture.cc
     LIBS vedet_host opencv_core opencv_imgproc opencv_imgcodecs)
   target_include_directories(vedet_fuzz_camera_image SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+  # The decoders' stderr stays open under the fuzzer: a crash inside one must be reported.
+  target_compile_definitions(vedet_fuzz_camera_image PRIVATE VEDET_FUZZING=1)
 endif()
