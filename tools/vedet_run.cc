@@ -314,6 +314,7 @@ std::vector<std::string> directory_files(const std::string& dir) {
   return out;
 }
 
+#ifdef VEDET_HAVE_OPENCV
 // --images-dir: DIR/<camera name>.png, .jpg or .jpeg for every camera of the rig, in rig order.
 std::vector<std::string> camera_files_in(const std::string& dir, const vedet::Rig& rig) {
   struct stat st;
@@ -334,6 +335,7 @@ std::vector<std::string> camera_files_in(const std::string& dir, const vedet::Ri
   }
   return out;
 }
+#endif
 
 int run(int argc, char** argv) {
   using vedet::cli::Args;
