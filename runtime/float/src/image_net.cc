@@ -42,7 +42,8 @@ struct FloatImageNet::Impl {
   ThreadPool pool;
   const FloatKernels* k = nullptr;
   std::vector<AlignedVector<float>> scratch;  // per worker: the im2col tile
-  std::vector<float> gate_mean, gate_scale;
+  std::vector<float> gate_mean, gate_scale;  // sized in plan(): nothing is allocated per frame
+  std::vector<double> gate_sum;
 
   Impl(const BackboneConfig& bb, ImageGraph graph, int ih, int iw, int threads)
       : backbone(bb), g(std::move(graph)), input_h(ih), input_w(iw), pool(threads) {}
@@ -142,6 +143,11 @@ void FloatImageNet::Impl::plan() {
       tile = std::max(tile, static_cast<size_t>(pixel_tile(kd)) * kd);
     }
   for (auto& s : scratch) s.assign(tile, 0.f);
+  int max_c = 0;
+  for (const ImageTensor& t : g.tensors) max_c = std::max(max_c, t.c);
+  gate_mean.assign(max_c, 0.f);
+  gate_scale.assign(max_c, 0.f);
+  gate_sum.assign(max_c, 0.0);
 }
 
 void FloatImageNet::Impl::conv(const ImageOp& op, size_t index) {
@@ -248,12 +254,10 @@ void FloatImageNet::Impl::run_op(const ImageOp& op) {
       const int ldx = views[op.inputs[0]].ld;
       const size_t pixels = static_cast<size_t>(y.h) * y.w;
       const int c = y.c;
-      std::vector<double> sum(c, 0.0);
+      std::fill(gate_sum.begin(), gate_sum.begin() + c, 0.0);
       for (size_t p = 0; p < pixels; ++p)
-        for (int ch = 0; ch < c; ++ch) sum[ch] += in[p * ldx + ch];
-      gate_mean.resize(c);
-      gate_scale.resize(c);
-      for (int ch = 0; ch < c; ++ch) gate_mean[ch] = static_cast<float>(sum[ch] / pixels);
+        for (int ch = 0; ch < c; ++ch) gate_sum[ch] += in[p * ldx + ch];
+      for (int ch = 0; ch < c; ++ch) gate_mean[ch] = static_cast<float>(gate_sum[ch] / pixels);
       const size_t index = static_cast<size_t>(&op - g.ops.data());
       k->linear(gate_mean.data(), 1, c, c, w[index].data(), b[index].data(), c,
                 gate_scale.data(), c, Act::kNone);
