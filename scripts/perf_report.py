@@ -249,6 +249,42 @@ def main():
             f"{s}: PyTorch dynamic int8 {q}, XNNPACK {x}" for s, q, x in sorted(set(two))) + ".")
         p("")
 
+    # ---- image backbone convolutions
+    conv = {}  # shape -> backend -> (GOPS, per camera)
+    for n, b in B.items():
+        if n.startswith("BM_Int8Conv/"):
+            parts = n.split("/")
+            be, shape = parts[1], "/".join(parts[2:5])
+            conv.setdefault(shape, {})[be] = (b["GOPS"] / 1e9, int(b.get("per_camera", 1)), ms_of(b))
+    if conv:
+        p("## The image backbone's convolutions (V-99-eSE + CPFPN, one 640x1600 camera, one thread)")
+        p("")
+        p("Every distinct convolution shape of the released backbone as the int8 image network "
+          "runs it (implicit GEMM in 64-pixel im2col tiles on the backend's packed GEMM; "
+          "`BM_Int8Conv`), GOPS and the fraction of the backend's own peak; the last row sums "
+          "count x time over the shapes (one camera's convolutions).")
+        p("")
+        p("| input (H x W x C) / kernel, stride / output C | per camera | " +
+          " | ".join(f"int8 {be}" for be in backends) + " |")
+        p("|---|---|" + "---|" * len(backends))
+        total = {be: 0.0 for be in backends}
+        for shape in sorted(conv, key=lambda s: [int(x) if x.isdigit() else x
+                                                 for x in s.replace("x", "/").replace("k", "/").split("/")]):
+            row = conv[shape]
+            count = next(iter(row.values()))[1]
+            cells = []
+            for be in backends:
+                if be in row:
+                    v, _, ms = row[be]
+                    total[be] += count * ms
+                    cells.append(f"{v:.0f} ({pct(v / peaks[be])})")
+                else:
+                    cells.append("-")
+            p(f"| {shape} | {count} | " + " | ".join(cells) + " |")
+        p("| **all convolutions of one camera, ms** | | " +
+          " | ".join(f"{total[be]:.0f}" for be in backends) + " |")
+        p("")
+
     # ---- attention
     p("## Fused attention (one head, all query rows, one thread)")
     p("")
