@@ -16,6 +16,7 @@
 #include "vedet/host/int8_job.h"
 #include "vedet/host/manifest.h"
 #include "vedet/host/output_file.h"
+#include "vedet/image_resize.h"
 #include "vedet/version.h"
 
 namespace py = pybind11;
@@ -173,11 +174,55 @@ class Int8Model {
 class FloatModel {
  public:
   FloatModel(const std::string& checkpoint, const std::string& config, const std::string& rig, int threads,
-             const std::string& kernels) {
+             const std::string& kernels, bool images) {
     vedet::fp::FloatOptions o;
     o.threads = threads;
     o.kernels = kernels;
-    job_ = std::make_unique<vedet::FloatJob>(vedet::load_float_model({checkpoint, config, rig, "", "", ""}, o));
+    job_ = std::make_unique<vedet::FloatJob>(
+        vedet::load_float_model({checkpoint, config, rig, "", "", "", images}, o));
+  }
+  // Camera images (uint8 [H, W, 3] B, G, R, one per camera in rig order, at the rig's original
+  // or input size) -> the backbone and neck's features [cameras, C, H, W] float32.
+  py::array_t<float> features_from_images(const std::vector<py::array_t<uint8_t, py::array::c_style>>& images) {
+    if (!job_->image_net)
+      throw vedet::Error("FloatModel: made without images=True (the checkpoint's backbone is not loaded)");
+    const vedet::ImageLayout l = vedet::image_layout(job_->rig, job_->cfg.feature_stride);
+    const int cams = static_cast<int>(job_->rig.cameras.size());
+    if (static_cast<int>(images.size()) != cams)
+      throw vedet::Error("images: " + std::to_string(images.size()) + " given; the rig has " +
+                         std::to_string(cams) + " cameras (one per camera, in rig order)");
+    std::vector<std::vector<uint8_t>> prepared(cams);
+    std::vector<vedet::fp::CameraImage> in;
+    for (int c = 0; c < cams; ++c) {
+      const py::array_t<uint8_t, py::array::c_style>& a = images[c];
+      if (a.ndim() != 3 || a.shape(2) != 3)
+        throw vedet::Error("images[" + std::to_string(c) + "]: must be uint8 [H, W, 3] (B, G, R)");
+      const int h = static_cast<int>(a.shape(0)), w = static_cast<int>(a.shape(1));
+      if (h == l.input_h && w == l.input_w) {
+        in.push_back({a.data(), h, w, static_cast<int64_t>(w) * 3});
+        continue;
+      }
+      if (h != job_->rig.original_h || w != job_->rig.original_w)
+        throw vedet::Error("images[" + std::to_string(c) + "]: " + std::to_string(h) + "x" +
+                           std::to_string(w) + "; the rig's original size is " +
+                           std::to_string(job_->rig.original_h) + "x" + std::to_string(job_->rig.original_w) +
+                           " and its input size " + std::to_string(l.input_h) + "x" + std::to_string(l.input_w));
+      vedet::CameraImageResizer r;  // the released test pipeline's resize and crop
+      if (const std::string e = r.prepare(h, w, l); !e.empty()) throw vedet::Error("images: " + e);
+      std::vector<uint8_t> scratch(r.scratch_bytes());
+      prepared[c].resize(static_cast<size_t>(l.input_h) * l.input_w * 3);
+      r.run(a.data(), static_cast<int64_t>(w) * 3, prepared[c].data(), static_cast<int64_t>(l.input_w) * 3,
+            scratch.data());
+      in.push_back({prepared[c].data(), l.input_h, l.input_w, static_cast<int64_t>(l.input_w) * 3});
+    }
+    vedet::NpyArray f;
+    {
+      py::gil_scoped_release nogil;
+      f = vedet::float_features_from_images(*job_, in);
+    }
+    py::array_t<float> out({f.shape[0], f.shape[1], f.shape[2], f.shape[3]});
+    std::copy(f.data.begin(), f.data.end(), out.mutable_data());
+    return out;
   }
   py::dict info() const {
     py::dict d = config_dict(job_->cfg);
@@ -297,8 +342,9 @@ PYBIND11_MODULE(_vedet, m) {
       .def("info", &Int8Model::info)
       .def("run", &Int8Model::run);
   py::class_<FloatModel>(m, "FloatModel")
-      .def(py::init<const std::string&, const std::string&, const std::string&, int, const std::string&>())
+      .def(py::init<const std::string&, const std::string&, const std::string&, int, const std::string&, bool>())
       .def("info", &FloatModel::info)
+      .def("features_from_images", &FloatModel::features_from_images)
       .def("run", &FloatModel::run);
   m.def("convert", [](const std::string& checkpoint, const std::string& config, const std::string& rig,
                       const std::string& out, const std::vector<std::string>& calib,

@@ -137,9 +137,18 @@ class FloatModel(_Runner):
     configuration and a rig. kernels: auto, generic, avx2 or avx512."""
 
     def __init__(self, checkpoint: PathLike, config: PathLike, rig: PathLike, threads: int = 0,
-                 kernels: str = "auto"):
+                 kernels: str = "auto", images: bool = False):
+        """images=True also loads the checkpoint's image backbone and neck (the configuration's
+        backbone section), for features_from_images."""
         self._impl = _vedet.FloatModel(os.fspath(checkpoint), os.fspath(config), os.fspath(rig),
-                                       threads, kernels)
+                                       threads, kernels, images)
+
+    def features_from_images(self, images: Sequence[np.ndarray]) -> np.ndarray:
+        """Camera images, one per camera in rig order, uint8 [H, W, 3] in B, G, R order (as
+        cv2.imread gives them), at the rig's original size (resized and cropped as the released
+        test pipeline does) or at its input size -> the features [cameras, C, H, W] float32 that
+        run() takes. Needs images=True."""
+        return self._impl.features_from_images([np.ascontiguousarray(i, dtype=np.uint8) for i in images])
 
     def __repr__(self) -> str:
         return f"vedet.FloatModel({self.info['kernels']} kernels, {self.info['threads']} threads)"

@@ -140,6 +140,49 @@ class FloatPath(unittest.TestCase):
         self.assertEqual([np.float32(d["score"]) for d in got], [np.float32(d["score"]) for d in want])
 
 
+class FloatFromImages(unittest.TestCase):
+    """features_from_images against vedet-run --images --features-out on the bundled synthetic
+    model's images (generated), at the input size and at the original size (resized as the
+    released pipeline does: the same C++ code path as vedet-run)."""
+
+    def test_features_equal_vedet_run(self):
+        import cv2
+        syn = os.path.join(ROOT, "models", "synthetic")
+        ck, cfg, rig = (os.path.join(syn, n) for n in ("checkpoint.pth", "vedet_synthetic.json", "rig.json"))
+        d = os.path.join(A.work, "images")
+        subprocess.run([sys.executable, os.path.join(syn, "generate.py"), "--seed", "1003", "--png", d],
+                       check=True, capture_output=True)
+        names = [c["name"] for c in load_json(rig)["cameras"]]
+        pngs = [os.path.join(d, n + ".png") for n in names]
+        want = os.path.join(A.work, "images_features.npy")
+        tool("vedet-run", "--checkpoint", ck, "--config", cfg, "--rig", rig, "--images", *pngs,
+             "--out", os.path.join(A.work, "images_dets.json"), "--features-out", want)
+        fm = vedet.FloatModel(ck, cfg, rig, images=True)
+        imgs = [cv2.imread(p) for p in pngs]
+        got = fm.features_from_images(imgs)
+        self.assertEqual(got.dtype, np.float32)
+        self.assertTrue(np.array_equal(got, np.load(want)))
+        dets = fm.run(got)
+        self.assertEqual([d["query"] for d in dets],
+                         [d["query"] for d in load_json(os.path.join(A.work, "images_dets.json"))["detections"]])
+        # Original size (900x1600): upscaled here, so that the pipeline's resize has work to do.
+        big = [cv2.resize(i, (1600, 900), interpolation=cv2.INTER_LINEAR) for i in imgs]
+        bigp = []
+        for n, b in zip(names, big):
+            bigp.append(os.path.join(d, n + "_big.png"))
+            cv2.imwrite(bigp[-1], b)
+        want_big = os.path.join(A.work, "images_big_features.npy")
+        tool("vedet-run", "--checkpoint", ck, "--config", cfg, "--rig", rig, "--images", *bigp,
+             "--out", os.path.join(A.work, "images_big_dets.json"), "--features-out", want_big)
+        self.assertTrue(np.array_equal(fm.features_from_images(big), np.load(want_big)))
+        with self.assertRaises(vedet.Error):
+            fm.features_from_images(imgs[:5])
+        with self.assertRaises(vedet.Error):
+            fm.features_from_images([i[:100] for i in imgs])
+        with self.assertRaises(vedet.Error):
+            vedet.FloatModel(ck, cfg, rig).features_from_images(imgs)
+
+
 class Tools(unittest.TestCase):
     def test_convert_writes_the_same_bytes_as_vedet_convert(self):
         calib = os.path.join(A.fixture, "case", "calib")
