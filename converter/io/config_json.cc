@@ -27,9 +27,19 @@ BackboneConfig backbone_section(const std::string& path, const json& j) {
     for (size_t i = 0; i < a.size() && i < 16; ++i)
       b.widths.push_back(integer(path, a[i], "backbone.widths[" + std::to_string(i) + "]"));
     if (a.size() >= 16) b.widths.push_back(0);  // refused by validate_config: not 5 entries
+  } else if (k == "resnet") {
+    b.kind = BackboneKind::kResNet;
+    b.depth = integer(path, member(path, j, "depth"), "backbone.depth");
+    if (j.contains("style")) {
+      const json& st = j.at("style");
+      const std::string s = st.is_string() ? st.get<std::string>() : std::string();
+      if (s == "caffe") b.caffe_style = true;
+      else if (s != "pytorch")
+        throw Error(path, "'backbone.style' must be \"pytorch\" or \"caffe\"");
+    }
   } else {
     throw Error(path, "'backbone.kind' is " + (kind.is_string() ? "\"" + printable(k) + "\"" : "not a string") +
-                          "; it must be \"vovnet_cp\" or \"synthetic\"");
+                          "; it must be \"vovnet_cp\", \"resnet\" or \"synthetic\"");
   }
   const std::vector<double> mean = numbers(path, member(path, j, "mean"), "backbone.mean", 3);
   const std::vector<double> sd = numbers(path, member(path, j, "std"), "backbone.std", 3);

@@ -21,6 +21,14 @@ const HostTensor& get(const TensorMap& t, const std::string& path, const std::st
 
 fp::ImageNetWeights image_net_weights(const TensorMap& t, const ImageGraph& g,
                                       const std::string& what, const std::string& path) {
+  // Deformable convolutions (mmcv's DCN: a conv_offset beside the conv) are not run: refuse
+  // the checkpoint by the key rather than silently running the plain convolution.
+  for (const auto& kv : t)
+    if (kv.first.rfind("img_backbone.", 0) == 0 &&
+        (kv.first.find(".conv_offset.") != std::string::npos ||
+         kv.first.find(".conv_offset_mask.") != std::string::npos))
+      throw Error(path, "key '" + printable(kv.first) + "' is a deformable convolution's offset "
+                        "(mmcv DCN), which vedet-rt does not run");
   fp::ImageNetWeights w;
   w.weight.resize(g.ops.size());
   w.bias.resize(g.ops.size());

@@ -130,8 +130,21 @@ add_test(NAME images.vovnet_fp16
 add_test(NAME images.vovnet_full_camera
   COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/images.py vovnet --bin $<TARGET_FILE_DIR:vedet-run>
     --work ${WORK}/images_vovnet_full --seed 7 --input-size 640 1600 --cameras 1 --dtype fp16)
+# mmdet's ResNet + CPFPN (tests/reference/resnet_ref.py, R, G, B and ImageNet normalisation):
+# ResNet-50 pytorch style in fp16, ResNet-18, ResNet-50 caffe style (measured 1.06e-5,
+# 1.09e-5, 1.08e-5 at 120x352).
+add_test(NAME images.resnet50_fp16
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/images.py vovnet --bin $<TARGET_FILE_DIR:vedet-run>
+    --work ${WORK}/images_resnet50 --seed 8 --input-size 120 352 --backbone resnet50 --dtype fp16)
+add_test(NAME images.resnet18
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/images.py vovnet --bin $<TARGET_FILE_DIR:vedet-run>
+    --work ${WORK}/images_resnet18 --seed 9 --input-size 96 288 --backbone resnet18)
+add_test(NAME images.resnet50_caffe
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/images.py vovnet --bin $<TARGET_FILE_DIR:vedet-run>
+    --work ${WORK}/images_resnet50_caffe --seed 10 --input-size 120 352 --backbone resnet50-caffe)
 set_tests_properties(images.synthetic images.vovnet_fp32 images.vovnet_fp16
-  images.vovnet_full_camera PROPERTIES LABELS "e2e;images" COST 40)
+  images.vovnet_full_camera images.resnet50_fp16 images.resnet18 images.resnet50_caffe
+  PROPERTIES LABELS "e2e;images" COST 40)
 
 # vedet-run --picture: the boxes projected into the camera images of a synthetic frame, checked
 # against the projection of its ground truth computed in Python (tests/e2e/camera_picture.py).

@@ -202,6 +202,12 @@ def bad_inputs(vedet_run, checkpoint, config, rig_path, pngs, work, failures):
         p = os.path.join(work, name.replace(" ", "_") + ".pth")
         torch.save(bad, p)
         check(name, args(ck=p), 1, [p, key])
+    dcn = dict(obj, state_dict=type(sd)(sd))
+    dcn_key = "img_backbone.stages.2.0.conv2.conv_offset.weight"   # mmcv DCN beside a conv
+    dcn["state_dict"][dcn_key] = torch.zeros(18, 8, 3, 3)
+    p = os.path.join(work, "deformable.pth")
+    torch.save(dcn, p)
+    check("deformable convolution in the backbone", args(ck=p), 1, [p, dcn_key, "deformable"])
     check("five images for six cameras", args(images=pngs[:5]), 1, ["--images", "6 cameras"])
     small = os.path.join(work, "small.png")
     cv2.imwrite(small, np.zeros((50, 60, 3), np.uint8))
@@ -305,6 +311,18 @@ def vovnet(a):
     config = os.path.join(ROOT, "models", "vedet_v299_1600x640_2frame.json")
     with open(config) as f:
         cfg_json = json.load(f)
+    if a.backbone.startswith("resnet"):
+        # The released configuration's decoder on mmdet's ResNet (its ImageNet normalisation,
+        # R, G, B order) and the CPFPN on layer3 and layer4.
+        depth = int(a.backbone[len("resnet"):].split("-")[0])
+        cfg_json["backbone"] = {"kind": "resnet", "depth": depth,
+                                "style": "caffe" if a.backbone.endswith("-caffe") else "pytorch",
+                                "mean": [123.675, 116.28, 103.53], "std": [58.395, 57.12, 57.375],
+                                "channel_order": "rgb"}
+        os.makedirs(a.work, exist_ok=True)
+        config = os.path.join(a.work, "config.json")
+        with open(config, "w") as f:
+            json.dump(cfg_json, f)
     bb = cfg_json["backbone"]
     case = os.path.join(a.work, "case")
     make_case.main(["--config", config, "--rig", "random", "--out", case, "--seed", str(a.seed),
@@ -323,7 +341,12 @@ def vovnet(a):
     dtype = make_case.DTYPES[a.dtype]
 
     gen = torch.Generator().manual_seed(a.seed)
-    net = vv.randomize_(vv.ImageNet(bb["spec"], cfg["embed_dims"]), gen).eval()
+    if bb["kind"] == "resnet":
+        import resnet_ref
+        net = resnet_ref.ImageNet(bb["depth"], cfg["embed_dims"], caffe=bb["style"] == "caffe")
+    else:
+        net = vv.ImageNet(bb["spec"], cfg["embed_dims"])
+    net = vv.randomize_(net, gen).eval()
     with torch.no_grad():           # the reference runs on the weights as stored
         for t in net.state_dict().values():
             if t.is_floating_point():
@@ -371,7 +394,8 @@ def vovnet(a):
         golden = json.load(f)["detections"]
     required, matched = match_detections("images vs features", golden, dets_images, a.work, failures)
     rms = float(np.sqrt(np.mean(feats_torch["cur"].astype(np.float64) ** 2)))
-    print(f"{bb['spec']} + CPFPN, {a.dtype} checkpoint, {rig.num_cameras} camera(s) x 2 frames at "
+    what = f"ResNet-{bb['depth']} ({bb['style']})" if bb["kind"] == "resnet" else bb["spec"]
+    print(f"{what} + CPFPN, {a.dtype} checkpoint, {rig.num_cameras} camera(s) x 2 frames at "
           f"{H}x{W} (padded {rig.pad_size[0]}x{rig.pad_size[1]}): features RMS {rms:.3g}, C++ vs "
           f"PyTorch max|diff|/RMS {rel:.3g} (rtol {a.rtol:g}); {matched}/{required} detections of "
           f"--features matched by --images; vedet-run {seconds:.1f} s")
@@ -393,6 +417,9 @@ def main():
                    help="vovnet: the random rig's network input (padded to 32)")
     p.add_argument("--dtype", choices=["fp32", "fp16", "bf16"], default="fp32", help="vovnet: checkpoint dtype")
     p.add_argument("--cameras", type=int, default=0, help="vovnet: keep only the rig's first N cameras")
+    p.add_argument("--backbone", default="V-99-eSE",
+                   choices=["V-99-eSE", "resnet18", "resnet50", "resnet50-caffe", "resnet101"],
+                   help="vovnet: the released VoVNetCP, or mmdet's ResNet (rgb, ImageNet normalisation)")
     a = p.parse_args()
     os.makedirs(a.work, exist_ok=True)
     failures = synthetic(a) if a.mode == "synthetic" else vovnet(a)

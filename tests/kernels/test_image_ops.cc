@@ -126,7 +126,7 @@ TEST(MaxPoolS8, CeilModeEqualsPlainLoops) {
       std::vector<int8_t> in(static_cast<size_t>(h) * w * ld);
       for (auto& v : in) v = static_cast<int8_t>(static_cast<int>(g() % 256) - 128);
       std::vector<int8_t> out(static_cast<size_t>(oh) * ow * c, 0);
-      max_pool_s8(in.data(), h, w, c, ld, 3, 2, out.data(), c, 0, oh * ow);
+      max_pool_s8(in.data(), h, w, c, ld, 3, 2, 0, ow, out.data(), c, 0, oh * ow);
       for (int y = 0; y < oh; ++y)
         for (int x = 0; x < ow; ++x)
           for (int ch = 0; ch < c; ++ch) {
@@ -135,6 +135,31 @@ TEST(MaxPoolS8, CeilModeEqualsPlainLoops) {
               for (int dx = 0; dx < 3; ++dx) {
                 const int iy = 2 * y + dy, ix = 2 * x + dx;
                 if (iy < h && ix < w) m = std::max<int>(m, in[(static_cast<size_t>(iy) * w + ix) * ld + ch]);
+              }
+            ASSERT_EQ(out[(static_cast<size_t>(y) * ow + x) * c + ch], m) << h << "x" << w;
+          }
+    }
+}
+
+TEST(MaxPoolS8, PaddedFloorModeEqualsPlainLoops) {
+  // ResNet's stem pool: 3x3, stride 2, padding 1, floor mode: floor((n + 2 - 3) / 2) + 1.
+  std::mt19937 g(5);
+  for (int h : {1, 2, 5, 8})
+    for (int w : {3, 6, 9}) {
+      const int c = 7, ld = 9, oh = (h + 2 - 3) / 2 + 1, ow = (w + 2 - 3) / 2 + 1;
+      std::vector<int8_t> in(static_cast<size_t>(h) * w * ld);
+      for (auto& v : in) v = static_cast<int8_t>(static_cast<int>(g() % 256) - 128);
+      std::vector<int8_t> out(static_cast<size_t>(oh) * ow * c, 0);
+      max_pool_s8(in.data(), h, w, c, ld, 3, 2, 1, ow, out.data(), c, 0, oh * ow);
+      for (int y = 0; y < oh; ++y)
+        for (int x = 0; x < ow; ++x)
+          for (int ch = 0; ch < c; ++ch) {
+            int m = -1000;
+            for (int dy = 0; dy < 3; ++dy)
+              for (int dx = 0; dx < 3; ++dx) {
+                const int iy = 2 * y - 1 + dy, ix = 2 * x - 1 + dx;
+                if (iy >= 0 && ix >= 0 && iy < h && ix < w)
+                  m = std::max<int>(m, in[(static_cast<size_t>(iy) * w + ix) * ld + ch]);
               }
             ASSERT_EQ(out[(static_cast<size_t>(y) * ow + x) * c + ch], m) << h << "x" << w;
           }

@@ -54,6 +54,33 @@ TEST(ImageGraph, VoVNetStructureMatchesPyTorchCounts) {
   }
 }
 
+// The same counts for mmdet's ResNet + CPFPN at 384x1056 (tests/reference/resnet_ref.py).
+TEST(ImageGraph, ResNetStructureMatchesPyTorchCounts) {
+  struct Row { int depth; bool caffe; int64_t params, macs; };
+  for (const Row& r : {Row{50, false, 24938176, 34587869184}, Row{18, false, 11973312, 15746531328},
+                       Row{101, true, 43982528, 62720114688}}) {
+    BackboneConfig b;
+    b.kind = BackboneKind::kResNet;
+    b.depth = r.depth;
+    b.caffe_style = r.caffe;
+    b.mean = {123.675, 116.28, 103.53};
+    b.std = {58.395, 57.12, 57.375};
+    ImageGraph g;
+    ASSERT_EQ(build_image_graph(b, 256, 384, 1056, &g), "") << r.depth;
+    EXPECT_EQ(g.parameters(), r.params) << r.depth;
+    EXPECT_EQ(g.multiply_adds(), r.macs) << r.depth;
+    EXPECT_EQ(g.tensors[g.output].h, 24);
+    EXPECT_EQ(g.tensors[g.output].w, 66);
+  }
+  BackboneConfig bad;
+  bad.kind = BackboneKind::kResNet;
+  bad.depth = 42;
+  bad.mean = {0, 0, 0};
+  bad.std = {1, 1, 1};
+  ImageGraph g;
+  EXPECT_NE(build_image_graph(bad, 256, 384, 1056, &g).find("ResNet depth"), std::string::npos);
+}
+
 TEST(ImageGraph, ReleasedKeys) {
   ImageGraph g;
   ASSERT_EQ(build_image_graph(vovnet("V-99-eSE"), 256, 640, 1600, &g), "");
@@ -137,8 +164,8 @@ Map run_naive(const ImageGraph& g, const fp::ImageNetWeights& wt, const Backbone
               double m = -INFINITY;
               for (int ky = 0; ky < op.kernel; ++ky)
                 for (int kx = 0; kx < op.kernel; ++kx) {
-                  const int iy = r * op.stride + ky, ix = q * op.stride + kx;
-                  if (iy < I.h && ix < I.w) m = std::max(m, in(a, I, c, iy, ix));
+                  const int iy = r * op.stride - op.pad + ky, ix = q * op.stride - op.pad + kx;
+                  if (iy >= 0 && ix >= 0 && iy < I.h && ix < I.w) m = std::max(m, in(a, I, c, iy, ix));
                 }
               out[(static_cast<size_t>(c) * O.h + r) * O.w + q] = m;
             }

@@ -201,9 +201,11 @@ void FloatImageNet::Impl::run_op(const ImageOp& op) {
       const float* in = at(op.inputs[0]);
       const int ldx = views[op.inputs[0]].ld;
       pool.parallel_for(y.h, [&](int oy, int) {
-        const int y0 = oy * op.stride, y1 = std::min(x.h, y0 + op.kernel);
+        const int y0 = std::max(0, oy * op.stride - op.pad);
+        const int y1 = std::min(x.h, oy * op.stride - op.pad + op.kernel);
         for (int ox = 0; ox < y.w; ++ox) {
-          const int x0 = ox * op.stride, x1 = std::min(x.w, x0 + op.kernel);
+          const int x0 = std::max(0, ox * op.stride - op.pad);
+          const int x1 = std::min(x.w, ox * op.stride - op.pad + op.kernel);
           float* o = out + (static_cast<size_t>(oy) * y.w + ox) * ldy;
           for (int c = 0; c < y.c; ++c) o[c] = -INFINITY;
           for (int iy = y0; iy < y1; ++iy)

@@ -29,12 +29,17 @@ enum class BackboneKind : int {
   // The bundled synthetic model's ResNet-like backbone and FPN-like neck
   // (models/synthetic/train.py), widths as listed.
   kSynthetic = 2,
+  // ResNet as mmdet builds it (ResNet-18/34/50/101/152, style "pytorch" or "caffe"), layer3 and
+  // layer4 into the same CPFPN neck.
+  kResNet = 3,
 };
 
 struct BackboneConfig {
   BackboneKind kind = BackboneKind::kNone;
   std::string spec;           // kVoVNetCP: "V-99-eSE", "V-57-eSE", "V-39-eSE", "V-19-eSE", ...
   std::vector<int> widths;    // kSynthetic: stem, /4, /8, /16, /32 channels
+  int depth = 0;              // kResNet: 18, 34, 50, 101, 152
+  bool caffe_style = false;   // kResNet: the stride in a bottleneck's first 1x1 (else its 3x3)
   // Input normalisation, per channel in the order the network reads (channel_order):
   // (pixel - mean) / std, in float32, before zero padding.
   std::array<double, 3> mean{}, std{};
@@ -80,7 +85,7 @@ double yaw_of_heading(const ModelConfig& cfg, double heading);
 // "heading" / "mmdet3d_v0", the configuration JSON's spelling; nullptr for an unknown value.
 const char* box_yaw_name(BoxYaw b);
 
-// "vovnet_cp" / "synthetic", the configuration JSON's spelling; nullptr for kNone or unknown.
+// "vovnet_cp" / "synthetic" / "resnet", the configuration JSON's spelling; nullptr for kNone or unknown.
 const char* backbone_kind_name(BackboneKind k);
 
 // Empty when the configuration is consistent; otherwise what is wrong with it.

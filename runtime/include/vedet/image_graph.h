@@ -16,8 +16,9 @@ enum class ImageOpKind : int {
   // Convolution, square kernel, zero padding `pad` on every side, then the folded BatchNorm
   // (`norm`) or the bias (`bias`), then ReLU if `relu`.
   kConv = 0,
-  // Max over kernel x kernel windows at `stride`, no padding, ceil mode: the last window may
-  // hang over the bottom/right edge and takes the max of the cells it covers.
+  // Max over kernel x kernel windows at `stride`, starting `pad` cells before the map (padding
+  // never wins); VoVNet's pools are ceil mode without padding (the last window may hang over
+  // the bottom/right edge), ResNet's stem pool floor mode with padding 1.
   kMaxPool = 1,
   // inputs[0] + inputs[1] (same shape), then ReLU if `relu`.
   kAdd = 2,
@@ -44,7 +45,7 @@ struct ImageOp {
   ImageOpKind kind = ImageOpKind::kConv;
   std::vector<int> inputs;  // indices into ImageGraph::tensors
   int output = -1;
-  int kernel = 1, stride = 1, pad = 0;  // kConv, kMaxPool
+  int kernel = 1, stride = 1, pad = 0;  // kConv, kMaxPool (output sizes are the graph's)
   bool relu = false;                    // kConv, kAdd, kUpsampleAdd
   // Checkpoint keys. kConv: `weight` [cout, cin, k, k]; `bias` [cout] or ""; `norm` the prefix
   // of a BatchNorm2d (+ ".weight", ".bias", ".running_mean", ".running_var"; eps 1e-5) or "".

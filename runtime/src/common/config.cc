@@ -29,6 +29,7 @@ const char* backbone_kind_name(BackboneKind k) {
   switch (k) {
     case BackboneKind::kVoVNetCP: return "vovnet_cp";
     case BackboneKind::kSynthetic: return "synthetic";
+    case BackboneKind::kResNet: return "resnet";
     case BackboneKind::kNone: break;
   }
   return nullptr;

@@ -77,9 +77,11 @@ class Builder {
                 const std::string& conv_key) {
     return conv(in, name, cout, k, stride, relu, conv_key + ".weight", conv_key + ".bias", "");
   }
-  int max_pool(int in, const std::string& name, int k, int stride) {
+  // ceil: torch's ceil mode (VoVNet, no padding); otherwise floor mode with `pad` (ResNet).
+  int max_pool(int in, const std::string& name, int k, int stride, int pad = 0, bool ceil = true) {
     const ImageTensor& x = at(in);
     auto side = [&](int n) {
+      if (!ceil) return (n + 2 * pad - k) / stride + 1;
       // torch's ceil mode without padding: ceil((n - k) / stride) + 1, and the last window
       // must start inside the input.
       int o = (n - k + stride - 1 >= 0 ? (n - k + stride - 1) / stride : -1) + 1;
@@ -94,6 +96,7 @@ class Builder {
     op.output = out;
     op.kernel = k;
     op.stride = stride;
+    op.pad = pad;
     g_->ops.push_back(op);
     return out;
   }
@@ -150,6 +153,19 @@ class Builder {
 // models/synthetic/train.py: Backbone (stem /2, stages /4 .. /32, a residual block at /8, /16,
 // /32) and Neck (lateral 1x1 of /16 + upsampled lateral 1x1 of /32 + strided 3x3 of /8, ReLU,
 // 3x3 out).
+// CPFPN (TRI-ML/VEDet's cp_fpn.py, two inputs): 1x1 laterals with bias, lateral0 += the
+// nearest upsampling of lateral1, and the 3x3 output conv of level 0 (stride 16), which the
+// head reads.
+void build_cpfpn(Builder& b, int in16, int in32, int embed_dims) {
+  const std::string nk = "img_neck.";
+  const int lat0 = b.conv_bias(in16, nk + "lateral_convs.0", embed_dims, 1, 1, false,
+                               nk + "lateral_convs.0.conv");
+  const int lat1 = b.conv_bias(in32, nk + "lateral_convs.1", embed_dims, 1, 1, false,
+                               nk + "lateral_convs.1.conv");
+  const int merged = b.upsample_add(lat1, lat0, nk + "lateral_convs.0.merged", false);
+  b.conv_bias(merged, nk + "fpn_convs.0", embed_dims, 3, 1, false, nk + "fpn_convs.0.conv");
+}
+
 void build_synthetic(Builder& b, const std::vector<int>& widths, int embed_dims) {
   const std::string bb = "img_backbone.", nk = "img_neck.";
   int x = b.conv_bn(0, bb + "stem", widths[0], 3, 2, true, bb + "stem.0", bb + "stem.1");
@@ -182,7 +198,7 @@ void build_synthetic(Builder& b, const std::vector<int>& widths, int embed_dims)
 // TRI-ML/VEDet vovnetcp.py (VoVNetCP, eval mode) with out_features stage4 and stage5, and
 // cp_fpn.py (CPFPN, in [stage4, stage5], num_outs 2); the head reads the neck's level 0.
 void build_vovnet_cp(Builder& b, const VoVNetSpec& s, int embed_dims) {
-  const std::string bb = "img_backbone.", nk = "img_neck.";
+  const std::string bb = "img_backbone.";
   int x = 0;
   for (int i = 0; i < 3; ++i) {
     const std::string m = bb + "stem.stem_" + std::to_string(i + 1);
@@ -214,12 +230,48 @@ void build_vovnet_cp(Builder& b, const VoVNetSpec& s, int embed_dims) {
     }
     stage_out.push_back(x);
   }
-  const int lat0 = b.conv_bias(stage_out[2], nk + "lateral_convs.0", embed_dims, 1, 1, false,
-                               nk + "lateral_convs.0.conv");
-  const int lat1 = b.conv_bias(stage_out[3], nk + "lateral_convs.1", embed_dims, 1, 1, false,
-                               nk + "lateral_convs.1.conv");
-  const int merged = b.upsample_add(lat1, lat0, nk + "lateral_convs.0.merged", false);
-  b.conv_bias(merged, nk + "fpn_convs.0", embed_dims, 3, 1, false, nk + "fpn_convs.0.conv");
+  build_cpfpn(b, stage_out[2], stage_out[3], embed_dims);
+}
+
+// ResNet as mmdet's ResNet builds it (BasicBlock for 18 / 34, Bottleneck for 50 / 101 / 152;
+// the stem conv 7x7/2 + BN + ReLU and max pool 3x3/2 with padding 1; the first block of a
+// stage downsamples its identity by a 1x1 conv + BN), layer3 and layer4 into the CPFPN.
+void build_resnet(Builder& b, int depth, bool caffe, int embed_dims) {
+  const int* blocks = nullptr;
+  static const int k18[4] = {2, 2, 2, 2}, k34[4] = {3, 4, 6, 3}, k101[4] = {3, 4, 23, 3},
+                   k152[4] = {3, 8, 36, 3};
+  blocks = depth == 18 ? k18 : depth == 101 ? k101 : depth == 152 ? k152 : k34;  // 34 and 50
+  const bool bottleneck = depth >= 50;
+  const int expansion = bottleneck ? 4 : 1;
+  const std::string bb = "img_backbone.";
+  int x = b.conv_bn(0, bb + "conv1", 64, 7, 2, true, bb + "conv1", bb + "bn1");
+  x = b.max_pool(x, bb + "maxpool", 3, 2, 1, false);
+  int inplanes = 64;
+  std::vector<int> stage_out;
+  for (int st = 0; st < 4; ++st) {
+    const int planes = 64 << st;
+    for (int j = 0; j < blocks[st]; ++j) {
+      const std::string n = bb + "layer" + std::to_string(st + 1) + "." + std::to_string(j);
+      const int s = j == 0 && st > 0 ? 2 : 1;
+      int y;
+      if (bottleneck) {
+        y = b.conv_bn(x, n + ".conv1", planes, 1, caffe ? s : 1, true, n + ".conv1", n + ".bn1");
+        y = b.conv_bn(y, n + ".conv2", planes, 3, caffe ? 1 : s, true, n + ".conv2", n + ".bn2");
+        y = b.conv_bn(y, n + ".conv3", planes * 4, 1, 1, false, n + ".conv3", n + ".bn3");
+      } else {
+        y = b.conv_bn(x, n + ".conv1", planes, 3, s, true, n + ".conv1", n + ".bn1");
+        y = b.conv_bn(y, n + ".conv2", planes, 3, 1, false, n + ".conv2", n + ".bn2");
+      }
+      int identity = x;
+      if (j == 0 && (s != 1 || inplanes != planes * expansion))
+        identity = b.conv_bn(x, n + ".downsample", planes * expansion, 1, s, false,
+                             n + ".downsample.0", n + ".downsample.1");
+      x = b.add(y, identity, n, true);
+      inplanes = planes * expansion;
+    }
+    stage_out.push_back(x);
+  }
+  build_cpfpn(b, stage_out[2], stage_out[3], embed_dims);
 }
 
 }  // namespace
@@ -256,6 +308,10 @@ std::string backbone_config_error(const BackboneConfig& b) {
       for (int w : b.widths)
         if (w <= 0 || w > kMaxWidth) return "backbone widths must be in 1.." + std::to_string(kMaxWidth);
       return {};
+    case BackboneKind::kResNet:
+      if (b.depth != 18 && b.depth != 34 && b.depth != 50 && b.depth != 101 && b.depth != 152)
+        return "backbone depth " + std::to_string(b.depth) + " is not a ResNet depth (18, 34, 50, 101, 152)";
+      return {};
     case BackboneKind::kNone: return "backbone kind missing";
   }
   return "backbone kind unknown";
@@ -273,6 +329,8 @@ std::string build_image_graph(const BackboneConfig& b, int embed_dims, int input
   builder.tensor("input", 3, input_h, input_w);
   if (b.kind == BackboneKind::kSynthetic)
     build_synthetic(builder, b.widths, embed_dims);
+  else if (b.kind == BackboneKind::kResNet)
+    build_resnet(builder, b.depth, b.caffe_style, embed_dims);
   else
     build_vovnet_cp(builder, *find_spec(b.spec), embed_dims);
   out->output = static_cast<int>(out->tensors.size()) - 1;

@@ -218,7 +218,8 @@ void Int8ImageNet::Impl::op(size_t i) {
       const int8_t* in = at(op.inputs[0]);
       const int ldx = ld[op.inputs[0]];
       pool.parallel_for(y.h, [&](int r, int) {
-        max_pool_s8(in, x.h, x.w, x.c, ldx, op.kernel, op.stride, out, ldy, r * y.w, (r + 1) * y.w);
+        max_pool_s8(in, x.h, x.w, x.c, ldx, op.kernel, op.stride, op.pad, y.w, out, ldy, r * y.w,
+                    (r + 1) * y.w);
       });
       break;
     }

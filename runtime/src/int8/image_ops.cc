@@ -49,12 +49,12 @@ int max_pool_out(int in, int kernel, int stride) {
 }
 
 void max_pool_s8(const int8_t* in, int in_h, int in_w, int c, int in_ld, int kernel, int stride,
-                 int8_t* out, int out_ld, int p0, int p1) {
-  const int ow = max_pool_out(in_w, kernel, stride);
+                 int pad, int out_w, int8_t* out, int out_ld, int p0, int p1) {
+  const int ow = out_w;
   for (int px = p0; px < p1; ++px) {
     const int oy = px / ow, ox = px % ow;
-    const int y0 = oy * stride, y1 = std::min(in_h, y0 + kernel);
-    const int x0 = ox * stride, x1 = std::min(in_w, x0 + kernel);
+    const int y0 = std::max(0, oy * stride - pad), y1 = std::min(in_h, oy * stride - pad + kernel);
+    const int x0 = std::max(0, ox * stride - pad), x1 = std::min(in_w, ox * stride - pad + kernel);
     int8_t* o = out + static_cast<size_t>(px) * out_ld;
     std::memcpy(o, in + (static_cast<size_t>(y0) * in_w + x0) * in_ld, static_cast<size_t>(c));
     for (int y = y0; y < y1; ++y)

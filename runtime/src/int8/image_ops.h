@@ -38,12 +38,13 @@ void conv2d_s8_requant(const kernels::Int8Kernels& k, const Conv2dShape& s, cons
                        const kernels::RequantParams& p, int8_t* out, int out_ld, int p0, int p1,
                        int8_t* scratch, int tile_pixels);
 
-// Max over kernel x kernel windows at `stride`, no padding, ceil mode (the last window may
-// hang over the bottom / right edge and takes the max of the cells it covers); input and output
-// share one scale and zero point. Output pixels [p0, p1) of out_h x out_w.
-int max_pool_out(int in, int kernel, int stride);  // ceil((in - kernel) / stride) + 1
+// Max over kernel x kernel windows at `stride` starting at (y * stride - pad, x * stride - pad);
+// each window takes the max of the cells it covers inside the map (padding never wins, and in
+// ceil mode the last window may hang over the bottom / right edge). Input and output share one
+// scale and zero point. Output pixels [p0, p1) of a map out_w wide.
+int max_pool_out(int in, int kernel, int stride);  // ceil mode, no padding: ceil((in - kernel) / stride) + 1
 void max_pool_s8(const int8_t* in, int in_h, int in_w, int c, int in_ld, int kernel, int stride,
-                 int8_t* out, int out_ld, int p0, int p1);
+                 int pad, int out_w, int8_t* out, int out_ld, int p0, int p1);
 
 }  // namespace int8
 }  // namespace vedet
