@@ -198,6 +198,42 @@ class QuietStderr {
   int saved_ = -1;
 };
 
+// The width and height a PNG (IHDR) or JPEG (its SOFn segment) header declares; false when the
+// header does not give them.
+bool header_size(const std::vector<unsigned char>& b, bool png, long* w, long* h) {
+  auto be16 = [&](size_t i) { return static_cast<long>(b[i]) << 8 | b[i + 1]; };
+  auto be32 = [&](size_t i) { return be16(i) << 16 | be16(i + 2); };
+  if (png) {
+    if (b.size() < 24 || b[12] != 'I' || b[13] != 'H' || b[14] != 'D' || b[15] != 'R') return false;
+    *w = be32(16);
+    *h = be32(20);
+    return true;
+  }
+  size_t i = 2;
+  while (i + 4 <= b.size()) {
+    if (b[i] != 0xff) return false;
+    const unsigned char m = b[i + 1];
+    if (m == 0xff) {  // fill byte
+      ++i;
+      continue;
+    }
+    if (m == 0x01 || (m >= 0xd0 && m <= 0xd8)) {  // markers without a length
+      i += 2;
+      continue;
+    }
+    if (m == 0xda || m == 0xd9) return false;  // scan data or end before any frame header
+    const bool sof = m >= 0xc0 && m <= 0xcf && m != 0xc4 && m != 0xc8 && m != 0xcc;
+    if (sof) {
+      if (i + 9 > b.size()) return false;
+      *h = be16(i + 5);
+      *w = be16(i + 7);
+      return true;
+    }
+    i += 2 + static_cast<size_t>(be16(i + 2));
+  }
+  return false;
+}
+
 }  // namespace
 
 std::vector<cv::Mat> load_camera_images(const PictureCameras& cams,
@@ -233,6 +269,20 @@ std::vector<cv::Mat> load_camera_images(const PictureCameras& cams,
     static const unsigned char kIend[12] = {0, 0, 0, 0, 'I', 'E', 'N', 'D', 0xae, 0x42, 0x60, 0x82};
     if (is_png && (bytes.size() < 20 || !std::equal(kIend, kIend + 12, bytes.end() - 12)))
       throw Error(f, "truncated PNG (no IEND chunk at the end)");
+    // The declared size first: a small file may declare a huge image (a decompression bomb:
+    // a 264-byte JPEG made OpenCV allocate 538 MB), and only two sizes are ever accepted.
+    long hw = 0, hh = 0;
+    if (!header_size(bytes, is_png, &hw, &hh))
+      throw Error(f, is_png ? "not a well-formed PNG (no IHDR header)"
+                            : "not a well-formed JPEG (no frame header before its image data)");
+    const bool input_size = hw == l.input_w && hh == l.input_h;
+    const bool original_size = hw == cams.original_w && hh == cams.original_h;
+    if (!input_size && !(original_size && can_resize))
+      throw Error(f, "image is " + std::to_string(hw) + "x" + std::to_string(hh) +
+                         (can_resize ? "; expected the rig's original " + size_text(cams.original_w, cams.original_h) +
+                                           " or input " + size_text(l.input_w, l.input_h)
+                                     : "; expected the input " + size_text(l.input_w, l.input_h) +
+                                           " (the model's original size gives no usable resize and crop)"));
     if (is_jpeg) {
       size_t end = bytes.size();
       while (end > 2 && bytes[end - 1] == 0) --end;  // some writers pad with zeros

@@ -244,6 +244,17 @@ def bad_inputs(vedet_run, checkpoint, config, rig_path, pngs, work, failures):
     cv2.imwrite(bmp, im)
     check("BMP image (PNG and JPEG only)", args(images=[bmp] + pngs[1:]), 1, [bmp, "not a PNG or JPEG"])
     dicom = os.path.join(ROOT, "tests", "fuzz", "regressions", "camera_image", "dicom_preamble_aborts_gdcm.bin")
+    bomb = os.path.join(ROOT, "tests", "fuzz", "regressions", "camera_image", "jpeg_declares_huge_image.jpg")
+    check("JPEG whose header leads to a huge image (made OpenCV allocate 538 MB)", args(images=[bomb] + pngs[1:]),
+          1, [bomb, "JPEG"])
+    big = os.path.join(work, "declares_40000x30000.png")
+    with open(pngs[0], "rb") as f:
+        data = bytearray(f.read())
+    data[16:24] = (40000).to_bytes(4, "big") + (30000).to_bytes(4, "big")   # IHDR width, height
+    with open(big, "wb") as f:
+        f.write(bytes(data))
+    check("PNG declaring 40000x30000 (refused before decoding)", args(images=[big] + pngs[1:]), 1,
+          [big, "40000x30000"])
     check("DICOM preamble (aborted OpenCV's GDCM decoder)", args(images=[dicom] + pngs[1:]), 1,
           [dicom, "not a PNG or JPEG"])
     check("--images and --features", args(extra=["--features", os.path.join(SYN, "calib", "features_0.npy")]),
