@@ -12,6 +12,7 @@
 
 #include "image_quant.h"
 #include "int8/image_net_int8.h"
+#include "image_test_weights.h"
 #include "kernels/int8_kernels.h"
 #include "vedet/error.h"
 
@@ -36,25 +37,8 @@ BackboneConfig vovnet_backbone() {
   return b;
 }
 
-// He-scaled weights and small biases (BatchNorm already folded), eSE fc biases around 0.
 fp::ImageNetWeights random_weights(const ImageGraph& g, uint32_t seed) {
-  std::mt19937 rng(seed);
-  std::normal_distribution<float> n01(0.f, 1.f);
-  fp::ImageNetWeights w;
-  for (const ImageOp& op : g.ops) {
-    const int cin = g.tensors[op.inputs[0]].c, cout = g.tensors[op.output].c;
-    std::vector<float> weight, bias;
-    if (op.kind == ImageOpKind::kConv || op.kind == ImageOpKind::kGate) {
-      const int fan = cin * op.kernel * op.kernel;
-      weight.resize(static_cast<size_t>(cout) * fan);
-      for (float& v : weight) v = n01(rng) * std::sqrt(2.0f / fan);
-      bias.resize(cout);
-      for (float& v : bias) v = 0.1f * n01(rng);
-    }
-    w.weight.push_back(std::move(weight));
-    w.bias.push_back(std::move(bias));
-  }
-  return w;
+  return test::random_image_weights(g, seed, 0.1f);
 }
 
 // Smooth random images (a coarse grid, bilinearly interpolated, plus fine noise).

@@ -12,6 +12,7 @@
 #include "vedet/error.h"
 #include "vedet/float/image_net.h"
 #include "vedet/image_graph.h"
+#include "image_test_weights.h"
 
 namespace vedet {
 namespace {
@@ -219,23 +220,7 @@ Map run_naive(const ImageGraph& g, const fp::ImageNetWeights& wt, const Backbone
 }
 
 fp::ImageNetWeights random_weights(const ImageGraph& g, uint32_t seed) {
-  std::mt19937 rng(seed);
-  std::normal_distribution<float> n01(0.f, 1.f);
-  fp::ImageNetWeights w;
-  for (const ImageOp& op : g.ops) {
-    const int cin = g.tensors[op.inputs[0]].c, cout = g.tensors[op.output].c;
-    std::vector<float> weight, bias;
-    if (op.kind == ImageOpKind::kConv || op.kind == ImageOpKind::kGate) {
-      const int fan = cin * op.kernel * op.kernel;
-      weight.resize(static_cast<size_t>(cout) * fan);
-      for (float& v : weight) v = n01(rng) * std::sqrt(2.0f / fan);
-      bias.resize(cout);
-      for (float& v : bias) v = 0.2f * n01(rng);
-    }
-    w.weight.push_back(std::move(weight));
-    w.bias.push_back(std::move(bias));
-  }
-  return w;
+  return test::random_image_weights(g, seed, 0.2f);
 }
 
 void expect_matches_naive(const BackboneConfig& bb, int embed, int in_h, int in_w, int cams) {

@@ -88,50 +88,17 @@ void FloatImageNet::Impl::pack(ImageNetWeights& weights) {
   }
 }
 
-// Storage: every tensor has its own, except the parts of a concatenation, which are written
-// into the concatenation's (a part already inside another concatenation is copied instead).
-// Lifetimes in op steps (step 0 writes the input, op i is step i + 1); the buffers are placed
-// by the arena planner.
+// Storage: image_storage (the parts of a concatenation written in place), buffers placed by
+// the arena planner.
 void FloatImageNet::Impl::plan() {
   const int nt = static_cast<int>(g.tensors.size());
-  std::vector<int> root(nt), choff(nt, 0), producer(nt, 0);
-  for (int t = 0; t < nt; ++t) root[t] = t;
-  for (size_t i = 0; i < g.ops.size(); ++i) {
-    const ImageOp& op = g.ops[i];
-    producer[op.output] = static_cast<int>(i) + 1;
-    if (op.kind != ImageOpKind::kConcat) continue;
-    int c0 = 0;
-    for (int t : op.inputs) {
-      if (root[t] == t) {
-        root[t] = op.output;
-        choff[t] = c0;
-      }
-      c0 += g.tensors[t].c;
-    }
-  }
-  const std::vector<int> last = g.last_use();
-  std::vector<int> first_step(nt, INT32_MAX), last_step(nt, -1);
-  for (int t = 0; t < nt; ++t) {
-    const int r = root[t];
-    const int end = t == g.output ? static_cast<int>(g.ops.size()) + 1 : last[t] + 1;
-    first_step[r] = std::min(first_step[r], producer[t]);
-    last_step[r] = std::max(last_step[r], std::max(end, producer[t]));
-  }
-  std::vector<BufferRequest> req;
-  std::vector<int> req_of(nt, -1);
-  for (int t = 0; t < nt; ++t) {
-    if (root[t] != t) continue;
-    const ImageTensor& x = g.tensors[t];
-    req_of[t] = static_cast<int>(req.size());
-    req.push_back(BufferRequest{static_cast<uint64_t>(x.numel()) * sizeof(float), 64,
-                                first_step[t], last_step[t]});
-  }
-  const ArenaPlan p = plan_arena(req);
+  const ImageStorage st = image_storage(g, sizeof(float));
+  const ArenaPlan p = plan_arena(st.buffers);
   arena_floats = p.arena_size / sizeof(float);
   views.resize(nt);
   for (int t = 0; t < nt; ++t) {
-    const int r = root[t];
-    views[t].offset = p.offsets[req_of[r]] / sizeof(float) + choff[t];
+    const int r = st.root[t];
+    views[t].offset = p.offsets[st.buffer_of[r]] / sizeof(float) + st.channel_offset[t];
     views[t].ld = g.tensors[r].c;
   }
   arena.assign(arena_floats, 0.f);

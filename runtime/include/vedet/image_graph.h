@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "vedet/config.h"
+#include "vedet/plan.h"
 
 namespace vedet {
 
@@ -64,6 +65,19 @@ struct ImageGraph {
   int64_t multiply_adds() const;  // convolutions and gates, one camera
   int64_t parameters() const;     // weights and biases as stored (BatchNorm counted as 4 x C)
 };
+
+// Where an executor keeps the graph's tensors: every tensor in its own buffer, except the parts
+// of a concatenation, which are channel slices of the concatenation's buffer (the first
+// concatenation a tensor is part of claims it; a later one must copy it). Each buffer's
+// lifetime is in steps (step 0 writes the input, op i is step i + 1; the output lives past the
+// last op), for plan_arena.
+struct ImageStorage {
+  std::vector<int> root;            // per tensor: the tensor whose buffer holds it
+  std::vector<int> channel_offset;  // per tensor: its first channel in that buffer
+  std::vector<int> buffer_of;       // per root tensor: its index in `buffers` (-1 otherwise)
+  std::vector<BufferRequest> buffers;  // numel x element_bytes, 64-byte aligned
+};
+ImageStorage image_storage(const ImageGraph& g, uint64_t element_bytes);
 
 // Empty when the backbone section is consistent (kind, spec, widths, normalisation).
 std::string backbone_config_error(const BackboneConfig& b);

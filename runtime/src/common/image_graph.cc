@@ -1,5 +1,7 @@
 #include "vedet/image_graph.h"
 
+#include <algorithm>
+#include <climits>
 #include <cmath>
 
 namespace vedet {
@@ -337,6 +339,44 @@ std::string build_image_graph(const BackboneConfig& b, int embed_dims, int input
   for (const ImageTensor& t : out->tensors)
     if (t.h < 1 || t.w < 1) return "input size too small: " + t.name + " would be empty";
   return {};
+}
+
+ImageStorage image_storage(const ImageGraph& g, uint64_t element_bytes) {
+  const int nt = static_cast<int>(g.tensors.size());
+  ImageStorage s;
+  s.root.resize(nt);
+  s.channel_offset.assign(nt, 0);
+  std::vector<int> producer(nt, 0);
+  for (int t = 0; t < nt; ++t) s.root[t] = t;
+  for (size_t i = 0; i < g.ops.size(); ++i) {
+    const ImageOp& op = g.ops[i];
+    producer[op.output] = static_cast<int>(i) + 1;
+    if (op.kind != ImageOpKind::kConcat) continue;
+    int c0 = 0;
+    for (int t : op.inputs) {
+      if (s.root[t] == t) {
+        s.root[t] = op.output;
+        s.channel_offset[t] = c0;
+      }
+      c0 += g.tensors[t].c;
+    }
+  }
+  const std::vector<int> last = g.last_use();
+  std::vector<int> first_step(nt, INT32_MAX), last_step(nt, -1);
+  for (int t = 0; t < nt; ++t) {
+    const int r = s.root[t];
+    const int end = t == g.output ? static_cast<int>(g.ops.size()) + 1 : last[t] + 1;
+    first_step[r] = std::min(first_step[r], producer[t]);
+    last_step[r] = std::max(last_step[r], std::max(end, producer[t]));
+  }
+  s.buffer_of.assign(nt, -1);
+  for (int t = 0; t < nt; ++t) {
+    if (s.root[t] != t) continue;
+    s.buffer_of[t] = static_cast<int>(s.buffers.size());
+    s.buffers.push_back(BufferRequest{static_cast<uint64_t>(g.tensors[t].numel()) * element_bytes, 64,
+                                      first_step[t], last_step[t]});
+  }
+  return s;
 }
 
 std::vector<int> ImageGraph::last_use() const {

@@ -103,45 +103,18 @@ struct Int8ImageNet::Impl {
   void op(size_t i);
 };
 
-// As the float path: every tensor its own buffer, except the parts of a concatenation, which
-// live in the concatenation's; buffers placed by the arena planner from their lifetimes.
+// As the float path: image_storage (the parts of a concatenation written in place; no tensor
+// is part of two, image_net_quant_error checks), buffers placed by the arena planner.
 void Int8ImageNet::Impl::plan() {
   const int nt = static_cast<int>(g.tensors.size());
-  std::vector<int> root(nt), choff(nt, 0), producer(nt, 0);
-  for (int t = 0; t < nt; ++t) root[t] = t;
-  for (size_t i = 0; i < g.ops.size(); ++i) {
-    const ImageOp& op = g.ops[i];
-    producer[op.output] = static_cast<int>(i) + 1;
-    if (op.kind != ImageOpKind::kConcat) continue;
-    int c0 = 0;
-    for (int t : op.inputs) {
-      root[t] = op.output;
-      choff[t] = c0;
-      c0 += g.tensors[t].c;
-    }
-  }
-  const std::vector<int> last = g.last_use();
-  std::vector<int> first_step(nt, INT32_MAX), last_step(nt, -1);
-  for (int t = 0; t < nt; ++t) {
-    const int r = root[t];
-    const int end = t == g.output ? static_cast<int>(g.ops.size()) + 1 : last[t] + 1;
-    first_step[r] = std::min(first_step[r], producer[t]);
-    last_step[r] = std::max(last_step[r], std::max(end, producer[t]));
-  }
-  std::vector<BufferRequest> req;
-  std::vector<int> req_of(nt, -1);
-  for (int t = 0; t < nt; ++t) {
-    if (root[t] != t) continue;
-    req_of[t] = static_cast<int>(req.size());
-    req.push_back(BufferRequest{static_cast<uint64_t>(g.tensors[t].numel()), 64, first_step[t], last_step[t]});
-  }
-  const ArenaPlan p = plan_arena(req);
+  const ImageStorage st = image_storage(g, 1);
+  const ArenaPlan p = plan_arena(st.buffers);
   arena.assign(p.arena_size, 0);
   offset.resize(nt);
   ld.resize(nt);
   for (int t = 0; t < nt; ++t) {
-    offset[t] = p.offsets[req_of[root[t]]] + static_cast<uint64_t>(choff[t]);
-    ld[t] = g.tensors[root[t]].c;
+    offset[t] = p.offsets[st.buffer_of[st.root[t]]] + static_cast<uint64_t>(st.channel_offset[t]);
+    ld[t] = g.tensors[st.root[t]].c;
   }
   size_t tile = 0;
   int max_c = 0;
@@ -223,14 +196,7 @@ void Int8ImageNet::Impl::op(size_t i) {
       });
       break;
     }
-    case ImageOpKind::kConcat: {
-      int c0 = 0;
-      for (int t : op.inputs) {  // the parts are written in place (plan); nothing to move
-        c0 += g.tensors[t].c;
-      }
-      (void)c0;
-      break;
-    }
+    case ImageOpKind::kConcat: break;  // the parts were written in place (plan)
     case ImageOpKind::kAdd:
     case ImageOpKind::kUpsampleAdd: {
       const int a_t = op.inputs[0], b_t = op.inputs[1];
