@@ -6,12 +6,14 @@
 // too. Two buffers whose lifetimes [first_op, last_op] intersect must have disjoint footprints.
 // Offsets are relative to the arena base, which the runtime aligns to the largest alignment.
 //
-// plan_arena() is host-side (converter): it allocates and throws vedet::Error on bad requests.
+// try_plan_arena() allocates and reports bad requests as text (the runtime plans the image
+// network at load with it); plan_arena() is its throwing form for the host (converter).
 // verify_arena_plan() and check_buffer_request() are for the runtime, which re-checks the plan
 // read from an untrusted model file: no heap, no exceptions, no RTTI, robust to any input.
 #pragma once
 #include <cstddef>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 namespace vedet {
@@ -50,6 +52,8 @@ constexpr uint64_t align_up(uint64_t value, uint32_t alignment) {
 // Throws vedet::Error naming the first bad request (see check_buffer_request), when there are
 // more than kMaxArenaBuffers, or when the arena would not fit in uint64.
 ArenaPlan plan_arena(const std::vector<BufferRequest>& requests);
+// The same without exceptions: empty on success (*out set), else the message.
+std::string try_plan_arena(const std::vector<BufferRequest>& requests, ArenaPlan* out);
 
 // The request on its own: nullptr if usable, else a static message (bad alignment, negative op,
 // first_op > last_op, footprint overflowing uint64).

@@ -338,6 +338,12 @@ std::string build_image_graph(const BackboneConfig& b, int embed_dims, int input
   out->output = static_cast<int>(out->tensors.size()) - 1;
   for (const ImageTensor& t : out->tensors)
     if (t.h < 1 || t.w < 1) return "input size too small: " + t.name + " would be empty";
+  // Names identify tensors in model files and dumps: one tensor per name.
+  std::vector<std::string> names;
+  for (const ImageTensor& t : out->tensors) names.push_back(t.name);
+  std::sort(names.begin(), names.end());
+  if (std::adjacent_find(names.begin(), names.end()) != names.end())
+    return "internal: two tensors of the graph share a name";
   return {};
 }
 

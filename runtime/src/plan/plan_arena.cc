@@ -4,7 +4,6 @@
 #include <algorithm>
 #include <string>
 
-#include "vedet/error.h"
 #include "vedet/plan.h"
 
 namespace vedet {
@@ -79,7 +78,7 @@ struct OpBreadth {
 };
 
 // Sorted by op: a sweep over lifetime starts and ends.
-std::vector<OpBreadth> breadth_at_starts(const std::vector<Item>& items) {
+std::vector<OpBreadth> breadth_at_starts(const std::vector<Item>& items, bool* overflow) {
   struct Event {
     int64_t op;
     bool is_end;  // the buffer is dead from `op` on
@@ -103,8 +102,10 @@ std::vector<OpBreadth> breadth_at_starts(const std::vector<Item>& items) {
       live -= e.bytes;
       continue;
     }
-    if (live > UINT64_MAX - e.bytes)
-      throw Error("arena plan: the buffers alive at one op exceed 2^64 bytes");
+    if (live > UINT64_MAX - e.bytes) {
+      *overflow = true;
+      return {};
+    }
     live += e.bytes;
     const int32_t op = static_cast<int32_t>(e.op);  // a first_op
     if (!breadth.empty() && breadth.back().op == op)
@@ -171,19 +172,21 @@ bool by_breadth(const Item& a, const Item& b) {
 
 }  // namespace
 
-ArenaPlan plan_arena(const std::vector<BufferRequest>& requests) {
+std::string try_plan_arena(const std::vector<BufferRequest>& requests, ArenaPlan* out) {
   if (requests.size() > kMaxArenaBuffers)
-    throw Error("arena plan: " + std::to_string(requests.size()) + " buffers, more than " +
-                std::to_string(kMaxArenaBuffers));
+    return "arena plan: " + std::to_string(requests.size()) + " buffers, more than " +
+           std::to_string(kMaxArenaBuffers);
   std::vector<Item> items;
   items.reserve(requests.size());
   for (size_t i = 0; i < requests.size(); ++i) {
     const BufferRequest& r = requests[i];
     if (const char* bad = check_buffer_request(r))
-      throw Error("arena plan: buffer " + std::to_string(i) + ": " + bad);
+      return "arena plan: buffer " + std::to_string(i) + ": " + bad;
     items.push_back({align_up(r.size, r.alignment), r.alignment, r.first_op, r.last_op, i});
   }
-  const std::vector<OpBreadth> breadth = breadth_at_starts(items);
+  bool overflow = false;
+  const std::vector<OpBreadth> breadth = breadth_at_starts(items, &overflow);
+  if (overflow) return "arena plan: the buffers alive at one op exceed 2^64 bytes";
   find_peaks(items, breadth);
 
   ArenaPlan best;
@@ -203,8 +206,9 @@ ArenaPlan plan_arena(const std::vector<BufferRequest>& requests) {
     }
     if (best.arena_size == best.lower_bound) break;  // optimal already
   }
-  if (!have_best) throw Error("arena plan: the arena would not fit in 2^64 bytes");
-  return best;
+  if (!have_best) return "arena plan: the arena would not fit in 2^64 bytes";
+  *out = std::move(best);
+  return {};
 }
 
 }  // namespace vedet
