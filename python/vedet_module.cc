@@ -149,7 +149,73 @@ class Int8Model {
       cams.append(cam);
     }
     d["cameras_rig"] = cams;
+    d["images"] = m.image_network() != nullptr;
     return d;
+  }
+  // Camera images (uint8 [H, W, 3] B, G, R, one per camera in rig order, at the rig's original
+  // size or the network input size) through the model's image network.
+  py::list run_images(const std::vector<py::array_t<uint8_t, py::array::c_style>>& images,
+                      const py::object& prev, const py::object& past_cam2lidar,
+                      const std::vector<double>& dt) {
+    const vedet::int8::Model& m = *job_.model;
+    if (!m.image_network())
+      throw vedet::Error(job_.files.model, "has no image network (it was converted from features): "
+                                           "convert with --calib-images");
+    const int cams = m.cameras();
+    auto frame = [&](const std::vector<py::array_t<uint8_t, py::array::c_style>>& v, const char* what,
+                     std::vector<const uint8_t*>* ptrs, int* h, int* w) {
+      if (static_cast<int>(v.size()) != cams)
+        throw vedet::Error(std::string(what) + ": " + std::to_string(v.size()) + " given; the model has " +
+                           std::to_string(cams) + " cameras");
+      for (int c = 0; c < cams; ++c) {
+        const auto& a = v[static_cast<size_t>(c)];
+        if (a.ndim() != 3 || a.shape(2) != 3)
+          throw vedet::Error(std::string(what) + "[" + std::to_string(c) + "]: must be uint8 [H, W, 3] (B, G, R)");
+        if (c == 0) *h = static_cast<int>(a.shape(0)), *w = static_cast<int>(a.shape(1));
+        if (a.shape(0) != *h || a.shape(1) != *w)
+          throw vedet::Error(std::string(what) + "[" + std::to_string(c) + "]: another size than camera 0's");
+        ptrs->push_back(a.data());
+      }
+    };
+    std::vector<const uint8_t*> cur, past;
+    std::vector<py::array_t<uint8_t, py::array::c_style>> prev_v;
+    int h = 0, w = 0, ph = 0, pw = 0;
+    frame(images, "images", &cur, &h, &w);
+    vedet::int8::FrameInput in;
+    in.images = {cur.data(), h, w, 0};
+    std::vector<vedet::Mat4> pe;
+    if (m.config().frames == 2) {
+      if (prev.is_none() || past_cam2lidar.is_none())
+        throw py::value_error("a 2-frame model needs prev_images and motion");
+      prev_v = prev.cast<std::vector<py::array_t<uint8_t, py::array::c_style>>>();
+      frame(prev_v, "prev_images", &past, &ph, &pw);
+      if (ph != h || pw != w) throw vedet::Error("prev_images: another size than images'");
+      in.prev_images = {past.data(), h, w, 0};
+      const auto e = past_cam2lidar.cast<py::array_t<double, py::array::c_style | py::array::forcecast>>();
+      if (e.ndim() != 3 || e.shape(0) != cams || e.shape(1) != 4 || e.shape(2) != 4)
+        throw py::value_error("motion: past_cam2lidar must be [cameras, 4, 4]");
+      pe.resize(static_cast<size_t>(cams));
+      for (int c = 0; c < cams; ++c)
+        for (int i = 0; i < 16; ++i) pe[static_cast<size_t>(c)][i / 4][i % 4] = e.data()[c * 16 + i];
+      double sum = 0;
+      for (double x : dt) sum += x;
+      if (dt.empty()) throw py::value_error("motion: dt is missing");
+      in.past_cam2lidar = pe.data();
+      in.past_cameras = cams;
+      in.mean_dt = sum / static_cast<double>(dt.size());
+    } else if (!prev.is_none() || !past_cam2lidar.is_none()) {
+      throw py::value_error("a single-frame model takes no prev_images or motion");
+    }
+    std::vector<vedet::Detection> out(static_cast<size_t>(m.config().max_num));
+    int n = 0;
+    const char* e = nullptr;
+    {
+      py::gil_scoped_release nogil;
+      e = job_.session->run(in, out.data(), m.config().max_num, &n);
+    }
+    if (e) throw vedet::Error(job_.files.model, e);
+    out.resize(static_cast<size_t>(n));
+    return detections_list(m.config(), out);
   }
   py::list run(const Features& features, const py::object& prev, const py::object& past_cam2lidar,
                const std::vector<double>& dt) {
@@ -340,7 +406,8 @@ PYBIND11_MODULE(_vedet, m) {
   py::class_<Int8Model>(m, "Int8Model")
       .def(py::init<const std::string&, int, const std::string&>())
       .def("info", &Int8Model::info)
-      .def("run", &Int8Model::run);
+      .def("run", &Int8Model::run)
+      .def("run_images", &Int8Model::run_images);
   py::class_<FloatModel>(m, "FloatModel")
       .def(py::init<const std::string&, const std::string&, const std::string&, int, const std::string&, bool>())
       .def("info", &FloatModel::info)
@@ -373,7 +440,10 @@ PYBIND11_MODULE(_vedet, m) {
     vedet::DriftResult r;
     {
       py::gil_scoped_release nogil;
-      r = vedet::compute_drift({model, checkpoint, config, rig, features, prev_features, motion}, threads);
+      vedet::DriftFiles files;
+      files.model = model, files.checkpoint = checkpoint, files.config = config, files.rig = rig;
+      files.features = features, files.prev_features = prev_features, files.motion = motion;
+      r = vedet::compute_drift(files, threads);
     }
     return vedet::drift_json(r);
   });

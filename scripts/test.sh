@@ -75,6 +75,16 @@ if [ "${VEDET_SKIP_ARM:-0}" != 1 ]; then
     $w/prev_features.f32 $w/past.txt 0.5 > build-aarch64/install_test/detect.txt
   cmp $w/want.txt build-aarch64/install_test/detect.txt
   echo "aarch64 C program on libvedet.so: the x86 build's $(wc -l < $w/want.txt) detections"
+  # From camera images (the synthetic model with its int8 backbone and neck; raw BGR at the
+  # rig's original size, so the session's resize runs too): the x86 build's detections byte for
+  # byte, on the i8mm / dotprod core and on the NEON-only one.
+  read -r -a image_args < $w/images/full/args.txt
+  for cpu in max cortex-a53; do
+    QEMU_CPU=$cpu $qemu_run build-aarch64/install_test/c_consumer/detect $w/syn_images.vdet \
+      --images "${image_args[@]}" > build-aarch64/install_test/detect_images.txt
+    cmp $w/want_images.txt build-aarch64/install_test/detect_images.txt
+  done
+  echo "aarch64 C program from camera images (max, cortex-a53): the x86 build's $(wc -l < $w/want_images.txt) detections"
   # Every ARM backend each emulated core runs, at 1 and 2 threads, against the scalar kernels.
   for cpu in max cortex-a76 cortex-a53; do
     for model in tiny.vdet tiny_defaults.vdet; do

@@ -1,10 +1,12 @@
 #include "camera_picture.h"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cstdio>
+#include <cstring>
 #include <cmath>
 #include <fstream>
 #include <iterator>
@@ -400,6 +402,36 @@ void write_camera_picture_png(const std::string& path, const ModelConfig& cfg,
               cv::LINE_AA);
   draw_bev(cfg, layers, min_score, bev_side).copyTo(canvas(cv::Rect(mosaic_w, 0, bev_side, bev_side)));
   write_png(path, canvas);
+}
+
+std::vector<std::string> camera_files_in(const std::string& dir, const std::vector<std::string>& names) {
+  struct stat st;
+  if (stat(dir.c_str(), &st) != 0 || !S_ISDIR(st.st_mode))
+    throw Error(dir, "is not a directory of camera images");
+  std::vector<std::string> out;
+  for (const std::string& name : names) {
+    std::string found;
+    for (const char* ext : {".png", ".jpg", ".jpeg", ".PNG", ".JPG", ".JPEG"})
+      if (stat((dir + "/" + name + ext).c_str(), &st) == 0) {
+        found = dir + "/" + name + ext;
+        break;
+      }
+    if (found.empty())
+      throw Error(dir, "has no image for camera " + printable(name) + " (" + printable(name) +
+                           ".png, .jpg or .jpeg)");
+    out.push_back(found);
+  }
+  return out;
+}
+
+std::vector<std::vector<uint8_t>> packed_pixels(const std::vector<cv::Mat>& images) {
+  std::vector<std::vector<uint8_t>> out;
+  for (const cv::Mat& m : images) {
+    const size_t row = static_cast<size_t>(m.cols) * 3;
+    out.emplace_back(row * static_cast<size_t>(m.rows));
+    for (int r = 0; r < m.rows; ++r) std::memcpy(out.back().data() + r * row, m.ptr(r), row);
+  }
+  return out;
 }
 
 }  // namespace vedet

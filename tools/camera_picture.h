@@ -31,6 +31,13 @@ std::vector<cv::Mat> load_camera_images(const PictureCameras& cams,
                                         const std::vector<std::string>& files,
                                         const std::string& flag = "camera-images");
 
+// The images' pixels, rows packed (3 x width bytes each), one vector per image.
+std::vector<std::vector<uint8_t>> packed_pixels(const std::vector<cv::Mat>& images);
+
+// --images-dir: DIR/<camera name>.png, .jpg or .jpeg for every camera, in the order given.
+// Throws vedet::Error naming the directory and the camera without an image.
+std::vector<std::string> camera_files_in(const std::string& dir, const std::vector<std::string>& names);
+
 // Projects the boxes of every layer (score >= min_score; ground truth always) into each
 // camera image, arranges the cameras as a driver sees them (front row left to right, back
 // row left to right) when the six nuScenes camera names are there, otherwise in rig order,

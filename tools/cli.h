@@ -8,6 +8,8 @@
 // value (--list-backends=yes) is silently true, a stray word after a one-value flag (--gt a b)
 // is reported as "--gt: At Most 1 required but received 2", and a repeated flag as the same.
 #pragma once
+#include <dirent.h>
+
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
@@ -131,6 +133,35 @@ inline void check_outputs(const Args& a, const std::vector<std::string>& input_f
   const std::string problem = same_file_problem(in, out);
   if (!problem.empty()) throw SameFileError(problem);
   protect_inputs(paths);
+}
+
+// The regular files of a directory (for the same-file check); a missing directory is reported
+// when its files are read.
+inline std::vector<std::string> directory_files(const std::string& dir) {
+  std::vector<std::string> out;
+  if (DIR* d = opendir(dir.c_str())) {
+    while (const dirent* e = readdir(d)) {
+      const std::string name = e->d_name;
+      if (name != "." && name != "..") out.push_back(dir + "/" + name);
+    }
+    closedir(d);
+  }
+  return out;
+}
+
+// Input directory flags (every file of each directory counts as an input, since which ones are
+// read is known only later): refuses an output that is one of them (SameFileError).
+inline void check_input_dirs(const Args& a, const std::vector<std::string>& dir_flags,
+                             const std::vector<std::string>& output_flags) {
+  for (const std::string& flag : dir_flags)
+    for (const std::string& dir : a.all(flag)) {
+      std::vector<NamedPath> in, out;
+      for (const std::string& p : directory_files(dir)) in.push_back({flag, p});
+      for (const std::string& o : output_flags)
+        for (const std::string& p : a.all(o)) out.push_back({o, p});
+      const std::string problem = same_file_problem(in, out);
+      if (!problem.empty()) throw SameFileError(problem);
+    }
 }
 
 // Runs a tool's body and turns what it throws into the exit codes, each with one line on

@@ -4,12 +4,18 @@
 
 #include "cli.h"
 #include "vedet/host/convert.h"
+#include "vedet/host/inputs.h"
+#ifdef VEDET_HAVE_OPENCV
+#include "camera_picture.h"
+#endif
 
 namespace {
 
 const char kUsage[] =
-    "usage: vedet-convert --checkpoint FILE --config FILE --rig FILE --calib FEATURES.npy...\n"
-    "                     [--calib-prev FEATURES.npy... --calib-motion MOTION.json...]\n"
+    "usage: vedet-convert --checkpoint FILE --config FILE --rig FILE\n"
+    "                     (--calib FEATURES.npy... [--calib-prev FEATURES.npy...] |\n"
+    "                      --calib-images DIR... [--calib-prev-images DIR...])\n"
+    "                     [--calib-motion MOTION.json...]\n"
     "                     [--calib-method minmax|percentile[:P]|mse|entropy]\n"
     "                     [--qk-bits 8|13] [--weight-rounding nearest|gptq]\n"
     "                     [--int16 GROUP,...|none] [--smooth ALPHA]\n"
@@ -17,7 +23,13 @@ const char kUsage[] =
     "                     --out MODEL.vdet\n"
     "Calibrates on the float path (one frame per --calib file; 2-frame models take one past\n"
     "frame and one motion file per calibration frame), quantises, plans the arena and writes\n"
-    "one model file. Default calibration: mse, weight rounding gptq. --qk-bits:\n"
+    "one model file. --calib-images: one directory per calibration frame holding\n"
+    "<camera name>.png (.jpg, .jpeg) for every camera of the rig, at the rig's original size or\n"
+    "the network input size; the model then holds the int8 backbone and neck too (the\n"
+    "configuration's backbone section, the checkpoint's img_backbone.* and img_neck.* keys),\n"
+    "calibrated on those images, and the decoder is calibrated on the features the float\n"
+    "backbone makes of them; the model then runs from camera images (vedet-run).\n"
+    "Default calibration: mse, weight rounding gptq. --qk-bits:\n"
     "attention queries and keys in int8, or 13-bit in int16 (the default; docs/quantization.md\n"
     "has the measurements). --int16: the tensor groups kept in int16 where int8 loses\n"
     "accuracy, replacing the default list: box-hidden (the box branch's hidden activations;\n"
@@ -35,20 +47,57 @@ int run(int argc, char** argv) {
   const Args a(argc, argv,
                {"checkpoint", "config", "rig", "out", "calib-method", "threads",
                 "softmax-prob-bits", "qk-bits", "weight-rounding", "int16", "smooth"},
-               {"calib", "calib-prev", "calib-motion"}, {"quiet"});
+               {"calib", "calib-prev", "calib-motion", "calib-images", "calib-prev-images"}, {"quiet"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
     return 0;
   }
   vedet::cli::check_outputs(a, {"checkpoint", "config", "rig", "calib", "calib-prev", "calib-motion"},
                             {"out"});
+  vedet::cli::check_input_dirs(a, {"calib-images", "calib-prev-images"}, {"out"});
   vedet::ConvertOptions o;
   o.checkpoint = a.need("checkpoint");
   o.config = a.need("config");
   o.rig = a.need("rig");
   o.out = a.need("out");
-  if (!a.has("calib")) throw vedet::cli::UsageError{"--calib is required"};
+  if (!a.has("calib") && !a.has("calib-images"))
+    throw vedet::cli::UsageError{"--calib (features) or --calib-images is required"};
+  if (a.has("calib") && a.has("calib-images"))
+    throw vedet::cli::UsageError{"--calib and --calib-images: calibrate on features or on images, not both"};
+  if (a.has("calib-prev-images") && !a.has("calib-images"))
+    throw vedet::cli::UsageError{"--calib-prev-images belongs to --calib-images"};
+  if (a.has("calib-prev") && !a.has("calib"))
+    throw vedet::cli::UsageError{"--calib-prev belongs to --calib"};
   o.calib = a.all("calib");
+  if (a.has("calib-images")) {
+#ifdef VEDET_HAVE_OPENCV
+    const vedet::ModelConfig cfg = vedet::load_config(o.config);
+    const vedet::Rig rig = vedet::load_rig(o.rig);
+    if (std::string e = vedet::validate_rig(rig, cfg.feature_stride); !e.empty()) throw vedet::Error(o.rig, e);
+    vedet::PictureCameras cams;
+    std::vector<std::string> names;
+    for (const vedet::RigCamera& c : rig.cameras) names.push_back(c.name);
+    cams.layout = vedet::image_layout(rig, cfg.feature_stride);
+    cams.original_h = rig.original_h;
+    cams.original_w = rig.original_w;
+    cams.cameras.resize(rig.cameras.size());
+    auto read_dirs = [&](const char* flag) {
+      std::vector<vedet::CalibrationImages> out;
+      for (const std::string& dir : a.all(flag)) {
+        vedet::CalibrationImages f;
+        f.name = dir;
+        f.bgr = vedet::packed_pixels(
+            vedet::load_camera_images(cams, vedet::camera_files_in(dir, names), flag));
+        out.push_back(std::move(f));
+      }
+      return out;
+    };
+    o.calib_images = read_dirs("calib-images");
+    o.calib_prev_images = read_dirs("calib-prev-images");
+#else
+    throw vedet::cli::UsageError{"--calib-images needs a build with OpenCV"};
+#endif
+  }
   o.calib_prev = a.all("calib-prev");
   o.calib_motion = a.all("calib-motion");
   o.method = a.get("calib-method", o.method);

@@ -11,8 +11,10 @@
 #include "vedet/error.h"
 #include "vedet/host/drift.h"
 #include "vedet/host/output_file.h"
+#include "vedet/host/inputs.h"
 #ifdef VEDET_HAVE_OPENCV
 #include "bev_picture.h"
+#include "camera_picture.h"
 #include "drift_plot.h"
 #endif
 
@@ -20,7 +22,9 @@ namespace {
 
 const char kUsage[] =
     "usage: vedet-drift --model MODEL.vdet --checkpoint FILE --config FILE --rig FILE\n"
-    "                   --features FILE [--prev-features FILE --motion FILE] [--threads N]\n"
+    "                   (--features FILE [--prev-features FILE] |\n"
+    "                    --images IMG... | --images-dir DIR [--prev-images IMG... | --prev-images-dir DIR])\n"
+    "                   [--motion FILE] [--threads N]\n"
     "                   [--report DIR] [--json OUT.json] [--fail-below-sqnr DB]\n"
     "                   [--min-matched FRACTION]\n"
     "Prints, per dumped tensor and decoder layer, cosine similarity, SQNR and the largest error\n"
@@ -28,7 +32,9 @@ const char kUsage[] =
     "detection agreement (score >= 0.3, same class, centre within 0.5 m). --report writes\n"
     "report.md, sqnr.png and bev.png into DIR; --json the same figures as JSON. Exit status 1\n"
     "when a per-layer output tensor is below --fail-below-sqnr dB or the matched fraction is\n"
-    "below --min-matched.\n"
+    "below --min-matched. From camera images (a model with an image network; at the\n"
+    "rig's original or the network input size; --images-dir: DIR/<camera name>.png): also\n"
+    "every tensor of the image network, pooled over the cameras.\n"
     "--help: this text. --version: the version and git commit. --flag=value works as\n"
     "--flag value.\n";
 
@@ -46,7 +52,9 @@ int run(int argc, char** argv) {
   using vedet::cli::Args;
   const Args a(argc, argv,
                {"model", "checkpoint", "config", "rig", "features", "prev-features", "motion",
-                "threads", "report", "json", "fail-below-sqnr", "min-matched"});
+                "threads", "report", "json", "fail-below-sqnr", "min-matched", "images-dir",
+                "prev-images-dir"},
+               {"images", "prev-images"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
     return 0;
@@ -55,8 +63,45 @@ int run(int argc, char** argv) {
                             {"model", "checkpoint", "config", "rig", "features", "prev-features",
                              "motion"},
                             {"json"}, {{"report", {"report.md", "sqnr.png", "bev.png"}}});
-  vedet::DriftFiles f{a.need("model"),    a.need("checkpoint"),   a.need("config"), a.need("rig"),
-                      a.need("features"), a.get("prev-features"), a.get("motion")};
+  vedet::cli::check_input_dirs(a, {"images-dir", "prev-images-dir"}, {"json"});
+  const bool images = a.has("images") || a.has("images-dir");
+  const bool prev_images = a.has("prev-images") || a.has("prev-images-dir");
+  if (images && (a.has("features") || a.has("prev-features")))
+    throw vedet::cli::UsageError{"--images and --features are two sources of one frame; give one"};
+  if (prev_images && !images) throw vedet::cli::UsageError{"--prev-images belongs to --images"};
+  vedet::DriftFiles f;
+  f.model = a.need("model");
+  f.checkpoint = a.need("checkpoint");
+  f.config = a.need("config");
+  f.rig = a.need("rig");
+  f.motion = a.get("motion");
+  if (!images) {
+    f.features = a.need("features");
+    f.prev_features = a.get("prev-features");
+  } else {
+#ifdef VEDET_HAVE_OPENCV
+    const vedet::Rig rig = vedet::load_rig(f.rig);
+    const vedet::ModelConfig cfg = vedet::load_config(f.config);
+    if (std::string e = vedet::validate_rig(rig, cfg.feature_stride); !e.empty()) throw vedet::Error(f.rig, e);
+    vedet::PictureCameras cams;
+    std::vector<std::string> names;
+    for (const vedet::RigCamera& c : rig.cameras) names.push_back(c.name);
+    cams.layout = vedet::image_layout(rig, cfg.feature_stride);
+    cams.original_h = rig.original_h;
+    cams.original_w = rig.original_w;
+    cams.cameras.resize(rig.cameras.size());
+    auto read = [&](const char* flag, std::string* name) {
+      const std::string dir_flag = std::string(flag) + "-dir";
+      *name = a.has(dir_flag) ? a.get(dir_flag) : std::string("--") + flag;
+      return vedet::packed_pixels(vedet::load_camera_images(
+          cams, a.has(dir_flag) ? vedet::camera_files_in(a.get(dir_flag), names) : a.all(flag), flag));
+    };
+    f.images = read("images", &f.images_name);
+    if (prev_images) f.prev_images = read("prev-images", &f.prev_images_name);
+#else
+    throw vedet::cli::UsageError{"--images needs a build with OpenCV"};
+#endif
+  }
   const double fail_db = parse_number(a, "fail-below-sqnr", 0);
   const double min_matched = parse_number(a, "min-matched", 0);
   const vedet::DriftResult r = vedet::compute_drift(f, a.get_int("threads", 0));
@@ -70,7 +115,7 @@ int run(int argc, char** argv) {
       throw vedet::Error(dir, "cannot create directory");
     vedet::write_file_atomic(dir + "/report.md",
                              "# int8 drift: " + r.cfg.name + "\n\nModel `" + f.model +
-                                 "`, features `" + f.features + "`.\n\n" +
+                                 "`, " + (images ? "images `" + f.images_name : "features `" + f.features) + "`.\n\n" +
                                  vedet::format_drift(r, true) +
                                  "\n![SQNR per layer](sqnr.png)\n\n"
                                  "![float and int8 detections](bev.png)\n");

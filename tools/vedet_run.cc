@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <memory>
 
 #include "cli.h"
@@ -25,10 +26,11 @@
 namespace {
 
 const char kUsage[] =
-    "usage: vedet-run --model MODEL.vdet --features FILE\n"
-    "                 [--prev-features FILE --motion FILE] --out DETS.json [--dump DIR]\n"
+    "usage: vedet-run --model MODEL.vdet\n"
+    "                 (--features FILE [--prev-features FILE] | --images IMG... [--prev-images IMG...])\n"
+    "                 [--motion FILE] --out DETS.json [--dump DIR]\n"
     "                 [--threads N] [--backend NAME] [--dump-stages DIR] [PICTURES]\n"
-    "   or: vedet-run (--model MODEL.vdet | --checkpoint FILE --config FILE --rig FILE)\n"
+    "   or: vedet-run (--model MODEL.vdet [--stream] | --checkpoint FILE --config FILE --rig FILE)\n"
     "                 --manifest FILE [--samples ID...] [--out FRAMES.json]\n"
     "                 [--nuscenes-out SUBMISSION.json] [--threads N] [--backend NAME]\n"
     "   or: vedet-run --list-backends\n"
@@ -39,11 +41,11 @@ const char kUsage[] =
     "                 [PICTURES]\n"
     "PICTURES: [--bev BEV.png] [--picture OUT.png --camera-images IMG...]\n"
     "          [--gt GT.json [--frame ID]] [--min-score S]\n"
-    "--images (float path): one camera image per camera in rig order, at the rig's original\n"
-    "size or at the network input size; the checkpoint's backbone and neck (the configuration's\n"
-    "backbone section) make the features, which --features-out writes. --prev-images: the past\n"
-    "frame of a 2-frame model. --images-dir DIR: DIR/<camera name>.png (.jpg, .jpeg) for every\n"
-    "camera of the rig.\n"
+    "--images: one camera image per camera in rig order, at the rig's original size or at the\n"
+    "network input size. Float path: the checkpoint's backbone and neck (the configuration's\n"
+    "backbone section) make the features, which --features-out writes. int8 path: the model's\n"
+    "image network (vedet-convert --calib-images) does. --prev-images: the past frame of a\n"
+    "2-frame model. --images-dir DIR: DIR/<camera name>.png (.jpg, .jpeg) for every camera.\n"
     "--model runs the int8 path; --checkpoint the float path. --dump-stages (int8): every\n"
     "intermediate activation, dequantised, as DIR/<name>.npy (flat float32).\n"
     "--backend (int8): auto (the best this CPU runs) or one of the backends that\n"
@@ -57,7 +59,11 @@ const char kUsage[] =
     "--manifest: every frame of the manifest (vedet-nuscenes writes one; docs/nuscenes.md) in\n"
     "one process, or those of --samples; --out then holds {\"frames\": [{\"id\", \"detections\"}]}\n"
     "and --nuscenes-out the nuScenes submission (global frame, as mmdet3d exports it). A frame\n"
-    "that fails is reported with its id and left out; the exit status is then 1.\n"
+    "that fails is reported with its id and left out; the exit status is then 1. --stream (int8,\n"
+    "a model with an image network): the manifest holds every camera frame of its scenes in\n"
+    "order, each with its images, timestamp and poses; the backbone runs once per frame and a\n"
+    "2-frame model's past frame is taken from the frames already run, as the released test\n"
+    "pipeline picks its camera sweep (docs/inference.md); the frames' \"past\" entries are unused.\n"
     "--help: this text. --version: the version and git commit. --flag=value works as\n"
     "--flag value.\n";
 
@@ -157,18 +163,26 @@ int run_manifest(const vedet::cli::Args& a, bool int8) {
       throw vedet::cli::UsageError{std::string("--") + f + " is for one frame; the manifest names each frame's inputs"};
   if (!a.has("out") && !a.has("nuscenes-out"))
     throw vedet::cli::UsageError{"--manifest needs --out and/or --nuscenes-out"};
+  const bool stream = a.has("stream");
+  if (stream && !int8) throw vedet::cli::UsageError{"--stream runs the int8 path: it needs --model"};
+#ifndef VEDET_HAVE_OPENCV
+  if (stream) throw vedet::cli::UsageError{"--stream reads camera images: it needs a build with OpenCV"};
+#endif
   const std::string manifest_path = a.get("manifest");
   const vedet::Manifest man = vedet::load_manifest(manifest_path);
   {
     // The files the manifest names are inputs too: no output may replace one.
     std::vector<vedet::NamedPath> in;
     std::vector<std::string> paths;
-    for (const vedet::ManifestFrame& f : man.frames)
-      for (const std::string& p : {f.features, f.past ? f.past->features : std::string()})
+    for (const vedet::ManifestFrame& f : man.frames) {
+      std::vector<std::string> files = {f.features, f.past ? f.past->features : std::string()};
+      if (stream) files.insert(files.end(), f.images.begin(), f.images.end());
+      for (const std::string& p : files)
         if (!p.empty()) {
           in.push_back({"manifest", p});
           paths.push_back(p);
         }
+    }
     std::vector<vedet::NamedPath> outs;
     for (const char* o : {"out", "nuscenes-out"})
       if (a.has(o)) outs.push_back({o, a.get(o)});
@@ -196,8 +210,11 @@ int run_manifest(const vedet::cli::Args& a, bool int8) {
   std::string what;
   if (int8) {
     i8.reset(new vedet::Int8Job(vedet::load_int8_model(a.need("model"), a.get_int("threads", 0),
-                                                       a.get("backend", "auto"))));
+                                                       a.get("backend", "auto"), stream)));
     cfg = i8->model->config();
+    if (stream && !i8->model->image_network())
+      throw vedet::Error(a.get("model"), "has no image network (it was converted from features): "
+                                         "--stream needs one (vedet-convert --calib-images)");
     cameras = i8->model->cameras();
     what = std::string("int8 path (") + i8->session->backend() + " kernels, " +
            std::to_string(i8->session->threads()) + " threads)";
@@ -227,10 +244,56 @@ int run_manifest(const vedet::cli::Args& a, bool int8) {
   int failed = 0;
   const bool tty = isatty(2) != 0;
   const auto start = std::chrono::steady_clock::now();
+#ifdef VEDET_HAVE_OPENCV
+  vedet::PictureCameras stream_cams;
+  if (stream) {
+    const vedet::int8::Model& m = *i8->model;
+    stream_cams.cameras.resize(static_cast<size_t>(m.cameras()));
+    stream_cams.original_h = m.original_h();
+    stream_cams.original_w = m.original_w();
+    stream_cams.layout = m.layout();
+  }
+#endif
   for (size_t i = 0; i < frames.size(); ++i) {
     const vedet::ManifestFrame& f = *frames[i];
     const std::string where = manifest_path + ": frame '" + vedet::printable(f.id) + "'";
     try {
+#ifdef VEDET_HAVE_OPENCV
+      if (stream) {
+        // Every camera frame of a scene in order: the session keeps the past frames' tokens.
+        if (i > 0 && f.scene != frames[i - 1]->scene) i8->session->start_scene();
+        if (f.images.size() != static_cast<size_t>(cameras))
+          throw vedet::Error(where, "has no camera images, which --stream reads");
+        if (cfg.frames == 2 && !f.has_poses)
+          throw vedet::Error(where, "has no lidar2ego / ego2global poses, which --stream needs");
+        const std::vector<std::vector<uint8_t>> pixels =
+            vedet::packed_pixels(vedet::load_camera_images(stream_cams, f.images, "manifest"));
+        std::vector<const uint8_t*> ptrs;
+        for (const auto& p : pixels) ptrs.push_back(p.data());
+        const vedet::ImageLayout& l = i8->model->layout();
+        vedet::int8::StreamFrame sf;
+        sf.images = {ptrs.data(), l.input_h, l.input_w, 0};
+        sf.timestamp = static_cast<double>(f.timestamp) * 1e-6;
+        const vedet::Mat4 pose = vedet::mat4_mul(vedet::pose_matrix(f.ego2global), vedet::pose_matrix(f.lidar2ego));
+        sf.lidar2global = &pose;
+        std::vector<vedet::Detection> dets(static_cast<size_t>(cfg.max_num));
+        int n = 0;
+        const auto t0 = std::chrono::steady_clock::now();
+        if (const char* e = i8->session->run_stream(sf, dets.data(), cfg.max_num, &n)) throw vedet::Error(where, e);
+        latency_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+        dets.resize(static_cast<size_t>(n));
+        if (nusc) {
+          std::vector<vedet::nuscenes::SubmissionBox> boxes;
+          for (const vedet::Detection& d : dets) {
+            vedet::nuscenes::SubmissionBox b;
+            if (vedet::nuscenes::to_submission(cfg, d, f.lidar2ego, f.ego2global, f.id, &b)) boxes.push_back(b);
+          }
+          submission.push_back({f.id, std::move(boxes)});
+        }
+        done.push_back({f.id, std::move(dets)});
+      } else  // from the features files
+#endif
+      {
       if (f.features.empty()) throw vedet::Error(where, "has no features (this build runs from features)");
       if (nusc && !f.has_poses)
         throw vedet::Error(where, "has no lidar2ego / ego2global poses, which --nuscenes-out needs");
@@ -267,6 +330,7 @@ int run_manifest(const vedet::cli::Args& a, bool int8) {
         submission.push_back({f.id, std::move(boxes)});
       }
       done.push_back({f.id, std::move(out.detections)});
+      }
     } catch (const vedet::Error& e) {
       ++failed;
       std::fprintf(stderr, "%svedet-run: error: frame '%s': %s\n", tty ? "\r\033[K" : "",
@@ -300,43 +364,6 @@ int run_manifest(const vedet::cli::Args& a, bool int8) {
   return failed ? 1 : 0;
 }
 
-// The regular files of a directory (for the same-file check); a missing directory is reported
-// when its images are read.
-std::vector<std::string> directory_files(const std::string& dir) {
-  std::vector<std::string> out;
-  if (DIR* d = opendir(dir.c_str())) {
-    while (const dirent* e = readdir(d)) {
-      const std::string name = e->d_name;
-      if (name != "." && name != "..") out.push_back(dir + "/" + name);
-    }
-    closedir(d);
-  }
-  return out;
-}
-
-#ifdef VEDET_HAVE_OPENCV
-// --images-dir: DIR/<camera name>.png, .jpg or .jpeg for every camera of the rig, in rig order.
-std::vector<std::string> camera_files_in(const std::string& dir, const vedet::Rig& rig) {
-  struct stat st;
-  if (stat(dir.c_str(), &st) != 0 || !S_ISDIR(st.st_mode))
-    throw vedet::Error(dir, "is not a directory of camera images");
-  std::vector<std::string> out;
-  for (const vedet::RigCamera& c : rig.cameras) {
-    std::string found;
-    for (const char* ext : {".png", ".jpg", ".jpeg", ".PNG", ".JPG", ".JPEG"})
-      if (stat((dir + "/" + c.name + ext).c_str(), &st) == 0) {
-        found = dir + "/" + c.name + ext;
-        break;
-      }
-    if (found.empty())
-      throw vedet::Error(dir, "has no image for camera " + vedet::printable(c.name) + " (" +
-                                  vedet::printable(c.name) + ".png, .jpg or .jpeg)");
-    out.push_back(found);
-  }
-  return out;
-}
-#endif
-
 int run(int argc, char** argv) {
   using vedet::cli::Args;
   const Args a(argc, argv,
@@ -344,7 +371,7 @@ int run(int argc, char** argv) {
                 "dump", "threads", "float-kernels", "model", "backend", "bev", "min-score",
                 "dump-stages", "picture", "gt", "frame", "manifest", "nuscenes-out", "features-out",
                 "images-dir", "prev-images-dir"},
-               {"camera-images", "samples", "images", "prev-images"}, {"list-backends"});
+               {"camera-images", "samples", "images", "prev-images"}, {"list-backends", "stream"});
   if (a.help()) {
     std::fputs(kUsage, stdout);
     return 0;
@@ -356,15 +383,8 @@ int run(int argc, char** argv) {
                             {{"dump", vedet::dump_file_names()}});
   // --images-dir: every file of the directory counts as an input here (the rig, which names
   // the ones read, is not read before this check).
-  for (const char* flag : {"images-dir", "prev-images-dir"}) {
-    if (!a.has(flag)) continue;
-    std::vector<vedet::NamedPath> in, out;
-    for (const std::string& p : directory_files(a.get(flag))) in.push_back({flag, p});
-    for (const char* o : {"out", "bev", "picture", "nuscenes-out", "features-out"})
-      for (const std::string& p : a.all(o)) out.push_back({o, p});
-    const std::string problem = vedet::same_file_problem(in, out);
-    if (!problem.empty()) throw vedet::SameFileError(problem);
-  }
+  vedet::cli::check_input_dirs(a, {"images-dir", "prev-images-dir"},
+                               {"out", "bev", "picture", "nuscenes-out", "features-out"});
   if (a.has("images") && a.has("images-dir"))
     throw vedet::cli::UsageError{"--images and --images-dir name the same images; give one"};
   if (a.has("prev-images") && a.has("prev-images-dir"))
@@ -380,8 +400,7 @@ int run(int argc, char** argv) {
   }
   const bool int8 = a.has("model");
   if (int8) {
-    for (const char* f : {"checkpoint", "config", "rig", "float-kernels", "images", "prev-images",
-                          "images-dir", "prev-images-dir", "features-out"})
+    for (const char* f : {"checkpoint", "config", "rig", "float-kernels", "features-out"})
       if (a.has(f))
         throw vedet::cli::UsageError{std::string("--") + f + " belongs to the float path; the "
                                      "int8 model holds its configuration and rig"};
@@ -427,11 +446,25 @@ int run(int argc, char** argv) {
 #endif
   int tokens = 0;
   double ms = 0;
+#ifdef VEDET_HAVE_OPENCV
+  // The frame's camera images (--images or --images-dir, and the past frame's), loaded and
+  // brought to the network input size, in camera order.
+  auto camera_images = [&](const char* flag, const std::vector<std::string>& names) {
+    const std::string dir_flag = std::string(flag) + "-dir";
+    const std::vector<std::string> files_of =
+        a.has(dir_flag) ? vedet::camera_files_in(a.get(dir_flag), names) : a.all(flag);
+    return vedet::load_camera_images(cams, files_of, flag);
+  };
+  auto flag_name = [&](const char* flag) {
+    const std::string dir_flag = std::string(flag) + "-dir";
+    return a.has(dir_flag) ? a.get(dir_flag) : std::string("--") + flag;
+  };
+#endif
   if (int8) {
-    vedet::Int8JobFiles files{a.need("model"), a.need("features"), a.get("prev-features"),
-                              a.get("motion")};
-    vedet::Int8Job job =
-        vedet::load_int8_job(files, a.get_int("threads", 0), a.get("backend", "auto"));
+    vedet::Int8Job job = images_given
+        ? vedet::load_int8_model(a.need("model"), a.get_int("threads", 0), a.get("backend", "auto"))
+        : vedet::load_int8_job({a.need("model"), a.need("features"), a.get("prev-features"), a.get("motion")},
+                               a.get_int("threads", 0), a.get("backend", "auto"));
     cfg = job.model->config();
 #ifdef VEDET_HAVE_OPENCV
     const vedet::int8::Model& m = *job.model;
@@ -442,6 +475,19 @@ int run(int argc, char** argv) {
     cams.original_h = m.original_h();
     cams.original_w = m.original_w();
     cams.layout = m.layout();
+    if (images_given) {
+      if (!m.image_network())
+        throw vedet::Error(a.get("model"), "has no image network (it was converted from features): "
+                                           "give --features, or convert with --calib-images");
+      auto pixels = [&](const char* flag) {
+        return vedet::packed_pixels(camera_images(flag, m.camera_names()));
+      };
+      std::vector<std::vector<uint8_t>> prev;
+      if (prev_images_given) prev = pixels("prev-images");
+      vedet::set_int8_images(job, pixels("images"), std::move(prev), flag_name("images"),
+                             prev_images_given ? flag_name("prev-images") : std::string(),
+                             a.get("motion"));
+    }
 #endif
     const auto t0 = std::chrono::steady_clock::now();
     StageDumper dumper{job.model.get(), a.get("dump-stages")};
@@ -479,11 +525,10 @@ int run(int argc, char** argv) {
                                          "and its poses as --motion");
       if (cfg.frames == 1 && (prev_images_given || a.has("motion")))
         throw vedet::Error(files.config, "is a single-frame model: it takes no --prev-images or --motion");
+      std::vector<std::string> names;
+      for (const vedet::RigCamera& c : job.rig.cameras) names.push_back(c.name);
       auto features_of = [&](const char* flag) {
-        const std::string dir_flag = std::string(flag) + "-dir";
-        const std::vector<std::string> files_of =
-            a.has(dir_flag) ? camera_files_in(a.get(dir_flag), job.rig) : a.all(flag);
-        const std::vector<cv::Mat> mats = vedet::load_camera_images(cams, files_of, flag);
+        const std::vector<cv::Mat> mats = camera_images(flag, names);
         std::vector<vedet::fp::CameraImage> images;
         for (const cv::Mat& m : mats)
           images.push_back({m.data, m.rows, m.cols, static_cast<int64_t>(m.step[0])});

@@ -14,6 +14,9 @@
 #include <sstream>
 
 #include "gptq.h"
+#include "image_quant.h"
+#include "int8/image_net_int8.h"
+#include "vedet/host/float_job.h"
 #include "kernels/elementwise.h"
 #include "kernels/gemm.h"
 #include "model_writer.h"
@@ -500,19 +503,26 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     if (opt.progress) opt.progress(s);
   };
   const Method method = parse_method(opt.method);
-  if (opt.calib.empty()) throw Error("--calib: at least one calibration frame is needed");
+  const bool from_images = !opt.calib_images.empty();
+  if (from_images && (!opt.calib.empty() || !opt.calib_prev.empty()))
+    throw Error("--calib-images and --calib: calibrate on images or on features, not both");
+  if (opt.calib.empty() && !from_images)
+    throw Error("--calib: at least one calibration frame is needed (features, or --calib-images)");
   const ModelConfig cfg = load_config(opt.config);
   const Rig rig = load_rig(opt.rig);
   if (std::string e = validate_rig(rig, cfg.feature_stride); !e.empty()) throw Error(opt.rig, e);
   const bool two = cfg.frames == 2;
-  if (two && (opt.calib_prev.size() != opt.calib.size() ||
-              opt.calib_motion.size() != opt.calib.size()))
-    throw Error(opt.config, "a 2-frame model needs one --calib-prev and one --calib-motion per "
-                            "--calib frame (got " + std::to_string(opt.calib.size()) + ", " +
-                            std::to_string(opt.calib_prev.size()) + ", " +
+  const size_t ncalib = from_images ? opt.calib_images.size() : opt.calib.size();
+  const size_t nprev = from_images ? opt.calib_prev_images.size() : opt.calib_prev.size();
+  const char* cur_flag = from_images ? "--calib-images" : "--calib";
+  const char* prev_flag = from_images ? "--calib-prev-images" : "--calib-prev";
+  if (two && (nprev != ncalib || opt.calib_motion.size() != ncalib))
+    throw Error(opt.config, std::string("a 2-frame model needs one ") + prev_flag + " and one --calib-motion per " +
+                            cur_flag + " frame (got " + std::to_string(ncalib) + ", " +
+                            std::to_string(nprev) + ", " +
                             std::to_string(opt.calib_motion.size()) + ")");
-  if (!two && (!opt.calib_prev.empty() || !opt.calib_motion.empty()))
-    throw Error(opt.config, "a single-frame model takes no --calib-prev or --calib-motion");
+  if (!two && (nprev != 0 || !opt.calib_motion.empty()))
+    throw Error(opt.config, std::string("a single-frame model takes no ") + prev_flag + " or --calib-motion");
 
   const ImageLayout layout = image_layout(rig, cfg.feature_stride);
   const int cams = static_cast<int>(rig.cameras.size());
@@ -545,6 +555,62 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   const TensorMap tensors = read_checkpoint(opt.checkpoint);
   const fp::FloatWeights w = decoder_weights(tensors, cfg, opt.checkpoint);
 
+  // ---- the calibration frames' features: read, or made from images by the float backbone ----
+  // (whose every tensor's range is observed on the way: the image network's calibration)
+  std::vector<std::vector<float>> cur_features(ncalib), prev_features(two ? ncalib : 0);
+  uint64_t data_hash = int8::kFnvOffset;
+  std::unique_ptr<ImageNetParts> image_parts;
+  std::unique_ptr<ImageRangeObserver> image_ranges;
+  if (from_images) {
+    image_parts.reset(new ImageNetParts(
+        image_net_parts(tensors, cfg, rig, opt.config, opt.rig, opt.checkpoint)));
+    image_ranges.reset(new ImageRangeObserver(image_parts->graph.tensors.size()));
+    fp::FloatOptions io;
+    io.threads = opt.threads;
+    fp::FloatImageNet net(cfg.backbone, image_parts->graph, image_parts->weights, layout.input_h,
+                          layout.input_w, io);
+    const size_t per_frame = static_cast<size_t>(cams) * C * layout.feat_h * layout.feat_w;
+    auto features_of = [&](const CalibrationImages& f, std::vector<float>* out) {
+      if (f.bgr.size() != static_cast<size_t>(cams))
+        throw Error(f.name, std::to_string(f.bgr.size()) + " camera images, the rig has " +
+                                std::to_string(cams));
+      std::vector<fp::CameraImage> images;
+      for (const std::vector<uint8_t>& img : f.bgr) {
+        if (img.size() != static_cast<size_t>(layout.input_h) * layout.input_w * 3)
+          throw Error(f.name, "a camera image is not the network input size");
+        images.push_back({img.data(), layout.input_h, layout.input_w, 3LL * layout.input_w});
+        data_hash = int8::fnv1a(data_hash, img.data(), img.size());
+      }
+      out->resize(per_frame);
+      net.run(images, out->data(), image_ranges.get());
+    };
+    for (size_t f = 0; f < ncalib; ++f) {
+      const auto t0 = Clock::now();
+      features_of(opt.calib_images[f], &cur_features[f]);
+      if (two) features_of(opt.calib_prev_images[f], &prev_features[f]);
+      char line[160];
+      std::snprintf(line, sizeof line, "backbone and neck: calibration frame %zu/%zu (%.1f s)", f + 1,
+                    ncalib, seconds_since(t0));
+      progress(line);
+    }
+  } else {
+    for (size_t f = 0; f < ncalib; ++f) {
+      NpyArray feat = load_npy(opt.calib[f]);
+      check_features(opt.calib[f], feat, cams, C, layout.feat_h, layout.feat_w);
+      data_hash = int8::fnv1a(data_hash, feat.data.data(), feat.data.size() * sizeof(float));
+      cur_features[f] = std::move(feat.data);
+      if (two) {
+        NpyArray prev = load_npy(opt.calib_prev[f]);
+        check_features(opt.calib_prev[f], prev, cams, C, layout.feat_h, layout.feat_w);
+        data_hash = int8::fnv1a(data_hash, prev.data.data(), prev.data.size() * sizeof(float));
+        prev_features[f] = std::move(prev.data);
+      }
+    }
+  }
+  auto frame_name = [&](size_t f) {
+    return from_images ? opt.calib_images[f].name : opt.calib[f];
+  };
+
   // ---- calibration on the float path ----
   CalibrationObserver observer(method);
   const bool gptq = opt.weight_rounding == "gptq";
@@ -570,15 +636,14 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   if (smooth) {
     progress("smoothing: per-channel ranges of the calibration features");
     std::vector<double> xmax(C, 0.0), wmax(C, 0.0);
-    std::vector<std::string> files = opt.calib;
-    files.insert(files.end(), opt.calib_prev.begin(), opt.calib_prev.end());
-    for (const std::string& file : files) {
-      const NpyArray feat = load_npy(file);
-      check_features(file, feat, cams, C, layout.feat_h, layout.feat_w);
+    std::vector<const std::vector<float>*> frames;
+    for (const auto& f : cur_features) frames.push_back(&f);
+    for (const auto& f : prev_features) frames.push_back(&f);
+    for (const std::vector<float>* feat : frames) {
       const size_t cells = static_cast<size_t>(layout.feat_h) * layout.feat_w;
       for (int cam = 0; cam < cams; ++cam)
         for (int c = 0; c < C; ++c) {
-          const float* plane = feat.data.data() + (static_cast<size_t>(cam) * C + c) * cells;
+          const float* plane = feat->data() + (static_cast<size_t>(cam) * C + c) * cells;
           for (int32_t cell : valid)
             xmax[c] = std::max(xmax[c], static_cast<double>(std::fabs(plane[cell])));
         }
@@ -604,22 +669,15 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   fo.observer = &observer;
   fp::FloatDecoder dec(cfg, rig, w, fo);
   fp::FrameOutput first;
-  uint64_t data_hash = int8::kFnvOffset;
-  const int nframes = static_cast<int>(opt.calib.size());
+  const int nframes = static_cast<int>(ncalib);
   for (int f = 0; f < nframes; ++f) {
     const auto t0 = Clock::now();
-    NpyArray feat = load_npy(opt.calib[f]);
-    check_features(opt.calib[f], feat, cams, C, layout.feat_h, layout.feat_w);
-    data_hash = int8::fnv1a(data_hash, feat.data.data(), feat.data.size() * sizeof(float));
     fp::FrameInput in;
-    in.features = feat.data.data();
-    NpyArray prev;
+    in.features = cur_features[f].data();
+    Motion motion;
     if (two) {
-      prev = load_npy(opt.calib_prev[f]);
-      check_features(opt.calib_prev[f], prev, cams, C, layout.feat_h, layout.feat_w);
-      data_hash = int8::fnv1a(data_hash, prev.data.data(), prev.data.size() * sizeof(float));
-      const Motion motion = load_motion(opt.calib_motion[f], rig);
-      in.prev_features = prev.data.data();
+      motion = load_motion(opt.calib_motion[f], rig);
+      in.prev_features = prev_features[f].data();
       in.past_cam2lidar = motion.past_cam2lidar;
       in.mean_dt = motion.mean_dt();
     }
@@ -627,7 +685,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     try {
       dec.run(in, out);
     } catch (const Error& e) {
-      throw Error(opt.calib[f], e.what());
+      throw Error(frame_name(f), e.what());
     }
     if (f == 0) first = std::move(out);
     char line[160];
@@ -907,6 +965,80 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     progress("quantised layer " + std::to_string(l + 1) + "/" + std::to_string(L));
   }
 
+  // ---- the image network: quantised from the ranges observed on the calibration images ----
+  ModelWriter::ImageNetwork image_meta;
+  if (from_images) {
+    const ImageGraph& g = image_parts->graph;
+    const int8::ImageNetQuant iq = quantize_image_net(g, cfg.backbone, image_parts->weights, *image_ranges);
+    if (std::string e = int8::image_net_quant_error(g, iq); !e.empty())
+      throw Error("int8 image network: " + e);
+    const uint64_t before = t.weight_bytes;
+    for (size_t i = 0; i < g.ops.size(); ++i) {
+      const ImageOp& op = g.ops[i];
+      const int8::ImageOpQuant& p = iq.ops[i];
+      const ImageTensor& x = g.tensors[op.inputs[0]];
+      const ImageTensor& y = g.tensors[op.output];
+      const std::vector<std::string> names = int8::image_op_constants(g, i);
+      auto mults = [&](const std::vector<quant::QuantMultiplier>& m) {
+        std::vector<int32_t> v;
+        for (const quant::QuantMultiplier& q : m) v.insert(v.end(), {q.multiplier(), q.shift()});
+        return v;
+      };
+      if (op.kind == ImageOpKind::kConv || op.kind == ImageOpKind::kGate) {
+        const int n = y.c, k = op.kind == ImageOpKind::kConv ? op.kernel * op.kernel * x.c : x.c;
+        t.values(names[0], fb::DType::Int8, {n, k}, p.packed, true);
+        t.values(names[1], fb::DType::Int32, {n}, p.bias, true);
+        t.values(names[2], fb::DType::Int32, {n, 2}, mults(p.multiplier), true);
+        if (op.kind == ImageOpKind::kGate)
+          t.values(names[3], fb::DType::Int32, {5},
+                   std::vector<int32_t>{p.mean_multiplier.multiplier(), p.mean_multiplier.shift(),
+                                        p.mean_zero_point, p.out_multiplier.multiplier(),
+                                        p.out_multiplier.shift()},
+                   true);
+      } else if (op.kind == ImageOpKind::kAdd || op.kind == ImageOpKind::kUpsampleAdd) {
+        t.values(names[0], fb::DType::Int32, {3}, std::vector<int32_t>{p.dual.ma, p.dual.mb, p.dual.n}, true);
+      }
+      image_meta.operators.push_back({static_cast<int>(op.kind), y.name, names});
+    }
+    std::vector<int8_t> table(3 * 256);
+    for (int c = 0; c < 3; ++c) std::copy(iq.input_table[c].begin(), iq.input_table[c].end(), table.begin() + 256 * c);
+    t.values(int8::kImageInputTable, fb::DType::Int8, {3, 256}, table);
+    // The neck's output into the decoder's feature tokens, channel by channel (smoothed: at the
+    // channel's scale s_X s[c]).
+    const int8::ImageTensorQuant& qo = iq.tensors[static_cast<size_t>(g.output)];
+    std::vector<int32_t> to_feat;
+    for (int c = 0; c < C; ++c) {
+      const double sf = q_feat.scale * (smooth ? static_cast<double>(smooth_s[c]) : 1.0);
+      const quant::QuantMultiplier m = checked_multiplier(qo.scale / sf, int8::kImageToFeatures);
+      to_feat.insert(to_feat.end(), {m.multiplier(), m.shift()});
+    }
+    t.values(int8::kImageToFeatures, fb::DType::Int32, {C, 2}, to_feat, true);
+    for (size_t k = 0; k < g.tensors.size(); ++k) {
+      ActivationSummary a;
+      a.name = g.tensors[k].name;
+      a.scale = iq.tensors[k].scale;
+      a.zero_point = iq.tensors[k].zero_point;
+      a.min = image_ranges->lo()[k];
+      a.max = image_ranges->hi()[k];
+      image_meta.activations.push_back(a);
+    }
+    const int8::ImageNetRunner::Memory mem = int8::ImageNetRunner::memory(g);
+    if (!mem.error.empty()) throw Error("int8 image network: " + mem.error);
+    image_meta.present = true;
+    image_meta.arena_size = mem.arena_bytes;
+    image_meta.scratch_size = mem.scratch_per_worker;
+    image_meta.calib_images = nframes;
+    summary.images = true;
+    summary.image.tensors = static_cast<int>(g.tensors.size());
+    summary.image.operators = static_cast<int>(g.ops.size());
+    summary.image.weight_bytes = t.weight_bytes - before;
+    summary.image.arena_bytes = mem.arena_bytes;
+    summary.image.scratch_per_worker = mem.scratch_per_worker;
+    summary.image.multiply_adds = g.multiply_adds();
+    summary.image.activations = image_meta.activations;
+    progress("quantised the image network (" + std::to_string(g.ops.size()) + " operators)");
+  }
+
   // ---- memory plan ----
   const std::vector<int8::BufferSpec> specs = int8::decoder_buffers(d);
   std::vector<BufferRequest> req;
@@ -945,6 +1077,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   }
   meta.smoothing_alpha = opt.smooth_alpha;
   meta.activations = summary.activations;
+  meta.image = image_meta;
   progress("writing " + opt.out);
   summary.file_bytes = writer.write(opt.out, meta);
   summary.seconds = seconds_since(t_start);
@@ -981,6 +1114,16 @@ std::string format_summary(const ConvertSummary& s) {
     std::snprintf(line, sizeof line,
                   "token-side smoothing: alpha %.2f, channel factors %.4g .. %.4g\n",
                   s.smooth_alpha, s.smooth_min, s.smooth_max);
+    o << line;
+  }
+  if (s.images) {
+    std::snprintf(line, sizeof line,
+                  "image network: %d operators, %d tensors, %.2f MiB of weights, %.3f G "
+                  "multiply-adds per camera; arena %.2f MiB per camera plus %.1f KiB scratch per "
+                  "worker thread (calibrated: minmax over every camera of the frames)\n",
+                  s.image.operators, s.image.tensors, mb(s.image.weight_bytes),
+                  static_cast<double>(s.image.multiply_adds) * 1e-9, mb(s.image.arena_bytes),
+                  static_cast<double>(s.image.scratch_per_worker) / 1024.0);
     o << line;
   }
   return o.str();

@@ -5,6 +5,7 @@
 
 #include "vedet/error.h"
 #include "vedet/host/output_file.h"
+#include "int8/image_net_int8.h"
 #include "vedet/int8/model.h"
 
 namespace vedet {
@@ -33,6 +34,22 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
       read[it->second] = true;
     }
   }
+  std::vector<std::vector<int32_t>> image_constants;
+  auto index_of = [&](const std::string& c) {
+    auto it = index.find(c);
+    if (it == index.end()) throw Error("converter: the image network reads tensor " + c + ", which was not written");
+    read[it->second] = true;
+    return it->second;
+  };
+  int32_t input_table = -1, to_features = -1;
+  if (m.image.present) {
+    for (const ImageOperator& o : m.image.operators) {
+      image_constants.emplace_back();
+      for (const std::string& c : o.constants) image_constants.back().push_back(index_of(c));
+    }
+    input_table = index_of(int8::kImageInputTable);
+    to_features = index_of(int8::kImageToFeatures);
+  }
   for (size_t i = 0; i < tensors_.size(); ++i)
     if (!read[i]) throw Error("converter: tensor " + tensors_[i].name + " is read by no operator");
 
@@ -50,13 +67,22 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
   const ModelConfig& c = m.cfg;
   std::vector<flatbuffers::Offset<flatbuffers::String>> classes;
   for (const std::string& s : c.classes) classes.push_back(b.CreateString(s));
+  flatbuffers::Offset<fb::Backbone> backbone = 0;
+  if (c.backbone.kind != BackboneKind::kNone) {
+    const BackboneConfig& bb = c.backbone;
+    backbone = fb::CreateBackbone(
+        b, static_cast<int8_t>(bb.kind), b.CreateString(bb.spec), b.CreateVector(bb.widths), bb.depth,
+        bb.caffe_style, b.CreateVector(std::vector<double>(bb.mean.begin(), bb.mean.end())),
+        b.CreateVector(std::vector<double>(bb.std.begin(), bb.std.end())), bb.rgb);
+  }
   const auto cfg = fb::CreateModelConfig(
       b, b.CreateString(c.name), c.embed_dims, c.num_layers, c.num_heads, c.ffn_dims, c.num_query,
       b.CreateVector(classes), c.fourier_bands, c.max_frequency, b.CreateVector(c.pe_hidden_dims),
       b.CreateVector(c.reg_hidden_dims),
       b.CreateVector(std::vector<double>(c.pc_range.begin(), c.pc_range.end())),
       b.CreateVector(std::vector<double>(c.post_center_range.begin(), c.post_center_range.end())),
-      c.max_num, c.frames, c.time_range, c.feature_stride, static_cast<int8_t>(c.box_yaw));
+      c.max_num, c.frames, c.time_range, c.feature_stride, static_cast<int8_t>(c.box_yaw), backbone,
+      b.CreateVector(std::vector<int>(c.past_sweep_range.begin(), c.past_sweep_range.end())));
 
   std::vector<flatbuffers::Offset<fb::Camera>> cams;
   for (const RigCamera& cam : m.rig.cameras) {
@@ -123,8 +149,22 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
   }
   const auto ops_vec = b.CreateVector(ops);
 
+  flatbuffers::Offset<fb::ImageNetwork> image = 0;
+  if (m.image.present) {
+    std::vector<flatbuffers::Offset<fb::ImageActivation>> ia;
+    for (const ActivationSummary& a : m.image.activations)
+      ia.push_back(fb::CreateImageActivation(b, b.CreateString(a.name), a.scale, a.zero_point, a.min, a.max));
+    std::vector<flatbuffers::Offset<fb::ImageOperator>> io;
+    for (size_t i = 0; i < m.image.operators.size(); ++i) {
+      const ImageOperator& o = m.image.operators[i];
+      io.push_back(fb::CreateImageOperator(b, static_cast<uint8_t>(o.kind), b.CreateString(o.name),
+                                           b.CreateVector(image_constants[i])));
+    }
+    image = fb::CreateImageNetwork(b, b.CreateVector(ia), b.CreateVector(io), input_table, to_features,
+                                   m.image.arena_size, m.image.scratch_size, m.image.calib_images);
+  }
   const auto model = fb::CreateModel(b, int8::kSchemaVersion, b.CreateString("vedet-convert"),
-                                     cfg, rig, tensor_vec, plan, calib, acts_vec, ops_vec);
+                                     cfg, rig, tensor_vec, plan, calib, acts_vec, ops_vec, image);
   fb::FinishModelBuffer(b, model);
 
   const size_t n = b.GetSize();

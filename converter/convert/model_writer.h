@@ -16,6 +16,19 @@ namespace vedet {
 
 class ModelWriter {
  public:
+  // The image network (schema version 4), in the graph's order.
+  struct ImageOperator {
+    int kind = 0;
+    std::string name;
+    std::vector<std::string> constants;
+  };
+  struct ImageNetwork {
+    bool present = false;
+    std::vector<ActivationSummary> activations;  // per graph tensor
+    std::vector<ImageOperator> operators;        // per graph op
+    uint64_t arena_size = 0, scratch_size = 0;
+    int calib_images = 0;
+  };
   struct Meta {
     ModelConfig cfg;
     Rig rig;
@@ -34,6 +47,7 @@ class ModelWriter {
     bool smoothing = false;  // tensor token_smooth present
     double smoothing_alpha = 0;
     std::vector<ActivationSummary> activations;
+    ImageNetwork image;
   };
 
   void add_tensor(const std::string& name, fb::DType dtype, std::vector<int64_t> shape,

@@ -14,7 +14,11 @@
 
 #include "../io/json_util.h"
 
+#include "int8/image_net_int8.h"
+#include "kernels/int8_kernels.h"
+#include "vedet/aligned.h"
 #include "vedet/host/float_job.h"
+#include "vedet/thread_pool.h"
 #include "vedet/host/int8_job.h"
 
 namespace vedet {
@@ -170,6 +174,31 @@ class StageComparer : public fp::TensorObserver {
   std::map<std::string, Entry> entries_;
 };
 
+// The int8 image network's tensors of one camera, kept compact (pixels x channels).
+struct ImageStore : int8::ImageNetRunner::Observer {
+  std::vector<std::vector<int8_t>> t;
+  void observe(int tensor, const int8_t* data, int64_t pixels, int c, int ld) override {
+    std::vector<int8_t>& v = t[static_cast<size_t>(tensor)];
+    v.resize(static_cast<size_t>(pixels) * c);
+    for (int64_t p = 0; p < pixels; ++p) std::copy_n(data + p * ld, c, v.begin() + p * c);
+  }
+};
+
+// The float image network's tensors of the same camera against them.
+struct ImageCompare : fp::ImageObserver {
+  const ImageStore* store = nullptr;
+  const int8::ImageNetParams* q = nullptr;
+  std::vector<DriftStats>* stats = nullptr;
+  void observe(int tensor, const float* data, int64_t pixels, int c, int ld) override {
+    const std::vector<int8_t>& v = store->t[static_cast<size_t>(tensor)];
+    const int8::ImageTensorQuant& tq = q->tensors[static_cast<size_t>(tensor)];
+    DriftStats& st = (*stats)[static_cast<size_t>(tensor)];
+    for (int64_t p = 0; p < pixels; ++p)
+      for (int ch = 0; ch < c; ++ch)
+        st.add(data[p * ld + ch], tq.scale * (v[static_cast<size_t>(p) * c + ch] - tq.zero_point), tq.scale);
+  }
+};
+
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -179,7 +208,11 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 DriftResult compute_drift(const DriftFiles& f, int threads, double score_threshold,
                           double match_distance) {
   DriftResult r;
-  Int8Job ij = load_int8_job({f.model, f.features, f.prev_features, f.motion}, threads);
+  const bool from_images = !f.images.empty();
+  Int8Job ij = from_images ? load_int8_model(f.model, threads)
+                           : load_int8_job({f.model, f.features, f.prev_features, f.motion}, threads);
+  if (from_images)
+    set_int8_images(ij, f.images, f.prev_images, f.images_name, f.prev_images_name, f.motion);
   const int8::Model& m = *ij.model;
   r.cfg = m.config();
   const ModelConfig& cfg = r.cfg;
@@ -210,7 +243,47 @@ DriftResult compute_drift(const DriftFiles& f, int threads, double score_thresho
   fp::FloatOptions fo;
   fo.threads = threads;
   fo.observer = &comparer;
-  FloatJob fj = load_float_job({f.checkpoint, f.config, f.rig, f.features, f.prev_features, f.motion}, fo);
+  FloatJob fj;
+  if (from_images) {
+    // The image networks camera by camera: the int8 one (the model's, on the session's kernels)
+    // keeps every tensor, the float one compares each as it is computed. Then the float
+    // decoder on the float features, against the session's stages from the same images.
+    FloatJobFiles ff{f.checkpoint, f.config, f.rig, "", "", f.motion, true};
+    fj = load_float_model(ff, fo);
+    const int8::ImageNetworkModel& img = *m.image_network();
+    const ImageLayout& l = m.layout();
+    const int8::ImageNetRunner::Memory mem = int8::ImageNetRunner::memory(img.graph);
+    ThreadPool pool(threads);
+    AlignedVector<uint8_t> arena(mem.arena_bytes), scratch(mem.scratch_per_worker * pool.size());
+    int8::ImageNetRunner runner;
+    const char* why = nullptr;
+    const kernels::Int8Kernels* k = kernels::select_int8_kernels(ij.session->backend(), &why);
+    runner.bind(&img.graph, &img.params, l.input_h, l.input_w, k, &pool, arena.data(), scratch.data(),
+                mem.scratch_per_worker);
+    std::vector<DriftStats> stats(img.graph.tensors.size());
+    ImageStore kept;
+    kept.t.resize(img.graph.tensors.size());
+    ImageCompare cmp;
+    cmp.store = &kept;
+    cmp.q = &img.params;
+    cmp.stats = &stats;
+    std::vector<float> one(static_cast<size_t>(img.graph.tensors[img.graph.output].numel()));
+    for (const auto* frame : {&f.images, &f.prev_images})
+      for (const std::vector<uint8_t>& cam : *frame) {
+        runner.run_camera(cam.data(), 3LL * l.input_w, &kept);
+        fj.image_net->run({{cam.data(), l.input_h, l.input_w, 3LL * l.input_w}}, one.data(), &cmp);
+      }
+    for (size_t t = 0; t < stats.size(); ++t) r.image_stages.push_back({img.graph.tensors[t].name, -1, true, stats[t]});
+    std::vector<fp::CameraImage> cur, prev;
+    for (const auto& c : f.images) cur.push_back({c.data(), l.input_h, l.input_w, 3LL * l.input_w});
+    for (const auto& c : f.prev_images) prev.push_back({c.data(), l.input_h, l.input_w, 3LL * l.input_w});
+    const NpyArray cf = float_features_from_images(fj, cur);
+    const NpyArray pf = prev.empty() ? NpyArray{} : float_features_from_images(fj, prev);
+    load_float_frame(fj, f.images_name, prev.empty() ? "" : f.prev_images_name, f.motion, nullptr, &cf,
+                     prev.empty() ? nullptr : &pf);
+  } else {
+    fj = load_float_job({f.checkpoint, f.config, f.rig, f.features, f.prev_features, f.motion}, fo);
+  }
   fp::FrameOutput fo_out;
   {
     const auto t0 = std::chrono::steady_clock::now();
@@ -331,6 +404,15 @@ std::string format_drift(const DriftResult& r, bool md) {
         }
     o << "\n";
   }
+  if (!r.image_stages.empty()) {
+    o << (md ? "\n## Image network: every tensor, all cameras\n\n| tensor | cosine | SQNR (dB) | max error (steps) |\n|---|---|---|---|\n"
+             : "\nimage network (backbone and neck), every tensor over all cameras:\n  tensor                              cosine      SQNR dB  max error (steps)\n");
+    for (const TensorDrift& t : r.image_stages) {
+      std::snprintf(line, sizeof line, md ? "| %s | %.6f | %s | %.2f |\n" : "  %-35s %.6f  %7s  %.2f\n",
+                    t.name.c_str(), t.stats.cosine(), fmt_db(t.stats.sqnr_db()).c_str(), t.stats.max_steps);
+      o << line;
+    }
+  }
   const DetectionDrift& d = r.detections;
   std::snprintf(line, sizeof line,
                 "%sdetections with score >= %.2f: float %d, int8 %d, matched %d (%.1f%% of float; "
@@ -379,6 +461,10 @@ std::string drift_json(const DriftResult& r) {
   for (const TensorDrift& t : r.outputs) j["outputs"].push_back(tensor_json(t));
   j["stages"] = nlohmann::ordered_json::array();
   for (const TensorDrift& t : r.stages) j["stages"].push_back(tensor_json(t));
+  if (!r.image_stages.empty()) {
+    j["image_stages"] = nlohmann::ordered_json::array();
+    for (const TensorDrift& t : r.image_stages) j["image_stages"].push_back(tensor_json(t));
+  }
   const DetectionDrift& d = r.detections;
   nlohmann::ordered_json det;
   det["score_threshold"] = d.score_threshold;

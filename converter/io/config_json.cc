@@ -108,6 +108,11 @@ ModelConfig load_config(const std::string& path) {
     else throw Error(path, "'box_yaw' must be \"heading\" or \"mmdet3d_v0\"");
   }
   if (j.contains("backbone")) c.backbone = backbone_section(path, j["backbone"]);
+  if (j.contains("past_sweep_range")) {
+    const std::vector<int> r = int_list("past_sweep_range");
+    if (r.size() != 2) throw Error(path, "'past_sweep_range' must be 2 integers [lo, hi]");
+    c.past_sweep_range = {r[0], r[1]};
+  }
   if (std::string e = validate_config(c); !e.empty()) throw Error(path, e);
   return c;
 }

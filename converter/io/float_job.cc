@@ -20,6 +20,32 @@ fp::FrameInput FloatJob::input() const {
   return in;
 }
 
+ImageNetParts image_net_parts(const TensorMap& tensors, const ModelConfig& cfg, const Rig& rig,
+                              const std::string& config_path, const std::string& rig_path,
+                              const std::string& checkpoint_path) {
+  const BackboneConfig& bb = cfg.backbone;
+  if (bb.kind == BackboneKind::kNone)
+    throw Error(config_path, "has no \"backbone\" section: camera images need one (docs/formats.md); "
+                             "without it the model runs from --features");
+  const ImageLayout layout = image_layout(rig, cfg.feature_stride);
+  ImageNetParts parts;
+  if (std::string e = build_image_graph(bb, cfg.embed_dims, layout.pad_h, layout.pad_w, &parts.graph);
+      !e.empty())
+    throw Error(config_path, e);
+  const ImageTensor& o = parts.graph.tensors[parts.graph.output];
+  if (o.h != layout.feat_h || o.w != layout.feat_w)
+    throw Error(rig_path, "its padded input " + std::to_string(layout.pad_h) + "x" +
+                              std::to_string(layout.pad_w) + " gives the backbone a " +
+                              std::to_string(o.h) + "x" + std::to_string(o.w) +
+                              " feature map; the decoder expects " + std::to_string(layout.feat_h) +
+                              "x" + std::to_string(layout.feat_w));
+  const std::string what = bb.kind == BackboneKind::kVoVNetCP ? bb.spec + " backbone and CPFPN neck"
+                           : bb.kind == BackboneKind::kResNet ? "ResNet-" + std::to_string(bb.depth) + " backbone and CPFPN neck"
+                                                              : "synthetic backbone and neck";
+  parts.weights = image_net_weights(tensors, parts.graph, what, checkpoint_path);
+  return parts;
+}
+
 namespace {
 
 void check_finite(const std::string& path, const NpyArray& a) {
@@ -44,26 +70,10 @@ void load_float_weights(FloatJob& job, const FloatJobFiles& f, const fp::FloatOp
   const TensorMap tensors = read_checkpoint(f.checkpoint);
   fp::FloatWeights w = decoder_weights(tensors, job.cfg, f.checkpoint);
   if (f.images) {
-    const BackboneConfig& bb = job.cfg.backbone;
-    if (bb.kind == BackboneKind::kNone)
-      throw Error(f.config, "has no \"backbone\" section: camera images need one (docs/formats.md); "
-                            "without it the model runs from --features");
+    ImageNetParts parts = image_net_parts(tensors, job.cfg, job.rig, f.config, f.rig, f.checkpoint);
     const ImageLayout layout = image_layout(job.rig, job.cfg.feature_stride);
-    ImageGraph graph;
-    if (std::string e = build_image_graph(bb, job.cfg.embed_dims, layout.pad_h, layout.pad_w, &graph);
-        !e.empty())
-      throw Error(f.config, e);
-    const ImageTensor& o = graph.tensors[graph.output];
-    if (o.h != layout.feat_h || o.w != layout.feat_w)
-      throw Error(f.rig, "its padded input " + std::to_string(layout.pad_h) + "x" +
-                             std::to_string(layout.pad_w) + " gives the backbone a " +
-                             std::to_string(o.h) + "x" + std::to_string(o.w) +
-                             " feature map; the decoder expects " + std::to_string(layout.feat_h) +
-                             "x" + std::to_string(layout.feat_w));
-    const std::string what = bb.kind == BackboneKind::kVoVNetCP ? bb.spec + " backbone and CPFPN neck"
-                                                                : "synthetic backbone and neck";
-    fp::ImageNetWeights iw = image_net_weights(tensors, graph, what, f.checkpoint);
-    job.image_net.reset(new fp::FloatImageNet(bb, std::move(graph), std::move(iw), layout.input_h,
+    job.image_net.reset(new fp::FloatImageNet(job.cfg.backbone, std::move(parts.graph),
+                                              std::move(parts.weights), layout.input_h,
                                               layout.input_w, options));
   }
   job.decoder.reset(new fp::FloatDecoder(job.cfg, job.rig, std::move(w), options));

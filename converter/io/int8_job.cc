@@ -4,7 +4,8 @@
 
 namespace vedet {
 
-Int8Job load_int8_model(const std::string& model, int threads, const std::string& backend) {
+Int8Job load_int8_model(const std::string& model, int threads, const std::string& backend,
+                        bool stream) {
   Int8Job job;
   job.files.model = model;
   std::string err;
@@ -24,6 +25,7 @@ Int8Job load_int8_model(const std::string& model, int threads, const std::string
   int8::SessionOptions so;
   so.threads = threads;
   so.backend = backend.c_str();
+  so.stream = stream;
   if (!job.session->init(m, so, &err)) {
     if (err.rfind("backend ", 0) == 0) throw Error("--backend", err.substr(8));
     throw Error(model, err);
@@ -54,6 +56,43 @@ void load_int8_frame(Int8Job& job, const std::string& features, const std::strin
   } else if (!prev_features.empty() || !motion_name.empty()) {
     throw Error(job.files.model, "a single-frame model takes no --prev-features or --motion");
   }
+}
+
+void set_int8_images(Int8Job& job, std::vector<std::vector<uint8_t>> images,
+                     std::vector<std::vector<uint8_t>> prev_images, const std::string& images_name,
+                     const std::string& prev_images_name, const std::string& motion_name) {
+  const int8::Model& m = *job.model;
+  if (!m.image_network())
+    throw Error(job.files.model, "has no image network (it was converted from features): give "
+                                 "--features, or convert with --calib-images");
+  const ImageLayout& l = m.layout();
+  auto check = [&](const std::vector<std::vector<uint8_t>>& v, const std::string& name) {
+    if (v.size() != static_cast<size_t>(m.cameras()))
+      throw Error(name, std::to_string(v.size()) + " camera images; the model has " +
+                            std::to_string(m.cameras()) + " cameras");
+    for (const auto& img : v)
+      if (img.size() != static_cast<size_t>(l.input_h) * l.input_w * 3)
+        throw Error(name, "a camera image is not the network input size");
+  };
+  check(images, images_name);
+  job.files.features = images_name;
+  job.files.prev_features = prev_images_name;
+  job.files.motion = motion_name;
+  if (m.config().frames == 2) {
+    if (prev_images.empty() || motion_name.empty())
+      throw Error(job.files.model, "a 2-frame model needs --prev-images and --motion");
+    check(prev_images, prev_images_name);
+    job.motion = load_motion(motion_name, job.rig);
+    if (job.motion.past_cam2lidar.size() != static_cast<size_t>(m.cameras()))
+      throw Error(motion_name, "has " + std::to_string(job.motion.past_cam2lidar.size()) +
+                                   " past cameras; the model has " + std::to_string(m.cameras()));
+  } else if (!prev_images.empty() || !motion_name.empty()) {
+    throw Error(job.files.model, "a single-frame model takes no --prev-images or --motion");
+  }
+  job.images = std::move(images);
+  job.prev_images = std::move(prev_images);
+  job.features = NpyArray{};
+  job.prev_features = NpyArray{};
 }
 
 Int8Job load_int8_job(const Int8JobFiles& f, int threads, const std::string& backend) {
@@ -108,9 +147,17 @@ void run_int8_job(Int8Job& job, bool dumps, fp::FrameOutput& out,
   const int8::Model& m = *job.model;
   const ModelConfig& cfg = m.config();
   int8::FrameInput in;
-  in.features = job.features.data.data();
+  std::vector<const uint8_t*> cur_ptrs, prev_ptrs;
+  if (!job.images.empty()) {
+    for (const auto& img : job.images) cur_ptrs.push_back(img.data());
+    for (const auto& img : job.prev_images) prev_ptrs.push_back(img.data());
+    in.images = {cur_ptrs.data(), m.layout().input_h, m.layout().input_w, 0};
+    if (!prev_ptrs.empty()) in.prev_images = {prev_ptrs.data(), m.layout().input_h, m.layout().input_w, 0};
+  } else {
+    in.features = job.features.data.data();
+    if (cfg.frames == 2) in.prev_features = job.prev_features.data.data();
+  }
   if (cfg.frames == 2) {
-    in.prev_features = job.prev_features.data.data();
     in.past_cam2lidar = job.motion.past_cam2lidar.data();
     in.past_cameras = static_cast<int>(job.motion.past_cam2lidar.size());
     in.mean_dt = job.motion.mean_dt();
@@ -131,7 +178,8 @@ void run_int8_job(Int8Job& job, bool dumps, fp::FrameOutput& out,
     const std::string msg = e;
     for (const auto& [prefix, file] :
          {std::pair<std::string, std::string>{"features: ", job.files.features},
-          {"prev-features: ", job.files.prev_features}, {"motion: ", job.files.motion}})
+          {"prev-features: ", job.files.prev_features}, {"images: ", job.files.features},
+          {"prev-images: ", job.files.prev_features}, {"motion: ", job.files.motion}})
       if (msg.rfind(prefix, 0) == 0) throw Error(file, msg.substr(prefix.size()));
     throw Error(job.files.model, msg);
   }

@@ -127,6 +127,19 @@ class Model(_Runner):
         """The rig the model was converted for: [cameras, 4, 4] camera -> lidar."""
         return np.stack([c["cam2lidar"] for c in self.info["cameras_rig"]])
 
+    def run_images(self, images: Sequence[np.ndarray], prev_images: Optional[Sequence[np.ndarray]] = None,
+                   motion: Optional[Motion] = None) -> List[Detection]:
+        """Decodes one frame from camera images through the model's int8 image network (a model
+        converted with --calib-images; info["images"]): one per camera in rig order, uint8
+        [H, W, 3] in B, G, R order (as cv2.imread gives them), at the rig's original size
+        (resized and cropped as the released test pipeline does) or at its input size; 2-frame
+        models also take the past frame's images and its Motion."""
+        cur = [np.ascontiguousarray(i, dtype=np.uint8) for i in images]
+        prev = None if prev_images is None else [np.ascontiguousarray(i, dtype=np.uint8) for i in prev_images]
+        if motion is None:
+            return self._impl.run_images(cur, prev, None, [])
+        return self._impl.run_images(cur, prev, np.asarray(motion.past_cam2lidar, dtype=np.float64), motion.dt)
+
     def __repr__(self) -> str:
         i = self.info
         return f"vedet.Model({self.path!r}, {i['backend']} kernels, {i['threads']} threads)"

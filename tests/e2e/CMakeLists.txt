@@ -142,9 +142,23 @@ add_test(NAME images.resnet18
 add_test(NAME images.resnet50_caffe
   COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/images.py vovnet --bin $<TARGET_FILE_DIR:vedet-run>
     --work ${WORK}/images_resnet50_caffe --seed 10 --input-size 120 352 --backbone resnet50-caffe)
+# int8 from camera images (tests/e2e/images_int8.py): the trained synthetic model converted with
+# --calib-images on 8 rendered frames (seeds 2000-2007), its 16 validation frames decoded from
+# PNGs on both paths: int8 within half a point of float in mAP and NDS (measured: mAP equal,
+# NDS +0.2 points), the pooled SQNR of the neck output and of the decoder's features >= 30 dB
+# (33.4 and 32.5), >= 90% of the float detections matched (96.1%).
+add_test(NAME images.int8_synthetic
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/images_int8.py --bin $<TARGET_FILE_DIR:vedet-run>
+    --work ${WORK}/images_int8_synthetic --max-drop 0.005 --min-sqnr 30 --min-matched 0.9)
+# A 2-frame model from images as a stream (tests/e2e/stream.py): vedet-run --manifest --stream
+# over two scenes (30 frames, then 6 turning) against each frame run with the past frame the
+# released rule picks, named explicitly: equal byte for byte (the turning scene within 1e-3).
+add_test(NAME images.stream
+  COMMAND ${VEDET_TORCH_PYTHON} ${E2E}/stream.py --bin $<TARGET_FILE_DIR:vedet-run>
+    --work ${WORK}/images_stream)
 set_tests_properties(images.synthetic images.vovnet_fp32 images.vovnet_fp16
   images.vovnet_full_camera images.resnet50_fp16 images.resnet18 images.resnet50_caffe
-  PROPERTIES LABELS "e2e;images" COST 40)
+  images.int8_synthetic images.stream PROPERTIES LABELS "e2e;images" COST 40)
 
 # vedet-run --picture: the boxes projected into the camera images of a synthetic frame, checked
 # against the projection of its ground truth computed in Python (tests/e2e/camera_picture.py).

@@ -315,43 +315,48 @@ def resize_check(a, vedet_run, checkpoint, config, rig_name, failures):
           f"{moved['cv2_linear']:.3g} (INTER_LINEAR), {moved['cv2_area']:.3g} (INTER_AREA) of their RMS")
 
 
-def vovnet(a):
+def make_random_case(work, seed, input_size, backbone="V-99-eSE", dtype_name="fp32", threads=2,
+                     cameras=0):
+    """The released 2-frame configuration (decoder and, with backbone, its image network) with
+    random weights in the released key layout on a random rig of input_size (H, W): writes
+    work/case (make_case.py), work/checkpoint.pth and, for another backbone, work/config.json.
+    Returns (config path, rig path, checkpoint path, torch image network, backbone section)."""
     import make_case
     import vovnet_ref as vv
-    torch.set_num_threads(a.threads)
     config = os.path.join(ROOT, "models", "vedet_v299_1600x640_2frame.json")
     with open(config) as f:
         cfg_json = json.load(f)
-    if a.backbone.startswith("resnet"):
+    if backbone.startswith("resnet"):
         # The released configuration's decoder on mmdet's ResNet (its ImageNet normalisation,
         # R, G, B order) and the CPFPN on layer3 and layer4.
-        depth = int(a.backbone[len("resnet"):].split("-")[0])
+        depth = int(backbone[len("resnet"):].split("-")[0])
         cfg_json["backbone"] = {"kind": "resnet", "depth": depth,
-                                "style": "caffe" if a.backbone.endswith("-caffe") else "pytorch",
+                                "style": "caffe" if backbone.endswith("-caffe") else "pytorch",
                                 "mean": [123.675, 116.28, 103.53], "std": [58.395, 57.12, 57.375],
                                 "channel_order": "rgb"}
-        os.makedirs(a.work, exist_ok=True)
-        config = os.path.join(a.work, "config.json")
+    elif backbone != cfg_json["backbone"]["spec"]:
+        cfg_json["backbone"]["spec"] = backbone  # another VoVNet spec, the released neck
+    if cfg_json["backbone"] != json.load(open(config))["backbone"]:
+        os.makedirs(work, exist_ok=True)
+        config = os.path.join(work, "config.json")
         with open(config, "w") as f:
             json.dump(cfg_json, f)
     bb = cfg_json["backbone"]
-    case = os.path.join(a.work, "case")
-    make_case.main(["--config", config, "--rig", "random", "--out", case, "--seed", str(a.seed),
-                    "--input-size", str(a.input_size[0]), str(a.input_size[1]), "--no-golden",
-                    "--dt-form", "scalar", "--threads", str(a.threads)])
+    case = os.path.join(work, "case")
+    make_case.main(["--config", config, "--rig", "random", "--out", case, "--seed", str(seed),
+                    "--input-size", str(input_size[0]), str(input_size[1]), "--no-golden",
+                    "--dt-form", "scalar", "--threads", str(threads)])
     rig_path = os.path.join(case, "rig.json")
-    if a.cameras:                   # the first N cameras of the random rig (full-size runs)
+    if cameras:                     # the first N cameras of the random rig (full-size runs)
         with open(rig_path) as f:
             rig_json = json.load(f)
-        rig_json["cameras"] = rig_json["cameras"][:a.cameras]
-        rig_path = os.path.join(case, f"rig_{a.cameras}cam.json")
+        rig_json["cameras"] = rig_json["cameras"][:cameras]
+        rig_path = os.path.join(case, f"rig_{cameras}cam.json")
         with open(rig_path, "w") as f:
             json.dump(rig_json, f)
-    rig = ref.Rig(rig_path)
     cfg = ref.load_config(config)
-    dtype = make_case.DTYPES[a.dtype]
-
-    gen = torch.Generator().manual_seed(a.seed)
+    dtype = make_case.DTYPES[dtype_name]
+    gen = torch.Generator().manual_seed(seed)
     if bb["kind"] == "resnet":
         import resnet_ref
         net = resnet_ref.ImageNet(bb["depth"], cfg["embed_dims"], caffe=bb["style"] == "caffe")
@@ -368,8 +373,19 @@ def vovnet(a):
         del sd[k]                   # make_case's placeholder backbone keys
     for k, t in net.state_dict().items():
         sd[k] = t.to(dtype) if t.is_floating_point() else t.clone()
-    checkpoint = os.path.join(a.work, "checkpoint.pth")
+    checkpoint = os.path.join(work, "checkpoint.pth")
     torch.save(obj, checkpoint)
+    return config, rig_path, checkpoint, net, bb
+
+
+def vovnet(a):
+    import vovnet_ref as vv
+    torch.set_num_threads(a.threads)
+    config, rig_path, checkpoint, net, bb = make_random_case(
+        a.work, a.seed, a.input_size, a.backbone, a.dtype, a.threads, a.cameras)
+    case = os.path.join(a.work, "case")
+    rig = ref.Rig(rig_path)
+    cfg = ref.load_config(config)
 
     rng = np.random.default_rng(a.seed)
     H, W = rig.input_size

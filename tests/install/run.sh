@@ -112,3 +112,47 @@ PY
 else
   echo "installed Python module: not built (no pybind11)"
 fi
+
+# 6. Camera images in: the synthetic model converted with --calib-images (4 calibration
+# frames), one validation frame's images brought to the rig's original size (so that the
+# session's own resize and crop run), as raw BGR for detect (vedet_session_run_images) and as
+# PNG for vedet-run --model --images: the same detections. The aarch64 test (scripts/test.sh)
+# runs the cross-built detect on the same files against want_images.txt.
+syn=$src/models/synthetic
+img=$work/images
+mkdir -p "$img"
+for seed in 2000 2001 2002 2003 1000; do
+  /usr/bin/python3 "$syn/generate.py" --seed $seed --png "$img/png_$seed" >/dev/null
+done
+"$build/bin/vedet-convert" --checkpoint "$syn/checkpoint.pth" --config "$syn/vedet_synthetic.json" \
+  --rig "$syn/rig.json" --calib-images "$img"/png_200{0,1,2,3} --out "$work/syn_images.vdet" --quiet >/dev/null
+/usr/bin/python3 - "$syn/rig.json" "$img/png_1000" "$img/full" <<'PY'
+import json, os, sys
+import cv2
+rig, src, dst = sys.argv[1:]
+r = json.load(open(rig))
+h, w = r["original_size"]
+os.makedirs(dst, exist_ok=True)
+for c in r["cameras"]:
+    a = cv2.resize(cv2.imread(os.path.join(src, c["name"] + ".png")), (w, h), interpolation=cv2.INTER_LINEAR)
+    cv2.imwrite(os.path.join(dst, c["name"] + ".png"), a)
+    a.tofile(os.path.join(dst, c["name"] + ".bgr"))
+print(h, w, " ".join(os.path.join(dst, c["name"] + ".bgr") for c in r["cameras"]), file=open(os.path.join(dst, "args.txt"), "w"))
+PY
+"$build/bin/vedet-run" --model "$work/syn_images.vdet" --images-dir "$img/full" --threads 1 \
+  --out "$work/vedet_run_images.json" >/dev/null 2>&1
+/usr/bin/python3 - "$work/vedet_run_images.json" > "$work/want_images.txt" <<'PY'
+import json, sys
+import numpy as np
+f32 = lambda v: "%.9g" % np.float32(v)
+for d in json.load(open(sys.argv[1]))["detections"]:
+    vals = [d["score"]] + d["center"] + d["size"] + [d["yaw"]] + d["velocity"]
+    print(d["label"], " ".join(f32(v) for v in vals))
+PY
+read -r -a image_args < "$img/full/args.txt"
+"$work/c_consumer/detect" "$work/syn_images.vdet" --images "${image_args[@]}" > "$work/detect_images.txt"
+n=$(wc -l < "$work/want_images.txt")
+[ "$n" -gt 0 ] || { echo "FAIL: vedet-run found no detections in the camera images"; exit 1; }
+cmp "$work/want_images.txt" "$work/detect_images.txt" ||
+  { echo "FAIL: detect --images differs from vedet-run --images"; diff "$work/want_images.txt" "$work/detect_images.txt" | head; exit 1; }
+echo "detect --images (raw BGR at the original size, C API): the same $n detections as vedet-run --model --images"

@@ -14,7 +14,7 @@ if(CMAKE_CROSSCOMPILING OR NOT VEDET_INT8_PYTHON OR NOT TARGET vedet-convert OR 
 endif()
 
 set(WORK ${CMAKE_BINARY_DIR}/int8)
-set(INT8_ENV "VEDET_INT8_MODEL=${WORK}/tiny.vdet;VEDET_INT8_CASE=${WORK}/case")
+set(INT8_ENV "VEDET_INT8_MODEL=${WORK}/tiny.vdet;VEDET_INT8_CASE=${WORK}/case;VEDET_INT8_IMAGES_MODEL=${WORK}/images.vdet")
 
 add_test(NAME int8.make_model
   COMMAND ${VEDET_INT8_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/bad_model_inputs.py make
@@ -30,7 +30,14 @@ add_test(NAME int8.backends_identical
 add_test(NAME int8.backends_identical_defaults
   COMMAND ${VEDET_INT8_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/backends_identical.py
     --vedet-run $<TARGET_FILE:vedet-run> --work ${WORK} --model tiny_defaults.vdet)
-set_tests_properties(int8.backends_identical int8.backends_identical_defaults PROPERTIES
+# The synthetic model from camera images (its int8 backbone and neck too): the dumps of the
+# decoder and the detections.
+add_test(NAME int8.backends_identical_images
+  COMMAND ${VEDET_INT8_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/backends_identical.py
+    --vedet-run $<TARGET_FILE:vedet-run> --work ${WORK} --model images.vdet
+    --images-dir ${WORK}/images_frame)
+set_tests_properties(int8.backends_identical int8.backends_identical_defaults
+  int8.backends_identical_images PROPERTIES
   FIXTURES_REQUIRED vedet_int8_model LABELS "int8;kernels" TIMEOUT 300)
 
 # gtest_discover_tests with the prefix int8., the model fixture, the inputs' environment and
@@ -56,6 +63,13 @@ add_executable(vedet_int8_loader_tests test_model_loader.cc)
 target_link_libraries(vedet_int8_loader_tests PRIVATE vedet_host GTest::gtest_main)
 vedet_warnings(vedet_int8_loader_tests)
 int8_gtests(vedet_int8_loader_tests)
+
+# A model with an image network: the loader's checks of it, the session's camera-image entry.
+add_executable(vedet_int8_image_tests test_image_session.cc)
+target_link_libraries(vedet_int8_image_tests PRIVATE vedet_host GTest::gtest_main)
+target_include_directories(vedet_int8_image_tests PRIVATE ${PROJECT_SOURCE_DIR}/runtime/src)
+vedet_warnings(vedet_int8_image_tests)
+int8_gtests(vedet_int8_image_tests)
 
 # Its own binary: it replaces the global allocation functions to count them.
 # (Not in sanitizer builds, whose runtimes own malloc.)

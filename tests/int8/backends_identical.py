@@ -26,12 +26,16 @@ def main():
     p.add_argument("--work", required=True)
     p.add_argument("--emulator", default="")
     p.add_argument("--model", default="tiny.vdet")
+    p.add_argument("--images-dir", default="", help="the frame as camera images (a model with an image network)")
     a = p.parse_args()
     run = shlex.split(a.emulator) + [a.vedet_run]
     case = os.path.join(a.work, "case")
-    args = ["--model", os.path.join(a.work, a.model), "--features", os.path.join(case, "features.npy"),
-            "--prev-features", os.path.join(case, "prev_features.npy"),
-            "--motion", os.path.join(case, "motion.json")]
+    if a.images_dir:
+        args = ["--model", os.path.join(a.work, a.model), "--images-dir", a.images_dir]
+    else:
+        args = ["--model", os.path.join(a.work, a.model), "--features", os.path.join(case, "features.npy"),
+                "--prev-features", os.path.join(case, "prev_features.npy"),
+                "--motion", os.path.join(case, "motion.json")]
     listing = subprocess.run(run + ["--list-backends"], check=True, capture_output=True, text=True).stdout
     here = [l.split()[0] for l in listing.splitlines() if "runs on this CPU" in l]
     skipped = [l.split()[0] for l in listing.splitlines() if l.strip() and "runs on this CPU" not in l]

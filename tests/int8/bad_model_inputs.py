@@ -69,11 +69,27 @@ def make(a):
                     "box-hidden,query-weights,token-weights,head-weights", "--smooth", "0.5"] + common +
                    ["--out", tmp], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     os.replace(tmp, model)
+    # images.vdet: the trained synthetic model with its image network (--calib-images on four
+    # rendered frames), and one more frame's camera images in images_frame/.
+    syn = os.path.join(ROOT, "models", "synthetic")
+    pngs = []
+    for seed in (2000, 2001, 2002, 2003, 1000):
+        d = os.path.join(w, "images_frame" if seed == 1000 else f"images_calib_{seed}")
+        subprocess.run([sys.executable, os.path.join(syn, "generate.py"), "--seed", str(seed), "--png", d],
+                       check=True, stdout=subprocess.DEVNULL)
+        pngs.append(d)
+    images_model = os.path.join(w, "images.vdet")
+    subprocess.run([a.vedet_convert, "--quiet", "--checkpoint", os.path.join(syn, "checkpoint.pth"),
+                    "--config", os.path.join(syn, "vedet_synthetic.json"), "--rig", os.path.join(syn, "rig.json"),
+                    "--calib-images"] + pngs[:4] + ["--out", images_model + ".tmp"], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.replace(images_model + ".tmp", images_model)
     data = open(model, "rb").read()
     seeds = os.path.join(w, "fuzz_seeds")
     shutil.rmtree(seeds, ignore_errors=True)
     os.makedirs(seeds)
     open(os.path.join(seeds, "model.vdet"), "wb").write(data)
+    open(os.path.join(seeds, "images.vdet"), "wb").write(open(images_model, "rb").read())
     for n in (0, 8, 64, 4096, len(data) // 2, len(data) - 64, len(data) - 1):
         open(os.path.join(seeds, f"truncated_{n}.vdet"), "wb").write(data[:n])
     corpus = os.path.join(w, "fuzz_corpus")

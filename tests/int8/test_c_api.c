@@ -111,6 +111,60 @@ int main(void) {
   CHECK(vedet_session_run(session, feat, feat, past, 0.5, a, info.max_detections, &na, err, sizeof err) == VEDET_ERROR_INPUT);
   CHECK(strstr(err, "features") != NULL);
 
+  /* A model without an image network refuses images and streams. */
+  unsigned char pixel[3] = {0, 0, 0};
+  const unsigned char* none[64];
+  for (int c = 0; c < 64; ++c) none[c] = pixel;
+  CHECK(vedet_session_run_images(session, none, NULL, 1, 1, 0, past, 0.5, a, info.max_detections, &na, err,
+                                 sizeof err) == VEDET_ERROR_ARGUMENT);
+  CHECK(strstr(err, "no image network") != NULL);
+  CHECK(info.images == 0);
+
+  /* The model with an image network (VEDET_INT8_IMAGES_MODEL: single frame): images at the input
+   * size, through vedet_session_run_images and through a stream (a single-frame stream is the
+   * same frame), equal; a stream's arena and a NULL image refused. */
+  const char* images_path = getenv("VEDET_INT8_IMAGES_MODEL");
+  CHECK(images_path != NULL);
+  vedet_model* im = NULL;
+  if (images_path && vedet_model_load_file(images_path, &im, err, sizeof err) == VEDET_OK) {
+    vedet_model_info ii;
+    CHECK(vedet_model_get_info(im, &ii) == VEDET_OK);
+    CHECK(ii.images == 1 && ii.input_h > 0 && ii.input_w > 0 && ii.original_h >= ii.input_h);
+    const size_t bytes = (size_t)ii.input_h * ii.input_w * 3;
+    unsigned char* pix = malloc(bytes);
+    for (size_t i = 0; i < bytes; ++i) pix[i] = (unsigned char)((i * 13 + i / 7) % 256);
+    const unsigned char* cams[64];
+    for (int c = 0; c < ii.cameras; ++c) cams[c] = pix;
+    vedet_session* s1 = NULL;
+    vedet_session* s2 = NULL;
+    CHECK(vedet_session_create(im, 1, NULL, 0, &s1, err, sizeof err) == VEDET_OK);
+    CHECK(vedet_session_arena_bytes_stream(im, 1) >= vedet_session_arena_bytes(im, 1));
+    CHECK(vedet_session_create_stream(im, 1, NULL, 0, &s2, err, sizeof err) == VEDET_OK);
+    vedet_detection* x = calloc((size_t)ii.max_detections, sizeof(vedet_detection));
+    vedet_detection* y = calloc((size_t)ii.max_detections, sizeof(vedet_detection));
+    int nx = -1, ny = -2;
+    CHECK(vedet_session_run_images(s1, cams, NULL, ii.input_h, ii.input_w, 0, NULL, 0, x, ii.max_detections,
+                                   &nx, err, sizeof err) == VEDET_OK);
+    for (int frame = 0; frame < 2; ++frame) {
+      CHECK(vedet_session_run_stream(s2, cams, ii.input_h, ii.input_w, 0, 0.1 * frame, NULL, y,
+                                     ii.max_detections, &ny, err, sizeof err) == VEDET_OK);
+      CHECK(nx == ny && nx > 0 && memcmp(x, y, sizeof(vedet_detection) * (size_t)nx) == 0);
+    }
+    vedet_session_start_scene(s2);
+    cams[1] = NULL;
+    CHECK(vedet_session_run_stream(s2, cams, ii.input_h, ii.input_w, 0, 0.0, NULL, y, ii.max_detections,
+                                   &ny, err, sizeof err) == VEDET_ERROR_INPUT);
+    CHECK(strstr(err, "missing camera image") != NULL);
+    CHECK(vedet_session_run_images(s1, cams, NULL, ii.input_h + 1, ii.input_w, 0, NULL, 0, x,
+                                   ii.max_detections, &nx, err, sizeof err) == VEDET_ERROR_INPUT);
+    vedet_session_free(s1);
+    vedet_session_free(s2);
+    vedet_model_free(im);
+    free(pix);
+    free(x);
+    free(y);
+  }
+
   vedet_session_free(session);
   vedet_model_free(model);
   free(arena);

@@ -326,3 +326,49 @@ INSTANTIATE_TEST_SUITE_P(Threads, NoAllocRun,
 
 }  // namespace
 }  // namespace vedet::int8
+
+namespace vedet::int8 {
+namespace {
+
+// A model with an image network (VEDET_INT8_IMAGES_MODEL): from camera images at the input size
+// and at the rig's original size (the session's resize), the second run allocates nothing.
+TEST(NoAllocImages, SecondRunAllocatesNothing) {
+  const char* path = std::getenv("VEDET_INT8_IMAGES_MODEL");
+  ASSERT_TRUE(path) << "set VEDET_INT8_IMAGES_MODEL";
+  MappedFile file;
+  Model model;
+  std::string err;
+  ASSERT_TRUE(file.open(path, &err)) << err;
+  ASSERT_TRUE(model.load(file.data(), file.size(), &err)) << err;
+  ASSERT_NE(model.image_network(), nullptr);
+  const ImageLayout& l = model.layout();
+  for (int threads : {1, 2})
+    for (bool original : {false, true}) {
+      const int h = original ? model.original_h() : l.input_h, w = original ? model.original_w() : l.input_w;
+      std::vector<std::vector<uint8_t>> images;
+      std::vector<const uint8_t*> ptrs;
+      for (int c = 0; c < model.cameras(); ++c) {
+        images.emplace_back(static_cast<size_t>(h) * w * 3);
+        for (size_t i = 0; i < images.back().size(); ++i) images.back()[i] = static_cast<uint8_t>((i * 7 + c * 31) % 251);
+        ptrs.push_back(images.back().data());
+      }
+      Session session;
+      ASSERT_TRUE(session.init(model, SessionOptions{threads, nullptr, 0}, &err)) << err;
+      FrameInput in;
+      in.images = {ptrs.data(), h, w, 0};
+      std::vector<Detection> out(static_cast<size_t>(model.config().max_num));
+      int n = 0;
+      const char* e = session.run(in, out.data(), static_cast<int>(out.size()), &n);
+      ASSERT_EQ(e, nullptr) << e;
+      const Counts before = now();
+      e = session.run(in, out.data(), static_cast<int>(out.size()), &n);
+      const Counts after = now();
+      ASSERT_EQ(e, nullptr) << e;
+      EXPECT_EQ(after.news - before.news, 0) << threads << " threads, original size " << original;
+      EXPECT_EQ(after.mallocs - before.mallocs, 0) << threads << " threads, original size " << original;
+      EXPECT_EQ(after.frees - before.frees, 0) << threads << " threads, original size " << original;
+    }
+}
+
+}  // namespace
+}  // namespace vedet::int8

@@ -183,6 +183,43 @@ class FloatFromImages(unittest.TestCase):
             vedet.FloatModel(ck, cfg, rig).features_from_images(imgs)
 
 
+class Int8FromImages(unittest.TestCase):
+    """Model.run_images against vedet-run --model --images on the fixture's synthetic model with
+    its image network (images.vdet) and its frame (images_frame/), at the input size and at the
+    original size."""
+
+    def test_same_detections_as_vedet_run(self):
+        import cv2
+        m = vedet.Model(os.path.join(A.fixture, "images.vdet"), threads=1)
+        self.assertTrue(m.info["images"])
+        d = os.path.join(A.fixture, "images_frame")
+        names = [c["name"] for c in m.info["cameras_rig"]]
+        pngs = [os.path.join(d, n + ".png") for n in names]
+        out = os.path.join(A.work, "int8_images_dets.json")
+        tool("vedet-run", "--model", os.path.join(A.fixture, "images.vdet"), "--images", *pngs,
+             "--out", out, "--threads", "1")
+        want = load_json(out)["detections"]
+        imgs = [cv2.imread(p) for p in pngs]
+        got = m.run_images(imgs)
+        self.assertEqual([(d["label"], d["query"]) for d in got], [(d["label"], d["query"]) for d in want])
+        self.assertEqual([np.float32(d["score"]) for d in got], [np.float32(d["score"]) for d in want])
+        big = [cv2.resize(i, (1600, 900), interpolation=cv2.INTER_LINEAR) for i in imgs]
+        bigp = []
+        for n, b in zip(names, big):
+            bigp.append(os.path.join(A.work, n + "_int8_big.png"))
+            cv2.imwrite(bigp[-1], b)
+        tool("vedet-run", "--model", os.path.join(A.fixture, "images.vdet"), "--images", *bigp,
+             "--out", out, "--threads", "1")
+        self.assertEqual([np.float32(d["score"]) for d in m.run_images(big)],
+                         [np.float32(d["score"]) for d in load_json(out)["detections"]])
+        with self.assertRaises(vedet.Error):
+            m.run_images(imgs[:5])
+        with self.assertRaises(vedet.Error):
+            m.run_images([i[:100] for i in imgs])
+        with self.assertRaises(vedet.Error):
+            vedet.Model(os.path.join(A.fixture, "tiny.vdet")).run_images(imgs)
+
+
 class Tools(unittest.TestCase):
     def test_convert_writes_the_same_bytes_as_vedet_convert(self):
         calib = os.path.join(A.fixture, "case", "calib")

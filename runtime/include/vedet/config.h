@@ -66,6 +66,9 @@ struct ModelConfig {
   int feature_stride = 16;
   BoxYaw box_yaw = BoxYaw::kHeading;
   BackboneConfig backbone;  // kind kNone: the model starts from features
+  // 2-frame models run as a stream (int8::Session::run_stream): the camera sweep range of the
+  // released test pipeline's past frame (LoadMultiViewImageFromMultiSweepsFiles sweep_range).
+  std::array<int, 2> past_sweep_range{3, 27};
 
   // Length of the geometry vector g = [centre(3), quat(4), ray(3)]: fixed by its definition.
   static constexpr int kGeomDims = 10;

@@ -78,6 +78,11 @@ int vedet_model_get_info(const vedet_model* model, vedet_model_info* info) {
   info->num_classes = m.config().num_classes();
   info->max_detections = m.config().max_num;
   info->arena_bytes_1thread = vedet::int8::Session::required_arena_bytes(m, 1);
+  info->images = m.image_network() != nullptr;
+  info->input_h = m.layout().input_h;
+  info->input_w = m.layout().input_w;
+  info->original_h = m.original_h();
+  info->original_w = m.original_w();
   return VEDET_OK;
 }
 
@@ -122,9 +127,39 @@ int vedet_session_create(const vedet_model* model, int threads, void* arena, siz
                                       err_size);
 }
 
+namespace {
+
+int create_session(const vedet_model* model, int threads, const char* backend, bool stream,
+                   void* arena, size_t arena_bytes, vedet_session** session, char* err,
+                   size_t err_size);
+
+}  // namespace
+
 int vedet_session_create_backend(const vedet_model* model, int threads, const char* backend,
                                  void* arena, size_t arena_bytes, vedet_session** session,
                                  char* err, size_t err_size) {
+  return create_session(model, threads, backend, false, arena, arena_bytes, session, err, err_size);
+}
+
+size_t vedet_session_arena_bytes_stream(const vedet_model* model, int threads) {
+  return model ? vedet::int8::Session::required_arena_bytes(model->model, threads, true) : 0;
+}
+
+int vedet_session_create_stream(const vedet_model* model, int threads, void* arena,
+                                size_t arena_bytes, vedet_session** session, char* err,
+                                size_t err_size) {
+  return create_session(model, threads, nullptr, true, arena, arena_bytes, session, err, err_size);
+}
+
+void vedet_session_start_scene(vedet_session* session) {
+  if (session) session->session.start_scene();
+}
+
+namespace {
+
+int create_session(const vedet_model* model, int threads, const char* backend, bool stream,
+                   void* arena, size_t arena_bytes, vedet_session** session, char* err,
+                   size_t err_size) {
   if (!model || !session) return fail(err, err_size, VEDET_ERROR_ARGUMENT, "NULL argument");
   *session = nullptr;
   std::unique_ptr<vedet_session> s(new (std::nothrow) vedet_session);
@@ -134,6 +169,7 @@ int vedet_session_create_backend(const vedet_model* model, int threads, const ch
   o.arena = arena;
   o.arena_bytes = arena_bytes;
   o.backend = backend;
+  o.stream = stream;
   std::string e;
   if (!s->session.init(model->model, o, &e))
     return fail(err, err_size, e.rfind("backend ", 0) == 0 ? VEDET_ERROR_ARGUMENT : VEDET_ERROR_ARENA, e);
@@ -143,6 +179,8 @@ int vedet_session_create_backend(const vedet_model* model, int threads, const ch
   *session = s.release();
   return VEDET_OK;
 }
+
+}  // namespace
 
 void vedet_session_free(vedet_session* session) { delete session; }
 
@@ -158,30 +196,11 @@ const char* vedet_backend_name(int i, int* available) {
   return b.name;
 }
 
-int vedet_session_run(vedet_session* session, const float* features, const float* prev_features,
-                      const double* past_cam2lidar, double mean_dt, vedet_detection* out,
-                      int capacity, int* count, char* err, size_t err_size) {
-  if (!session || !features || !count || capacity < 0 || (!out && capacity > 0))
-    return fail(err, err_size, VEDET_ERROR_ARGUMENT, "NULL argument or negative capacity");
-  const vedet::int8::Model& m = session->model->model;
-  vedet::int8::FrameInput in;
-  in.features = features;
-  if (m.config().frames == 2) {
-    if (!prev_features || !past_cam2lidar)
-      return fail(err, err_size, VEDET_ERROR_ARGUMENT,
-                  "a 2-frame model needs prev_features and past_cam2lidar");
-    for (int c = 0; c < m.cameras(); ++c)
-      for (int i = 0; i < 16; ++i) session->past[c][i / 4][i % 4] = past_cam2lidar[c * 16 + i];
-    in.prev_features = prev_features;
-    in.past_cam2lidar = session->past.data();
-    in.past_cameras = m.cameras();
-    in.mean_dt = mean_dt;
-  }
-  int n = 0;
-  if (const char* e = session->session.run(in, session->detections.data(), m.config().max_num, &n))
-    return fail(err, err_size, VEDET_ERROR_INPUT, e);
+namespace {
+
+void copy_detections(const vedet_session* session, int n, vedet_detection* out, int capacity) {
   for (int i = 0; i < n && i < capacity; ++i) {
-    const vedet::Detection& d = session->detections[i];
+    const vedet::Detection& d = session->detections[static_cast<size_t>(i)];
     vedet_detection& o = out[i];
     o.label = d.label;
     o.score = d.score;
@@ -191,8 +210,93 @@ int vedet_session_run(vedet_session* session, const float* features, const float
     o.velocity[0] = d.velocity[0];
     o.velocity[1] = d.velocity[1];
   }
+}
+
+int run_frame(vedet_session* session, vedet::int8::FrameInput& in, const double* past_cam2lidar,
+              double mean_dt, vedet_detection* out, int capacity, int* count, char* err,
+              size_t err_size) {
+  const vedet::int8::Model& m = session->model->model;
+  if (m.config().frames == 2) {
+    if (!past_cam2lidar)
+      return fail(err, err_size, VEDET_ERROR_ARGUMENT, "a 2-frame model needs past_cam2lidar");
+    for (int c = 0; c < m.cameras(); ++c)
+      for (int i = 0; i < 16; ++i) session->past[c][i / 4][i % 4] = past_cam2lidar[c * 16 + i];
+    in.past_cam2lidar = session->past.data();
+    in.past_cameras = m.cameras();
+    in.mean_dt = mean_dt;
+  }
+  int n = 0;
+  if (const char* e = session->session.run(in, session->detections.data(), m.config().max_num, &n))
+    return fail(err, err_size, VEDET_ERROR_INPUT, e);
+  copy_detections(session, n, out, capacity);
   *count = n;
   return VEDET_OK;
+}
+
+}  // namespace
+
+int vedet_session_run(vedet_session* session, const float* features, const float* prev_features,
+                      const double* past_cam2lidar, double mean_dt, vedet_detection* out,
+                      int capacity, int* count, char* err, size_t err_size) {
+  if (!session || !features || !count || capacity < 0 || (!out && capacity > 0))
+    return fail(err, err_size, VEDET_ERROR_ARGUMENT, "NULL argument or negative capacity");
+  const vedet::int8::Model& m = session->model->model;
+  vedet::int8::FrameInput in;
+  in.features = features;
+  if (m.config().frames == 2) {
+    if (!prev_features)
+      return fail(err, err_size, VEDET_ERROR_ARGUMENT,
+                  "a 2-frame model needs prev_features and past_cam2lidar");
+    in.prev_features = prev_features;
+  }
+  return run_frame(session, in, past_cam2lidar, mean_dt, out, capacity, count, err, err_size);
+}
+
+int vedet_session_run_stream(vedet_session* session, const unsigned char* const* images, int height,
+                             int width, size_t row_stride, double timestamp,
+                             const double* lidar2global, vedet_detection* out, int capacity,
+                             int* count, char* err, size_t err_size) {
+  if (!session || !images || !count || capacity < 0 || (!out && capacity > 0) || height <= 0 ||
+      width <= 0 || row_stride > (size_t(1) << 40))
+    return fail(err, err_size, VEDET_ERROR_ARGUMENT, "NULL argument, bad size or negative capacity");
+  const vedet::int8::Model& m = session->model->model;
+  vedet::int8::StreamFrame f;
+  f.images = {images, height, width, static_cast<int64_t>(row_stride)};
+  f.timestamp = timestamp;
+  vedet::Mat4 pose{};
+  if (lidar2global) {
+    for (int i = 0; i < 16; ++i) pose[i / 4][i % 4] = lidar2global[i];
+    f.lidar2global = &pose;
+  }
+  int n = 0;
+  if (const char* e = session->session.run_stream(f, session->detections.data(), m.config().max_num, &n))
+    return fail(err, err_size, VEDET_ERROR_INPUT, e);
+  copy_detections(session, n, out, capacity);
+  *count = n;
+  return VEDET_OK;
+}
+
+int vedet_session_run_images(vedet_session* session, const unsigned char* const* images,
+                             const unsigned char* const* prev_images, int height, int width,
+                             size_t row_stride, const double* past_cam2lidar, double mean_dt,
+                             vedet_detection* out, int capacity, int* count, char* err,
+                             size_t err_size) {
+  if (!session || !images || !count || capacity < 0 || (!out && capacity > 0) || height <= 0 ||
+      width <= 0 || row_stride > (size_t(1) << 40))
+    return fail(err, err_size, VEDET_ERROR_ARGUMENT, "NULL argument, bad size or negative capacity");
+  const vedet::int8::Model& m = session->model->model;
+  if (!m.image_network())
+    return fail(err, err_size, VEDET_ERROR_ARGUMENT,
+                "the model has no image network (convert it with --calib-images)");
+  vedet::int8::FrameInput in;
+  in.images = {images, height, width, static_cast<int64_t>(row_stride)};
+  if (m.config().frames == 2) {
+    if (!prev_images)
+      return fail(err, err_size, VEDET_ERROR_ARGUMENT,
+                  "a 2-frame model needs prev_images and past_cam2lidar");
+    in.prev_images = {prev_images, height, width, static_cast<int64_t>(row_stride)};
+  }
+  return run_frame(session, in, past_cam2lidar, mean_dt, out, capacity, count, err, err_size);
 }
 
 }  // extern "C"

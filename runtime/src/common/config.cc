@@ -37,6 +37,9 @@ const char* backbone_kind_name(BackboneKind k) {
 
 std::string validate_config(const ModelConfig& c) {
   auto positive = [](int v) { return v > 0; };
+  if (c.past_sweep_range[0] < 0 || c.past_sweep_range[0] > c.past_sweep_range[1] ||
+      c.past_sweep_range[1] > 64)
+    return "past_sweep_range must be [lo, hi] with 0 <= lo <= hi <= 64";
   if (!positive(c.embed_dims)) return "embed_dims must be positive";
   if (!positive(c.num_layers)) return "num_layers must be positive";
   if (!positive(c.num_heads)) return "num_heads must be positive";

@@ -14,7 +14,9 @@
 #include "../kernels/attention.h"
 #include "../kernels/elementwise.h"
 #include "../kernels/gemm.h"
+#include "image_net_int8.h"
 #include "vedet/error.h"
+#include "vedet/image_graph.h"
 #include "vedet/plan.h"
 #include "vedet/schema/vedet_generated.h"
 
@@ -80,6 +82,9 @@ uint64_t rig_hash(const Rig& rig, const ImageLayout& l) {
   }
   return rig_hash_values(sizes, cams);
 }
+
+Model::Model() = default;
+Model::~Model() = default;
 
 bool Model::fail(std::string* error, const std::string& what) {
   if (error) *error = what;
@@ -186,6 +191,33 @@ bool Model::load(const void* data, size_t size, std::string* error) {
   cfg.time_range = c->time_range();
   cfg.feature_stride = c->feature_stride();
   cfg.box_yaw = static_cast<BoxYaw>(c->box_yaw());
+  if (const auto* r = c->past_sweep_range()) {
+    if (r->size() != 2) return fail(error, "model configuration: past_sweep_range needs 2 values");
+    cfg.past_sweep_range = {r->Get(0), r->Get(1)};
+  }
+  if (const fb::Backbone* bb = c->backbone()) {
+    BackboneConfig& b = cfg.backbone;
+    if (bb->kind() < 0 || bb->kind() > static_cast<int>(BackboneKind::kResNet))
+      return fail(error, "model configuration: unknown backbone kind " + std::to_string(bb->kind()));
+    b.kind = static_cast<BackboneKind>(bb->kind());
+    if (bb->spec()) b.spec = bb->spec()->str();
+    if (bb->widths()) {
+      if (bb->widths()->size() > 16) return fail(error, "model configuration: too many backbone widths");
+      b.widths.assign(bb->widths()->begin(), bb->widths()->end());
+    }
+    b.depth = bb->depth();
+    b.caffe_style = bb->caffe_style();
+    b.rgb = bb->rgb();
+    if (!bb->mean() || bb->mean()->size() != 3 || !bb->std() || bb->std()->size() != 3)
+      return fail(error, "model configuration: the backbone needs 3 mean and 3 std values");
+    for (int i = 0; i < 3; ++i) {
+      b.mean[i] = bb->mean()->Get(i);
+      b.std[i] = bb->std()->Get(i);
+    }
+    if (b.kind != BackboneKind::kNone)
+      if (std::string e = backbone_config_error(b); !e.empty())
+        return fail(error, "model configuration: backbone: " + e);
+  }
   // The schedule names every hidden layer's constants in every decoder layer: bound the lists
   // before anything builds it.
   if (cfg.pe_hidden_dims.size() > kMaxHiddenLayers || cfg.reg_hidden_dims.size() > kMaxHiddenLayers)
@@ -363,6 +395,7 @@ bool Model::load(const void* data, size_t size, std::string* error) {
   arena_size_ = plan->arena_size();
   lower_bound_ = plan->lower_bound();
   scratch_size_ = plan->scratch_size();
+  if (!load_image_network(m, error)) return false;
   if (!verify_operators(m, req, error)) return false;
 
   if (const fb::Calibration* cal = m->calibration()) {
@@ -714,6 +747,7 @@ bool Model::verify_operators(const fb::Model* m, const std::vector<BufferRequest
   // every tensor of the file is read by some operator.
   const auto* ts = m->tensors();
   std::vector<bool> read(ts->size(), false);
+  for (int at : image_constants_) read[static_cast<size_t>(at)] = true;
   for (size_t i = 0; i < want.size(); ++i) {
     const auto* c = ops->Get(static_cast<flatbuffers::uoffset_t>(i))->constants();
     const OpSpec& w = want[i];
@@ -778,6 +812,167 @@ bool Model::verify_operators(const fb::Model* m, const std::vector<BufferRequest
                            " entries claim an arena buffer, the operator list has " +
                            std::to_string(stages) + " stages");
   schedule_ = std::move(want);
+  return true;
+}
+
+// ---- the image network (schema version 4) ------------------------------------------------
+
+bool Model::load_image_network(const fb::Model* m, std::string* error) {
+  image_.reset();
+  image_constants_.clear();
+  const fb::ImageNetwork* net = m->image_network();
+  if (!net) return true;  // the model starts from features
+  const BackboneConfig& bb = cfg_.backbone;
+  if (bb.kind == BackboneKind::kNone)
+    return fail(error, "image network: the configuration has no backbone section");
+  std::unique_ptr<ImageNetworkModel> img(new ImageNetworkModel);
+  if (std::string e = build_image_graph(bb, cfg_.embed_dims, layout_.pad_h, layout_.pad_w, &img->graph);
+      !e.empty())
+    return fail(error, "image network: " + e);
+  const ImageGraph& g = img->graph;
+  if (g.tensors[g.output].h != layout_.feat_h || g.tensors[g.output].w != layout_.feat_w ||
+      g.tensors[g.output].c != cfg_.embed_dims)
+    return fail(error, "image network: its output is not the decoder's feature map");
+  // Activations: one per graph tensor, in order, with the graph's names.
+  const auto* acts = net->activations();
+  if (!acts || acts->size() != g.tensors.size())
+    return fail(error, "image network: " + std::to_string(acts ? acts->size() : 0) +
+                           " activations, the graph has " + std::to_string(g.tensors.size()) + " tensors");
+  ImageNetParams& p = img->params;
+  p.tensors.resize(g.tensors.size());
+  img->float_min.resize(g.tensors.size());
+  img->float_max.resize(g.tensors.size());
+  for (flatbuffers::uoffset_t t = 0; t < acts->size(); ++t) {
+    const fb::ImageActivation* a = acts->Get(t);
+    if (!a || !a->name() || a->name()->str() != g.tensors[t].name)
+      return fail(error, "image network: activation " + std::to_string(t) + " is not the graph's tensor " +
+                             g.tensors[t].name);
+    p.tensors[t].scale = a->scale();
+    p.tensors[t].zero_point = a->zero_point();
+    img->float_min[t] = a->float_min();
+    img->float_max[t] = a->float_max();
+  }
+  p.rgb = bb.rgb;
+  // Operators: one per graph op, in order, with its kind and output name; constants bound by
+  // the names image_op_constants gives, with their dtypes and shapes.
+  const auto* ops = net->operators();
+  if (!ops || ops->size() != g.ops.size())
+    return fail(error, "image network: " + std::to_string(ops ? ops->size() : 0) +
+                           " operators, the graph has " + std::to_string(g.ops.size()));
+  const auto* ts = m->tensors();
+  TensorRef t{this, error};
+  p.ops.resize(g.ops.size());
+  img->multipliers.resize(g.ops.size());
+  for (flatbuffers::uoffset_t i = 0; i < ops->size(); ++i) {
+    const fb::ImageOperator* o = ops->Get(i);
+    const ImageOp& op = g.ops[i];
+    const ImageTensor& x = g.tensors[op.inputs[0]];
+    const ImageTensor& y = g.tensors[op.output];
+    const std::string who = "image operator " + std::to_string(i) + " (" + y.name + ")";
+    if (!o || !o->name() || o->name()->str() != y.name || o->kind() != static_cast<int>(op.kind) ||
+        !o->constants())
+      return fail(error, who + ": the file's operator is not the graph's " +
+                             image_op_kind_name(op.kind) + " " + y.name);
+    const std::vector<std::string> want = image_op_constants(g, i);
+    if (o->constants()->size() != want.size())
+      return fail(error, who + " lists " + std::to_string(o->constants()->size()) + " constants, its kind reads " +
+                             std::to_string(want.size()));
+    for (size_t j = 0; j < want.size(); ++j) {
+      const int32_t at = o->constants()->Get(static_cast<flatbuffers::uoffset_t>(j));
+      if (at < 0 || at >= static_cast<int64_t>(ts->size()))
+        return fail(error, who + ": constant index " + std::to_string(at) + " out of range");
+      if (ts->Get(static_cast<flatbuffers::uoffset_t>(at))->name()->str() != want[j])
+        return fail(error, who + ": constant " + std::to_string(j) + " is not tensor " + want[j]);
+      image_constants_.push_back(at);
+    }
+    t.list = o->constants();
+    t.next = 0;
+    t.who = who;
+    ImageOpParams& v = p.ops[i];
+    auto mults = [&](int n) {
+      const int32_t* mm = static_cast<const int32_t*>(t.get(fb::DType::Int32, {n, 2}));
+      if (!t.ok) return;
+      std::vector<quant::QuantMultiplier>& out = img->multipliers[i];
+      out.resize(n);
+      for (int c = 0; c < n && t.ok; ++c)
+        if (!quant::QuantMultiplier::from_parts(mm[2 * c], mm[2 * c + 1], &out[c]))
+          t.bad("tensor " + t.name + ": invalid requantisation multiplier at channel " + std::to_string(c));
+      v.multiplier = out.data();
+    };
+    auto one_mult = [&](int32_t mult, int32_t shift, quant::QuantMultiplier* out) {
+      if (!quant::QuantMultiplier::from_parts(mult, shift, out))
+        t.bad("tensor " + t.name + ": invalid requantisation multiplier");
+    };
+    switch (op.kind) {
+      case ImageOpKind::kConv:
+      case ImageOpKind::kGate: {
+        const int n = y.c, k = op.kind == ImageOpKind::kConv ? op.kernel * op.kernel * x.c : x.c;
+        v.packed = static_cast<const int8_t*>(t.get(fb::DType::Int8, {n, k}, 8));
+        v.bias = static_cast<const int32_t*>(t.get(fb::DType::Int32, {n}));
+        t.check_bias(v.bias, n);
+        mults(n);
+        if (op.kind == ImageOpKind::kGate) {
+          const int32_t* gp = static_cast<const int32_t*>(t.get(fb::DType::Int32, {5}));
+          if (!t.ok) break;
+          one_mult(gp[0], gp[1], &v.mean_multiplier);
+          v.mean_zero_point = gp[2];
+          one_mult(gp[3], gp[4], &v.out_multiplier);
+        }
+        break;
+      }
+      case ImageOpKind::kAdd:
+      case ImageOpKind::kUpsampleAdd: {
+        const int32_t* dp = static_cast<const int32_t*>(t.get(fb::DType::Int32, {3}));
+        if (!t.ok) break;
+        if (!quant::DualMultiplier::is_valid(dp[0], dp[1], dp[2]))
+          t.bad("tensor " + t.name + ": invalid dual multiplier");
+        v.dual = quant::DualMultiplier{dp[0], dp[1], dp[2]};
+        break;
+      }
+      case ImageOpKind::kMaxPool:
+      case ImageOpKind::kConcat: break;
+    }
+    t.end();
+    if (!t.ok) return false;
+  }
+  // The input table and the step into the decoder's feature tokens.
+  auto whole = [&](int32_t at, const char* name, fb::DType dt, const std::vector<int64_t>& shape) -> const void* {
+    if (at < 0 || at >= static_cast<int64_t>(ts->size()) || ts->Get(static_cast<flatbuffers::uoffset_t>(at))->name()->str() != name) {
+      t.bad(std::string("image network: tensor ") + name + " is not where the network says");
+      return nullptr;
+    }
+    image_constants_.push_back(at);
+    const fb::Tensor* tt = ts->Get(static_cast<flatbuffers::uoffset_t>(at));
+    std::vector<int64_t> s;
+    if (tt->shape()) s.assign(tt->shape()->begin(), tt->shape()->end());
+    uint64_t bytes = dtype_size(dt);
+    for (int64_t d : shape) bytes *= static_cast<uint64_t>(d);
+    if (tt->dtype() != dt || s != shape || !tt->data() || tt->data()->size() != bytes ||
+        reinterpret_cast<uintptr_t>(tt->data()->data()) % 64 != 0) {
+      t.bad(std::string("tensor ") + name + ": expected " + dtype_name(dt) + " " + shape_text(shape));
+      return nullptr;
+    }
+    return tt->data()->data();
+  };
+  p.input_table = static_cast<const int8_t*>(whole(net->input_table(), kImageInputTable, fb::DType::Int8, {3, 256}));
+  const int32_t* tf = static_cast<const int32_t*>(
+      whole(net->to_features(), kImageToFeatures, fb::DType::Int32, {cfg_.embed_dims, 2}));
+  if (!t.ok) return false;
+  img->to_features.resize(cfg_.embed_dims);
+  for (int c = 0; c < cfg_.embed_dims; ++c)
+    if (!quant::QuantMultiplier::from_parts(tf[2 * c], tf[2 * c + 1], &img->to_features[c]))
+      return fail(error, std::string("tensor ") + kImageToFeatures + ": invalid multiplier at channel " +
+                             std::to_string(c));
+  if (std::string e = image_net_params_error(g, p); !e.empty()) return fail(error, "image network: " + e);
+  img->memory = ImageNetRunner::memory(g);
+  if (!img->memory.error.empty()) return fail(error, "image network: " + img->memory.error);
+  if (net->arena_size() != img->memory.arena_bytes || net->scratch_size() != img->memory.scratch_per_worker)
+    return fail(error, "image network: its arena (" + std::to_string(net->arena_size()) + " + " +
+                           std::to_string(net->scratch_size()) + " bytes per worker) is not this runtime's plan (" +
+                           std::to_string(img->memory.arena_bytes) + " + " +
+                           std::to_string(img->memory.scratch_per_worker) + ")");
+  img->calib_images = net->calib_images();
+  image_ = std::move(img);
   return true;
 }
 

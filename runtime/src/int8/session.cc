@@ -11,6 +11,8 @@
 #include <new>
 
 #include "../kernels/int8_kernels.h"
+#include "image_net_int8.h"
+#include "vedet/image_resize.h"
 #include "vedet/geometry.h"
 #include "vedet/int8/schedule.h"
 #include "vedet/thread_pool.h"
@@ -21,6 +23,35 @@ namespace int8 {
 namespace {
 
 uint64_t align64(uint64_t n) { return (n + 63) / 64 * 64; }
+
+// Where a model's image network lives in the session's arena: one camera's backbone
+// activations, then the resized image and the resizer's rows. At offset 0, over the decoder's
+// buffers, when that ends before the features buffer (the only decoder buffer the backbone
+// writes); otherwise after the decoder's arena.
+struct ImageRegion {
+  uint64_t offset = 0, bytes = 0, resized = 0, resize_scratch = 0;
+  uint64_t end() const { return offset + bytes; }
+};
+
+ImageRegion image_region(const Model& m, const CameraImageResizer* resizer) {
+  ImageRegion r;
+  const ImageNetworkModel* img = m.image_network();
+  if (!img) return r;
+  const ImageLayout& l = m.layout();
+  r.resized = align64(static_cast<uint64_t>(l.input_h) * l.input_w * 3);
+  r.resize_scratch = resizer ? align64(resizer->scratch_bytes()) : 0;
+  r.bytes = align64(img->memory.arena_bytes) + r.resized + r.resize_scratch;
+  const uint64_t features = m.buffer_offset(kBufFeatures);
+  r.offset = r.bytes <= features ? 0 : align64(m.arena_size());
+  return r;
+}
+
+// The resizer from the rig's original size, when the model's rig has one.
+bool prepare_resizer(const Model& m, CameraImageResizer* r) {
+  const ImageLayout& l = m.layout();
+  if (!m.image_network() || l.resized_h == 0 || m.original_h() <= 0) return false;
+  return r->prepare(m.original_h(), m.original_w(), l).empty();
+}
 
 // The most this process can hold, and what sets it: the machine's physical memory, or a
 // smaller cgroup (v2) memory limit, address-space or data-size limit (ulimit -v / -d).
@@ -181,6 +212,14 @@ struct Session::Impl {
 
   std::vector<PreparedOp> prepared;  // model->schedule()[i], prepared
 
+  // The image network (models that have one).
+  const ImageNetworkModel* img = nullptr;
+  ImageNetRunner runner;
+  CameraImageResizer resizer;
+  bool can_resize = false;
+  uint8_t* resized = nullptr;
+  uint8_t* resize_scratch = nullptr;
+
   ~Impl() { std::free(owned_arena); }
 
   template <class T>
@@ -200,6 +239,20 @@ struct Session::Impl {
   }
 
   const char* quantize_features(const FrameInput& in);
+  const char* features_from_images(const CameraImages& images, int8_t* tokens);
+  const char* run_frame(const FrameInput& in, bool tokens_ready, Detection* out, int capacity,
+                        int* count, const DumpSink* sink);
+  size_t frame_tokens_bytes() const { return static_cast<size_t>(d.cameras) * d.valid_cells * d.C; }
+
+  // Streams (SessionOptions::stream, 2-frame models with an image network): the feature tokens
+  // of the last ring_slots frames, their times and poses.
+  int ring_slots = 0;
+  int8_t* ring = nullptr;
+  uint64_t ring_stride = 0;
+  std::vector<double> ring_time;
+  std::vector<Mat4> ring_pose, past_e;
+  int64_t seen = 0;
+  bool stream = false;
   const char* past_encoding(const FrameInput& in);
   void prepare();
   void rows_linear(const void* a, int lda, int rows, const BoundLinear& l, void* c, int ldc);
@@ -216,9 +269,51 @@ struct Session::Impl {
 Session::Session() : impl_(new Impl) {}
 Session::~Session() = default;
 
-uint64_t Session::required_arena_bytes(const Model& model, int threads) {
+namespace {
+
+uint64_t scratch_stride_of(const Model& model) {
+  uint64_t s = model.scratch_per_worker();
+  if (const ImageNetworkModel* img = model.image_network())
+    s = std::max<uint64_t>(s, img->memory.scratch_per_worker);
+  return align64(s);
+}
+
+uint64_t activation_bytes(const Model& model) {
+  CameraImageResizer r;
+  const bool resize = prepare_resizer(model, &r);
+  return std::max(align64(model.arena_size()), align64(image_region(model, resize ? &r : nullptr).end()));
+}
+
+// A stream's ring of feature tokens: the current frame and every earlier one the past frame can
+// be (2-frame models with an image network; none otherwise).
+int ring_slots_of(const Model& model) {
+  if (model.config().frames != 2 || !model.image_network()) return 0;
+  const std::array<int, 2>& r = model.config().past_sweep_range;
+  return past_sweep_index(INT32_MAX, r[0], r[1]) + 2;
+}
+
+uint64_t ring_stride_of(const Model& model) {
+  const DecoderDims& d = model.dims();
+  return align64(static_cast<uint64_t>(d.cameras) * d.valid_cells * d.C);
+}
+
+uint64_t ring_bytes(const Model& model, bool stream) {
+  return stream ? static_cast<uint64_t>(ring_slots_of(model)) * ring_stride_of(model) : 0;
+}
+
+}  // namespace
+
+int past_sweep_index(int earlier_frames, int lo, int hi) {
+  if (earlier_frames <= 0) return -1;
+  const int n = std::min(earlier_frames, hi);
+  const int k = lo + (n - lo) / 2;  // int() of the released code: truncation toward zero
+  return std::max(0, std::min(k, earlier_frames - 1));
+}
+
+uint64_t Session::required_arena_bytes(const Model& model, int threads, bool stream) {
   if (threads <= 0) threads = ThreadPool::hardware_threads();
-  return align64(model.arena_size()) + static_cast<uint64_t>(threads) * align64(model.scratch_per_worker());
+  return activation_bytes(model) + ring_bytes(model, stream) +
+         static_cast<uint64_t>(threads) * scratch_stride_of(model);
 }
 
 bool Session::init(const Model& model, const SessionOptions& o, std::string* error) {
@@ -231,7 +326,7 @@ bool Session::init(const Model& model, const SessionOptions& o, std::string* err
     return false;
   }
   s.k = table;
-  const uint64_t need = required_arena_bytes(model, threads);
+  const uint64_t need = required_arena_bytes(model, threads, o.stream);
   if (o.arena) {
     if (reinterpret_cast<uintptr_t>(o.arena) % 64 != 0) {
       *error = "arena must be 64-byte aligned";
@@ -246,9 +341,10 @@ bool Session::init(const Model& model, const SessionOptions& o, std::string* err
   } else {
     // Refused by arithmetic before any allocation when it cannot fit (a board with less memory
     // than the model asks for, or a model file declaring an absurd arena).
-    const std::string parts = " (" + mib(align64(model.arena_size())) + " of activations + " +
+    const std::string parts = " (" + mib(activation_bytes(model) + ring_bytes(model, o.stream)) +
+                              " of activations + " +
                               std::to_string(threads) + " thread(s) x " +
-                              mib(align64(model.scratch_per_worker())) + " of scratch)";
+                              mib(scratch_stride_of(model)) + " of scratch)";
     const char* what = "";
     const uint64_t limit = memory_limit(&what);
     if (need > limit) {
@@ -265,9 +361,28 @@ bool Session::init(const Model& model, const SessionOptions& o, std::string* err
   }
   s.model = &model;
   s.d = model.dims();
-  s.scratch = s.arena + align64(model.arena_size());
-  s.scratch_stride = align64(model.scratch_per_worker());
+  s.ring_slots = o.stream ? ring_slots_of(model) : 0;
+  s.ring_stride = ring_stride_of(model);
+  s.ring = reinterpret_cast<int8_t*>(s.arena + activation_bytes(model));
+  s.ring_time.assign(static_cast<size_t>(s.ring_slots), 0.0);
+  s.ring_pose.assign(static_cast<size_t>(s.ring_slots), Mat4{});
+  s.past_e.assign(static_cast<size_t>(model.cameras()), Mat4{});
+  s.seen = 0;
+  s.stream = o.stream;
+  s.scratch = s.arena + activation_bytes(model) + ring_bytes(model, o.stream);
+  s.scratch_stride = scratch_stride_of(model);
   s.pool.reset(new ThreadPool(threads));
+  s.img = model.image_network();
+  if (s.img) {
+    s.can_resize = prepare_resizer(model, &s.resizer);
+    const ImageRegion r = image_region(model, s.can_resize ? &s.resizer : nullptr);
+    uint8_t* base = s.arena + r.offset;
+    const ImageLayout& l = model.layout();
+    s.runner.bind(&s.img->graph, &s.img->params, l.input_h, l.input_w, s.k, s.pool.get(), base,
+                  s.scratch, s.scratch_stride);
+    s.resized = base + align64(s.img->memory.arena_bytes);
+    s.resize_scratch = s.resized + r.resized;
+  }
   s.feat = s.buf<int8_t>(kBufFeatures);
   s.kp_past = s.buf<int8_t>(kBufKeyPosPast);
   s.cam_bias = s.buf<int32_t>(kBufCamBias);
@@ -373,6 +488,54 @@ const char* Session::Impl::quantize_features(const FrameInput& in) {
   });
   if (bad == 0) return "features: non-finite value (NaN or Inf)";
   if (bad == 1) return "prev-features: non-finite value (NaN or Inf)";
+  return nullptr;
+}
+
+// Entry from camera images: per camera the image (resized and cropped when it comes at the
+// rig's original size) through the int8 backbone and neck, whose output is requantised channel
+// by channel into the frame's feature tokens (padding cells dropped).
+const char* Session::Impl::features_from_images(const CameraImages& images, int8_t* tokens) {
+  const ImageLayout& l = model->layout();
+  const bool input_size = images.height == l.input_h && images.width == l.input_w;
+  const bool original = can_resize && images.height == model->original_h() &&
+                        images.width == model->original_w();
+  if (!input_size && !original)
+    return can_resize ? "images: each must be the rig's original size or the network input size"
+                      : "images: each must be the network input size";
+  const int64_t stride = images.row_stride ? images.row_stride : 3 * static_cast<int64_t>(images.width);
+  if (stride < 3 * static_cast<int64_t>(images.width)) return "images: row stride below 3 x width";
+  for (int cam = 0; cam < d.cameras; ++cam)
+    if (!images.bgr[cam]) return "images: missing camera image";
+  const ImageGraph& g = img->graph;
+  const int out_t = g.output;
+  const ImageTensorQuant& qo = img->params.tensors[static_cast<size_t>(out_t)];
+  const ActQuant fq = model->features_quant();
+  const int C = d.C, nv = d.valid_cells;
+  const int32_t* valid = model->valid_cells();
+  const quant::QuantMultiplier* tf = img->to_features.data();
+  for (int cam = 0; cam < d.cameras; ++cam) {
+    const uint8_t* src = images.bgr[cam];
+    int64_t src_stride = stride;
+    if (!input_size) {
+      resizer.run(src, stride, resized, 3 * static_cast<int64_t>(l.input_w), resize_scratch);
+      src = resized;
+      src_stride = 3 * static_cast<int64_t>(l.input_w);
+    }
+    runner.run_camera(src, src_stride);
+    int ld = 0;
+    const int8_t* y = runner.tensor(out_t, &ld);
+    int8_t* dst = tokens + static_cast<size_t>(cam) * nv * C;
+    const int32_t zo = qo.zero_point, zf = fq.zero_point;
+    pool->parallel_for(ceil_div(nv, kTokenRowBlock), [&](int task, int) {
+      const int i1 = std::min(nv, (task + 1) * kTokenRowBlock);
+      for (int i = task * kTokenRowBlock; i < i1; ++i) {
+        const int8_t* v = y + static_cast<size_t>(valid[i]) * ld;
+        int8_t* tok = dst + static_cast<size_t>(i) * C;
+        for (int c = 0; c < C; ++c)
+          tok[c] = static_cast<int8_t>(quant::requantize_clamped(v[c] - zo, tf[c], zf, -128, 127));
+      }
+    });
+  }
   return nullptr;
 }
 
@@ -622,15 +785,98 @@ void Session::Impl::heads(const PreparedOp& op, float velocity_divisor) {
 
 const char* Session::run(const FrameInput& in, Detection* out, int capacity, int* count,
                          const DumpSink* sink) {
+  if (!impl_->model) return "session not initialised";
+  return impl_->run_frame(in, false, out, capacity, count, sink);
+}
+
+namespace {
+
+// The inverse of a rigid transform.
+Mat4 rigid_inverse(const Mat4& a) {
+  Mat4 r{};
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) r[i][j] = a[j][i];
+  for (int i = 0; i < 3; ++i) r[i][3] = -(r[i][0] * a[0][3] + r[i][1] * a[1][3] + r[i][2] * a[2][3]);
+  r[3][3] = 1;
+  return r;
+}
+
+}  // namespace
+
+void Session::start_scene() { impl_->seen = 0; }
+
+const char* Session::run_stream(const StreamFrame& f, Detection* out, int capacity, int* count,
+                                const DumpSink* sink) {
   Impl& s = *impl_;
   if (!s.model) return "session not initialised";
   if (count) *count = 0;
-  const DecoderDims& d = s.d;
+  if (!s.img) return "images: this model has no image network (convert it with --calib-images)";
+  if (!s.stream) return "stream: the session was not initialised for streams (SessionOptions::stream)";
+  if (!f.images.bgr) return "images: missing";
+  FrameInput in;
+  if (s.d.frames == 1) {
+    in.images = f.images;
+    return s.run_frame(in, false, out, capacity, count, sink);
+  }
+  if (!f.lidar2global) return "stream: the frame's pose (lidar2global) is missing";
+  if (!std::isfinite(f.timestamp)) return "stream: the frame's timestamp is not a number";
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j)
+      if (!std::isfinite((*f.lidar2global)[i][j])) return "stream: non-finite pose";
+  const int slots = s.ring_slots;
+  if (s.seen > 0 && !(f.timestamp > s.ring_time[static_cast<size_t>((s.seen - 1) % slots)]))
+    return "stream: timestamps must increase within a scene (start_scene() begins another)";
+  const int slot = static_cast<int>(s.seen % slots);
+  int8_t* cur = s.ring + static_cast<uint64_t>(slot) * s.ring_stride;
+  if (const char* e = s.features_from_images(f.images, cur)) return e;
+  s.ring_time[static_cast<size_t>(slot)] = f.timestamp;
+  s.ring_pose[static_cast<size_t>(slot)] = *f.lidar2global;
+  const std::array<int, 2>& range = s.model->config().past_sweep_range;
+  const int k = past_sweep_index(static_cast<int>(std::min<int64_t>(s.seen, INT32_MAX)), range[0], range[1]);
+  const size_t bytes = s.frame_tokens_bytes();
+  std::memcpy(s.feat, cur, bytes);
+  const std::vector<Mat4>& cams = s.model->cam2lidar();
+  if (k < 0) {
+    // The scene's first frame: the current images stand in for the past, (lo + hi) / 2 sweeps
+    // of 0.083 s earlier (the released pipeline's pad_empty_sweeps).
+    std::memcpy(s.feat + bytes, cur, bytes);
+    for (int c = 0; c < s.d.cameras; ++c) s.past_e[static_cast<size_t>(c)] = cams[static_cast<size_t>(c)];
+    in.mean_dt = (range[0] + range[1]) / 2.0 * 0.083;
+  } else {
+    const int ps = static_cast<int>((s.seen - (k + 1)) % slots);
+    std::memcpy(s.feat + bytes, s.ring + static_cast<uint64_t>(ps) * s.ring_stride, bytes);
+    const Mat4 cur_from_past = mat4_mul(rigid_inverse(*f.lidar2global), s.ring_pose[static_cast<size_t>(ps)]);
+    for (int c = 0; c < s.d.cameras; ++c)
+      s.past_e[static_cast<size_t>(c)] = mat4_mul(cur_from_past, cams[static_cast<size_t>(c)]);
+    in.mean_dt = f.timestamp - s.ring_time[static_cast<size_t>(ps)];
+  }
+  ++s.seen;
+  in.past_cam2lidar = s.past_e.data();
+  in.past_cameras = s.d.cameras;
+  return s.run_frame(in, true, out, capacity, count, sink);
+}
+
+// tokens_ready: the feature tokens of both frames are in the features buffer already (streams).
+const char* Session::Impl::run_frame(const FrameInput& in, bool tokens_ready, Detection* out,
+                                     int capacity, int* count, const DumpSink* sink) {
+  Impl& s = *this;
+  if (count) *count = 0;
   const ModelConfig& cfg = s.model->config();
-  if (!in.features) return "features: missing";
+  const bool from_images = in.images.bgr != nullptr;
+  if (tokens_ready) {
+  } else if (from_images) {
+    if (!s.img) return "images: this model has no image network (convert it with --calib-images)";
+    if (in.features || in.prev_features) return "images and features: give one source of the frame";
+    if (d.frames == 2 && !in.prev_images.bgr) return "a 2-frame model needs the past frame's images";
+  } else if (in.prev_images.bgr) {
+    return "prev-images: the current frame is given as features";
+  } else if (!in.features) {
+    return "features: missing";
+  }
   if (!out || capacity < cfg.max_num || !count) return "detections: output capacity below max_num";
   if (d.frames == 2) {
-    if (!in.prev_features) return "a 2-frame model needs the past frame's features";
+    if (!from_images && !tokens_ready && !in.prev_features)
+      return "a 2-frame model needs the past frame's features";
     if (!in.past_cam2lidar || in.past_cameras != d.cameras)
       return "motion: expected one past extrinsic per camera";
     if (!(in.mean_dt > 0) || !std::isfinite(in.mean_dt))
@@ -646,7 +892,14 @@ const char* Session::run(const FrameInput& in, Detection* out, int capacity, int
     if (sp.dumps_only && !every_layer) continue;
     switch (sp.kind) {
       case OpKind::kQuantizeFeatures:
-        if (const char* e = s.quantize_features(in)) return e;
+        if (tokens_ready) {
+        } else if (from_images) {
+          if (const char* e = s.features_from_images(in.images, s.feat)) return e;
+          if (d.frames == 2)
+            if (const char* e = s.features_from_images(in.prev_images, s.feat + s.frame_tokens_bytes())) return e;
+        } else if (const char* e = s.quantize_features(in)) {
+          return e;
+        }
         break;
       case OpKind::kPastEncoding:
         if (const char* e = s.past_encoding(in)) return e;

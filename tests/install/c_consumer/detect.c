@@ -1,10 +1,13 @@
 /* A C program using an installed vedet-rt through its C API (libvedet.so): loads an int8 model,
- * runs one frame from raw float32 inputs, prints the detections one per line.
+ * runs one frame from raw float32 features or raw 8-bit camera images, prints the detections
+ * one per line.
  *
  *   detect MODEL FEATURES.f32 [PREV_FEATURES.f32 PAST_CAM2LIDAR.txt MEAN_DT]
+ *   detect MODEL --images HEIGHT WIDTH CAMERA.bgr...      (single-frame models)
  *
  * FEATURES: [cameras, C, H, W] float32, native byte order, no header. PAST_CAM2LIDAR: cameras x
- * 16 numbers (row-major 4x4), whitespace-separated. Output per detection:
+ * 16 numbers (row-major 4x4), whitespace-separated. CAMERA.bgr: HEIGHT x WIDTH x 3 bytes (B, G,
+ * R), one file per camera in rig order. Output per detection:
  * "label score x y z w l h yaw vx vy" with 9 significant digits. */
 #include <stdio.h>
 #include <stdlib.h>
@@ -30,7 +33,75 @@ static float* read_floats(const char* path, size_t n) {
   return v;
 }
 
+static unsigned char* read_bytes(const char* path, size_t n) {
+  FILE* f = fopen(path, "rb");
+  if (!f) {
+    fprintf(stderr, "detect: %s: cannot open\n", path);
+    return NULL;
+  }
+  unsigned char* v = malloc(n);
+  const size_t got = v ? fread(v, 1, n, f) : 0;
+  const int extra = fgetc(f) != EOF;
+  fclose(f);
+  if (got != n || extra) {
+    fprintf(stderr, "detect: %s: expected exactly %zu bytes\n", path, n);
+    free(v);
+    return NULL;
+  }
+  return v;
+}
+
+static void print_detections(const vedet_model* model, const vedet_detection* det, int count) {
+  for (int i = 0; i < count; ++i) {
+    const vedet_detection* d = &det[i];
+    printf("%s %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n",
+           vedet_model_class_name(model, d->label), d->score, d->center[0], d->center[1],
+           d->center[2], d->size[0], d->size[1], d->size[2], d->yaw, d->velocity[0],
+           d->velocity[1]);
+  }
+}
+
+/* detect MODEL --images H W CAMERA.bgr...: the session's arena from the library. */
+static int detect_images(int argc, char** argv) {
+  char err[256];
+  vedet_model* model = NULL;
+  if (vedet_model_load_file(argv[1], &model, err, sizeof err) != VEDET_OK) {
+    fprintf(stderr, "detect: %s\n", err);
+    return 1;
+  }
+  vedet_model_info info;
+  vedet_model_get_info(model, &info);
+  const int h = atoi(argv[3]), w = atoi(argv[4]);
+  if (!info.images || info.frames != 1 || argc != 5 + info.cameras || h <= 0 || w <= 0) {
+    fprintf(stderr, "detect: --images needs a single-frame model with an image network and %d "
+            "camera files\n", info.cameras);
+    return 2;
+  }
+  const unsigned char* images[64];
+  for (int c = 0; c < info.cameras; ++c)
+    if (!(images[c] = read_bytes(argv[5 + c], (size_t)h * w * 3))) return 1;
+  vedet_session* session = NULL;
+  if (vedet_session_create(model, 1, NULL, 0, &session, err, sizeof err) != VEDET_OK) {
+    fprintf(stderr, "detect: %s\n", err);
+    return 1;
+  }
+  vedet_detection* det = calloc((size_t)info.max_detections, sizeof(vedet_detection));
+  int count = 0;
+  if (vedet_session_run_images(session, images, NULL, h, w, 0, NULL, 0, det, info.max_detections,
+                               &count, err, sizeof err) != VEDET_OK) {
+    fprintf(stderr, "detect: %s\n", err);
+    return 1;
+  }
+  print_detections(model, det, count);
+  vedet_session_free(session);
+  vedet_model_free(model);
+  free(det);
+  for (int c = 0; c < info.cameras; ++c) free((void*)images[c]);
+  return 0;
+}
+
 int main(int argc, char** argv) {
+  if (argc >= 5 && strcmp(argv[2], "--images") == 0) return detect_images(argc, argv);
   if (argc != 3 && argc != 6) {
     fprintf(stderr, "usage: detect MODEL FEATURES.f32 [PREV.f32 PAST_CAM2LIDAR.txt MEAN_DT]\n");
     return 2;
@@ -84,13 +155,7 @@ int main(int argc, char** argv) {
     fprintf(stderr, "detect: %s\n", err);
     return 1;
   }
-  for (int i = 0; i < count; ++i) {
-    const vedet_detection* d = &det[i];
-    printf("%s %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n",
-           vedet_model_class_name(model, d->label), d->score, d->center[0], d->center[1],
-           d->center[2], d->size[0], d->size[1], d->size[2], d->yaw, d->velocity[0],
-           d->velocity[1]);
-  }
+  print_detections(model, det, count);
   vedet_session_free(session);
   vedet_model_free(model);
   free(det);

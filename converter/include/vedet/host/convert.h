@@ -7,9 +7,21 @@
 
 namespace vedet {
 
+// One calibration frame's camera images, read by the caller: one per camera in rig order, BGR,
+// at the network input size (after the rig's resize and crop), rows of 3 x input width bytes.
+struct CalibrationImages {
+  std::string name;  // for messages (e.g. the directory)
+  std::vector<std::vector<uint8_t>> bgr;
+};
+
 struct ConvertOptions {
   std::string checkpoint, config, rig, out;
   std::vector<std::string> calib, calib_prev, calib_motion;  // one per calibration frame
+  // Camera images instead of features (a configuration with a backbone section): the int8
+  // backbone and neck go into the model file too, calibrated on these images, and the decoder
+  // is calibrated on the features the float backbone makes of them. calib_prev_images: the past
+  // frames of a 2-frame model (calib_motion as with features).
+  std::vector<CalibrationImages> calib_images, calib_prev_images;
   std::string method = "mse";  // minmax | percentile[:P] | mse | entropy
   int threads = 0;                          // float path threads during calibration
   int softmax_prob_one = 32767;             // e_j at the row maximum (quant/softmax.h)
@@ -42,6 +54,16 @@ struct ActivationSummary {
   double min = 0, max = 0;
 };
 
+// The image network in the summary.
+struct ImageNetSummary {
+  int tensors = 0, operators = 0;
+  uint64_t weight_bytes = 0;       // int8 weights, int32 biases and multipliers
+  uint64_t arena_bytes = 0;        // one camera's activations
+  uint64_t scratch_per_worker = 0;
+  int64_t multiply_adds = 0;       // per camera
+  std::vector<ActivationSummary> activations;
+};
+
 struct ConvertSummary {
   uint64_t file_bytes = 0;
   uint64_t weight_bytes = 0;       // int8 weights and int32 biases
@@ -56,6 +78,8 @@ struct ConvertSummary {
   double smooth_alpha = 0;              // 0: no smoothing
   double smooth_min = 1, smooth_max = 1;  // the range of the factors s[c]
   double seconds = 0;
+  bool images = false;  // the model has an image network
+  ImageNetSummary image;
 };
 
 // Throws vedet::Error naming the file and the problem.

@@ -12,6 +12,10 @@ namespace vedet {
 
 struct DriftFiles {
   std::string model, checkpoint, config, rig, features, prev_features, motion;
+  // Or the frame as camera images (a model with an image network), read by the caller: per
+  // camera BGR at the network input size, rows of 3 x input width bytes; the names for messages.
+  std::vector<std::vector<uint8_t>> images, prev_images;
+  std::string images_name, prev_images_name;
 };
 
 // Accumulates the agreement of a float reference x and its int8 counterpart y.
@@ -43,6 +47,9 @@ struct DriftResult {
   ModelConfig cfg;
   std::vector<TensorDrift> outputs;  // the dump tensors (docs/formats.md), per layer
   std::vector<TensorDrift> stages;   // every quantised activation, per layer
+  // From images: every tensor of the image network (its graph's names), pooled over the
+  // cameras (and frames); then "features" in `stages` is the decoder's entry from images.
+  std::vector<TensorDrift> image_stages;
   DetectionDrift detections;
   std::vector<Detection> float_detections, int8_detections;
   double float_ms = 0, int8_ms = 0;

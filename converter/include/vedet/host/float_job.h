@@ -6,6 +6,7 @@
 #include "vedet/float/decoder.h"
 #include "vedet/float/image_net.h"
 #include "vedet/host/inputs.h"
+#include "vedet/host/tensor_map.h"
 
 namespace vedet {
 
@@ -26,6 +27,18 @@ struct FloatJob {
   Motion motion;
   fp::FrameInput input() const;
 };
+
+// The image network of a configuration's backbone section for a rig, with its weights from
+// the checkpoint's img_backbone.* / img_neck.* keys (throws vedet::Error naming the file: no
+// backbone section, a rig whose padded input does not give the decoder's feature map, a
+// missing key or a wrong shape).
+struct ImageNetParts {
+  ImageGraph graph;
+  fp::ImageNetWeights weights;
+};
+ImageNetParts image_net_parts(const TensorMap& tensors, const ModelConfig& cfg, const Rig& rig,
+                              const std::string& config_path, const std::string& rig_path,
+                              const std::string& checkpoint_path);
 
 // Loads and checks every file (each failure names its file). threads 0 = all cores.
 FloatJob load_float_job(const FloatJobFiles& files, const fp::FloatOptions& options);

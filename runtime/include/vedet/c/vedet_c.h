@@ -48,6 +48,9 @@ typedef struct {
   int num_classes;
   int max_detections; /* capacity vedet_session_run needs */
   size_t arena_bytes_1thread;
+  int images;         /* 1: the model has an image network (vedet_session_run_images) */
+  int input_h, input_w;        /* the network input size (camera images after resize and crop) */
+  int original_h, original_w;  /* the rig's camera image size (0 when the rig has none) */
 } vedet_model_info;
 
 /* The version of the library: "0.1.0 (git 0123456789ab)" (static storage). */
@@ -103,6 +106,36 @@ const char* vedet_backend_name(int i, int* available);
 int vedet_session_run(vedet_session* session, const float* features, const float* prev_features,
                       const double* past_cam2lidar, double mean_dt, vedet_detection* out,
                       int capacity, int* count, char* err, size_t err_size);
+
+/* One frame as camera images (a model with an image network: info.images = 1): images holds
+ * one pointer per camera in rig order, each 8-bit B, G, R interleaved, height x width either
+ * the rig's original size (then resized and cropped as the released test pipeline does: PIL's
+ * bicubic resize, bottom crop) or the network input size, rows row_stride bytes apart (0: 3 *
+ * width). prev_images: the past frame's, same size (2-frame models; NULL otherwise); the rest
+ * as vedet_session_run. Integer-only from the pixels to the head accumulators. */
+int vedet_session_run_images(vedet_session* session, const unsigned char* const* images,
+                             const unsigned char* const* prev_images, int height, int width,
+                             size_t row_stride, const double* past_cam2lidar, double mean_dt,
+                             vedet_detection* out, int capacity, int* count, char* err,
+                             size_t err_size);
+
+/* Streams: a session fed every camera frame of a scene in order (a 2-frame model with an image
+ * network keeps the feature tokens of the frames it pairs later frames with, in its arena; the
+ * past frame of each is picked as the released test pipeline picks its camera sweep: see
+ * docs/inference.md). vedet_session_arena_bytes_stream: the arena such a session needs. */
+size_t vedet_session_arena_bytes_stream(const vedet_model* model, int threads);
+int vedet_session_create_stream(const vedet_model* model, int threads, void* arena,
+                                size_t arena_bytes, vedet_session** session, char* err,
+                                size_t err_size);
+/* One frame of the stream: its camera images as vedet_session_run_images takes them, its
+ * timestamp (seconds, increasing within a scene) and lidar2global (16 doubles, row-major 4x4:
+ * the lidar frame's pose in the world; ignored by single-frame models). */
+int vedet_session_run_stream(vedet_session* session, const unsigned char* const* images, int height,
+                             int width, size_t row_stride, double timestamp,
+                             const double* lidar2global, vedet_detection* out, int capacity,
+                             int* count, char* err, size_t err_size);
+/* The next vedet_session_run_stream begins a scene (no earlier frames). */
+void vedet_session_start_scene(vedet_session* session);
 
 #ifdef __cplusplus
 }

@@ -13,6 +13,7 @@
 #pragma once
 #include <cstddef>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <unordered_map>
 #include <vector>
@@ -40,11 +41,15 @@ struct Model;
 
 namespace int8 {
 
+struct ImageNetworkModel;  // runtime/src/int8/image_net_int8.h
+
 // Version of the file layout this runtime reads; files with a larger version are refused, and
 // so are files older than kOldestSchemaVersion (layout 1: a memory plan whose lifetimes were
 // not the operator schedule's; layout 2: constants looked up by name, not listed by the
 // operators), with a line that says to convert again.
-constexpr uint32_t kSchemaVersion = 3;
+// Version 4 added the image backbone and neck (Model::image_network(); optional, so version 3
+// files, which start from features, still load).
+constexpr uint32_t kSchemaVersion = 4;
 constexpr uint32_t kOldestSchemaVersion = 3;
 
 // FNV-1a 64 over the rig as the converter used it (sizes and every camera's intrinsics as used
@@ -154,7 +159,8 @@ struct PastEncodingOps {
 
 class Model {
  public:
-  Model() = default;
+  Model();
+  ~Model();
   Model(const Model&) = delete;
   Model& operator=(const Model&) = delete;
 
@@ -208,6 +214,10 @@ class Model {
   // s[i mod C] for "features", "key_pos_cur" and "key_pos_past" of a smoothed model, else 1.
   double stage_unsmooth(const std::string& name, size_t i) const;
 
+  // The int8 image backbone and neck (camera images in), or nullptr for a model that starts
+  // from features.
+  const ImageNetworkModel* image_network() const { return image_.get(); }
+
   std::string calibration_method() const { return calib_method_; }
   int calibration_frames() const { return calib_frames_; }
 
@@ -217,6 +227,7 @@ class Model {
   bool prepare(std::string* error);
   bool verify_operators(const fb::Model* m, const std::vector<BufferRequest>& plan,
                         std::string* error);
+  bool load_image_network(const fb::Model* m, std::string* error);
 
   const fb::Model* root_ = nullptr;
   ModelConfig cfg_;
@@ -243,6 +254,8 @@ class Model {
   const float* token_smooth_ = nullptr;
   std::string calib_method_;
   int calib_frames_ = 0;
+  std::unique_ptr<ImageNetworkModel> image_;
+  std::vector<int> image_constants_;  // tensors the image network reads
 };
 
 // A model file mapped read-only (page aligned), for Model::load.
