@@ -21,7 +21,7 @@ def cpu_model():
 def short_name(name):
     if name.endswith("/real_time"):
         name = name[: -len("/real_time")]
-    return "/".join(p for p in name.split("/") if not p.startswith("min_time:"))
+    return "/".join(p for p in name.split("/") if not p.startswith(("min_time:", "iterations:")))
 
 
 def bench_rows(path, aggregate="median"):
@@ -283,6 +283,38 @@ def main():
             p(f"| {shape} | {count} | " + " | ".join(cells) + " |")
         p("| **all convolutions of one camera, ms** | | " +
           " | ".join(f"{total[be]:.0f}" for be in backends) + " |")
+        p("")
+
+    # ---- the whole image backbone
+    bbf = {int(n.split(":")[-1]): b for n, b in B.items() if n.startswith("BM_ImageBackbone/float/")}
+    bbi = {}
+    for n, b in B.items():
+        if n.startswith("BM_ImageBackbone/int8/"):
+            bbi[int(n.split(":")[-1])] = (n.split("/")[2], b)
+    if bbf and bbi:
+        p("## The whole image backbone (V-99-eSE + CPFPN, one 640x1600 camera)")
+        p("")
+        p("Random He-scaled weights and a smooth random image (`BM_ImageBackbone`): the float path "
+          "(`FloatImageNet`) and the int8 image network (`Int8ImageNet`, the best backend, quantised "
+          "from the float path's ranges on the same image); 339.85 G multiply-adds per camera, a "
+          "frame is six cameras, one camera at a time.")
+        p("")
+        p("| threads | float ms / camera | int8 ms / camera | int8 / float | int8 GOPS (of peak) | "
+          "float s / frame | int8 s / frame |")
+        p("|---|---|---|---|---|---|---|")
+        for t in sorted(bbf):
+            if t not in bbi:
+                continue
+            be, bi = bbi[t]
+            fm, im = ms_of(bbf[t]), ms_of(bi)
+            g = bi["GOPS"] / 1e9
+            pk = peaks.get(be)
+            p(f"| {t} | {fm:.0f} | {im:.0f} ({be}) | {fm / im:.2f}x | {g:.0f}"
+              f" ({pct(g / (pk * t)) if pk else '-'} of {t} x peak) | {6 * fm / 1e3:.2f} | {6 * im / 1e3:.2f} |")
+        if 1 in bbi and 2 in bbi:
+            p("")
+            p(f"Two threads against one: int8 {ms_of(bbi[1][1]) / ms_of(bbi[2][1]):.2f}x, float "
+              f"{ms_of(bbf[1]) / ms_of(bbf[2]):.2f}x.")
         p("")
 
     # ---- attention

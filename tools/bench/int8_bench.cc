@@ -17,8 +17,12 @@
 #include <string>
 #include <vector>
 
+#include "../../converter/convert/image_quant.h"
+#include "../../runtime/src/int8/image_net_int8.h"
 #include "../../runtime/src/int8/image_ops.h"
 #include "../../runtime/src/kernels/int8_kernels.h"
+#include "vedet/float/image_net.h"
+#include "vedet/host/random_weights.h"
 #include "vedet/image_graph.h"
 #include "peak.h"
 #include "vedet/int8/model.h"
@@ -319,6 +323,77 @@ void register_image_convs() {
     }
 }
 
+// The whole V-99-eSE + CPFPN backbone on one 640x1600 camera: random He-scaled weights, a
+// smooth random image; the float path (FloatImageNet) and the int8 image network of the best
+// backend this CPU runs (quantised from the float path's ranges on the same image), at 1 and 2
+// threads. Built on first use (one float run to calibrate). A frame is six cameras.
+struct BackboneCase {
+  BackboneConfig bb;
+  ImageGraph g;
+  fp::ImageNetWeights w;
+  int8::ImageNetQuant q;
+  std::vector<uint8_t> image;
+  int h = 640, w_px = 1600;
+};
+
+const BackboneCase& backbone_case() {
+  static const BackboneCase* c = [] {
+    auto* k = new BackboneCase;
+    k->bb.kind = BackboneKind::kVoVNetCP;
+    k->bb.spec = "V-99-eSE";
+    k->bb.mean = {103.530, 116.280, 123.675};
+    k->bb.std = {57.375, 57.120, 58.395};
+    if (!build_image_graph(k->bb, 256, k->h, k->w_px, &k->g).empty()) std::abort();
+    k->w = random_model::random_image_weights(k->g, 7, 0.1f);
+    std::mt19937 rng(5);
+    std::uniform_int_distribution<int> u(0, 255);
+    const int gh = k->h / 16 + 1, gw = k->w_px / 16 + 1;
+    std::vector<int> grid(static_cast<size_t>(gh) * gw * 3);
+    for (int& v : grid) v = u(rng);
+    k->image.resize(static_cast<size_t>(k->h) * k->w_px * 3);
+    for (int y = 0; y < k->h; ++y)
+      for (int x = 0; x < k->w_px; ++x)
+        for (int ch = 0; ch < 3; ++ch)
+          k->image[(static_cast<size_t>(y) * k->w_px + x) * 3 + ch] = static_cast<uint8_t>(
+              std::min(255, std::max(0, grid[(static_cast<size_t>(y / 16) * gw + x / 16) * 3 + ch] + u(rng) / 16 - 8)));
+    fp::FloatOptions o;
+    o.threads = 2;
+    fp::FloatImageNet net(k->bb, k->g, k->w, k->h, k->w_px, o);
+    ImageRangeObserver ranges(k->g.tensors.size());
+    std::vector<float> out(static_cast<size_t>(k->g.tensors[k->g.output].numel()));
+    net.run({{k->image.data(), k->h, k->w_px, 3LL * k->w_px}}, out.data(), &ranges);
+    k->q = quantize_image_net(k->g, k->bb, k->w, ranges);
+    return k;
+  }();
+  return *c;
+}
+
+void register_image_backbone() {
+  for (int threads : {1, 2}) {
+    const std::string fname = "BM_ImageBackbone/float/threads:" + std::to_string(threads);
+    benchmark::RegisterBenchmark(fname.c_str(), [threads](benchmark::State& st) {
+      const BackboneCase& c = backbone_case();
+      fp::FloatOptions o;
+      o.threads = threads;
+      fp::FloatImageNet net(c.bb, c.g, c.w, c.h, c.w_px, o);
+      std::vector<float> out(static_cast<size_t>(c.g.tensors[c.g.output].numel()));
+      for (auto _ : st) net.run({{c.image.data(), c.h, c.w_px, 3LL * c.w_px}}, out.data());
+      set_gops(st, 2.0 * static_cast<double>(c.g.multiply_adds()));
+      st.SetLabel(std::string("V-99-eSE + CPFPN, 640x1600, ") + std::to_string(net.threads()) + " threads");
+    })->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+    const Int8Kernels* k = backends_here().front();
+    const std::string iname = std::string("BM_ImageBackbone/int8/") + k->name + "/threads:" + std::to_string(threads);
+    benchmark::RegisterBenchmark(iname.c_str(), [threads, k](benchmark::State& st) {
+      const BackboneCase& c = backbone_case();
+      int8::Int8ImageNet net(c.g, c.q, c.h, c.w_px, *k, threads);
+      for (auto _ : st) net.run_camera(c.image.data(), 3LL * c.w_px);
+      set_gops(st, 2.0 * static_cast<double>(c.g.multiply_adds()));
+      st.counters["arena_MB"] = static_cast<double>(net.arena_bytes()) / 1e6;
+      st.SetLabel("V-99-eSE + CPFPN, 640x1600");
+    })->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(4);
+  }
+}
+
 void register_peaks() {
   for (const PeakLoop& l : peak_loops()) {
     const std::string name = std::string("BM_Int8Peak/") + l.backend;
@@ -446,6 +521,7 @@ void register_int8_benchmarks(const Int8BenchShapes& shapes, const std::string& 
   register_attention(shapes);
   register_add_norm(shapes);
   register_image_convs();
+  register_image_backbone();
   if (!model_path.empty()) register_decoder(model_path);
 }
 
