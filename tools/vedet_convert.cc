@@ -17,6 +17,7 @@ const char kUsage[] =
     "                      --calib-images DIR... [--calib-prev-images DIR...])\n"
     "                     [--calib-motion MOTION.json...]\n"
     "                     [--calib-method minmax|percentile[:P]|mse|entropy]\n"
+    "                     [--image-calib-method minmax|percentile[:P]|mse|entropy]\n"
     "                     [--qk-bits 8|13] [--weight-rounding nearest|gptq]\n"
     "                     [--int16 GROUP,...|none] [--smooth ALPHA]\n"
     "                     [--softmax-prob-bits 8|16] [--threads N] [--quiet]\n"
@@ -29,7 +30,8 @@ const char kUsage[] =
     "configuration's backbone section, the checkpoint's img_backbone.* and img_neck.* keys),\n"
     "calibrated on those images, and the decoder is calibrated on the features the float\n"
     "backbone makes of them; the model then runs from camera images (vedet-run).\n"
-    "Default calibration: mse, weight rounding gptq. --qk-bits:\n"
+    "Default calibration: mse (the image network: minmax, --image-calib-method), weight\n"
+    "rounding gptq. --qk-bits:\n"
     "attention queries and keys in int8, or 13-bit in int16 (the default; docs/quantization.md\n"
     "has the measurements). --int16: the tensor groups kept in int16 where int8 loses\n"
     "accuracy, replacing the default list: box-hidden (the box branch's hidden activations;\n"
@@ -45,7 +47,7 @@ const char kUsage[] =
 int run(int argc, char** argv) {
   using vedet::cli::Args;
   const Args a(argc, argv,
-               {"checkpoint", "config", "rig", "out", "calib-method", "threads",
+               {"checkpoint", "config", "rig", "out", "calib-method", "image-calib-method", "threads",
                 "softmax-prob-bits", "qk-bits", "weight-rounding", "int16", "smooth"},
                {"calib", "calib-prev", "calib-motion", "calib-images", "calib-prev-images"}, {"quiet"});
   if (a.help()) {
@@ -101,6 +103,9 @@ int run(int argc, char** argv) {
   o.calib_prev = a.all("calib-prev");
   o.calib_motion = a.all("calib-motion");
   o.method = a.get("calib-method", o.method);
+  o.image_method = a.get("image-calib-method", o.image_method);
+  if (a.has("image-calib-method") && !a.has("calib-images"))
+    throw vedet::cli::UsageError{"--image-calib-method belongs to --calib-images"};
   o.threads = a.get_int("threads", 0);
   const int bits = a.get_int("softmax-prob-bits", 16);
   if (bits != 8 && bits != 16) throw vedet::cli::UsageError{"--softmax-prob-bits must be 8 or 16"};

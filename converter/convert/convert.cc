@@ -503,6 +503,7 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     if (opt.progress) opt.progress(s);
   };
   const Method method = parse_method(opt.method);
+  const Method image_method = parse_method(opt.image_method);
   const bool from_images = !opt.calib_images.empty();
   if (from_images && (!opt.calib.empty() || !opt.calib_prev.empty()))
     throw Error("--calib-images and --calib: calibrate on images or on features, not both");
@@ -564,7 +565,8 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   if (from_images) {
     image_parts.reset(new ImageNetParts(
         image_net_parts(tensors, cfg, rig, opt.config, opt.rig, opt.checkpoint)));
-    image_ranges.reset(new ImageRangeObserver(image_parts->graph.tensors.size()));
+    image_ranges.reset(new ImageRangeObserver(image_parts->graph.tensors.size(),
+                                              image_method.kind != calib::Method::kMinMax));
     fp::FloatOptions io;
     io.threads = opt.threads;
     fp::FloatImageNet net(cfg.backbone, image_parts->graph, image_parts->weights, layout.input_h,
@@ -969,7 +971,9 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
   ModelWriter::ImageNetwork image_meta;
   if (from_images) {
     const ImageGraph& g = image_parts->graph;
-    const int8::ImageNetQuant iq = quantize_image_net(g, cfg.backbone, image_parts->weights, *image_ranges);
+    const int8::ImageNetQuant iq =
+        quantize_image_net(g, cfg.backbone, image_parts->weights, *image_ranges, image_method.kind,
+                           image_method.percent);
     if (std::string e = int8::image_net_quant_error(g, iq); !e.empty())
       throw Error("int8 image network: " + e);
     const uint64_t before = t.weight_bytes;
@@ -1030,6 +1034,8 @@ ConvertSummary convert_model(const ConvertOptions& opt) {
     image_meta.calib_images = nframes;
     summary.images = true;
     summary.image.tensors = static_cast<int>(g.tensors.size());
+    summary.image.method = image_method.text;
+    image_meta.calib_method = image_method.text;
     summary.image.operators = static_cast<int>(g.ops.size());
     summary.image.weight_bytes = t.weight_bytes - before;
     summary.image.arena_bytes = mem.arena_bytes;
@@ -1120,10 +1126,10 @@ std::string format_summary(const ConvertSummary& s) {
     std::snprintf(line, sizeof line,
                   "image network: %d operators, %d tensors, %.2f MiB of weights, %.3f G "
                   "multiply-adds per camera; arena %.2f MiB per camera plus %.1f KiB scratch per "
-                  "worker thread (calibrated: minmax over every camera of the frames)\n",
+                  "worker thread (calibrated by %s over every camera of the frames)\n",
                   s.image.operators, s.image.tensors, mb(s.image.weight_bytes),
                   static_cast<double>(s.image.multiply_adds) * 1e-9, mb(s.image.arena_bytes),
-                  static_cast<double>(s.image.scratch_per_worker) / 1024.0);
+                  static_cast<double>(s.image.scratch_per_worker) / 1024.0, s.image.method.c_str());
     o << line;
   }
   return o.str();

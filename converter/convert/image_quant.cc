@@ -10,6 +10,11 @@
 
 namespace vedet {
 
+ImageRangeObserver::ImageRangeObserver(size_t tensors, bool histograms)
+    : lo_(tensors, 0.0), hi_(tensors, 0.0), seen_(tensors, false), minmax_(tensors) {
+  if (histograms) hist_.assign(tensors, quant::calib::Histogram(2048));
+}
+
 void ImageRangeObserver::observe(int t, const float* data, int64_t pixels, int c, int ld) {
   double lo = seen_[t] ? lo_[t] : INFINITY, hi = seen_[t] ? hi_[t] : -INFINITY;
   for (int64_t p = 0; p < pixels; ++p)
@@ -21,6 +26,17 @@ void ImageRangeObserver::observe(int t, const float* data, int64_t pixels, int c
   lo_[t] = lo;
   hi_[t] = hi;
   seen_[t] = true;
+  if (hist_.empty()) return;
+  for (int64_t p = 0; p < pixels; ++p) {
+    minmax_[t].observe(data + p * ld, c);
+    hist_[t].add(data + p * ld, c);
+  }
+}
+
+double ImageRangeObserver::threshold(int t, quant::calib::Method method, double percent) const {
+  if (hist_.empty() || method == quant::calib::Method::kMinMax)
+    return std::max(std::abs(lo_[t]), std::abs(hi_[t]));
+  return quant::calib::method_threshold(method, percent, minmax_[t], hist_[t]);
 }
 
 namespace {
@@ -62,7 +78,8 @@ int32_t bias_value(double b, double s, int64_t fold, const std::string& what) {
 
 int8::ImageNetQuant quantize_image_net(const ImageGraph& g, const BackboneConfig& bb,
                                        const fp::ImageNetWeights& w,
-                                       const ImageRangeObserver& ranges) {
+                                       const ImageRangeObserver& ranges,
+                                       quant::calib::Method method, double percent) {
   const int nt = static_cast<int>(g.tensors.size());
   int8::ImageNetQuant q;
   q.tensors.resize(nt);
@@ -88,11 +105,12 @@ int8::ImageNetQuant quantize_image_net(const ImageGraph& g, const BackboneConfig
       for (int t : op.inputs) unite(t, op.output);
     if (op.kind == ImageOpKind::kMaxPool) unite(op.inputs[0], op.output);
   }
-  std::vector<double> lo(nt, INFINITY), hi(nt, -INFINITY);
+  std::vector<double> lo(nt, INFINITY), hi(nt, -INFINITY), th(nt, 0.0);
   for (int t = 0; t < nt; ++t) {
     const int r = find(parent, t);
     lo[r] = std::min(lo[r], ranges.lo()[t]);
     hi[r] = std::max(hi[r], ranges.hi()[t]);
+    th[r] = std::max(th[r], ranges.threshold(t, method, percent));
   }
   for (int t = 0; t < nt; ++t) {
     const int r = find(parent, t);
@@ -102,10 +120,10 @@ int8::ImageNetQuant quantize_image_net(const ImageGraph& g, const BackboneConfig
       x.scale = s_in;
       x.zero_point = 0;
     } else if (lo[r] >= 0) {
-      x.scale = std::max(hi[r], 1e-8) / 255.0;
+      x.scale = std::max(th[r], 1e-8) / 255.0;
       x.zero_point = -128;
     } else {
-      x.scale = std::max({-lo[r], hi[r], 1e-8}) / 127.0;
+      x.scale = std::max(th[r], 1e-8) / 127.0;
       x.zero_point = 0;
     }
   }

@@ -161,7 +161,8 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
                                            b.CreateVector(image_constants[i])));
     }
     image = fb::CreateImageNetwork(b, b.CreateVector(ia), b.CreateVector(io), input_table, to_features,
-                                   m.image.arena_size, m.image.scratch_size, m.image.calib_images);
+                                   m.image.arena_size, m.image.scratch_size, m.image.calib_images,
+                                   b.CreateString(m.image.calib_method));
   }
   const auto model = fb::CreateModel(b, int8::kSchemaVersion, b.CreateString("vedet-convert"),
                                      cfg, rig, tensor_vec, plan, calib, acts_vec, ops_vec, image);

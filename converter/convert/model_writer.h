@@ -28,6 +28,7 @@ class ModelWriter {
     std::vector<ImageOperator> operators;        // per graph op
     uint64_t arena_size = 0, scratch_size = 0;
     int calib_images = 0;
+    std::string calib_method;
   };
   struct Meta {
     ModelConfig cfg;

@@ -61,6 +61,12 @@ vedet_fuzz_target(model_loader fuzz_model_loader.cc LIBS vedet_int8
 add_test(NAME fuzz.model_loader_sweep COMMAND vedet_fuzz_model_loader)
 set_tests_properties(fuzz.model_loader_sweep PROPERTIES FIXTURES_REQUIRED vedet_int8_model
   ENVIRONMENT "VEDET_FUZZ_SWEEP=${CMAKE_BINARY_DIR}/int8/tiny.vdet" LABELS "fuzz" TIMEOUT 600)
+# The same over the model with an image network (the synthetic model, images.vdet), every 32nd
+# byte outside the tensor payload (every byte: about 8 minutes under the sanitizers).
+add_test(NAME fuzz.model_loader_sweep_images COMMAND vedet_fuzz_model_loader)
+set_tests_properties(fuzz.model_loader_sweep_images PROPERTIES FIXTURES_REQUIRED vedet_int8_model
+  ENVIRONMENT "VEDET_FUZZ_SWEEP=${CMAKE_BINARY_DIR}/int8/images.vdet;VEDET_FUZZ_SWEEP_EVERY=32"
+  LABELS "fuzz" TIMEOUT 600)
 find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs)
 if(OpenCV_FOUND)
   vedet_fuzz_target(camera_image fuzz_camera_image.cc

@@ -122,8 +122,13 @@ void sweep(const char* path) {
   // the tensors' tables, vtables, names and shapes, all three for a strided sample of payload.
   const uint8_t flips[3] = {0x01, 0x40, 0x80};
   long positions = 0;
+  // VEDET_FUZZ_SWEEP_EVERY=K: only every K-th byte outside the payload (a large model in the
+  // test command's time).
+  const char* every_env = std::getenv("VEDET_FUZZ_SWEEP_EVERY");
+  const size_t every = every_env && std::atoi(every_env) > 1 ? static_cast<size_t>(std::atoi(every_env)) : 1;
   for (size_t i = 0; i < n; ++i) {
     if (payload[i] && i % 499 != 0) continue;
+    if (!payload[i] && i % every != 0) continue;
     ++positions;
     const uint8_t o = b[i];
     for (int k = 0; k < 3; ++k) {

@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <random>
 
@@ -181,6 +182,11 @@ TEST(QuantMultiplier, InvariantEnforced) {
   EXPECT_FALSE(QuantMultiplier::from_parts(-5, 0, &q));
   EXPECT_FALSE(QuantMultiplier::from_parts(1 << 30, 31, &q));   // n = 0
   EXPECT_FALSE(QuantMultiplier::from_parts(1 << 30, -32, &q));  // n = 63
+  // Shifts at the ends of int32 (a corrupted model file): refused, no overflow computing n (found
+  // by the model loader's sweep over a model with an image network, under UBSan).
+  EXPECT_FALSE(QuantMultiplier::from_parts(1 << 30, INT32_MIN, &q));
+  EXPECT_FALSE(QuantMultiplier::from_parts(1 << 30, INT32_MIN + 1, &q));
+  EXPECT_FALSE(QuantMultiplier::from_parts(1 << 30, INT32_MAX, &q));
   EXPECT_TRUE(QuantMultiplier::from_parts(1 << 30, 30, &q));    // n = 1
   EXPECT_TRUE(QuantMultiplier::from_parts(0x7fffffff, -31, &q));  // n = 62
   EXPECT_TRUE(QuantMultiplier::from_parts(0, 12345, &q));       // zero multiplier

@@ -23,6 +23,11 @@ struct ConvertOptions {
   // frames of a 2-frame model (calib_motion as with features).
   std::vector<CalibrationImages> calib_images, calib_prev_images;
   std::string method = "mse";  // minmax | percentile[:P] | mse | entropy
+  // The image network's calibration (with calib_images): the same methods. minmax by default:
+  // on the synthetic model's 100 further frames mse measured the same (mAP +0.08 against +0.05
+  // points of float, neck SQNR 33.4 against 33.3 dB) and entropy clipped the neck to 6 dB
+  // (docs/quantization.md).
+  std::string image_method = "minmax";
   int threads = 0;                          // float path threads during calibration
   int softmax_prob_one = 32767;             // e_j at the row maximum (quant/softmax.h)
   int qk_bits = 13;                         // attention queries and keys: 8 or 13 (int16)
@@ -57,6 +62,7 @@ struct ActivationSummary {
 // The image network in the summary.
 struct ImageNetSummary {
   int tensors = 0, operators = 0;
+  std::string method;              // its calibration method
   uint64_t weight_bytes = 0;       // int8 weights, int32 biases and multipliers
   uint64_t arena_bytes = 0;        // one camera's activations
   uint64_t scratch_per_worker = 0;

@@ -82,7 +82,7 @@ class QuantMultiplier {
   // True when (multiplier, shift) satisfies the invariant above.
   static constexpr bool is_valid(int32_t multiplier, int32_t shift) {
     if (multiplier == 0) return true;
-    const int32_t n = 31 - shift;
+    const int64_t n = 31 - int64_t{shift};  // any int32 shift from a file: no overflow
     return multiplier >= kMinMultiplier && n >= kMinRightShift && n <= kMaxRightShift;
   }
 
