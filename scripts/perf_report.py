@@ -185,6 +185,30 @@ def main():
             rows.append(("2 threads >= 1.8x 1 thread (whole int8 decoder)",
                          f"{r:.2f}x" + flag(f"BM_Int8DecoderFrame/{best}/threads:1",
                                             f"BM_Int8DecoderFrame/{best}/threads:2"), r >= 1.8))
+        # The image backbone: its 1x1 and 3x3 convolutions with >= 128 input and output channels,
+        # and the whole backbone against the float path.
+        convs = []
+        for n, b in B.items():
+            parts = n.split("/")
+            if n.startswith(f"BM_Int8Conv/{best}/") and len(parts) >= 5:
+                cin = int(parts[2].split("x")[2])
+                k = int(parts[3][1:].split("s")[0])
+                cout = int(parts[4])
+                if k in (1, 3) and cin >= 128 and cout >= 128:
+                    convs.append(b["GOPS"] / 1e9 / pk)
+        if convs:
+            rows.append((f"image backbone: every 1x1 / 3x3 convolution with >= 128 channels >= 70% of the {best} peak, 1 thread",
+                         f"{pct(min(convs))} to {pct(max(convs))}" +
+                         (" (peak loop disturbed: not judged)" if peak_disturbed else ""),
+                         None if peak_disturbed else min(convs) >= 0.70))
+        for t in (1, 2):
+            fi = f"BM_ImageBackbone/float/threads:{t}"
+            ii = f"BM_ImageBackbone/int8/{best}/threads:{t}"
+            if fi in B and ii in B:
+                r = ms_of(B[fi]) / ms_of(B[ii])
+                rows.append((f"image backbone (V-99-eSE, 640x1600) int8 >= 3x the float path, {t} thread(s)",
+                             f"{r:.2f}x ({ms_of(B[ii]):.0f} against {ms_of(B[fi]):.0f} ms per camera)" + flag(fi, ii),
+                             r >= 3))
         per_tok = {int(s.split("x")[1]): 1e9 * att[s][best]["ns_per_token"] for s in att
                    if best in att[s] and int(s.split("x")[1]) >= 6000}
         if len(per_tok) >= 2:
