@@ -345,8 +345,8 @@ def main():
     p("## Fused attention (one head, all query rows, one thread)")
     p("")
     p("int16 13-bit queries and keys, int8 values, int16 probabilities; GOPS counts the useful "
-      "work, 4 x rows x tokens x head dim (Q K^T and P V; the kernel's second pass recomputes "
-      "Q K^T, which is not counted).")
+      "work, 4 x rows x tokens x head dim (Q K^T and P V, each computed once: the softmax is one "
+      "pass over tiles of 256 keys).")
     p("")
     p("| rows x tokens x hd | backend | ms | GOPS | of peak | ns per token |")
     p("|---|---|---|---|---|---|")

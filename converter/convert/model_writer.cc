@@ -7,6 +7,7 @@
 #include "vedet/host/output_file.h"
 #include "int8/image_net_int8.h"
 #include "vedet/int8/model.h"
+#include "vedet/quant/softmax.h"
 
 namespace vedet {
 
@@ -165,7 +166,8 @@ uint64_t ModelWriter::write(const std::string& path, const Meta& m) {
                                    b.CreateString(m.image.calib_method));
   }
   const auto model = fb::CreateModel(b, int8::kSchemaVersion, b.CreateString("vedet-convert"),
-                                     cfg, rig, tensor_vec, plan, calib, acts_vec, ops_vec, image);
+                                     cfg, rig, tensor_vec, plan, calib, acts_vec, ops_vec, image,
+                                     quant::kSoftmaxKeyTile);
   fb::FinishModelBuffer(b, model);
 
   const size_t n = b.GetSize();

@@ -376,7 +376,8 @@ ByteMap map_model(const uint8_t* buf, size_t size) {
               {M::VT_MEMORY, 4, S, "memory"},
               {M::VT_CALIBRATION, 4, I, "calibration"},
               {M::VT_ACTIVATIONS, 4, S, "activations"},
-              {M::VT_OPERATORS, 4, S, "operators"}});
+              {M::VT_OPERATORS, 4, S, "operators"},
+              {M::VT_ATTENTION_KEY_TILE, 4, C, "attention_key_tile"}});
   mark_string(map, m->producer(), I, I, "producer");
 
   if (const fb::ModelConfig* c = m->config()) {
@@ -694,6 +695,27 @@ size_t schema_version_offset(const std::vector<uint8_t>& b) {
   const auto fo = as_table(m)->GetOptionalFieldOffset(fb::Model::VT_SCHEMA_VERSION);
   if (!fo) return 0;
   return static_cast<size_t>(reinterpret_cast<const uint8_t*>(m) + fo - b.data());
+}
+
+// The attention's key tile is part of the definition of every output: a file that asks for
+// another tile than the runtime computes is refused, whatever the value.
+TEST(ModelLoader, OtherAttentionKeyTilesAreRefused) {
+  REQUIRE_CASE();
+  std::vector<uint8_t> b = the_case().bytes;
+  const fb::Model* fm = fb::GetModel(b.data());
+  ASSERT_EQ(fm->attention_key_tile(), 256);
+  const auto fo = as_table(fm)->GetOptionalFieldOffset(fb::Model::VT_ATTENTION_KEY_TILE);
+  ASSERT_NE(fo, 0) << "the model stores no attention_key_tile";
+  const size_t at = static_cast<size_t>(reinterpret_cast<const uint8_t*>(fm) + fo - b.data());
+  GuardedBuffer g(b.size());
+  for (int32_t bad : {0, 1, 128, 255, 257, 512, -256, INT32_MAX}) {
+    std::memcpy(b.data() + at, &bad, 4);
+    Model m;
+    std::string err;
+    EXPECT_FALSE(m.load(g.place(b.data(), b.size()), b.size(), &err)) << bad;
+    EXPECT_NE(err.find("key tiles of " + std::to_string(bad)), std::string::npos) << err;
+    EXPECT_TRUE(one_line(err));
+  }
 }
 
 TEST(ModelLoader, SchemaVersionFromTheFutureIsRefused) {

@@ -296,6 +296,13 @@ Case<T> make_case(std::mt19937_64& g, int rows, int tokens, int hd, bool padded,
   for (auto& x : c.q) x = T(qk(g));
   for (auto& x : c.k) x = T(qk(g));
   for (auto& x : c.v) x = int8_t(vv(g));
+  // Query 4 against every other key scaled from it by a factor rising along the row: its
+  // maximum grows in every key tile, so every tile rescales the earlier tiles' sums.
+  if (rows > 4)
+    for (int j = 0; j < tokens; j += 2)
+      for (int i = 0; i < hd; ++i)
+        c.k[size_t(j) * c.ldk + i] =
+            T(std::lround(double(c.q[size_t(4) * c.ldq + i]) * (j + 1) / tokens));
   // Special rows: a key equal to query 1 late in the row (max found in the last tile); query
   // 2 zero (all scores equal); query 3 at the extremes against an extreme key (largest and
   // smallest scores).

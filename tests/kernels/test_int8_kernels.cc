@@ -7,9 +7,10 @@
 //     128-bit rounding) on every edge shape of the packing, row strides and output clamps; the
 //     same for the int16-input / int16-output GEMMs (gemm_s16s8_requant[_s16], _s8s8_requant_s16,
 //     gemm_s16s8_s64).
-//   * attention_s8_scalar (int16 output) against the documented formula evaluated over the whole
-//     score row (quant::softmax_row_full, exact int64 sum of e_j v_j, 128-bit rounding of the
-//     output), against double-precision softmax attention, and for its scratch contract.
+//   * attention_s8_scalar (int16 output) against the documented one-pass formula written out
+//     (tiles of kAttentionKeyTile, running maximum, 128-bit rescales, exact int64 sums of e_j v_j,
+//     128-bit rounding of the output), against double-precision softmax attention, and for its
+//     scratch contract.
 //   * add_s16s16_s16_scalar (the residual adds and x + query_pos) against exact integer
 //     references, every input value covered.
 //   * fourier_s8_scalar against the documented index formula (128-bit), double sin / cos, and
@@ -796,23 +797,51 @@ int32_t score_of(const AttnCase& c, int r, int j) {
   return int32_t(s);
 }
 
-// The documented formula over the whole row: all scores, e_j by softmax_row_full (int16, the
-// row's final maximum), exact int64 sum_j e_j v_j, the output multiplier of l, and the final
-// rounding evaluated with 128-bit arithmetic, saturated to int32 (requantize_i64), plus the zero
-// point, clamped to int16. Output rows x hd (dense).
+// The one-pass definition (quant/softmax.h) written out on its own: keys in tiles of
+// kAttentionKeyTile, the running maximum, l and sum_j e_j v_j rescaled by the Q1.30 factor with
+// 128-bit products, e_j at the running maximum. v_at(j, i) is the value of key j, dimension i.
+struct OnePassRow {
+  int64_t sum = 0;
+  std::vector<int64_t> acc;
+};
+template <class VAt>
+OnePassRow one_pass_row(const std::vector<int32_t>& sc, int tokens, int hd,
+                        const quant::SoftmaxParams& p, VAt v_at) {
+  OnePassRow r;
+  r.acc.assign(static_cast<size_t>(hd), 0);
+  auto rescale = [](int64_t a, int32_t f) { return int64_t(ref_round_pow2(i128(a) * f, 30)); };
+  int32_t mx = INT32_MIN;
+  for (int t0 = 0; t0 < tokens; t0 += kAttentionKeyTile) {
+    const int t1 = std::min(tokens, t0 + kAttentionKeyTile);
+    const int32_t m = std::max(mx, *std::max_element(sc.begin() + t0, sc.begin() + t1));
+    const int32_t f = quant::exp2_neg_q26(quant::requantize(
+        int32_t(std::max<int64_t>(int64_t(mx) - m, INT32_MIN)), p.to_exp2));
+    r.sum = rescale(r.sum, f);
+    for (auto& a : r.acc) a = rescale(a, f);
+    mx = m;
+    for (int j = t0; j < t1; ++j) {
+      const int32_t e = quant::softmax_exp(sc[static_cast<size_t>(j)], m, p);
+      r.sum += e;
+      for (int i = 0; i < hd; ++i) r.acc[static_cast<size_t>(i)] += int64_t(e) * v_at(j, i);
+    }
+  }
+  return r;
+}
+
+// The documented formula: all scores, the one-pass sums above, the output multiplier of l, and
+// the final rounding evaluated with 128-bit arithmetic, saturated to int32 (requantize_i64),
+// plus the zero point, clamped to int16. Output rows x hd (dense).
 std::vector<int16_t> attention_reference(const AttnCase& c, const AttentionParams& p) {
   std::vector<int16_t> out(static_cast<size_t>(c.rows) * c.hd);
   std::vector<int32_t> scores(static_cast<size_t>(c.tokens));
-  std::vector<int16_t> e(static_cast<size_t>(c.tokens));
   for (int r = 0; r < c.rows; ++r) {
     for (int j = 0; j < c.tokens; ++j) scores[static_cast<size_t>(j)] = score_of(c, r, j);
-    const quant::SoftmaxRowResult res =
-        quant::softmax_row_full(scores.data(), c.tokens, p.softmax, e.data());
+    const OnePassRow res = one_pass_row(scores, c.tokens, c.hd, p.softmax, [&](int j, int i) {
+      return c.v[static_cast<size_t>(j) * c.ldv + i];
+    });
     const quant::QuantMultiplier m = quant::softmax_output_multiplier(res.sum, p.out_base);
     for (int i = 0; i < c.hd; ++i) {
-      int64_t acc = 0;
-      for (int j = 0; j < c.tokens; ++j)
-        acc += int64_t(e[static_cast<size_t>(j)]) * c.v[static_cast<size_t>(j) * c.ldv + i];
+      const int64_t acc = res.acc[static_cast<size_t>(i)];
       const int64_t q = ref_clamp(
           int64_t(ref_round_pow2(i128(acc) * m.multiplier(), m.right_shift())), INT32_MIN, INT32_MAX);
       out[static_cast<size_t>(r) * c.hd + i] =
@@ -941,15 +970,13 @@ TEST(AttentionScalar, OutputIsTheCorrectlyRoundedWeightedSumGivenE) {
       const std::vector<int16_t> got = run_attention(c, p, 0x11);
       const double breal = quant::multiplier_to_double(p.out_base);
       std::vector<int32_t> scores(static_cast<size_t>(tokens));
-      std::vector<int16_t> e(static_cast<size_t>(tokens));
       for (int r = 0; r < c.rows; ++r) {
         for (int j = 0; j < tokens; ++j) scores[static_cast<size_t>(j)] = score_of(c, r, j);
-        const quant::SoftmaxRowResult res =
-            quant::softmax_row_full(scores.data(), tokens, p.softmax, e.data());
+        const OnePassRow res = one_pass_row(scores, tokens, c.hd, p.softmax, [&](int j, int i) {
+          return c.v[static_cast<size_t>(j) * c.ldv + i];
+        });
         for (int i = 0; i < c.hd; ++i) {
-          int64_t acc = 0;
-          for (int j = 0; j < tokens; ++j)
-            acc += int64_t(e[static_cast<size_t>(j)]) * c.v[static_cast<size_t>(j) * c.ldv + i];
+          const int64_t acc = res.acc[static_cast<size_t>(i)];
           const double exact = double(acc) / double(res.sum) * breal + p.out_zero_point;
           if (exact > 32767.0 || exact < -32768.0) continue;  // saturated
           const double err = std::fabs(got[static_cast<size_t>(r) * c.hd + i] - exact);
@@ -994,7 +1021,7 @@ TEST(AttentionScalar, LongRowsAtTheSmallestAllowedOutputScale) {
 }
 
 // The 13-bit variant (int16 Q and K, |q|, |k| <= 4095): bit-exact against a reference over the
-// whole score row (int64 dot products, softmax_row_full, exact int64 sum of e_j v_j, the
+// whole score row (int64 dot products, the one-pass sums, exact int64 sum of e_j v_j, the
 // documented output rounding), across key tiles and strides; the scores reach the int32 range
 // the kernel is specified for (hd 128 at +-4095).
 TEST(AttentionScalar, Int16QueriesAndKeysEqualWholeRowReference) {
@@ -1025,12 +1052,11 @@ TEST(AttentionScalar, Int16QueriesAndKeysEqualWholeRowReference) {
           ASSERT_LE(std::llabs(d), int64_t(INT32_MAX));
           sc[j] = int32_t(d);
         }
-        std::vector<int16_t> e(tokens);
-        const quant::SoftmaxRowResult rr = quant::softmax_row_full(sc.data(), tokens, p.softmax, e.data());
+        const OnePassRow rr = one_pass_row(sc, tokens, hd, p.softmax,
+                                           [&](int j, int i) { return v[j * ld + i]; });
         const quant::QuantMultiplier m = quant::softmax_output_multiplier(rr.sum, p.out_base);
         for (int i = 0; i < hd; ++i) {
-          int64_t acc = 0;
-          for (int j = 0; j < tokens; ++j) acc += int64_t(e[j]) * v[j * ld + i];
+          const int64_t acc = rr.acc[static_cast<size_t>(i)];
           const int64_t want = quant::clamp_i64(quant::requantize_i64(acc, m), -32768, 32767);
           ASSERT_EQ(out[r * ld + i], want) << "tokens " << tokens << " hd " << hd << " row " << r;
         }

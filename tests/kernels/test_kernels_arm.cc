@@ -1023,6 +1023,13 @@ AttnCase<T> make_attn_case(std::mt19937_64& g, int rows, int tokens, int hd, Sco
         c.v[static_cast<size_t>(j) * c.ldv + i] = int8_t(-128);
       }
   }
+  // Row 3 against every other key scaled from it by a factor rising along the row: its maximum
+  // grows in every key tile, so every tile rescales the earlier tiles' sums.
+  if (rows > 3)
+    for (int j = 0; j < tokens; j += 2)
+      for (int i = 0; i < hd; ++i)
+        c.k[static_cast<size_t>(j) * c.ldk + i] =
+            T(std::lround(double(c.q[static_cast<size_t>(3) * c.ldq + i]) * (j + 1) / tokens));
   // Row 1 meets its own copy in the last key (the maximum found late); row 2 is 0 (all scores
   // equal: uniform weights).
   if (rows > 1 && tokens > 0)

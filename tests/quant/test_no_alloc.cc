@@ -53,10 +53,11 @@ TEST(NoAllocation, RunTimeFunctions) {
   }
   layernorm(in.data(), out.data(), lp);
   lut_apply(lut, in.data(), out.data(), 256);
-  StreamingSoftmax s(sp);
-  s.observe(scores.data(), 500);
-  s.observe(scores.data() + 500, 500);
-  s.exp_tile(scores.data(), 1000, e.data());
+  OnePassSoftmax s(sp);
+  for (int t0 = 0; t0 < 1000; t0 += 500) {
+    sink += s.begin_tile(scores.data() + t0, 500);
+    s.exp_tile(scores.data() + t0, 500, e.data() + t0);
+  }
   sink += softmax_output_multiplier(s.sum(), m).multiplier();
   const SoftmaxRowResult r = softmax_row_full(scores.data(), 1000, sp, e.data());
   sink += r.sum;

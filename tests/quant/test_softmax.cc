@@ -1,6 +1,8 @@
-// Integer softmax: per-element accuracy, streamed == full bit for bit, attention output vs float.
+// Integer softmax: per-element accuracy, the one-pass definition bit for bit, attention output
+// vs float.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 #include <vector>
@@ -83,53 +85,123 @@ std::vector<int32_t> random_scores(std::mt19937_64& rng, int64_t n, double sprea
   return x;
 }
 
-// Attention of one row with int8 values v (zero point 0): acc = sum e_j v_j, one rounding.
-template <typename T>
-int8_t attention_out(const std::vector<T>& e, const std::vector<int8_t>& v, int64_t sum,
-                     QuantMultiplier base, int32_t zp) {
-  int32_t acc = 0;
-  for (size_t j = 0; j < e.size(); ++j) acc += int32_t(e[j]) * v[j];
-  return requantize_to_int8(acc, softmax_output_multiplier(sum, base), zp);
+// softmax_rescale against a 128-bit product, on random values and every edge.
+TEST(Softmax, RescaleIsTheRoundedProduct) {
+  std::mt19937_64 rng(41);
+  auto ref = [](int64_t a, int32_t f) {
+    const __int128 x = __int128(a) * f + (__int128(1) << 29);
+    return int64_t(x >> 30);  // floor((a f + 2^29) / 2^30)
+  };
+  const int64_t lim = int64_t(1) << 62;
+  std::vector<int64_t> as = {0, 1, -1, 2, -2, lim - 1, -lim + 1, int64_t(1) << 32,
+                             -(int64_t(1) << 32), (int64_t(1) << 32) - 1, -(int64_t(1) << 32) + 1,
+                             int64_t(0xffffffffu), 123456789012345LL, -98765432109876LL};
+  for (int i = 0; i < 20000; ++i) {
+    const int64_t a = int64_t(rng() % (2 * uint64_t(lim) - 1)) - (lim - 1);
+    as.push_back(i % 2 ? a : a >> (rng() % 62));
+  }
+  std::vector<int32_t> fs = {0, 1, 2, (1 << 29) - 1, 1 << 29, (1 << 29) + 1, (1 << 30) - 1, 1 << 30};
+  for (int i = 0; i < 64; ++i) fs.push_back(int32_t(rng() % ((1u << 30) + 1)));
+  for (int64_t a : as)
+    for (int32_t f : fs) ASSERT_EQ(softmax_rescale(a, f), ref(a, f)) << a << " " << f;
+  for (int64_t a : as) ASSERT_EQ(softmax_rescale(a, kExpOne), a);  // f = 2^30: identity
 }
 
-TEST(Softmax, StreamedEqualsFullForAnyTiling) {
+TEST(Softmax, RescaleFactorIsTwoToTheGrowth) {
+  for (double s : {1.0 / 256, 0.02, 1.0}) {
+    const SoftmaxParams p = make_params(s, 32767);
+    EXPECT_EQ(softmax_rescale_factor(5, 5, p), kExpOne);
+    EXPECT_EQ(softmax_rescale_factor(7, -3, p), kExpOne);  // the max never shrinks
+    EXPECT_EQ(softmax_rescale_factor(INT32_MIN, INT32_MAX, p), 0);
+    double worst = 0.0;
+    for (int64_t d = 1; d < (int64_t(1) << 31); d = d * 3 / 2 + 1) {
+      const int32_t old_max = int32_t(std::max<int64_t>(INT32_MIN, -1000 - d));
+      const int32_t f = softmax_rescale_factor(old_max, -1000, p);
+      const double ref = std::ldexp(std::exp(-s * double(-1000 - int64_t(old_max))), 30);
+      // exp2_neg_q26's < 1 lsb, plus the Q5.26 exponent's rounding (2^-27 relative) and the
+      // score multiplier's (2^-30 relative of the exponent).
+      const double bound = 1.0 + ref * (std::ldexp(1.0, -26) + s * double(d) * 1e-8);
+      worst = std::fmax(worst, std::fabs(f - ref) / (bound));
+      ASSERT_LE(std::fabs(f - ref), bound) << s << " " << d;
+    }
+    EXPECT_LE(worst, 1.0);
+  }
+}
+
+// The one-pass definition written out on its own (tiles of kSoftmaxKeyTile keys, the max of the
+// tiles so far, 128-bit rescaling): e_j, l and sum e_j v_j per row.
+struct OnePassRef {
+  int32_t max = INT32_MIN;
+  int64_t sum = 0;
+  std::vector<int64_t> acc;
+};
+OnePassRef one_pass_reference(const std::vector<int32_t>& x, const std::vector<int8_t>& v, int hd,
+                              const SoftmaxParams& p) {
+  OnePassRef r;
+  r.acc.assign(size_t(hd), 0);
+  const int64_t n = int64_t(x.size());
+  auto rescale = [](int64_t a, int32_t f) {
+    return int64_t((__int128(a) * f + (__int128(1) << 29)) >> 30);
+  };
+  for (int64_t t0 = 0; t0 < n; t0 += kSoftmaxKeyTile) {
+    const int64_t t1 = std::min<int64_t>(n, t0 + kSoftmaxKeyTile);
+    const int32_t m = std::max(r.max, *std::max_element(x.begin() + t0, x.begin() + t1));
+    const int64_t d = std::max<int64_t>(int64_t(r.max) - m, INT32_MIN);
+    const int32_t f = exp2_neg_q26(requantize(int32_t(d), p.to_exp2));
+    r.sum = rescale(r.sum, f);
+    for (auto& a : r.acc) a = rescale(a, f);
+    r.max = m;
+    for (int64_t j = t0; j < t1; ++j) {
+      const int32_t e = softmax_exp(x[size_t(j)], m, p);
+      r.sum += e;
+      for (int i = 0; i < hd; ++i) r.acc[size_t(i)] += int64_t(e) * v[size_t(j * hd + i)];
+    }
+  }
+  return r;
+}
+
+// The class as a kernel uses it (int32 tile sums of e_j v_j) against the definition, on
+// random, ascending (the max grows every tile), descending and masked rows.
+TEST(Softmax, OnePassEqualsTheDefinition) {
   std::mt19937_64 rng(5);
-  const SoftmaxParams p = make_params(0.02);
-  QuantMultiplier base;
-  ASSERT_TRUE(prepare_softmax_output(0.04, 0.03, &base));
-  const int64_t tiles[] = {1, 7, 64, 256, 257};
-  for (int64_t n : {1, 2, 63, 300, 1000, 4097, 48000}) {
-    for (double spread : {5.0, 200.0, 3000.0}) {
-      const std::vector<int32_t> x = random_scores(rng, n, spread, -1000);
-      std::vector<int8_t> v(static_cast<size_t>(n));
-      for (auto& vi : v) vi = int8_t(int(rng() % 255) - 127);
-      std::vector<uint8_t> full(static_cast<size_t>(n));
-      const SoftmaxRowResult ref = softmax_row_full(x.data(), n, p, full.data());
-      const int8_t ref_out = attention_out(full, v, ref.sum, base, 3);
-      for (int64_t t1 : tiles) {
-        for (int64_t t2 : tiles) {
-          StreamingSoftmax s(p);
-          for (int64_t j = 0; j < n; j += t1) s.observe(x.data() + j, std::min(t1, n - j));
-          std::vector<uint8_t> e(size_t(n), 0xAA);
-          for (int64_t j = 0; j < n; j += t2) s.exp_tile(x.data() + j, std::min(t2, n - j), e.data() + j);
-          ASSERT_EQ(s.max(), ref.max);
-          ASSERT_EQ(s.sum(), ref.sum) << n << " " << t1 << " " << t2;
-          ASSERT_EQ(e, full) << n << " " << t1 << " " << t2;
-          const QuantMultiplier a = softmax_output_multiplier(s.sum(), base);
-          const QuantMultiplier b = softmax_output_multiplier(ref.sum, base);
-          ASSERT_EQ(a.multiplier(), b.multiplier());
-          ASSERT_EQ(a.right_shift(), b.right_shift());
-          ASSERT_EQ(attention_out(e, v, s.sum(), base, 3), ref_out);
+  const int hd = 3;
+  for (int32_t one : {127, 255, 32767}) {
+    const SoftmaxParams p = make_params(0.02, one);
+    for (int64_t n : {1, 2, 63, 255, 256, 257, 300, 1000, 4097, 48000}) {
+      for (int kind = 0; kind < 5; ++kind) {
+        std::vector<int32_t> x = random_scores(rng, n, kind == 0 ? 5.0 : 3000.0, -1000);
+        if (kind == 2) std::sort(x.begin(), x.end());
+        if (kind == 3) std::sort(x.rbegin(), x.rend());
+        if (kind == 4)
+          for (size_t j = 0; j < x.size(); j += 3) x[j] = INT32_MIN;  // masked keys
+        std::vector<int8_t> v(size_t(n * hd));
+        for (auto& vi : v) vi = int8_t(int(rng() % 255) - 127);
+        const OnePassRef ref = one_pass_reference(x, v, hd, p);
+        OnePassSoftmax s(p);
+        std::vector<int64_t> acc(size_t(hd), 0);
+        std::vector<int16_t> e(static_cast<size_t>(kSoftmaxKeyTile));
+        for (int64_t t0 = 0; t0 < n; t0 += kSoftmaxKeyTile) {
+          const int64_t w = std::min<int64_t>(kSoftmaxKeyTile, n - t0);
+          const int32_t f = s.begin_tile(x.data() + t0, w);
+          if (f != kExpOne)
+            for (auto& a : acc) a = softmax_rescale(a, f);
+          s.exp_tile(x.data() + t0, w, e.data());
+          for (int i = 0; i < hd; ++i) {
+            int32_t part = 0;
+            for (int64_t j = 0; j < w; ++j) part += int32_t(e[size_t(j)]) * v[size_t((t0 + j) * hd + i)];
+            acc[size_t(i)] += part;
+          }
         }
-      }
-      // The other output types give the same values.
-      std::vector<int8_t> e8(static_cast<size_t>(n));
-      std::vector<int16_t> e16(static_cast<size_t>(n));
-      EXPECT_EQ(softmax_row_full(x.data(), n, p, e8.data()).sum, ref.sum);
-      EXPECT_EQ(softmax_row_full(x.data(), n, p, e16.data()).sum, ref.sum);
-      for (int64_t j = 0; j < n; ++j) {
-        ASSERT_EQ(int(e8[size_t(j)]), int(full[size_t(j)]));
-        ASSERT_EQ(int(e16[size_t(j)]), int(full[size_t(j)]));
+        ASSERT_EQ(s.max(), ref.max) << n << " " << kind;
+        ASSERT_EQ(s.sum(), ref.sum) << one << " " << n << " " << kind;
+        ASSERT_EQ(acc, ref.acc) << one << " " << n << " " << kind;
+        // A row of one tile is the plain softmax over its maximum.
+        if (n <= kSoftmaxKeyTile) {
+          std::vector<int16_t> full(static_cast<size_t>(n));
+          const SoftmaxRowResult r = softmax_row_full(x.data(), n, p, full.data());
+          ASSERT_EQ(r.sum, ref.sum);
+          ASSERT_EQ(r.max, ref.max);
+        }
       }
     }
   }
@@ -218,6 +290,62 @@ TEST(Softmax, AgainstFloatSoftmax) {
   }
 }
 
+// The one-pass attention output (hd = 1) against a double softmax, on random and adversarial
+// key orders (ascending: the max grows in every tile, so every tile rescales), beside the same
+// rows with every e_j taken at the row's final maximum (the single-tile form). The printed
+// figures are the ones quoted in quant/README.md.
+TEST(Softmax, OnePassAttentionAgainstFloat) {
+  std::mt19937_64 rng(23);
+  const double s = 1.0 / 256;
+  QuantMultiplier base;
+  const double s_v = 0.05, s_out = 0.002;  // 25 output steps per value step: rounding shows
+  ASSERT_TRUE(prepare_softmax_output(s_v, s_out, &base));
+  const SoftmaxParams p = make_params(s, 32767);
+  double worst_one = 0.0, worst_final = 0.0, sq_one = 0.0, sq_final = 0.0, sq_ref = 0.0;
+  for (int64_t n : {300, 900, 6000, 48000}) {
+    for (double logit_spread : {0.5, 2.0, 6.0}) {
+      for (int order = 0; order < 3; ++order) {
+        std::vector<int32_t> x = random_scores(rng, n, logit_spread / s, 777);
+        if (order == 1) std::sort(x.begin(), x.end());
+        if (order == 2) std::sort(x.rbegin(), x.rend());
+        std::vector<int8_t> v(static_cast<size_t>(n));
+        for (auto& vi : v) vi = int8_t(int(rng() % 255) - 127);
+        const OnePassRef r = one_pass_reference(x, v, 1, p);
+        const int32_t m = *std::max_element(x.begin(), x.end());
+        double L = 0.0, o = 0.0;
+        int64_t acc_final = 0, sum_final = 0;
+        for (int64_t j = 0; j < n; ++j) {
+          const double u = std::exp(s * (double(x[size_t(j)]) - m));
+          L += u;
+          o += u * v[size_t(j)];
+          const int32_t e = softmax_exp(x[size_t(j)], m, p);
+          sum_final += e;
+          acc_final += int64_t(e) * v[size_t(j)];
+        }
+        const double ref = o / L * s_v / s_out;
+        if (std::fabs(ref) >= 32000) continue;
+        const double out_one =
+            requantize_i64(r.acc[0], softmax_output_multiplier(r.sum, base));
+        const double out_final =
+            requantize_i64(acc_final, softmax_output_multiplier(sum_final, base));
+        worst_one = std::fmax(worst_one, std::fabs(out_one - ref));
+        worst_final = std::fmax(worst_final, std::fabs(out_final - ref));
+        sq_one += (out_one - ref) * (out_one - ref);
+        sq_final += (out_final - ref) * (out_final - ref);
+        sq_ref += ref * ref;
+        // Within one value step (25 output steps) of the exact softmax, whatever the order.
+        ASSERT_LE(std::fabs(out_one - ref), s_v / s_out) << n << " " << logit_spread << " " << order;
+      }
+    }
+  }
+  qtest::report("one-pass attention out max |out - float| (steps)", worst_one);
+  qtest::report("final-max attention out max |out - float| (steps)", worst_final);
+  qtest::report("one-pass attention out SQNR (dB)", 10 * std::log10(sq_ref / sq_one));
+  qtest::report("final-max attention out SQNR (dB)", 10 * std::log10(sq_ref / sq_final));
+  // The rescales cost less than 0.1 dB against quantising every e_j at the final max.
+  EXPECT_GE(10 * std::log10(sq_ref / sq_one), 10 * std::log10(sq_ref / sq_final) - 0.1);
+}
+
 TEST(Softmax, OutputMultiplier) {
   QuantMultiplier base;
   ASSERT_TRUE(prepare_softmax_output(0.05, 0.02, &base));  // 2.5
@@ -259,7 +387,7 @@ TEST(Softmax, MaskedAndExtremeScores) {
   for (int j : {0, 1, 2, 3, 5}) EXPECT_EQ(e[j], 0) << j;
   EXPECT_EQ(r.sum, 127);
   // Empty row.
-  StreamingSoftmax s(p);
+  OnePassSoftmax s(p);
   EXPECT_EQ(s.sum(), 0);
   EXPECT_TRUE(softmax_output_multiplier(s.sum(), quantize_multiplier(0.5)).is_zero());
 }

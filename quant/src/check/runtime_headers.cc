@@ -25,8 +25,8 @@ int64_t use_runtime_functions(const int32_t* acc, int8_t* out8, int16_t* out16, 
     sum += fixed_exp_q26(acc[i]) + exp2_neg_q26(acc[i]) + highest_bit(uint64_t(n) | 1);
     sum += softmax_exp(acc[i], 0, sp) + lut_lookup(lut, out8[i]);
   }
-  StreamingSoftmax s(sp);
-  s.observe(acc, n);
+  OnePassSoftmax s(sp);
+  sum += softmax_rescale(sum, s.begin_tile(acc, n));
   s.exp_tile(acc, n, out8);
   s.exp_tile(acc, n, out16);
   s.exp_tile(acc, n, reinterpret_cast<uint8_t*>(out8));

@@ -161,6 +161,11 @@ bool Model::load(const void* data, size_t size, std::string* error) {
                            " is not supported (this runtime reads versions " +
                            std::to_string(kOldestSchemaVersion) + " to " +
                            std::to_string(kSchemaVersion) + "); convert it again or update");
+  if (m->attention_key_tile() != kernels::kAttentionKeyTile)
+    return fail(error, "model defines attention over key tiles of " +
+                           std::to_string(m->attention_key_tile()) +
+                           " keys; this runtime computes tiles of " +
+                           std::to_string(kernels::kAttentionKeyTile) + " only");
   root_ = m;
 
   // ---- configuration ----

@@ -1,15 +1,15 @@
-// Fused int8 attention of one head over a block of query rows, streamed over key tiles
+// Fused int8 attention of one head over a block of query rows, in one pass over key tiles
 // (quantization.md: the queries x tokens score matrix is never materialised).
 //
-// Per query row r, with s_j = sum_i q[r][i] k[j][i] (int32, real scale s_q s_k / sqrt(d)):
-//   pass 1: m = max_j s_j, tile by tile
-//   pass 2: e_j = quant::softmax_exp(s_j, m) (int16, P at the maximum), l = sum_j e_j,
-//           acc[i] = sum_j e_j v[j][i] (int32 per tile of <= kAttentionMaxKeyTile keys, summed
-//           into int64)
+// Per query row r, with s_j = sum_i q[r][i] k[j][i] (int32, real scale s_q s_k / sqrt(d)), per
+// tile t of kAttentionKeyTile consecutive keys, in order (quant/softmax.h, one-pass):
+//   M_t = max(M_{t-1}, max_{j in t} s_j); f = softmax_rescale_factor(M_{t-1}, M_t)
+//   l = softmax_rescale(l, f) + sum_j e_j, acc[i] = softmax_rescale(acc[i], f) + sum_j e_j v[j][i]
+//   with e_j = quant::softmax_exp(s_j, M_t) (int16, P at the maximum) and the tile's sum of
+//   e_j v_j in int32 (<= kAttentionMaxKeyTile keys)
 //   out[r][i] = clamp(requantize_i64(acc[i], softmax_output_multiplier(l, out_base)) + zp)
-// The output is int16 (the query side of the decoder is int16).
-// Every e_j depends only on (s_j, m), so the result does not depend on the tiling (two-pass
-// semantics of quant/softmax.h). Q, K, V are symmetric int8 (zero point 0).
+// The output is int16 (the query side of the decoder is int16). The tile size is part of the
+// definition (the model file's attention_key_tile); Q, K, V are symmetric int8 (zero point 0).
 #pragma once
 #include <cstddef>
 #include <cstdint>
@@ -21,7 +21,7 @@ namespace kernels {
 
 // An int32 partial sum of e_j v_j holds 512 keys: 512 * 32767 * 128 < 2^31.
 constexpr int kAttentionMaxKeyTile = 512;
-constexpr int kAttentionKeyTile = 256;
+constexpr int kAttentionKeyTile = quant::kSoftmaxKeyTile;  // the definition's T
 
 struct AttentionParams {
   quant::SoftmaxParams softmax;     // scores -> e_j

@@ -1,27 +1,36 @@
-// Integer softmax for attention, streamed over key tiles with results independent of tiling.
+// Integer softmax for attention, in one pass over fixed key tiles.
 //
-// Semantics ("two-pass": every output is a function of the row's FINAL maximum only)
+// Semantics ("one-pass": the keys of a row are taken in order, in tiles of kSoftmaxKeyTile = T
+// consecutive keys, the last one possibly shorter; T is a constant of the model file)
 //   scores    x_j : int32 in score units, real value s * x_j (s = score_scale, the Q*K^T
 //                   accumulator scale times 1/sqrt(head_dim), as the caller defines it)
-//   max       m   = max_j x_j over the whole row
-//   e_j           = softmax_exp2(-t_j, P)  (P 2^(t_j / 2^26) rounded, below)  in [0, P]
-//                   t_j = requantize(clamp(x_j - m, INT32_MIN, 0), to_exp2)  (Q5.26, base 2)
+//   running max   M_t = max(M_{t-1}, max_{j in tile t} x_j),  M_{-1} = INT32_MIN
+//   e_j           = softmax_exp(x_j, M_t) for j in tile t: softmax_exp2(-u_j, P) with
+//                   u_j = requantize(clamp(x_j - M_t, INT32_MIN, 0), to_exp2)  (Q5.26, base 2)
 //                   to_exp2 = quantize_multiplier(s * log2(e) * 2^26)
-//                 so e_j ~= P * exp(s (x_j - m)); the row maximum gets exactly P.
-//   l             = sum_j e_j (int64, exact)
-//   probability   p_j = e_j / l (not materialised: e_j are the unnormalised probabilities fed
-//                 to the P*V GEMM with scale 1/l, and the GEMM result acc = sum_j e_j v_j is
-//                 requantised once by softmax_output_multiplier(l, s_v / s_out)).
-//
-// Why two-pass and not the usual online rescale: the e_j fed to the P*V GEMM are quantised to
-// a few bits RELATIVE TO THE CURRENT MAX. When the max grows by d, the exact new values would
-// be round(P 2^(t - d)), which is not a function of the stored round(P 2^t) and of d (and the
-// P*V accumulator only holds sum e_j v_j). Any rescale by exp(m_old - m_new) would therefore
-// make the result depend on where the tiles start, and the streamed result could not match the
-// full-row one bit for bit. Defining everything from the final max makes tiling irrelevant by
-// construction: the max is associative, every e_j depends only on (x_j, m), and l is an exact
-// integer sum. The cost is one extra pass over the keys to find m (Q*K^T computed twice, no
-// extra memory: StreamingSoftmax holds one int32 and one int64 per row).
+//                 so e_j ~= P * exp(s (x_j - M_t)); the tile's maximum, if it is the running
+//                 one, gets exactly P.
+//   rescale       f_t = softmax_rescale_factor(M_{t-1}, M_t) = exp2_neg_q26(requantize(
+//                   clamp(M_{t-1} - M_t, INT32_MIN, 0), to_exp2))  (Q1.30; 2^30 when the max
+//                   did not grow, ~0 for the first tile)
+//   sums          l_t   = softmax_rescale(l_{t-1}, f_t) + sum_{j in t} e_j                (int64)
+//                 a_t,i = softmax_rescale(a_{t-1,i}, f_t) + sum_{j in t} e_j v_j,i        (int64)
+//                   softmax_rescale(a, f) = rounding_shift_right(a f, 30), exact in 64 bits
+//   output        out_i = requantize_i64(a_i, softmax_output_multiplier(l, s_v / s_out)) + zp
+//                   with l, a the sums after the last tile.
+// Each key is scored once (Q K^T is computed once per pair). When the running max grows, the
+// sums of the earlier tiles are scaled down by the fixed-point 2^-(growth), rounded once by the
+// one rounding rule; the e_j of a tile are quantised relative to the max known at that tile.
+// The tile size and the key order are part of the definition, so every backend and thread
+// count gives the same bits (threads split queries and heads, never the keys of a row). A row
+// of at most T keys is one tile: f = ~0 on zero sums, and the result is the plain softmax over
+// the row's maximum (softmax_row_full).
+// Error against the exact softmax, beyond that of the per-key e_j: each rescale rounds the
+// sums by at most 1/2 unit (an output error of <= 1/2 base / l <= 1/(2P) base units, l >= P
+// as the row's maximum key keeps e = P), and f_t has the exponential's relative error (< 2^-29
+// + 1 lsb of Q1.30); the weights of earlier tiles keep more precision than when quantised
+// against the final max (their e_j were rounded relative to a smaller M). Measured:
+// tests/quant/test_softmax.cc AgainstFloatSoftmax and quant/README.md.
 //
 // Choice of P (measured, tests/quant/test_softmax.cc AgainstFloatSoftmax, quant/README.md):
 // every key whose weight is below 1/(2P) of the row maximum gets e_j = 0, i.e. keys more than
@@ -96,7 +105,7 @@ inline int32_t softmax_exp2(uint32_t u, int32_t prob_one) {
   return s >= 32 ? 0 : int32_t(((prod >> s) + 1) >> 1);
 }
 
-// The normative per-element function: e_j for score x given the row's final maximum.
+// The normative per-element function: e_j for score x given the running maximum M_t.
 //   d = clamp(x - m, INT32_MIN, 0), t = requantize(d, to_exp2) (<= 0), e = softmax_exp2(-t, P)
 inline int32_t softmax_exp(int32_t score, int32_t row_max, const SoftmaxParams& p) {
   const int64_t d = clamp_i64(int64_t(score) - row_max, INT32_MIN, 0);
@@ -109,8 +118,9 @@ struct SoftmaxRowResult {
   int64_t sum = 0;          // l = sum of e_j
 };
 
-// Reference over a whole row of n >= 0 scores: e[j] = softmax_exp(scores[j], max) and the
-// normaliser. Output type: uint8_t / int8_t need prob_one <= 255 / 127, int16_t <= 32767.
+// One tile over a whole row of n >= 0 scores: e[j] = softmax_exp(scores[j], max) and the
+// normaliser (the one-pass result when n <= kSoftmaxKeyTile). Output type: uint8_t / int8_t need
+// prob_one <= 255 / 127, int16_t <= 32767.
 SoftmaxRowResult softmax_row_full(const int32_t* scores, int64_t n, const SoftmaxParams& p,
                                   uint8_t* e);
 SoftmaxRowResult softmax_row_full(const int32_t* scores, int64_t n, const SoftmaxParams& p,
@@ -126,24 +136,47 @@ void softmax_rows_full(const int32_t* scores, int64_t rows, int64_t cols, const 
 void softmax_rows_full(const int32_t* scores, int64_t rows, int64_t cols, const SoftmaxParams& p,
                        int16_t* e, SoftmaxRowResult* results);
 
-// Streaming state of one row. Usage, with the keys split into tiles of any widths (the two
-// passes may even use different tilings):
-//   StreamingSoftmax s(params);
-//   for each tile: s.observe(scores_of_tile, width);          // pass 1: running max
-//   for each tile: s.exp_tile(scores_of_tile, width, e_tile); // pass 2: e_j, running sum l
-//                  acc += e_tile * V_tile                     //          (the caller's GEMM)
-//   out = requantize_i64_to_int8(acc, softmax_output_multiplier(s.sum(), base), zp_out)
-// The e_j, the sum and the output multiplier equal softmax_row_full's, bit for bit.
-class StreamingSoftmax {
+// The key tile of the definition above (the model file's attention_key_tile).
+constexpr int kSoftmaxKeyTile = 256;
+
+// f_t of the recipe: 2^-(growth of the max) in Q1.30, 2^30 exactly when new_max <= old_max.
+inline int32_t softmax_rescale_factor(int32_t old_max, int32_t new_max, const SoftmaxParams& p) {
+  const int64_t d = clamp_i64(int64_t(old_max) - new_max, INT32_MIN, 0);
+  return exp2_neg_q26(requantize(int32_t(d), p.to_exp2));
+}
+
+// rounding_shift_right(a f, 30) for |a| < 2^62 and f in [0, 2^30], without a 128-bit product:
+// a = h 2^32 + lo (lo unsigned) gives a f / 2^30 = 4 h f + lo f / 2^30, and only the second
+// term needs rounding (4 h f is an integer; lo f + 2^29 < 2^63).
+inline int64_t softmax_rescale(int64_t a, int32_t f) {
+  const int64_t h = a >> 32;
+  const uint64_t lo = uint64_t(a) & 0xffffffffu;
+  return 4 * h * f + int64_t((lo * uint64_t(f) + (uint64_t(1) << 29)) >> 30);
+}
+
+// State of one row over its tiles. Usage, tiles of kSoftmaxKeyTile keys in order:
+//   OnePassSoftmax s(params);
+//   for each tile: f = s.begin_tile(scores_of_tile, width);   // running max, l rescaled
+//                  if (f != kExpOne) acc_i = softmax_rescale(acc_i, f) for every i
+//                  s.exp_tile(scores_of_tile, width, e_tile); // e_j, l += sum e_j
+//                  acc += e_tile * V_tile                     // (the caller's GEMM)
+//   out = requantize_i64(acc, softmax_output_multiplier(s.sum(), base)) + zp_out
+class OnePassSoftmax {
  public:
-  explicit StreamingSoftmax(const SoftmaxParams& p) : params_(p) {}
+  explicit OnePassSoftmax(const SoftmaxParams& p) : params_(p) {}
 
   void reset() { state_ = SoftmaxRowResult(); }
 
-  void observe(const int32_t* scores, int64_t n) {
+  // Takes the tile's maximum into the running one and rescales l; returns f_t.
+  int32_t begin_tile(const int32_t* scores, int64_t n) {
+    int32_t m = state_.max;
     for (int64_t j = 0; j < n; ++j) {
-      if (scores[j] > state_.max) state_.max = scores[j];
+      if (scores[j] > m) m = scores[j];
     }
+    const int32_t f = softmax_rescale_factor(state_.max, m, params_);
+    state_.max = m;
+    if (f != kExpOne) state_.sum = softmax_rescale(state_.sum, f);
+    return f;
   }
 
   void exp_tile(const int32_t* scores, int64_t n, uint8_t* e) { exp_tile_impl(scores, n, e); }

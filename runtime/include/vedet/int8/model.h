@@ -47,10 +47,12 @@ struct ImageNetworkModel;  // runtime/src/int8/image_net_int8.h
 // so are files older than kOldestSchemaVersion (layout 1: a memory plan whose lifetimes were
 // not the operator schedule's; layout 2: constants looked up by name, not listed by the
 // operators), with a line that says to convert again.
-// Version 4 added the image backbone and neck (Model::image_network(); optional, so version 3
-// files, which start from features, still load).
-constexpr uint32_t kSchemaVersion = 4;
-constexpr uint32_t kOldestSchemaVersion = 3;
+// Version 4 added the image backbone and neck (Model::image_network(); optional: a model may
+// start from features). Version 5 redefined the attention's softmax as one pass over key tiles
+// of Model::attention_key_tile() keys (quant/README.md); versions 3 and 4 defined it in two
+// passes, which this runtime no longer computes, so they are refused with the same line.
+constexpr uint32_t kSchemaVersion = 5;
+constexpr uint32_t kOldestSchemaVersion = 5;
 
 // FNV-1a 64 over the rig as the converter used it (sizes and every camera's intrinsics as used
 // and extrinsics); stored in the file and re-checked on load.

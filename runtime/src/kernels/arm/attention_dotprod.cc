@@ -1,6 +1,6 @@
 // int8 fused attention with sdot scores (armv8.2 dot product), bit-exact with
-// attention_scalar.cc. The two passes, softmax_exp, P.V and the output rounding are the shared
-// driver's (attention_neon.cc); this file supplies the key-tile packing (int8 rows zero padded
+// attention_scalar.cc. The one pass over key tiles, softmax_exp, P.V and the output rounding are
+// the shared driver's (attention_neon.cc); this file supplies the key-tile packing (int8 rows zero padded
 // to hd8) and the score kernel: per key, hd8 / 16 sdot (plus one 64-bit sdot when hd8 is an odd
 // multiple of 8), four keys reduced by two addp. int8 x int8 in int32 is exact.
 // attention_s16 has no dot-product form (13-bit operands): the table uses attention_s16_neon.

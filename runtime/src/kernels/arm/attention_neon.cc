@@ -2,15 +2,11 @@
 // driver shared with the dotprod backend.
 //
 // Structure (attention.h): all query rows of the call advance together over key tiles of
-// kAttentionKeyTile keys, so that each tile of K (and of V) is packed once into scratch and
-// read by every row.
-//   pass 1: per tile, pack K; per row, scores of the tile (kept) and the running maximum.
-//   pass 2: tiles in REVERSE order: the last tile's K and scores are still in scratch from
-//           pass 1 and are not computed again (a single-tile call computes Q K^T once). Per
-//           tile, pack V as int16; per row, e_j = softmax_exp (vectorised, below), their sum,
-//           and sum_j e_j v_j in int32 (<= 256 keys) added into the row's int64 accumulators.
-//           Every e_j depends only on (s_j, row max) and the sums are exact integers, so the
-//           tile order changes nothing.
+// kAttentionKeyTile keys, in order, so that each tile of K (and of V) is packed once into
+// scratch and read by every row; one pass (quant/softmax.h). Per tile, pack K, and V as int16;
+// per row, the scores of the tile, the running maximum (when it grows, the row's sum and int64
+// accumulators are rescaled by quant::softmax_rescale), e_j = softmax_exp (vectorised, below),
+// their sum, and sum_j e_j v_j in int32 (<= 256 keys) added into the row's int64 accumulators.
 //   output: softmax_output_multiplier(l) and requantize_i64 per element (scalar, rows x hd).
 //
 // Scratch (attention_scratch_bytes): per row hd16 int64 accumulators, 256 int32 scores and 64
@@ -336,45 +332,39 @@ void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k
   alignas(16) int16_t e[kTile];
   const int ntiles = (tokens + kTile - 1) / kTile;
 
-  // Pass 1: row maxima; the scores of the last tile stay in scratch.
-  for (int r = 0; r < rows; ++r) state[r].max = INT32_MIN;
-  for (int t = 0; t < ntiles; ++t) {
-    const int j0 = t * kTile;
-    const int n = tokens - j0 < kTile ? tokens - j0 : kTile;
-    const int nk4 = round_up(n, 4);
-    ops.pack_k(k, ldk, j0, n, hd, ktile);
-    for (int r = 0; r < rows; ++r) {
-      int32_t* sr = scores + static_cast<size_t>(r) * kTile;
-      ops.pack_q(qb + static_cast<size_t>(r) * q_row_bytes, hd, qbuf);
-      ops.scores(qbuf, ktile, nk4, hd, sr);
-      state[r].max = max_of(sr, n, state[r].max);
-    }
-  }
-
-  // Pass 2, last tile first.
   for (int r = 0; r < rows; ++r) {
+    state[r].max = INT32_MIN;
     state[r].sum = 0;
     std::memset(acc64 + static_cast<size_t>(r) * hd16, 0,
                 sizeof(int64_t) * static_cast<size_t>(hd8));
   }
-  for (int t = ntiles - 1; t >= 0; --t) {
+  // One pass over the tiles, in order (quant/softmax.h): per tile pack K and V once; per row
+  // the scores, the running maximum (the earlier tiles' sums rescaled when it grows), e_j,
+  // their sum and sum_j e_j v_j.
+  for (int t = 0; t < ntiles; ++t) {
     const int j0 = t * kTile;
     const int n = tokens - j0 < kTile ? tokens - j0 : kTile;
     const int nk4 = round_up(n, 4), nk8 = round_up(n, 8);
-    const bool cached = t == ntiles - 1;
-    if (!cached) ops.pack_k(k, ldk, j0, n, hd, ktile);
+    ops.pack_k(k, ldk, j0, n, hd, ktile);
     pack_v(v, ldv, j0, n, hd, hd8, nk8, vtile);
     for (int r = 0; r < rows; ++r) {
-      int32_t* sr = scores + static_cast<size_t>(r) * kTile;
-      if (!cached) {
-        ops.pack_q(qb + static_cast<size_t>(r) * q_row_bytes, hd, qbuf);
-        ops.scores(qbuf, ktile, nk4, hd, sr);
+      ops.pack_q(qb + static_cast<size_t>(r) * q_row_bytes, hd, qbuf);
+      ops.scores(qbuf, ktile, nk4, hd, scores);
+      const int32_t m = max_of(scores, n, state[r].max);
+      int64_t* acc = acc64 + static_cast<size_t>(r) * hd16;
+      if (m != state[r].max) {
+        const int32_t f = quant::softmax_rescale_factor(state[r].max, m, p.softmax);
+        if (f != quant::kExpOne) {  // f = 2^30 is the identity
+          state[r].sum = quant::softmax_rescale(state[r].sum, f);
+          for (int i = 0; i < hd; ++i) acc[i] = quant::softmax_rescale(acc[i], f);
+        }
+        state[r].max = m;
       }
-      const ExpCtx c = make_exp_ctx(state[r].max, p.softmax);
-      exp_block(sr, nk4, c, e);
+      const ExpCtx c = make_exp_ctx(m, p.softmax);
+      exp_block(scores, nk4, c, e);
       for (int j = n; j < nk8; ++j) e[j] = 0;
       state[r].sum += sum_e(e, nk8);
-      pv_tile(e, nk8, vtile, hd8, acc64 + static_cast<size_t>(r) * hd16);
+      pv_tile(e, nk8, vtile, hd8, acc);
     }
   }
 

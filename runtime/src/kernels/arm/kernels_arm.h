@@ -151,7 +151,7 @@ void store_dual_s8(const DualBlock& b, const int32_t* acc_a, const int32_t* acc_
 void store_dual_s16(const DualBlock& b, const int32_t* acc_a, const int32_t* acc_b, int16_t* c,
                     int nn);
 
-// The fused attention driver (attention_neon.cc): the two passes over key tiles, the
+// The fused attention driver (attention_neon.cc): the one pass over key tiles, the
 // vectorised softmax_exp, P.V by int16 smlal and the output rounding; the backend supplies
 // the key-tile packing and the score kernel.
 // Head dimensions of the driver: every documented one (int8: 1..256, int16: 1..128); the entry

@@ -1,4 +1,5 @@
-// Reference fused attention: plain loops, one query row at a time. Defines the result.
+// Reference fused attention: plain loops, one query row at a time, one pass over the key tiles
+// (quant/softmax.h). Defines the result.
 #include "../attention.h"
 
 namespace vedet {
@@ -55,19 +56,24 @@ void attention_impl(const T* q, int ldq, int rows, const T* k, int ldk, const in
   Scratch s = carve(scratch, hd);
   for (int r = 0; r < rows; ++r) {
     const T* qr = q + static_cast<size_t>(r) * ldq;
-    // Pass 1: the row maximum.
+    // One pass over the key tiles (quant/softmax.h): scores, the running maximum, the earlier
+    // tiles' sums rescaled when it grows, then e_j, l and sum_j e_j v_j of the tile.
     int32_t row_max = INT32_MIN;
-    for (int j = 0; j < tokens; ++j) {
-      const int32_t sc = dot(qr, k + static_cast<size_t>(j) * ldk, hd);
-      if (sc > row_max) row_max = sc;
-    }
-    // Pass 2: e_j, their sum and sum_j e_j v_j, tile by tile.
     int64_t sum = 0;
     for (int i = 0; i < hd; ++i) s.acc[i] = 0;
     for (int j0 = 0; j0 < tokens; j0 += kAttentionKeyTile) {
       const int n = tokens - j0 < kAttentionKeyTile ? tokens - j0 : kAttentionKeyTile;
-      for (int j = 0; j < n; ++j)
+      int32_t tile_max = row_max;
+      for (int j = 0; j < n; ++j) {
         s.scores[j] = dot(qr, k + static_cast<size_t>(j0 + j) * ldk, hd);
+        if (s.scores[j] > tile_max) tile_max = s.scores[j];
+      }
+      const int32_t f = quant::softmax_rescale_factor(row_max, tile_max, p.softmax);
+      row_max = tile_max;
+      if (f != quant::kExpOne) {
+        sum = quant::softmax_rescale(sum, f);
+        for (int i = 0; i < hd; ++i) s.acc[i] = quant::softmax_rescale(s.acc[i], f);
+      }
       for (int i = 0; i < hd; ++i) s.part[i] = 0;
       for (int j = 0; j < n; ++j) {
         const int32_t e = quant::softmax_exp(s.scores[j], row_max, p.softmax);

@@ -146,7 +146,7 @@ inline void transpose8(__m256i (&r)[8]) {
 #define VEDET_MA(acc, a, b) acc = _mm256_add_epi32(acc, _mm256_madd_epi16(a, b))
 
 // Scores of 4 query rows (qp, row stride hp) against 2 key groups of 8 (kp, group stride hp * 8):
-// s[(2 r + g) * 8 + lane].
+// s[r * kTileKeys + g * 8 + lane] (s: the step's first key in row 0 of the tile's scores).
 __attribute__((noinline)) void qk4x2(const int32_t* qp, int hp, const int32_t* kp, int32_t* s) {
   const __m256i z = _mm256_setzero_si256();
   __m256i a00 = z, a01 = z, a10 = z, a11 = z, a20 = z, a21 = z, a30 = z, a31 = z;
@@ -167,12 +167,25 @@ __attribute__((noinline)) void qk4x2(const int32_t* qp, int hp, const int32_t* k
     q = _mm256_set1_epi32(q3[i]);
     VEDET_MA(a30, k0, q); VEDET_MA(a31, k1, q);
   }
-  __m256i* o = reinterpret_cast<__m256i*>(s);
-  _mm256_storeu_si256(o + 0, a00); _mm256_storeu_si256(o + 1, a01);
-  _mm256_storeu_si256(o + 2, a10); _mm256_storeu_si256(o + 3, a11);
-  _mm256_storeu_si256(o + 4, a20); _mm256_storeu_si256(o + 5, a21);
-  _mm256_storeu_si256(o + 6, a30); _mm256_storeu_si256(o + 7, a31);
+  auto st = [s](int r, int g, __m256i x) {
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(s + r * kTileKeys + 8 * g), x);
+  };
+  st(0, 0, a00); st(0, 1, a01);
+  st(1, 0, a10); st(1, 1, a11);
+  st(2, 0, a20); st(2, 1, a21);
+  st(3, 0, a30); st(3, 1, a31);
 }
+
+// The exponential step of 4 rows over one tile (Avx2::exp_begin / exp_rows4).
+struct ExpRows {
+  const ExpConst256* c;
+  const int32_t* ts;  // scores of row 0 (row stride kTileKeys)
+  int32_t* ebuf;      // e pairs of row 0 (row stride kTileBlocks * 8)
+  int64_t* sum;
+  uint32_t* nz;
+  int n;
+  int32_t rmax[4], thr[4];
+};
 
 // int32 sums of P V for 4 rows x 16 dimensions (from d0) over the 16-key blocks of bmask, into
 // part[(2 r + d) * 8] (the int64 additions are done by the caller, see pv4).
@@ -231,6 +244,7 @@ struct Avx2 {
   static constexpr bool kPvRows8 = false;  // 16 ymm: no room for 8-row P V blocks
 
   using ExpConst = ExpConst256;
+  using ExpRows = ::vedet::kernels::ExpRows;
   static ExpConst make_exp_const(const SoftmaxParams& p) {
     ExpConst c;
     const int n = p.to_exp2.right_shift();
@@ -286,66 +300,80 @@ struct Avx2 {
     }
   }
 
-  // Pass 1 for 4 query rows and one tile of n keys: lanemax[r][lane] = max(lanemax, scores).
-  static void max_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, int32_t* lanemax,
-                        int32_t* sbuf) {
+  // The scores of 4 query rows over one tile of n keys into ts[r][key] and their maxima
+  // (tmax[r], over the n keys); then the exponentials of prev (the previous row block), if any.
+  static void qk_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, int32_t* ts,
+                       int32_t* tmax, ExpRows* prev) {
     const int ng = (n + 7) / 8;
-    __m256i* lm = reinterpret_cast<__m256i*>(lanemax);
     const __m256i lowest = _mm256_set1_epi32(INT32_MIN);
+    __m256i mx[4] = {lowest, lowest, lowest, lowest};
     for (int g0 = 0; g0 < ng; g0 += 2) {
-      qk4x2(qp, hp, kp + static_cast<size_t>(g0) * hp * 8, sbuf);
+      int32_t* s = ts + 8 * g0;
+      qk4x2(qp, hp, kp + static_cast<size_t>(g0) * hp * 8, s);
       for (int g = 0; g < 2; ++g) {
         const __m256i valid = prefix_lanes(n - 8 * (g0 + g));
         for (int r = 0; r < 4; ++r) {
           const __m256i sc =
-              _mm256_loadu_si256(reinterpret_cast<const __m256i*>(sbuf + (2 * r + g) * 8));
-          _mm256_storeu_si256(lm + r, _mm256_max_epi32(_mm256_loadu_si256(lm + r),
-                                                       _mm256_blendv_epi8(lowest, sc, valid)));
+              _mm256_loadu_si256(reinterpret_cast<const __m256i*>(s + r * kTileKeys + 8 * g));
+          mx[r] = _mm256_max_epi32(mx[r], _mm256_blendv_epi8(lowest, sc, valid));
         }
       }
     }
+    for (int r = 0; r < 4; ++r) {
+      alignas(32) int32_t l[8];
+      _mm256_store_si256(reinterpret_cast<__m256i*>(l), mx[r]);
+      int32_t m = l[0];
+      for (int i = 1; i < 8; ++i) m = l[i] > m ? l[i] : m;
+      tmax[r] = m;
+    }
+    if (prev != nullptr) exp_rows4(prev);
   }
 
-  static int32_t lanes_max(const int32_t* lanemax) {
-    int32_t m = lanemax[0];
-    for (int i = 1; i < 8; ++i) m = lanemax[i] > m ? lanemax[i] : m;
-    return m;
-  }
-
-  // Pass 2 (e_j) for 4 query rows and one tile of n keys: the e pairs of every 16-key block into
-  // ebuf[r][8 b + l] (low half key 16 b + l, high half key 16 b + 8 + l), the sums of e added to
-  // sum[r], the blocks with live keys (some e_j may be nonzero) in nz[r].
-  static void exp_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, const int32_t* rmax,
+  static void exp_begin(ExpRows* x, const int32_t* ts, int n, const int32_t* rmax,
                         const int32_t* thr, const ExpConst& ec, int32_t* ebuf, int64_t* sum,
-                        uint32_t* nz, int32_t* sbuf) {
-    const int nb = (n + 15) / 16;
-    __m256i sv[4];
-    uint32_t nzm[4] = {0, 0, 0, 0};
-    for (int r = 0; r < 4; ++r) sv[r] = _mm256_setzero_si256();
-    for (int b = 0; b < nb; ++b) {
-      qk4x2(qp, hp, kp + static_cast<size_t>(2 * b) * hp * 8, sbuf);
-      const __m256i va = prefix_lanes(n - 16 * b), vb = prefix_lanes(n - 16 * b - 8);
-      for (int r = 0; r < 4; ++r) {
+                        uint32_t* nz) {
+    x->c = &ec;
+    x->ts = ts;
+    x->ebuf = ebuf;
+    x->sum = sum;
+    x->nz = nz;
+    x->n = n;
+    for (int r = 0; r < 4; ++r) {
+      x->rmax[r] = rmax[r];
+      x->thr[r] = thr[r];
+    }
+  }
+
+  // e_j of the 4 rows: the e pairs of every 16-key block into ebuf[r][8 b + l] (low half key
+  // 16 b + l, high half key 16 b + 8 + l), the sums of e added to sum[r], the blocks with live
+  // keys (some e_j may be nonzero) in nz[r].
+  static void exp_rows4(ExpRows* x) {
+    const int n = x->n, nb = (n + 15) / 16;
+    const ExpConst& ec = *x->c;
+    for (int r = 0; r < 4; ++r) {
+      const int32_t* sr = x->ts + r * kTileKeys;
+      int32_t* er = x->ebuf + static_cast<size_t>(r) * (kTileBlocks * 8);
+      const __m256i m = _mm256_set1_epi32(x->rmax[r]), thr = _mm256_set1_epi32(x->thr[r]);
+      __m256i sv = _mm256_setzero_si256();
+      uint32_t nzm = 0;
+      for (int b = 0; b < nb; ++b) {
+        const __m256i va = prefix_lanes(n - 16 * b), vb = prefix_lanes(n - 16 * b - 8);
         bool any;
         __m256i ea, eb;
-        exp8x2(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(sbuf + 16 * r)),
-               _mm256_loadu_si256(reinterpret_cast<const __m256i*>(sbuf + 16 * r + 8)),
-               _mm256_set1_epi32(rmax[r]), _mm256_set1_epi32(thr[r]), va, vb, ec, &ea, &eb,
-               &any);
-        sv[r] = _mm256_add_epi32(sv[r], _mm256_add_epi32(ea, eb));
-        _mm256_storeu_si256(
-            reinterpret_cast<__m256i*>(ebuf + static_cast<size_t>(r) * (kTileBlocks * 8) + 8 * b),
-            _mm256_or_si256(ea, _mm256_slli_epi32(eb, 16)));
-        if (any) nzm[r] |= 1u << b;
+        exp8x2(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(sr + 16 * b)),
+               _mm256_loadu_si256(reinterpret_cast<const __m256i*>(sr + 16 * b + 8)), m, thr,
+               va, vb, ec, &ea, &eb, &any);
+        sv = _mm256_add_epi32(sv, _mm256_add_epi32(ea, eb));
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(er + 8 * b),
+                            _mm256_or_si256(ea, _mm256_slli_epi32(eb, 16)));
+        if (any) nzm |= 1u << b;
       }
-    }
-    for (int r = 0; r < 4; ++r) {
       alignas(32) int32_t sl[8];
-      _mm256_store_si256(reinterpret_cast<__m256i*>(sl), sv[r]);
-      int64_t s = 0;
-      for (int i = 0; i < 8; ++i) s += sl[i];
-      sum[r] += s;
-      nz[r] = nzm[r];
+      _mm256_store_si256(reinterpret_cast<__m256i*>(sl), sv);
+      int64_t sum = 0;
+      for (int i = 0; i < 8; ++i) sum += sl[i];
+      x->sum[r] += sum;
+      x->nz[r] = nzm;
     }
   }
 

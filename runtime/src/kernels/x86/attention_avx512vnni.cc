@@ -38,8 +38,8 @@ inline __m512i exp_row_const(int32_t m, const ExpConst512& c) {
 }
 
 // e = softmax_exp(s, m) on the lanes of `valid` with s >= thr = row_threshold(m, d0) ("live"),
-// 0 elsewhere (exact: below thr e = 0 by the bound). m is the row maximum (given as
-// cm = exp_row_const(m)) and s <= m (the kernel's m is the exact row maximum; the test hook
+// 0 elsewhere (exact: below thr e = 0 by the bound). m is the running row maximum (given as
+// cm = exp_row_const(m)) and s <= m (the kernel's m includes the tile's scores; the test hook
 // clamps). Per live lane, with a = m - s in [0, -d0] (< 2^31):
 //   u  = -requantize(-a, to_exp2) = (a M + 2^(n-1) - 1) >> n   (floor((h - aM) / 2^n), negated);
 //        live lanes have u < (17 - b) 2^26 (e = 0 from k >= 17 - b; b >= 1 as P <= 32767), so
@@ -194,18 +194,17 @@ inline void transpose16(__m512i (&r)[16]) {
   VEDET_DP(a20, k0, q); VEDET_DP(a21, k1, q); VEDET_DP(a22, k2, q); VEDET_DP(a23, k3, q); \
   q = _mm512_set1_epi32(q3[i]);                                                           \
   VEDET_DP(a30, k0, q); VEDET_DP(a31, k1, q); VEDET_DP(a32, k2, q); VEDET_DP(a33, k3, q);
-// s[(4 r + g) * 16 + lane] = a<r><g>.
+// s[r * kTileKeys + g * 16 + lane] = a<r><g> (s: the step's first key in row 0 of the tile).
+#define VEDET_QK_ROW(r, x0, x1, x2, x3)                                                   \
+  _mm512_storeu_si512(s + r * kTileKeys + 0, x0);                                         \
+  _mm512_storeu_si512(s + r * kTileKeys + 16, x1);                                        \
+  _mm512_storeu_si512(s + r * kTileKeys + 32, x2);                                        \
+  _mm512_storeu_si512(s + r * kTileKeys + 48, x3);
 #define VEDET_QK_STORE                                                                    \
-  _mm512_storeu_si512(s + 0 * 16, a00); _mm512_storeu_si512(s + 1 * 16, a01);             \
-  _mm512_storeu_si512(s + 2 * 16, a02); _mm512_storeu_si512(s + 3 * 16, a03);             \
-  _mm512_storeu_si512(s + 4 * 16, a10); _mm512_storeu_si512(s + 5 * 16, a11);             \
-  _mm512_storeu_si512(s + 6 * 16, a12); _mm512_storeu_si512(s + 7 * 16, a13);             \
-  _mm512_storeu_si512(s + 8 * 16, a20); _mm512_storeu_si512(s + 9 * 16, a21);             \
-  _mm512_storeu_si512(s + 10 * 16, a22); _mm512_storeu_si512(s + 11 * 16, a23);           \
-  _mm512_storeu_si512(s + 12 * 16, a30); _mm512_storeu_si512(s + 13 * 16, a31);           \
-  _mm512_storeu_si512(s + 14 * 16, a32); _mm512_storeu_si512(s + 15 * 16, a33);
+  VEDET_QK_ROW(0, a00, a01, a02, a03) VEDET_QK_ROW(1, a10, a11, a12, a13)                 \
+  VEDET_QK_ROW(2, a20, a21, a22, a23) VEDET_QK_ROW(3, a30, a31, a32, a33)
 
-// The scores into s[(4 r + g) * 16 + lane].
+// The scores of one step (4 rows x 64 keys) into the tile layout above.
 __attribute__((noinline)) void qk4x4(const int32_t* qp, int hp, const int32_t* kp, int32_t* s) {
   VEDET_QK_DECL
   for (int i = 0; i < hp; ++i) {
@@ -214,28 +213,46 @@ __attribute__((noinline)) void qk4x4(const int32_t* qp, int hp, const int32_t* k
   VEDET_QK_STORE
 }
 
-// Pass 2's state of 4 rows over one tile (exp_rows4): what exp_pair needs besides the scores.
+// The exponential step of 4 rows over one tile: their scores (ts), the constants of their
+// running maxima, where e, its sums and the live blocks go.
 struct ExpRows {
   alignas(64) int32_t sums[4 * 16];  // int32 partial sums of e per row
   const ExpConst512* c;
+  const int32_t* ts;  // scores of row 0 (row stride kTileKeys)
+  int32_t* ebuf;      // e pairs of row 0 (row stride kTileBlocks * 16)
+  int64_t* sum;       // the rows' l (the sums are added when finished)
+  uint32_t* nz_out;
   int64_t cm[4];  // exp_row_const of each row
   int32_t thr[4];
-  int32_t* ebuf;  // e pairs of row 0 (row stride kTileBlocks * 16)
-  __mmask16 valid[4];  // the groups of the step in sbuf
-  int b0;              // its first 32-key block
+  int n;               // keys of the tile
+  int g0;              // the current step's first 16-key group
+  __mmask16 valid[4];  // its groups' valid keys
   uint32_t nz[4];
 };
 
-// The e of pair p (row p / 2, groups 2 (p % 2), + 1) of the step whose scores are in sbuf:
-// packed into ebuf, added to the sums, the block marked in nz when it has live keys.
-inline void exp_pair(ExpRows* x, const int32_t* sbuf, int p) {
+inline void exp_step(ExpRows* x, int g0) {
+  x->g0 = g0;
+  for (int g = 0; g < 4; ++g) x->valid[g] = prefix_mask16(x->n - 16 * (g0 + g));
+}
+
+inline void exp_finish(ExpRows* x) {
+  for (int r = 0; r < 4; ++r) {
+    x->nz_out[r] = x->nz[r];
+    x->sum[r] += _mm512_reduce_add_epi32(_mm512_load_si512(x->sums + 16 * r));
+  }
+}
+
+// The e of pair p (row p / 2, groups 2 (p % 2), + 1) of the current step: packed into ebuf,
+// added to the sums, the block marked in nz when it has live keys.
+inline void exp_pair(ExpRows* x, int p) {
   const int r = p >> 1, h = p & 1;
-  const int32_t* sp = sbuf + (4 * r + 2 * h) * 16;
+  const int32_t* sp = x->ts + r * kTileKeys + (x->g0 + 2 * h) * 16;
   const __m512i sA = _mm512_loadu_si512(sp), sB = _mm512_loadu_si512(sp + 16);
   const __m512i thr = _mm512_set1_epi32(x->thr[r]);
   const __mmask16 liveA = _mm512_mask_cmpge_epi32_mask(x->valid[2 * h], sA, thr);
   const __mmask16 liveB = _mm512_mask_cmpge_epi32_mask(x->valid[2 * h + 1], sB, thr);
-  int32_t* eb = x->ebuf + r * (kTileBlocks * 16) + 16 * (x->b0 + h);
+  const int b = x->g0 / 2 + h;  // the 32-key block
+  int32_t* eb = x->ebuf + r * (kTileBlocks * 16) + 16 * b;
   if ((liveA | liveB) == 0) {
     _mm512_storeu_si512(eb, _mm512_setzero_si512());
     return;
@@ -252,20 +269,20 @@ inline void exp_pair(ExpRows* x, const int32_t* sbuf, int p) {
   _mm512_storeu_si512(eb, e);
   int32_t* sv = x->sums + 16 * r;
   _mm512_store_si512(sv, _mm512_dpwssd_epi32(_mm512_load_si512(sv), e, _mm512_set1_epi16(1)));
-  x->nz[r] |= 1u << (x->b0 + h);
+  x->nz[r] |= 1u << b;
 }
 
-// qk4x4 of the next step (into s at the end) with the 8 exp_pair of the step in s spread over
-// its loop, so that the exponentials overlap the vpdpwssd chains.
+// qk4x4 of one step (into s) with the 8 exp_pair of x's current step (the previous row block,
+// same keys) spread over its loop, so that the exponentials overlap the vpdpwssd chains.
 __attribute__((noinline)) void qk4x4_exp(const int32_t* qp, int hp, const int32_t* kp,
                                          int32_t* s, ExpRows* x) {
   VEDET_QK_DECL
   // One pair per iteration of the first 8 (spreading them over the loop measured no faster).
   for (int i = 0; i < hp; ++i) {
     VEDET_QK_STEP
-    if (i < 8) exp_pair(x, s, i);
+    if (i < 8) exp_pair(x, i);
   }
-  for (int p = hp; p < 8; ++p) exp_pair(x, s, p);
+  for (int p = hp; p < 8; ++p) exp_pair(x, p);
   VEDET_QK_STORE
 }
 
@@ -344,6 +361,7 @@ struct Avx512Vnni {
   static constexpr bool kPvRows8 = true;  // 32 zmm: pv8x1 / pv8x2
 
   using ExpConst = ExpConst512;
+  using ExpRows = ::vedet::kernels::ExpRows;
   static ExpConst make_exp_const(const SoftmaxParams& p) {
     ExpConst c;
     const int n = p.to_exp2.right_shift();
@@ -404,25 +422,62 @@ struct Avx512Vnni {
     }
   }
 
-  // Pass 1 for 4 query rows and one tile of n keys: lanemax[r][lane] = max(lanemax, scores).
-  static void max_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, int32_t* lanemax,
-                        int32_t* sbuf) {
+  // The scores of 4 query rows over one tile of n keys into ts[r][key] and their maxima
+  // (tmax[r], over the n keys); with prev, the exponentials of the previous row block run
+  // inside the Q K^T loops (step by step: the same keys) and are finished.
+  static void qk_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, int32_t* ts,
+                       int32_t* tmax, ExpRows* prev) {
     const int ng = (n + 15) / 16;
+    __m512i m0 = _mm512_set1_epi32(INT32_MIN), m1 = m0, m2 = m0, m3 = m0;
     for (int g0 = 0; g0 < ng; g0 += 4) {
-      qk4x4(qp, hp, kp + static_cast<size_t>(g0) * hp * 16, sbuf);
-      for (int r = 0; r < 4; ++r) {
-        __m512i mx = _mm512_loadu_si512(lanemax + 16 * r);
-        for (int g = 0; g < 4; ++g) {
-          const __mmask16 valid = prefix_mask16(n - 16 * (g0 + g));
-          mx = _mm512_mask_max_epi32(mx, valid, mx, _mm512_loadu_si512(sbuf + (4 * r + g) * 16));
-        }
-        _mm512_storeu_si512(lanemax + 16 * r, mx);
+      const int32_t* kg = kp + static_cast<size_t>(g0) * hp * 16;
+      int32_t* s = ts + 16 * g0;
+      if (prev != nullptr) {
+        exp_step(prev, g0);
+        qk4x4_exp(qp, hp, kg, s, prev);
+      } else {
+        qk4x4(qp, hp, kg, s);
       }
+      for (int g = 0; g < 4; ++g) {
+        const __mmask16 valid = prefix_mask16(n - 16 * (g0 + g));
+        const int32_t* sg = s + 16 * g;
+        m0 = _mm512_mask_max_epi32(m0, valid, m0, _mm512_loadu_si512(sg));
+        m1 = _mm512_mask_max_epi32(m1, valid, m1, _mm512_loadu_si512(sg + kTileKeys));
+        m2 = _mm512_mask_max_epi32(m2, valid, m2, _mm512_loadu_si512(sg + 2 * kTileKeys));
+        m3 = _mm512_mask_max_epi32(m3, valid, m3, _mm512_loadu_si512(sg + 3 * kTileKeys));
+      }
+    }
+    tmax[0] = _mm512_reduce_max_epi32(m0);
+    tmax[1] = _mm512_reduce_max_epi32(m1);
+    tmax[2] = _mm512_reduce_max_epi32(m2);
+    tmax[3] = _mm512_reduce_max_epi32(m3);
+    if (prev != nullptr) exp_finish(prev);
+  }
+
+  static void exp_begin(ExpRows* x, const int32_t* ts, int n, const int32_t* rmax,
+                        const int32_t* thr, const ExpConst& ec, int32_t* ebuf, int64_t* sum,
+                        uint32_t* nz) {
+    x->c = &ec;
+    x->ts = ts;
+    x->ebuf = ebuf;
+    x->sum = sum;
+    x->nz_out = nz;
+    x->n = n;
+    for (int r = 0; r < 4; ++r) {
+      x->cm[r] = exp_row_const_s(rmax[r], ec);
+      x->thr[r] = thr[r];
+      x->nz[r] = 0;
+      _mm512_store_si512(x->sums + 16 * r, _mm512_setzero_si512());
     }
   }
 
-  static int32_t lanes_max(const int32_t* lanemax) {
-    return _mm512_reduce_max_epi32(_mm512_loadu_si512(lanemax));
+  static void exp_rows4(ExpRows* x) {
+    const int ng = (x->n + 15) / 16;
+    for (int g0 = 0; g0 < ng; g0 += 4) {
+      exp_step(x, g0);
+      for (int p = 0; p < 8; ++p) exp_pair(x, p);
+    }
+    exp_finish(x);
   }
 
   // All hd16 / 16 dimension vectors of 8 (rows8; hd16 <= 32) or 4 rows.
@@ -445,38 +500,6 @@ struct Avx512Vnni {
     if (nd - d == 1) pv4x1(eb, vp, hd16, 16 * d, bmask, acc);
   }
 
-  // Pass 2 (e_j) for 4 query rows and one tile of n keys: the e pairs of every 32-key block into
-  // ebuf[r][16 b + l] (keys 32 b + kpair(l), + 1: vpackusdw's order), the sums of e added to
-  // sum[r], the blocks with live keys (some e_j may be nonzero) in nz[r]. Software-pipelined:
-  // the exponentials of one step's scores (in sbuf) run inside the Q K^T loop of the next step.
-  static void exp_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, const int32_t* rmax,
-                        const int32_t* thr, const ExpConst& ec, int32_t* ebuf, int64_t* sum,
-                        uint32_t* nz, int32_t* sbuf) {
-    const int ng = (n + 15) / 16;
-    ExpRows x;
-    x.c = &ec;
-    x.ebuf = ebuf;
-    for (int r = 0; r < 4; ++r) {
-      x.cm[r] = exp_row_const_s(rmax[r], ec);
-      x.thr[r] = thr[r];
-      x.nz[r] = 0;
-      _mm512_store_si512(x.sums + 16 * r, _mm512_setzero_si512());
-    }
-    qk4x4(qp, hp, kp, sbuf);
-    for (int g0 = 0; g0 < ng; g0 += 4) {
-      for (int g = 0; g < 4; ++g) x.valid[g] = prefix_mask16(n - 16 * (g0 + g));
-      x.b0 = g0 / 2;  // the step's two 32-key blocks: b0, b0 + 1
-      if (g0 + 4 < ng) {
-        qk4x4_exp(qp, hp, kp + static_cast<size_t>(g0 + 4) * hp * 16, sbuf, &x);
-      } else {
-        for (int p = 0; p < 8; ++p) exp_pair(&x, sbuf, p);
-      }
-    }
-    for (int r = 0; r < 4; ++r) {
-      nz[r] = x.nz[r];
-      sum[r] += _mm512_reduce_add_epi32(_mm512_load_si512(x.sums + 16 * r));
-    }
-  }
 };
 
 }  // namespace

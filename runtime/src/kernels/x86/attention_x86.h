@@ -16,10 +16,13 @@
 //     of the next tile are prefetched while the current one is used.
 //   * Q K^T is a register-blocked GEMM (4 rows x 4 groups with vpdpwssd, 4 rows x 2 groups with
 //     vpmaddwd + vpaddd), exact in int32 like the reference's loop.
-//   * pass 1 keeps the exact row maximum; pass 2 recomputes the scores and evaluates
-//     quant::softmax_exp exactly (the score-to-exponent requantisation from 64-bit vpmuludq
-//     products, then softmax_exp2's recipe in 32-bit lanes), four (AVX-512) or two (AVX2)
-//     vectors interleaved.
+//   * one pass over the key tiles (quant/softmax.h): per block of 4 rows the tile's scores are
+//     kept in scratch with their maxima; where a row's running maximum grows, its sum and int64
+//     accumulators are rescaled (quant::softmax_rescale, scalar: rare); then quant::softmax_exp
+//     is evaluated exactly (the score-to-exponent requantisation from 64-bit vpmuludq products,
+//     then softmax_exp2's recipe in 32-bit lanes), four (AVX-512) or two (AVX2) vectors
+//     interleaved; on AVX-512 the exponentials of one row block run inside the next block's
+//     Q K^T loop.
 //   * P V is a second register-blocked GEMM over int16 e_j pairs (8 or 4 rows x 16..64
 //     dimensions) with int32 partial sums per tile (<= 256 keys), added into int64.
 //   * Keys whose score difference d = s - max is below a threshold d0 have e_j = 0 by proof
@@ -51,7 +54,7 @@ void attention_s16_avx512vnni(const int16_t* q, int ldq, int rows, const int16_t
                               const AttentionParams& p, int16_t* out, int ldo, void* scratch);
 
 // Test hooks: e[j] = the backend's vectorised evaluation of quant::softmax_exp(scores[j],
-// row_max, p) for j < n, by the very code the kernel runs in pass 2 (including the d0 skip;
+// row_max, p) for j < n, by the very code the kernel runs (including the d0 skip;
 // scores above row_max are clamped to it first, as softmax_exp clamps d to 0). Returns false
 // when p is outside the vector path (then e is computed by the scalar function).
 bool softmax_exp_avx2(const int32_t* scores, int n, int32_t row_max,

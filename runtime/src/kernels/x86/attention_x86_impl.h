@@ -1,17 +1,21 @@
 // The instruction-set-independent part of the x86 fused attention (attention_avx2.cc,
 // attention_avx512vnni.cc; method in attention_x86.h): the exactness setup (scalar), Q packing,
-// the scratch layout and the two-pass chunk driver, templated on an ISA struct that the .cc
+// the scratch layout and the one-pass chunk driver, templated on an ISA struct that the .cc
 // defines:
 //   kLanes      int32 lanes per vector = keys per packed key group (8 or 16)
 //   kQkGroups   key groups per Q K^T register tile of 4 rows (qk4x2 / qk4x4)
 //   kPvRows8    P V may use 8-row register blocks (when hd16 <= 32)
 //   ExpConst, make_exp_const(p)           the vector constants of softmax_exp
+//   ExpRows                               the exponential step of 4 rows over one tile
 //   pack_k<T>(k, ldk, n, hd, hp, ng, kp)  K tile -> ng groups of int16 pairs (kp)
 //   pack_v(v, ldv, n, hd, hd16, nb, vp)   V tile -> nb blocks of 2 kLanes keys as int16 pairs
-//   max_rows4(qp, hp, kp, n, lanemax, sbuf)  pass 1 of 4 rows over one tile
-//   exp_rows4(qp, hp, kp, n, rmax, thr, ec, ebuf, sum, nz, sbuf)  pass 2's e_j of 4 rows
+//   qk_rows4(qp, hp, kp, n, ts, tmax, prev)  scores of 4 rows over one tile into ts (row
+//                                         stride kTileKeys) and their maxima; runs and
+//                                         finishes the exponentials of `prev` (the previous
+//                                         row block) on the way, when it is not null
+//   exp_begin(x, ts, n, rmax, thr, ec, ebuf, sum, nz)  sets up the exponentials of 4 rows
+//   exp_rows4(x)                          runs and finishes them (the tile's last row block)
 //   pv_rows(rows8, eb, vp, hd16, bmask, acc)  acc += P V of 4 (8) rows
-//   lanes_max(lanemax)                    the maximum of one row's kLanes lane maxima
 //
 // Linkage: everything here is in an anonymous namespace, and so are the ISA structs, so every
 // instantiation has internal linkage and lives in the translation unit that makes it, compiled
@@ -142,17 +146,16 @@ inline void prefetch_rows(const T* base, int ld, int r0, int r1, int width) {
 inline size_t up64(size_t n) { return (n + 63) / 64 * 64; }
 
 struct Layout {
-  int64_t* acc;      // [rows_p][hd16]
-  int32_t* ebuf;     // [rows_p][128]: e pairs of the current tile
-  uint32_t* nz;      // [rows_p]: 2W-key blocks of the tile with live keys
-  int32_t* lanemax;  // [rows_p][W]: pass-1 running maxima per lane
-  int32_t* rmax;     // [rows_p]
-  int32_t* thr;      // [rows_p]
-  int64_t* sum;      // [rows_p]
-  int32_t* qp;       // [rows_p][hp]
-  int32_t* kp;       // [256 / W][hp][W] + W rows of slack
-  int32_t* vp;       // [128][hd16]
-  int32_t* sbuf;     // scores of 4 rows x kQkGroups W keys
+  int64_t* acc;   // [rows_p][hd16]
+  int32_t* ebuf;  // [rows_p][128]: e pairs of the current tile
+  uint32_t* nz;   // [rows_p]: 2W-key blocks of the tile with live keys
+  int32_t* rmax;  // [rows_p]: running maxima
+  int32_t* thr;   // [rows_p]
+  int64_t* sum;   // [rows_p]
+  int32_t* qp;    // [rows_p][hp]
+  int32_t* kp;    // [256 / W][hp][W] + W rows of slack
+  int32_t* vp;    // [128][hd16]
+  int32_t* ts;    // [2][4][256]: the scores of two row blocks over the tile
   size_t bytes;
 };
 
@@ -171,14 +174,13 @@ Layout carve(void* base, int rows_p, int hd16, int hp) {
   l.acc = reinterpret_cast<int64_t*>(take(sizeof(int64_t) * rp * hd16));
   l.ebuf = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * (kTileKeys / 2)));
   l.nz = reinterpret_cast<uint32_t*>(take(sizeof(uint32_t) * rp));
-  l.lanemax = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * W));
   l.rmax = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp));
   l.thr = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp));
   l.sum = reinterpret_cast<int64_t*>(take(sizeof(int64_t) * rp));
   l.qp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * hp));
   l.kp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * ((kTileKeys / W) * hp + W) * W));
   l.vp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * (kTileKeys / 2) * hd16));
-  l.sbuf = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * 4 * Isa::kQkGroups * W));
+  l.ts = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * 2 * kRowBlock * kTileKeys));
   l.bytes = off;
   return l;
 }
@@ -187,7 +189,10 @@ Layout carve(void* base, int rows_p, int hd16, int hp) {
 // The kernel
 // =============================================================================================
 
-// One chunk of rc <= kChunkRows query rows against every key.
+// One chunk of rc <= kChunkRows query rows against every key, in one pass over the key tiles
+// (quant/softmax.h). Per tile: pack K and V once; per block of 4 rows the scores of the tile
+// (kept in ts), the running maxima, the earlier tiles' sums rescaled where a maximum grew, then
+// e_j and their sums (overlapped with the next block's Q K^T); then P V of every row.
 template <class Isa, class T>
 void chunk(const T* q, int ldq, int rc, const T* k, int ldk, const int8_t* v, int ldv,
            int tokens, int hd, const AttentionParams& p, int32_t d0,
@@ -199,49 +204,48 @@ void chunk(const T* q, int ldq, int rc, const T* k, int ldk, const int8_t* v, in
   const int rows_p = (rc + kRowBlock - 1) / kRowBlock * kRowBlock;
   const int nrb = rows_p / 4;
   pack_q(q, ldq, rc, rows_p, hd, hp, L.qp);
-
-  // Pass 1: the exact row maxima.
-  for (size_t i = 0; i < static_cast<size_t>(rows_p) * W; ++i) L.lanemax[i] = INT32_MIN;
-  for (int t0 = 0; t0 < tokens; t0 += kTileKeys) {
-    const int n = tokens - t0 < kTileKeys ? tokens - t0 : kTileKeys;
-    const int ng = (n + W - 1) / W;
-    // Whole Q K^T tiles are read: the groups past n are packed as zeros.
-    Isa::pack_k(k + static_cast<size_t>(t0) * ldk, ldk, n, hd, hp, (ng + G - 1) / G * G, L.kp);
-    const int next = tokens - t0 - n < kTileKeys ? tokens - t0 - n : kTileKeys;  // keys of t + 1
-    const T* knext = k + static_cast<size_t>(t0 + n) * ldk;
-    for (int r0 = 0; r0 < rows_p; r0 += 4) {
-      const int rb = r0 / 4;
-      prefetch_rows(knext, ldk, next * rb / nrb, next * (rb + 1) / nrb, hd);
-      Isa::max_rows4(L.qp + static_cast<size_t>(r0) * hp, hp, L.kp, n,
-                     L.lanemax + static_cast<size_t>(r0) * W, L.sbuf);
-    }
-  }
   for (int r = 0; r < rows_p; ++r) {
-    const int32_t m = Isa::lanes_max(L.lanemax + static_cast<size_t>(r) * W);
-    L.rmax[r] = m;
-    L.thr[r] = row_threshold(m, d0);
+    L.rmax[r] = INT32_MIN;
+    L.thr[r] = row_threshold(INT32_MIN, d0);
     L.sum[r] = 0;
   }
   for (size_t i = 0; i < static_cast<size_t>(rows_p) * hd16; ++i) L.acc[i] = 0;
 
-  // Pass 2: e_j, l and sum_j e_j v_j.
+  typename Isa::ExpRows xr[2];
   for (int t0 = 0; t0 < tokens; t0 += kTileKeys) {
     const int n = tokens - t0 < kTileKeys ? tokens - t0 : kTileKeys;
     const int ng = (n + W - 1) / W;
     const int nb = (n + 2 * W - 1) / (2 * W);  // blocks of 2W keys (one e pair per lane)
+    // Whole Q K^T tiles are read: the groups past n are packed as zeros.
     Isa::pack_k(k + static_cast<size_t>(t0) * ldk, ldk, n, hd, hp, (ng + G - 1) / G * G, L.kp);
     Isa::pack_v(v + static_cast<size_t>(t0) * ldv, ldv, n, hd, hd16, nb, L.vp);
-    const int next = tokens - t0 - n < kTileKeys ? tokens - t0 - n : kTileKeys;
+    const int next = tokens - t0 - n < kTileKeys ? tokens - t0 - n : kTileKeys;  // keys of t + 1
     const T* knext = k + static_cast<size_t>(t0 + n) * ldk;
     const int8_t* vnext = v + static_cast<size_t>(t0 + n) * ldv;
-    for (int r0 = 0; r0 < rows_p; r0 += 4) {
-      const int rb = r0 / 4;
+    for (int rb = 0; rb < nrb; ++rb) {
+      const int r0 = 4 * rb;
       prefetch_rows(knext, ldk, next * rb / nrb, next * (rb + 1) / nrb, hd);
       prefetch_rows(vnext, ldv, next * rb / nrb, next * (rb + 1) / nrb, hd);
-      Isa::exp_rows4(L.qp + static_cast<size_t>(r0) * hp, hp, L.kp, n, L.rmax + r0, L.thr + r0,
-                     ec, L.ebuf + static_cast<size_t>(r0) * estride, L.sum + r0, L.nz + r0,
-                     L.sbuf);
+      int32_t* ts = L.ts + static_cast<size_t>(rb & 1) * kRowBlock * kTileKeys;
+      int32_t tmax[4];
+      Isa::qk_rows4(L.qp + static_cast<size_t>(r0) * hp, hp, L.kp, n, ts, tmax,
+                    rb > 0 ? &xr[(rb - 1) & 1] : nullptr);
+      for (int r = r0; r < r0 + 4; ++r) {
+        const int32_t m = tmax[r - r0] > L.rmax[r] ? tmax[r - r0] : L.rmax[r];
+        if (m == L.rmax[r]) continue;
+        const int32_t f = quant::softmax_rescale_factor(L.rmax[r], m, p.softmax);
+        if (f != quant::kExpOne) {  // f = 2^30 is the identity
+          L.sum[r] = quant::softmax_rescale(L.sum[r], f);
+          int64_t* a = L.acc + static_cast<size_t>(r) * hd16;
+          for (int i = 0; i < hd; ++i) a[i] = quant::softmax_rescale(a[i], f);
+        }
+        L.rmax[r] = m;
+        L.thr[r] = row_threshold(m, d0);
+      }
+      Isa::exp_begin(&xr[rb & 1], ts, n, L.rmax + r0, L.thr + r0, ec,
+                     L.ebuf + static_cast<size_t>(r0) * estride, L.sum + r0, L.nz + r0);
     }
+    Isa::exp_rows4(&xr[(nrb - 1) & 1]);
     // P V: 8-row blocks where the ISA has the registers for them, else 4-row blocks; blocks of
     // 2W keys without live keys in any row of a register block are skipped.
     int r0 = 0;
