@@ -34,6 +34,7 @@ def main():
     ap.add_argument("--min-sqnr", type=float, default=None, help="required unless --make-case-only")
     ap.add_argument("--min-matched", type=float, default=None, help="required unless --make-case-only")
     ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--convert-args", default="", help="further vedet-convert flags, one string")
     ap.add_argument("--make-case-only", action="store_true",
                     help="only generate the case (the fixture of the tests that share it)")
     a = ap.parse_args()
@@ -69,6 +70,7 @@ def main():
         conv += ["--calib-motion"] + [os.path.join(calib, f"motion_{i}.json") for i in range(n)]
     if a.threads:
         conv += ["--threads", str(a.threads)]
+    conv += a.convert_args.split()
     print(" ".join(conv), flush=True)
     subprocess.run(conv, check=True, stdout=subprocess.DEVNULL)
     drift = [os.path.join(a.bin, "vedet-drift"), "--model", model,
