@@ -15,40 +15,32 @@
 
 #include "vedet/c/vedet_c.h"
 
-static float* read_floats(const char* path, size_t n) {
+/* Exactly count items of size bytes from path (no more, no fewer) into a new buffer; NULL and
+ * one line naming the file otherwise. */
+static void* read_exact(const char* path, size_t count, size_t size, const char* what) {
   FILE* f = fopen(path, "rb");
   if (!f) {
     fprintf(stderr, "detect: %s: cannot open\n", path);
     return NULL;
   }
-  float* v = malloc(n * sizeof(float));
-  const size_t got = v ? fread(v, sizeof(float), n, f) : 0;
+  void* v = malloc(count * size);
+  const size_t got = v ? fread(v, size, count, f) : 0;
   const int extra = fgetc(f) != EOF;
   fclose(f);
-  if (got != n || extra) {
-    fprintf(stderr, "detect: %s: expected exactly %zu float32 values\n", path, n);
+  if (got != count || extra) {
+    fprintf(stderr, "detect: %s: expected exactly %zu %s\n", path, count, what);
     free(v);
     return NULL;
   }
   return v;
 }
 
+static float* read_floats(const char* path, size_t n) {
+  return read_exact(path, n, sizeof(float), "float32 values");
+}
+
 static unsigned char* read_bytes(const char* path, size_t n) {
-  FILE* f = fopen(path, "rb");
-  if (!f) {
-    fprintf(stderr, "detect: %s: cannot open\n", path);
-    return NULL;
-  }
-  unsigned char* v = malloc(n);
-  const size_t got = v ? fread(v, 1, n, f) : 0;
-  const int extra = fgetc(f) != EOF;
-  fclose(f);
-  if (got != n || extra) {
-    fprintf(stderr, "detect: %s: expected exactly %zu bytes\n", path, n);
-    free(v);
-    return NULL;
-  }
-  return v;
+  return read_exact(path, n, 1, "bytes");
 }
 
 static void print_detections(const vedet_model* model, const vedet_detection* det, int count) {
