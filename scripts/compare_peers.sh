@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Times this runtime's int8 path (every backend the CPU runs), its float path, PyTorch fp32,
 # PyTorch dynamic int8 (oneDNN), Debian's XNNPACK qs8, ONNX Runtime and OpenVINO (fp32 and each
-# one's own int8 quantisation of the exported decoder) on the released model's shapes, in one run; scores the
-# int8 paths on the trained synthetic model; writes docs/performance.md and
-# docs/performance.png. About 20-30 minutes on 2 cores.
+# one's own int8 quantisation of the exported decoder) and PyTorch 2 (fp32, dynamic int8) on the
+# released model's shapes, in one run; scores the int8 paths on the trained synthetic model;
+# writes docs/performance.md and docs/performance.png. About 20-30 minutes on 2 cores.
 #   scripts/compare_peers.sh [CONFIG RIG]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -89,6 +89,23 @@ PEER_PIP=(onnxruntime==1.32.0 onnx==1.24.0 openvino==2026.5.1 nncf==3.4.0)
 [ -x "$VENV/bin/python" ] || /usr/bin/python3 -m venv "$VENV"
 "$VENV/bin/pip" install -q --disable-pip-version-check "${PEER_PIP[@]}" >&2
 PY="$VENV/bin/python"
+# PyTorch 2 from PyPI, in its own environment (its numpy need not suit ONNX Runtime's and
+# OpenVINO's). PyPI's x86-64 Linux wheel is the CUDA build: libtorch links the CUDA libraries,
+# so `import torch` needs them although nothing here runs on a GPU (the CPU-only wheels are not
+# on PyPI). --no-deps installs exactly these: torch, its pure-Python dependencies and the NVIDIA
+# libraries it loads, without triton and cuda-bindings (GPU only). 2.14: the newest that
+# litert-torch (the PyTorch to LiteRT converter) accepts.
+T2VENV=build/torch2-venv
+TORCH2_PIP=(torch==2.14.1 numpy==2.4.6 sympy==1.14.0 mpmath==1.3.0 networkx==3.6.1 Jinja2==3.1.6
+  MarkupSafe==3.0.4 filelock==4.7.0 typing_extensions==4.16.0 fsspec==2026.9.0
+  nvidia-cublas==13.1.1.3 nvidia-cuda-cupti==13.0.85 nvidia-cuda-nvrtc==13.0.88
+  nvidia-cuda-runtime==13.0.96 nvidia-cudnn-cu13==9.24.0.43 nvidia-cufft==12.0.0.61
+  nvidia-cufile==1.15.1.6 nvidia-curand==10.4.0.35 nvidia-cusparse==12.6.3.3
+  nvidia-cusparselt-cu13==0.8.1 nvidia-nccl-cu13==2.30.7 nvidia-nvjitlink==13.5.79
+  nvidia-nvshmem-cu13==3.4.5)
+[ -x "$T2VENV/bin/python" ] || /usr/bin/python3 -m venv "$T2VENV"
+"$T2VENV/bin/pip" install -q --disable-pip-version-check --no-deps "${TORCH2_PIP[@]}" >&2
+T2PY="$T2VENV/bin/python"
 echo "== ONNX Runtime: the exported decoder, fp32 and its own int8 (quantize_static)" >&2
 cprev=(); [ -f "$OUT/case/prev_features.npy" ] && cprev=(--prev-features "$OUT/case/prev_features.npy" \
   --motion "$OUT/case/motion.json" --calib-prev "$OUT/case/calib/prev_features_0.npy" \
@@ -110,6 +127,9 @@ echo "== OpenVINO: the exported decoder, fp32 and NNCF int8" >&2
   --threads 1 2 --repeats 3 >> "$OUT/peers.jsonl"
 "$PY" bench/peers/ov_decoder.py time --dir "$OUT/onnx" --model decoder_ov_int8.xml \
   --label "int8 (NNCF)" --threads 1 2 --repeats 3 >> "$OUT/peers.jsonl"
+echo "== PyTorch 2: the reference decoder, fp32 (attention through SDPA) and dynamic int8" >&2
+"$T2PY" bench/peers/torch2_decoder.py --dir "$OUT/onnx" --config "$CFG" \
+  --checkpoint "$OUT/case/checkpoint.pth" --threads 1 2 --repeats 3 >> "$OUT/peers.jsonl"
 
 echo "== accuracy of the int8 paths on the trained synthetic model" >&2
 S=models/synthetic
@@ -130,10 +150,15 @@ done
 "$PY" bench/peers/ov_decoder.py run-frames --dir "$OUT/onnx_syn" --model decoder.onnx --label ov_fp32 >/dev/null
 "$PY" bench/peers/ov_decoder.py run-frames --dir "$OUT/onnx_syn" --model decoder_ov_int8.xml \
   --label ov_int8 >/dev/null
+"$T2PY" bench/peers/torch2_decoder.py --dir "$OUT/onnx_syn" --config $S/vedet_synthetic.json \
+  --checkpoint $S/checkpoint.pth --variants int8 --run-frames --label torch2_int8 >/dev/null
 /usr/bin/python3 bench/peers/peer_accuracy.py --dir "$OUT/onnx_syn" \
-  --labels fp32 int8_all int8_matmul ov_fp32 ov_int8 --bin build/bin --json "$OUT/peer_accuracy.json" >/dev/null
+  --labels fp32 int8_all int8_matmul ov_fp32 ov_int8 torch2_int8 --bin build/bin --json "$OUT/peer_accuracy.json" >/dev/null
 ORT_VERSION=$("$PY" -c 'import onnxruntime; print(onnxruntime.__version__)')
 OV_VERSION=$("$PY" -c 'import openvino, nncf; print(openvino.__version__.split("-")[0], "/ NNCF", nncf.__version__)')
+TORCH2_VERSION=$("$T2PY" -c 'import torch; print(torch.__version__.split("+")[0])')
+echo "== ARM estimates: the aarch64 kernels' hot loops through llvm-mca" >&2
+/usr/bin/python3 scripts/arm_mca.py --json "$OUT/arm_mca.json"
 
 /usr/bin/python3 scripts/perf_report.py --out docs/performance.md --plot docs/performance.png \
   --bench "$OUT/bench.json" --bench-scalar "$OUT/bench_scalar.json" --torch "$OUT/torch.json" \
@@ -141,5 +166,6 @@ OV_VERSION=$("$PY" -c 'import openvino, nncf; print(openvino.__version__.split("
   --convert "$OUT/convert.txt" --checkpoint "$OUT/case/checkpoint.pth" --model "$OUT/model.vdet" \
   --peers "$OUT/peers.jsonl" --peer-accuracy "$OUT/peer_accuracy.json" \
   --vedet-accuracy "$OUT/syn-eval/summary.json" --ort-version "$ORT_VERSION" --ov-version "$OV_VERSION" \
-  --command "scripts/compare_peers.sh $CFG $RIG"
+  --torch2-version "$TORCH2_VERSION" \
+  --arm-mca "$OUT/arm_mca.json" --command "scripts/compare_peers.sh $CFG $RIG"
 echo "wrote docs/performance.md and docs/performance.png"

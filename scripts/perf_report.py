@@ -57,14 +57,102 @@ def pct(x):
     return f"{100 * x:.0f}%"
 
 
+def arm_mca_section(p, path, gemm, att):
+    """The ARM estimates of scripts/arm_mca.py (llvm-mca), beside this run's x86 figures."""
+    d = json.load(open(path))
+    cores = d["cores"]
+    hd = d["head_dim"]
+    labels = {"gemm_s8s8": "int8 GEMM tile s8 x s8, GOPS",
+              "attention_scores": f"attention scores q.k, ns per pair (hd {hd})",
+              "attention_pv": f"attention P.V, ns per pair (hd {hd})",
+              "softmax_exp": "softmax exp, ns per key",
+              "attention_pair": f"**attention pair loop, scores + exp + P.V, ns per pair (hd {hd})**"}
+    p("## ARM estimates (llvm-mca, not measured)")
+    p("")
+    clocks = "; ".join(f"{c['name']} {c['ghz']} GHz ({c['board']})" for c in cores)
+    p(f"Static estimates for aarch64 cores, no ARM hardware involved: `{d['command']}` compiles the "
+      f"aarch64 kernels with {d['compiler']} (`-O3 -S`, the aarch64 build's flags), cuts each "
+      "kernel's innermost hot loop out of the assembly (the extraction rule is in the script's "
+      f"docstring) and runs it through llvm-mca ({d['llvm_mca']}, `-mcpu` per core, "
+      f"{d['iterations']} iterations). The work of one iteration is counted from the code: GEMM "
+      "multiply-adds (2 operations each); attention per query-key pair and head at head dim "
+      f"{hd} (a scores iteration is 4 pairs x 8 int16 or 16 int8 elements, a P.V iteration 8 "
+      "keys x 32 elements, an exp iteration 4 keys); the pair loop adds the three. In the "
+      "attention rows neon is the int16 path (the decoder's 13-bit queries and keys, on every "
+      "backend), dotprod the int8 one (`--qk-bits 8`). In brackets: llvm-mca's cycles per loop "
+      f"iteration (per pair for the pair loop). Assumed clocks of typical boards, not measured: "
+      f"{clocks}. llvm-mca models the core's pipeline from its scheduling model only: no caches, "
+      "no memory stalls, no branch mispredictions, and only the inner loops count (no "
+      "epilogues, packing or per-row softmax bookkeeping), so these are upper bounds of "
+      "throughput.")
+    p("")
+    p("| loop | backend | " + " | ".join(c["name"] for c in cores) + " |")
+    p("|---|---|" + "---|" * len(cores))
+    for l in d["loops"]:
+        what = labels.get(l["loop"], l["loop"]) + (f" (`{l['kernel']}`)" if l.get("kernel") else "")
+        cells = []
+        for c in cores:
+            r = l["per_core"][c["cpu"]]
+            if r.get("figure") is None:
+                cells.append("- (no " + ", ".join(r.get("missing", ["model"])) + ")")
+            elif l["unit"] == "GOPS":
+                cells.append(f"{r['figure']:.0f} ({r['cycles']:.1f})")
+            else:
+                cells.append(f"{r['figure']:.2f} ({r['cycles']:.1f})")
+        p(f"| {what} | {l['backend']} | " + " | ".join(cells) + " |")
+    p("")
+    notes = []
+    models = {c["cpu"]: next((l["per_core"][c["cpu"]]["sched_model"] for l in d["loops"]
+                              if l["per_core"][c["cpu"]].get("sched_model")), None) for c in cores}
+    for c in cores:
+        model = models[c["cpu"]]
+        if model and model != c["name"]:
+            note = (f"LLVM has no scheduling model of its own for the {c['name']}: llvm-mca runs "
+                    f"it on its {model} model, so that column is a rough estimate")
+            if c["cpu"] == "cortex-a76" and models.get("neoverse-n1") == "Neoverse-N1":
+                note += (" (the Neoverse-N1 is derived from the Cortex-A76: its column, at the "
+                         "A76's clock, is the closer estimate)")
+            notes.append(note)
+    x = d.get("i8mm_core")
+    tiles = {l["backend"]: l["per_core"].get(x["cpu"], {}) for l in d["loops"]
+             if x and l["loop"] == "gemm_s8s8"}
+    if tiles.get("i8mm", {}).get("macs_per_cycle"):
+        notes.append(f"none of these cores has i8mm; on LLVM's {x['name']} model the GEMM tiles do "
+                     + ", ".join(f"{r['macs_per_cycle']:.1f} ({be})" for be, r in tiles.items()
+                                 if r.get("macs_per_cycle")) + " multiply-adds per cycle")
+    if notes:
+        p(". ".join(n[0].upper() + n[1:] for n in notes) + ".")
+        p("")
+    meas = []
+    s8 = {}
+    for (kind, _), by_be in gemm.items():
+        for be, v in by_be.items():
+            if kind == "s8s8_s8" and be != "scalar":
+                s8.setdefault(be, []).append(v[0])
+    for be in sorted(s8, key=lambda b: -max(s8[b])):
+        meas.append(f"int8 GEMM s8s8_s8 {be} {min(s8[be]):.0f} to {max(s8[be]):.0f} GOPS")
+    if att:
+        big = max(att, key=lambda s: int(s.split("x")[1]))
+        rows, tokens = (int(v) for v in big.split("x")[:2])
+        for be, b in att[big].items():
+            if be != "scalar":
+                meas.append(f"fused attention {be} {ms_of(b) * 1e6 / (rows * tokens):.2f} ns per "
+                            f"pair ({big})")
+    if meas:
+        p("Measured (x86, this run's machine, one thread; whole kernels as the decoder calls them, "
+          "caches and memory included), for the same kinds of loop: " + "; ".join(meas) + ".")
+        p("")
+
+
 def main():
     ap = argparse.ArgumentParser()
     for f in ("out", "plot", "bench", "bench-scalar", "torch", "torch-linear", "xnnpack", "rss",
               "convert", "checkpoint", "model", "command"):
         ap.add_argument("--" + f, required=True)
     # ONNX Runtime (bench/peers/ort_decoder.py lines; peer_accuracy.py; synthetic_eval.py's summary)
-    for f in ("peers", "peer-accuracy", "vedet-accuracy", "ort-version", "ov-version"):
+    for f in ("peers", "peer-accuracy", "vedet-accuracy", "ort-version", "ov-version", "torch2-version"):
         ap.add_argument("--" + f)
+    ap.add_argument("--arm-mca", help="scripts/arm_mca.py's JSON: the ARM estimates section")
     a = ap.parse_args()
     peers = jsonl(a.peers) if a.peers else []
     ctx, B = bench_rows(a.bench)
@@ -416,7 +504,16 @@ def main():
           "(CPU plugin, `PERFORMANCE_HINT` LATENCY, `INFERENCE_NUM_THREADS` = the thread count, "
           "inference precision pinned to f32: it would otherwise run bf16 where the CPU has it); its "
           "int8 graph is NNCF's `nncf.quantize` (model type TRANSFORMER) on the same calibration "
-          "frame (bench/peers/ov_decoder.py). Each is checked against PyTorch "
+          "frame (bench/peers/ov_decoder.py). " +
+          ("PyTorch 2 (PyPI's wheel, in its own environment) runs the reference module itself, the "
+           "same forward as the export (bench/peers/torch2_decoder.py): fp32 with every attention "
+           "through `F.scaled_dot_product_attention` (nn.MultiheadAttention's own forward calls it; "
+           "the script checks that it does and which CPU kernel runs: the flash-attention one), and "
+           "dynamic int8, `quantize_dynamic` of every nn.Linear (the positional-encoding MLPs, FFNs and "
+           "heads: int8 weights, inputs quantised per call on the x86 engine; the attention's "
+           "projections stay fp32, as quantize_dynamic leaves nn.MultiheadAttention's). "
+           if any(r["peer"].startswith("PyTorch 2") for r in peers) else "") +
+          "Each is checked against PyTorch "
           "on the frame before it is timed (largest difference of the outputs over their RMS): " +
           "; ".join(f"{r['peer']} {r['threads']} thr: cls {r['max_diff_over_rms']['cls']:.1e}, "
                     f"box code {r['max_diff_over_rms']['reg']:.1e}" for r in peers if r["threads"] == 1) +
@@ -427,6 +524,8 @@ def main():
           "frame's. Median of 3 runs after a warm-up; ranges: " +
           "; ".join(f"{r['peer']} {r['threads']} thr {r['min_ms']:.0f}-{r['max_ms']:.0f} ms" for r in peers) + ".")
         p("")
+    if a.arm_mca:
+        arm_mca_section(p, a.arm_mca, gemm, att)
     if a.peer_accuracy and a.vedet_accuracy:
         pa = json.load(open(a.peer_accuracy))
         va = json.load(open(a.vedet_accuracy))
@@ -436,7 +535,7 @@ def main():
           "frames, scored by `vedet-eval` against their ground truth; each int8 path calibrated on the "
           "model's 8 calibration frames; agreement = the fraction of the fp32 detections (score >= "
           "0.3) that the int8 path also makes (same class, centre within 0.5 m; vedet-drift's rule; "
-          "for ONNX Runtime against PyTorch fp32 on the same inputs, for this runtime against its "
+          "for the peers against PyTorch fp32 on the same inputs, for this runtime against its "
           "float path).")
         p("")
         p("| runtime | mAP | NDS | agreement with fp32 |")
@@ -452,7 +551,8 @@ def main():
                           ("int8_all", f"ONNX Runtime {ver} int8, every operator type quantised"),
                           ("int8_matmul", f"ONNX Runtime {ver} int8, MatMul and Gemm only"),
                           ("ov_fp32", f"OpenVINO {ov.split(' /')[0]} fp32"),
-                          ("ov_int8", f"OpenVINO {ov} int8")):
+                          ("ov_int8", f"OpenVINO {ov} int8"),
+                          ("torch2_int8", f"PyTorch {a.torch2_version or '2'} dynamic int8 (no calibration)")):
             if key in pa:
                 r = pa[key]
                 p(f"| {name} | {r['mAP']:.4f} | {r['NDS']:.4f} | "
