@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Times this runtime's int8 path (every backend the CPU runs), its float path, PyTorch fp32,
 # PyTorch dynamic int8 (oneDNN), Debian's XNNPACK qs8, ONNX Runtime and OpenVINO (fp32 and each
-# one's own int8 quantisation of the exported decoder) and PyTorch 2 (fp32, dynamic int8) on the
-# released model's shapes, in one run; scores the int8 paths on the trained synthetic model;
-# writes docs/performance.md and docs/performance.png. About 20-30 minutes on 2 cores.
+# one's own int8 quantisation of the exported decoder), PyTorch 2 (fp32, dynamic int8) and LiteRT
+# with XNNPACK (fp32, dynamic int8) on the released model's shapes, in one run; scores the int8
+# paths on the trained synthetic model; writes docs/performance.md and docs/performance.png.
+# About 20-30 minutes on 2 cores.
 #   scripts/compare_peers.sh [CONFIG RIG]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -97,7 +98,7 @@ PY="$VENV/bin/python"
 # litert-torch (the PyTorch to LiteRT converter) accepts.
 T2VENV=build/torch2-venv
 TORCH2_PIP=(torch==2.14.1 numpy==2.4.6 sympy==1.14.0 mpmath==1.3.0 networkx==3.6.1 Jinja2==3.1.6
-  MarkupSafe==3.0.4 filelock==4.7.0 typing_extensions==4.16.0 fsspec==2026.9.0
+  MarkupSafe==3.0.4 filelock==4.7.0 typing_extensions==4.12.2 fsspec==2026.9.0
   nvidia-cublas==13.1.1.3 nvidia-cuda-cupti==13.0.85 nvidia-cuda-nvrtc==13.0.88
   nvidia-cuda-runtime==13.0.96 nvidia-cudnn-cu13==9.24.0.43 nvidia-cufft==12.0.0.61
   nvidia-cufile==1.15.1.6 nvidia-curand==10.4.0.35 nvidia-cusparse==12.6.3.3
@@ -105,6 +106,23 @@ TORCH2_PIP=(torch==2.14.1 numpy==2.4.6 sympy==1.14.0 mpmath==1.3.0 networkx==3.6
   nvidia-nvshmem-cu13==3.4.5)
 [ -x "$T2VENV/bin/python" ] || /usr/bin/python3 -m venv "$T2VENV"
 "$T2VENV/bin/pip" install -q --disable-pip-version-check --no-deps "${TORCH2_PIP[@]}" >&2
+# LiteRT in the same environment (litert-torch converts from torch itself): the converter,
+# the runtime, the quantiser and their dependencies, as pip resolves them next to TORCH2_PIP
+# (hence typing_extensions 4.12.2 in TORCH2_PIP: xdsl 0.28 wants < 4.13, pydantic 2.11 >= 4.12.2).
+LITERT_PIP=(litert-torch==0.10.0 litert-converter==0.5.0 ai-edge-litert==2.3.0
+  ai-edge-quantizer==0.10.0 litert-lm-builder==0.18.1 torchao==0.18.0 xdsl==0.28.0 ordered-set==4.1.0
+  absl-py==2.5.1 fire==0.7.1 jax==0.10.2 jaxlib==0.10.2 scipy==1.17.1 jaxtyping==0.3.11
+  wadler_lindig==0.1.8 kagglehub==1.0.3 kagglesdk==0.1.40 multipledispatch==1.0.0 pillow==13.0.0
+  rich==15.0.0 safetensors==0.8.0 sentencepiece==0.2.3 tabulate==0.10.0 transformers==5.27.1
+  tokenizers==0.23.3 huggingface_hub==2.8.0 hf-xet==1.8.2 kernels==0.19.3 certifi==2026.10.19.post1
+  immutabledict==4.2.1 markdown-it-py==4.4.0 mdurl==0.1.2 ml_dtypes==0.7.0 packaging==26.4
+  Pygments==2.21.1 PyYAML==6.0.5 regex==2026.12.10 tqdm==4.70.2 backports.strenum==1.2.8
+  flatbuffers==26.12.11 lark==1.3.1 opt_einsum==3.4.0 protobuf==7.37.1 requests==2.34.2
+  urllib3==2.8.1 idna==3.22 charset-normalizer==3.5.3 termcolor==3.4.0 tomli==2.5.0 tomlkit==0.15.3
+  typer==0.29.5 click==8.5.1 shellingham==1.5.4 annotated-doc==0.0.7 httpx2==2.18.2
+  httpcore2==2.18.2 h11==0.16.0 anyio==4.14.2 truststore==0.10.5 pydantic==2.11.10
+  pydantic_core==2.33.2 annotated-types==0.8.0 typing-inspection==0.4.2)
+"$T2VENV/bin/pip" install -q --disable-pip-version-check --no-deps "${LITERT_PIP[@]}" >&2
 T2PY="$T2VENV/bin/python"
 echo "== ONNX Runtime: the exported decoder, fp32 and its own int8 (quantize_static)" >&2
 cprev=(); [ -f "$OUT/case/prev_features.npy" ] && cprev=(--prev-features "$OUT/case/prev_features.npy" \
@@ -130,6 +148,10 @@ echo "== OpenVINO: the exported decoder, fp32 and NNCF int8" >&2
 echo "== PyTorch 2: the reference decoder, fp32 (attention through SDPA) and dynamic int8" >&2
 "$T2PY" bench/peers/torch2_decoder.py --dir "$OUT/onnx" --config "$CFG" \
   --checkpoint "$OUT/case/checkpoint.pth" --threads 1 2 --repeats 3 >> "$OUT/peers.jsonl"
+echo "== LiteRT: the reference decoder through litert-torch, fp32 and dynamic int8, XNNPACK" >&2
+"$T2PY" bench/peers/litert_decoder.py convert --dir "$OUT/onnx" --config "$CFG" \
+  --checkpoint "$OUT/case/checkpoint.pth" >/dev/null 2>&1
+"$T2PY" bench/peers/litert_decoder.py time --dir "$OUT/onnx" --threads 1 2 --repeats 3 >> "$OUT/peers.jsonl"
 
 echo "== accuracy of the int8 paths on the trained synthetic model" >&2
 S=models/synthetic
@@ -152,11 +174,19 @@ done
   --label ov_int8 >/dev/null
 "$T2PY" bench/peers/torch2_decoder.py --dir "$OUT/onnx_syn" --config $S/vedet_synthetic.json \
   --checkpoint $S/checkpoint.pth --variants int8 --run-frames --label torch2_int8 >/dev/null
+"$T2PY" bench/peers/litert_decoder.py convert --dir "$OUT/onnx_syn" --config $S/vedet_synthetic.json \
+  --checkpoint $S/checkpoint.pth >/dev/null 2>&1
+for v in fp32 int8; do
+  "$T2PY" bench/peers/litert_decoder.py run-frames --dir "$OUT/onnx_syn" --variant $v --label litert_$v >/dev/null
+done
 /usr/bin/python3 bench/peers/peer_accuracy.py --dir "$OUT/onnx_syn" \
-  --labels fp32 int8_all int8_matmul ov_fp32 ov_int8 torch2_int8 --bin build/bin --json "$OUT/peer_accuracy.json" >/dev/null
+  --labels fp32 int8_all int8_matmul ov_fp32 ov_int8 torch2_int8 litert_fp32 litert_int8 --bin build/bin \
+  --json "$OUT/peer_accuracy.json" >/dev/null
 ORT_VERSION=$("$PY" -c 'import onnxruntime; print(onnxruntime.__version__)')
 OV_VERSION=$("$PY" -c 'import openvino, nncf; print(openvino.__version__.split("-")[0], "/ NNCF", nncf.__version__)')
 TORCH2_VERSION=$("$T2PY" -c 'import torch; print(torch.__version__.split("+")[0])')
+LITERT_VERSION=$("$T2PY" -c 'from importlib.metadata import version as v
+print(v("ai-edge-litert"), "/ litert-torch", v("litert-torch"), "/ ai-edge-quantizer", v("ai-edge-quantizer"))')
 echo "== ARM estimates: the aarch64 kernels' hot loops through llvm-mca" >&2
 /usr/bin/python3 scripts/arm_mca.py --json "$OUT/arm_mca.json"
 
@@ -166,6 +196,6 @@ echo "== ARM estimates: the aarch64 kernels' hot loops through llvm-mca" >&2
   --convert "$OUT/convert.txt" --checkpoint "$OUT/case/checkpoint.pth" --model "$OUT/model.vdet" \
   --peers "$OUT/peers.jsonl" --peer-accuracy "$OUT/peer_accuracy.json" \
   --vedet-accuracy "$OUT/syn-eval/summary.json" --ort-version "$ORT_VERSION" --ov-version "$OV_VERSION" \
-  --torch2-version "$TORCH2_VERSION" \
+  --torch2-version "$TORCH2_VERSION" --litert-version "$LITERT_VERSION" \
   --arm-mca "$OUT/arm_mca.json" --command "scripts/compare_peers.sh $CFG $RIG"
 echo "wrote docs/performance.md and docs/performance.png"

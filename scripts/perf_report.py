@@ -150,7 +150,8 @@ def main():
               "convert", "checkpoint", "model", "command"):
         ap.add_argument("--" + f, required=True)
     # ONNX Runtime (bench/peers/ort_decoder.py lines; peer_accuracy.py; synthetic_eval.py's summary)
-    for f in ("peers", "peer-accuracy", "vedet-accuracy", "ort-version", "ov-version", "torch2-version"):
+    for f in ("peers", "peer-accuracy", "vedet-accuracy", "ort-version", "ov-version", "torch2-version",
+              "litert-version"):
         ap.add_argument("--" + f)
     ap.add_argument("--arm-mca", help="scripts/arm_mca.py's JSON: the ARM estimates section")
     a = ap.parse_args()
@@ -513,6 +514,18 @@ def main():
            "heads: int8 weights, inputs quantised per call on the x86 engine; the attention's "
            "projections stay fp32, as quantize_dynamic leaves nn.MultiheadAttention's). "
            if any(r["peer"].startswith("PyTorch 2") for r in peers) else "") +
+          (f"LiteRT (ai-edge-litert {a.litert_version or ''}) runs the same module converted by "
+           "litert-torch: `torch.export`, then the LiteRT converter, no TensorFlow involved "
+           "(bench/peers/litert_decoder.py; the query encoding held as a constant, as the ONNX export "
+           "folds it). The interpreter runs with ai-edge-litert's default op resolver, which applies "
+           "the XNNPACK delegate (the script checks that it takes the graph: on the released model "
+           "only the key-padding mask's conversion to the additive mask, a reshape and a select of "
+           "the bool input, and the three six-input concatenations that stack the layers' outputs "
+           "stay on LiteRT's own kernels), `num_threads` = the thread count. Its int8 model is "
+           "ai-edge-quantizer's dynamic int8 of the FULLY_CONNECTED ops only "
+           "(per-channel int8 weights, MinMax, no calibration; activations quantised per call by "
+           "XNNPACK); the attention's BATCH_MATMULs stay fp32. "
+           if any(r["peer"].startswith("LiteRT") for r in peers) else "") +
           "Each is checked against PyTorch "
           "on the frame before it is timed (largest difference of the outputs over their RMS): " +
           "; ".join(f"{r['peer']} {r['threads']} thr: cls {r['max_diff_over_rms']['cls']:.1e}, "
@@ -547,12 +560,15 @@ def main():
           f"**{ev['int8']['NDS']:.4f}** | {100 * va['agreement']['matched_fraction']:.1f}% |")
         ver = a.ort_version or ""
         ov = a.ov_version or ""
+        lt = (a.litert_version or "").split(" /")[0]
         for key, name in (("fp32", f"ONNX Runtime {ver} fp32"),
                           ("int8_all", f"ONNX Runtime {ver} int8, every operator type quantised"),
                           ("int8_matmul", f"ONNX Runtime {ver} int8, MatMul and Gemm only"),
                           ("ov_fp32", f"OpenVINO {ov.split(' /')[0]} fp32"),
                           ("ov_int8", f"OpenVINO {ov} int8"),
-                          ("torch2_int8", f"PyTorch {a.torch2_version or '2'} dynamic int8 (no calibration)")):
+                          ("torch2_int8", f"PyTorch {a.torch2_version or '2'} dynamic int8 (no calibration)"),
+                          ("litert_fp32", f"LiteRT {lt} fp32 (XNNPACK)"),
+                          ("litert_int8", f"LiteRT {lt} dynamic int8, FULLY_CONNECTED only (no calibration)")):
             if key in pa:
                 r = pa[key]
                 p(f"| {name} | {r['mAP']:.4f} | {r['NDS']:.4f} | "
@@ -562,7 +578,12 @@ def main():
           "cross-attention's additive key-padding mask (`-inf` at the padded cells) and the masked "
           "scores: MinMax calibration gives both a scale of infinity (the `QuantizeLinear` scales "
           "of `attn/Where_1` and `attn/Add_3` in every layer), and the attention is lost. With only "
-          "MatMul and Gemm quantised (the rest in fp32) it keeps most of the accuracy.")
+          "MatMul and Gemm quantised (the rest in fp32) it keeps most of the accuracy." +
+          (" ai-edge-quantizer's default dynamic recipe (`dynamic_wi8_afp32`, every op type it "
+           "supports) also quantises the BATCH_MATMULs with a constant operand (the first layer's "
+           "self-attention: the query content starts at zero, so its keys and values are constants), "
+           "and the decoder's outputs under XNNPACK are NaN; with only FULLY_CONNECTED quantised "
+           "it keeps the accuracy above." if "litert_int8" in pa else ""))
         p("")
     if best:
         p(f"Stages of the int8 decoder ({best}) and the float path, ms per frame:")
