@@ -274,6 +274,36 @@ def main():
             rows.append(("2 threads >= 1.8x 1 thread (whole int8 decoder)",
                          f"{r:.2f}x" + flag(f"BM_Int8DecoderFrame/{best}/threads:1",
                                             f"BM_Int8DecoderFrame/{best}/threads:2"), r >= 1.8))
+        # Against the runtimes a user would pick instead, at one thread (the peers' own medians).
+        if (best, 1) in dec and peers:
+            i8 = ms_of(dec[(best, 1)])
+            dn = f"BM_Int8DecoderFrame/{best}/threads:1"
+            one = {r["peer"]: r["ms"] for r in peers if r["threads"] == 1}
+            ort = [(n, v) for n, v in one.items() if n.startswith("ONNX Runtime") and "fp32" in n]
+            if ort:
+                n, v = ort[0]
+                rows.append((f"whole int8 decoder >= 3x {n}, 1 thread", f"{v / i8:.2f}x" + flag(dn),
+                             v / i8 >= 3))
+            if 1 in flt:
+                r = ms_of(flt[1]) / i8
+                rows.append(("whole int8 decoder >= 2.5x the float path, 1 thread",
+                             f"{r:.2f}x" + flag(dn, "BM_FloatDecoderFrame/1"), r >= 2.5))
+            int8_peers = [(v, n) for n, v in one.items() if "int8" in n]
+            if int8_peers:
+                v, n = min(int8_peers)
+                rows.append(("whole int8 decoder >= 1.5x the fastest int8 peer, 1 thread",
+                             f"{v / i8:.2f}x ({n}, {v:.0f} against {i8:.0f} ms)" + flag(dn),
+                             v / i8 >= 1.5))
+        if (best, 1) in dec and (best, 2) in dec:
+            r = ms_of(dec[(best, 1)]) / ms_of(dec[(best, 2)])
+            rows.append(("2 threads >= 1.9x 1 thread (whole int8 decoder)",
+                         f"{r:.2f}x" + flag(f"BM_Int8DecoderFrame/{best}/threads:1",
+                                            f"BM_Int8DecoderFrame/{best}/threads:2"), r >= 1.9))
+        if best in att[big]:
+            rows_, tokens_ = (int(v) for v in big.split("x")[:2])
+            npp = ms_of(att[big][best]) * 1e6 / (rows_ * tokens_)
+            rows.append((f"attention <= 0.40 ns per query-key pair and head ({big}), 1 thread",
+                         f"{npp:.2f} ns" + flag(f"BM_Int8Attention/{best}/{big}"), npp <= 0.40))
         # The image backbone: its 1x1 and 3x3 convolutions with >= 128 input and output channels,
         # and the whole backbone against the float path.
         convs = []
