@@ -154,6 +154,21 @@ inline int64_t softmax_rescale(int64_t a, int32_t f) {
   return 4 * h * f + int64_t((lo * uint64_t(f) + (uint64_t(1) << 29)) >> 30);
 }
 
+// The rescale step of the recipe for one row, as a kernel keeps it: takes a tile's maximum into
+// *row_max and, when that grows, rescales the row's l (*sum) and its n sums of e_j v_j (acc) by
+// f_t (skipped when f_t = 2^30, the identity). True when the maximum grew.
+inline bool softmax_take_tile_max(int32_t tile_max, const SoftmaxParams& p, int32_t* row_max,
+                                  int64_t* sum, int64_t* acc, int n) {
+  if (tile_max <= *row_max) return false;
+  const int32_t f = softmax_rescale_factor(*row_max, tile_max, p);
+  *row_max = tile_max;
+  if (f != kExpOne) {
+    *sum = softmax_rescale(*sum, f);
+    for (int i = 0; i < n; ++i) acc[i] = softmax_rescale(acc[i], f);
+  }
+  return true;
+}
+
 // State of one row over its tiles. Usage, tiles of kSoftmaxKeyTile keys in order:
 //   OnePassSoftmax s(params);
 //   for each tile: f = s.begin_tile(scores_of_tile, width);   // running max, l rescaled

@@ -350,17 +350,10 @@ void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k
     for (int r = 0; r < rows; ++r) {
       ops.pack_q(qb + static_cast<size_t>(r) * q_row_bytes, hd, qbuf);
       ops.scores(qbuf, ktile, nk4, hd, scores);
-      const int32_t m = max_of(scores, n, state[r].max);
       int64_t* acc = acc64 + static_cast<size_t>(r) * hd16;
-      if (m != state[r].max) {
-        const int32_t f = quant::softmax_rescale_factor(state[r].max, m, p.softmax);
-        if (f != quant::kExpOne) {  // f = 2^30 is the identity
-          state[r].sum = quant::softmax_rescale(state[r].sum, f);
-          for (int i = 0; i < hd; ++i) acc[i] = quant::softmax_rescale(acc[i], f);
-        }
-        state[r].max = m;
-      }
-      const ExpCtx c = make_exp_ctx(m, p.softmax);
+      quant::softmax_take_tile_max(max_of(scores, n, state[r].max), p.softmax, &state[r].max,
+                                   &state[r].sum, acc, hd);
+      const ExpCtx c = make_exp_ctx(state[r].max, p.softmax);
       exp_block(scores, nk4, c, e);
       for (int j = n; j < nk8; ++j) e[j] = 0;
       state[r].sum += sum_e(e, nk8);

@@ -68,12 +68,7 @@ void attention_impl(const T* q, int ldq, int rows, const T* k, int ldk, const in
         s.scores[j] = dot(qr, k + static_cast<size_t>(j0 + j) * ldk, hd);
         if (s.scores[j] > tile_max) tile_max = s.scores[j];
       }
-      const int32_t f = quant::softmax_rescale_factor(row_max, tile_max, p.softmax);
-      row_max = tile_max;
-      if (f != quant::kExpOne) {
-        sum = quant::softmax_rescale(sum, f);
-        for (int i = 0; i < hd; ++i) s.acc[i] = quant::softmax_rescale(s.acc[i], f);
-      }
+      quant::softmax_take_tile_max(tile_max, p.softmax, &row_max, &sum, s.acc, hd);
       for (int i = 0; i < hd; ++i) s.part[i] = 0;
       for (int j = 0; j < n; ++j) {
         const int32_t e = quant::softmax_exp(s.scores[j], row_max, p.softmax);

@@ -230,18 +230,10 @@ void chunk(const T* q, int ldq, int rc, const T* k, int ldk, const int8_t* v, in
       int32_t tmax[4];
       Isa::qk_rows4(L.qp + static_cast<size_t>(r0) * hp, hp, L.kp, n, ts, tmax,
                     rb > 0 ? &xr[(rb - 1) & 1] : nullptr);
-      for (int r = r0; r < r0 + 4; ++r) {
-        const int32_t m = tmax[r - r0] > L.rmax[r] ? tmax[r - r0] : L.rmax[r];
-        if (m == L.rmax[r]) continue;
-        const int32_t f = quant::softmax_rescale_factor(L.rmax[r], m, p.softmax);
-        if (f != quant::kExpOne) {  // f = 2^30 is the identity
-          L.sum[r] = quant::softmax_rescale(L.sum[r], f);
-          int64_t* a = L.acc + static_cast<size_t>(r) * hd16;
-          for (int i = 0; i < hd; ++i) a[i] = quant::softmax_rescale(a[i], f);
-        }
-        L.rmax[r] = m;
-        L.thr[r] = row_threshold(m, d0);
-      }
+      for (int r = r0; r < r0 + 4; ++r)
+        if (quant::softmax_take_tile_max(tmax[r - r0], p.softmax, &L.rmax[r], &L.sum[r],
+                                         L.acc + static_cast<size_t>(r) * hd16, hd))
+          L.thr[r] = row_threshold(L.rmax[r], d0);
       Isa::exp_begin(&xr[rb & 1], ts, n, L.rmax + r0, L.thr + r0, ec,
                      L.ebuf + static_cast<size_t>(r0) * estride, L.sum + r0, L.nz + r0);
     }
