@@ -159,7 +159,10 @@ S=models/synthetic
   --min-float-map 0.30 --max-int8-map-drop 0.002 --min-sqnr 28 --min-matched 0.95 >/dev/null
 /usr/bin/python3 bench/peers/onnx_export.py --config $S/vedet_synthetic.json --rig $S/rig.json \
   --checkpoint $S/checkpoint.pth --features $S/val/features/syn0001000.npy \
-  --calib $S/calib/features_*.npy --frames $S/val/features/*.npy --out "$OUT/onnx_syn" >/dev/null
+  $(/usr/bin/python3 -c 'import sys; sys.path.insert(0, sys.argv[1]); import layout; print(" ".join(layout.past_args(sys.argv[2])))' \
+    $S $S/val/features/syn0001000.npy) \
+  $(/usr/bin/python3 -c 'import sys; sys.path.insert(0, sys.argv[1]); import layout; print(" ".join(layout.calib_args(sys.argv[2])))' \
+    $S $S/calib) --frames $S/val/features/*.npy --out "$OUT/onnx_syn" >/dev/null
 "$PY" bench/peers/ort_quantize.py --model "$OUT/onnx_syn/decoder.onnx" --calib "$OUT/onnx_syn"/calib_*.npz \
   --out "$OUT/onnx_syn/decoder_int8_all.onnx" >/dev/null 2>&1
 "$PY" bench/peers/ort_quantize.py --model "$OUT/onnx_syn/decoder.onnx" --calib "$OUT/onnx_syn"/calib_*.npz \

@@ -36,6 +36,8 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 import vedet_ref as ref  # noqa: E402
+sys.path.insert(0, os.path.join(HERE, "..", "..", "models", "synthetic"))
+import layout  # noqa: E402
 
 
 class HeadGraph(torch.nn.Module):
@@ -60,7 +62,9 @@ def main(argv=None):
     p.add_argument("--calib", nargs="*", default=[])
     p.add_argument("--calib-prev", nargs="*", default=[])
     p.add_argument("--calib-motion", nargs="*", default=[])
-    p.add_argument("--frames", nargs="*", default=[], help="single-frame models only")
+    p.add_argument("--frames", nargs="*", default=[],
+                   help="evaluated frames' features; a 2-frame model's past frames and motions are found "
+                        "beside them (models/synthetic/val's layout: ../prev_features/, ../motion/)")
     a = p.parse_args(argv)
 
     cfg = ref.load_config(a.config)
@@ -92,20 +96,22 @@ def main(argv=None):
         x = ref.decoder_inputs(cfg, rig, np.load(features),
                                np.load(prev_path) if prev_path else None,
                                json.load(open(motion_path)) if motion_path else None)
+        extra = {} if x["mean_dt"] is None else {"mean_dt": np.float64(x["mean_dt"])}
         np.savez(path, memory=x["memory"].numpy(), token_encoding=x["token_encoding"].numpy(),
-                 key_padding_mask=x["key_padding_mask"].numpy())
+                 key_padding_mask=x["key_padding_mask"].numpy(), **extra)
 
     for i, f in enumerate(a.calib):
         two = cfg["frames"] == 2
         save_inputs(os.path.join(a.out, f"calib_{i}.npz"), f, a.calib_prev[i] if two else None,
                     a.calib_motion[i] if two else None)
     if a.frames:
-        if cfg["frames"] == 2:
-            raise SystemExit("onnx_export: --frames takes single-frame models only")
         os.makedirs(os.path.join(a.out, "frames"), exist_ok=True)
         for f in a.frames:
             name = os.path.splitext(os.path.basename(f))[0]
-            save_inputs(os.path.join(a.out, "frames", name + ".npz"), f)
+            past = layout.past_args(f)          # 2-frame: DIR/../prev_features/, DIR/../motion/
+            if cfg["frames"] == 2 and not past:
+                raise SystemExit(f"onnx_export: {f}: a 2-frame model needs its past frame (prev_features/)")
+            save_inputs(os.path.join(a.out, "frames", name + ".npz"), f, *(past[1::2] if past else ()))
     print(json.dumps({"onnx": path, "bytes": os.path.getsize(path), "torch": torch.__version__,
                       "tokens": int(args[0].shape[0]), "queries": cfg["num_query"],
                       "layers": cfg["num_layers"]}))

@@ -75,8 +75,12 @@ def main(argv=None):
     qp = model.pts_bbox_head.query_points.detach()
     names = sorted(f[:-4] for f in os.listdir(os.path.join(a.dir, "frames")) if f.endswith(".npz"))
 
-    def detections(cls, reg):
-        box = ref.correct_boxes(torch.from_numpy(reg), qp, cfg["pc_range"], None)
+    def mean_dt(n):
+        x = np.load(os.path.join(a.dir, "frames", n + ".npz"))
+        return float(x["mean_dt"]) if "mean_dt" in x else None
+
+    def detections(cls, reg, mdt):
+        box = ref.correct_boxes(torch.from_numpy(reg), qp, cfg["pc_range"], mdt)
         return ref.decode(cls[-1], box[-1].numpy(), cfg)
 
     # PyTorch fp32 on the same decoder inputs: the yardstick.
@@ -87,13 +91,14 @@ def main(argv=None):
             x = np.load(os.path.join(a.dir, "frames", n + ".npz"))
             out = head(torch.from_numpy(x["memory"]), torch.from_numpy(x["token_encoding"]),
                        torch.from_numpy(x["key_padding_mask"]))
-            torch_frames.append({"id": n, "detections": detections(out["cls"].numpy(), out["reg"].numpy())})
+            torch_frames.append({"id": n, "detections": detections(out["cls"].numpy(), out["reg"].numpy(),
+                                                                   mean_dt(n))})
     result = {"frames": len(names), "pytorch_fp32": evaluate(a.bin, a.gt, a.dir, "pytorch_fp32", torch_frames)}
     for label in a.labels:
         frames, fc, qc, mc = [], 0, 0, 0
         for n, t in zip(names, torch_frames):
             y = np.load(os.path.join(a.dir, "out_" + label, n + ".npz"))
-            dets = detections(y["cls"], y["reg"])
+            dets = detections(y["cls"], y["reg"], mean_dt(n))
             frames.append({"id": n, "detections": dets})
             f, q, m = match(t["detections"], dets)
             fc, qc, mc = fc + f, qc + q, mc + m

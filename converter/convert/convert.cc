@@ -461,9 +461,17 @@ class Tensors {
   void softmax(const std::string& name, const ActQ& q, const ActQ& k, const ActQ& v,
                const ActQ& out, int head_dim, int prob_one, int64_t keys) {
     quant::SoftmaxParams sp;
-    if (!quant::prepare_softmax(q.scale * k.scale / std::sqrt(static_cast<double>(head_dim)),
-                                prob_one, &sp))
-      throw Error("quantisation: the score scale of " + name + " is out of range");
+    const double score_scale = q.scale * k.scale / std::sqrt(static_cast<double>(head_dim));
+    if (!quant::prepare_softmax(score_scale, prob_one, &sp)) {
+      // The integer softmax takes 2^-26 <= s log2(e) < 16 (quant/include/vedet/quant/softmax.h).
+      const double lo = 0x1p-26 / 1.4426950408889634, hi = 16.0 / 1.4426950408889634;
+      char buf[160];
+      std::snprintf(buf, sizeof buf, " (s_q s_k / sqrt(head_dim) = %.3g) is %s [%.3g, %.3g)%s",
+                    score_scale, score_scale < lo ? "below" : "outside", lo, hi,
+                    score_scale < lo ? ": its attention scores are all near zero (an untrained model?)"
+                                     : "");
+      throw Error("quantisation: the score scale of " + name + buf);
+    }
     quant::QuantMultiplier base;
     if (!quant::prepare_softmax_output(v.scale, out.scale, &base))
       throw Error("quantisation: the output scale of " + name + " is out of range");

@@ -31,6 +31,7 @@ import sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import train as T  # noqa: E402  (sets up sys.path, perf_env, torch)
+import layout  # noqa: E402
 
 import argparse  # noqa: E402
 import glob  # noqa: E402
@@ -51,12 +52,23 @@ def default_paths():
 
 
 @torch.no_grad()
-def frame_features(model, rig, seeds):
-    """(seed, features float32 [cams, C, H, W], gt) per seed, in eval mode."""
+def frame_features(model, rig, seeds, frames=1):
+    """(seed, features float32 [cams, C, H, W], gt, past features, motion) per seed, in eval
+    mode; the last two None for a single-frame model."""
     for seed in seeds:
-        _, images, gt, _, _ = gen.render_frame(seed, rig)
+        _, images, gt, prev, motion = gen.render_frame(seed, rig, past=frames == 2)
         feats = model.image_features(T.prepare_images(images[None], rig))
-        yield seed, np.ascontiguousarray(feats.numpy(), dtype=np.float32), gt
+        prev_feats = None
+        if frames == 2:
+            prev_feats = np.ascontiguousarray(model.image_features(T.prepare_images(prev[None], rig)).numpy(),
+                                              dtype=np.float32)
+        yield seed, np.ascontiguousarray(feats.numpy(), dtype=np.float32), gt, prev_feats, motion
+
+
+def clear(directory, pattern):
+    os.makedirs(directory, exist_ok=True)
+    for old in glob.glob(os.path.join(directory, pattern)):
+        os.remove(old)
 
 
 def write_json(path, obj):
@@ -73,19 +85,26 @@ def export(a):
     decoder = ref.load_model(a.checkpoint, cfg)      # the decoder as the reference loads it
     base = T.SEEDS[a.seed_base] if a.seed_base in T.SEEDS else int(a.seed_base)
     t0 = time.time()
+    two = cfg["frames"] == 2
     if a.frames:
         vdir = os.path.join(a.out, "val")
-        fdir = os.path.join(vdir, "features")
-        os.makedirs(fdir, exist_ok=True)
-        for old in glob.glob(os.path.join(fdir, "*.npy")):
-            os.remove(old)
+        fdir, pdir, mdir = (os.path.join(vdir, d) for d in ("features", "prev_features", "motion"))
+        clear(fdir, "*.npy")
+        clear(pdir, "*.npy") if two else None
+        clear(mdir, "*.json") if two else None
         gt_frames, det_frames = [], []
-        for seed, feats, gt in frame_features(model, rig, range(base, base + a.frames)):
+        for seed, feats, gt, prev, motion in frame_features(model, rig, range(base, base + a.frames), cfg["frames"]):
             fid = gen.frame_id(seed)
             path = os.path.join(fdir, fid + ".npy")
             np.save(path, feats)
-            # The reference runs on the file as written (what vedet-run reads).
-            inputs = ref.decoder_inputs(cfg, rig, np.load(path))
+            # The reference runs on the files as written (what vedet-run reads).
+            if two:
+                np.save(os.path.join(pdir, fid + ".npy"), prev)
+                write_json(os.path.join(mdir, fid + ".json"), motion)
+                inputs = ref.decoder_inputs(cfg, rig, np.load(path), np.load(os.path.join(pdir, fid + ".npy")),
+                                            os.path.join(mdir, fid + ".json"))
+            else:
+                inputs = ref.decoder_inputs(cfg, rig, np.load(path))
             _, dets = ref.run_reference(decoder, cfg, inputs)
             gt_frames.append({"id": fid, "detections": gt})
             det_frames.append({"id": fid, "detections": dets})
@@ -95,12 +114,15 @@ def export(a):
         print(f"{a.frames} frames (seeds {base}..{base + a.frames - 1}), {n_gt} GT boxes -> {vdir}", flush=True)
     if a.calib_frames:
         cdir = os.path.join(a.out, "calib")
-        os.makedirs(cdir, exist_ok=True)
-        for old in glob.glob(os.path.join(cdir, "features_*.npy")):
-            os.remove(old)
+        clear(cdir, "*features_*.npy")
+        clear(cdir, "motion_*.json")
         cbase = T.SEEDS["calib"]
-        for i, (seed, feats, _) in enumerate(frame_features(model, rig, range(cbase, cbase + a.calib_frames))):
+        for i, (seed, feats, _, prev, motion) in enumerate(
+                frame_features(model, rig, range(cbase, cbase + a.calib_frames), cfg["frames"])):
             np.save(os.path.join(cdir, f"features_{i}.npy"), feats)
+            if two:
+                np.save(os.path.join(cdir, f"prev_features_{i}.npy"), prev)
+                write_json(os.path.join(cdir, f"motion_{i}.json"), motion)
         print(f"{a.calib_frames} calibration frames (seeds {cbase}..{cbase + a.calib_frames - 1}) -> {cdir}")
     print(f"{time.time() - t0:.1f} s")
     if a.vedet_eval and a.frames:
@@ -119,7 +141,7 @@ def run_cpp(a):
             fid = os.path.splitext(os.path.basename(path))[0]
             out = os.path.join(tmp, fid + ".json")
             cmd = [a.vedet_run, "--checkpoint", a.checkpoint, "--config", a.config, "--rig", a.rig,
-                   "--features", path, "--out", out]
+                   "--features", path, "--out", out] + layout.past_args(path)
             if a.threads:
                 cmd += ["--threads", str(a.threads)]
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)

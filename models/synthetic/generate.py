@@ -355,15 +355,32 @@ def preview(images, names, path, gt=None):
     cv2.imwrite(path, np.concatenate(rows, 0))
 
 
-def write_pngs(images, names, directory):
+def write_pngs(images, names, directory, quiet=False):
     """One PNG per camera, DIR/<name>.png, exactly the rendered images (uint8 BGR at the network
-    input size); prints the paths in rig order."""
+    input size); prints the paths in rig order unless quiet."""
     os.makedirs(directory, exist_ok=True)
     for i, (im, name) in enumerate(zip(images, names)):
         path = os.path.join(directory, f"{name or f'camera{i}'}.png")
         if not cv2.imwrite(path, im):
             raise SystemExit(f"generate.py: cannot write {path}")
-        print(path)
+        if not quiet:
+            print(path)
+
+
+def write_frame_dir(seed, rig, directory, past=False):
+    """One frame as the tools read it from camera images: DIR/<camera name>.png and, with past,
+    the frame PAST_DT earlier as DIR/prev/<camera name>.png with DIR/motion.json. Files already
+    there are kept (the rendering is deterministic). Returns the GT detections."""
+    _, images, gt, prev, motion = render_frame(seed, rig, past=past)
+    if not os.path.exists(os.path.join(directory, rig.names[-1] + ".png")):
+        write_pngs(images, rig.names, directory, quiet=True)
+    if past and not os.path.exists(os.path.join(directory, "motion.json")):
+        write_pngs(prev, rig.names, os.path.join(directory, "prev"), quiet=True)
+        tmp = os.path.join(directory, "motion.json.tmp")
+        with open(tmp, "w") as f:
+            json.dump(motion, f, indent=1)
+        os.replace(tmp, os.path.join(directory, "motion.json"))
+    return gt
 
 
 def main(argv=None):
@@ -375,7 +392,8 @@ def main(argv=None):
     p.add_argument("--past", action="store_true", help="also the past frame (0.5 s earlier) and motion.json")
     p.add_argument("--preview", help="PNG mosaic of the first frame's six images")
     p.add_argument("--png", metavar="DIR",
-                   help="the first frame's camera images as DIR/<CAMERA_NAME>.png (paths printed in rig order)")
+                   help="the first frame's camera images as DIR/<CAMERA_NAME>.png (paths printed in rig order); "
+                        "with --past also the past frame's as DIR/prev/<CAMERA_NAME>.png and DIR/motion.json")
     a = p.parse_args(argv)
     rig = ref.Rig(a.rig)
     frames = []
@@ -397,6 +415,10 @@ def main(argv=None):
                 root, ext = os.path.splitext(a.preview)
                 preview(prev, rig.names, root + "_past" + ext)
         if a.png and k == 0:
+            if prev is not None:
+                write_pngs(prev, rig.names, os.path.join(a.png, "prev"), quiet=True)
+                with open(os.path.join(a.png, "motion.json"), "w") as f:
+                    json.dump(motion, f, indent=1)
             write_pngs(images, rig.names, a.png)
         counts = {}
         for d in gt:

@@ -23,6 +23,8 @@ sys.path.insert(0, os.path.join(ROOT, "tests", "reference"))
 import vedet_ref as ref  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import tool_check  # noqa: E402
+sys.path.insert(0, SYN)
+import layout  # noqa: E402
 
 RIG = os.path.join(SYN, "rig.json")
 GT = os.path.join(SYN, "val", "gt.json")
@@ -110,7 +112,8 @@ def main():
 
     base = ["--checkpoint", os.path.join(SYN, "checkpoint.pth"),
             "--config", os.path.join(SYN, "vedet_synthetic.json"), "--rig", RIG,
-            "--features", os.path.join(SYN, "val", "features", FRAME + ".npy"),
+            "--features", os.path.join(SYN, "val", "features", FRAME + ".npy")] + \
+        layout.past_args(os.path.join(SYN, "val", "features", FRAME + ".npy")) + [
             "--out", os.path.join(w, "dets.json")]
     gt_args = ["--gt", GT, "--frame", FRAME]
 

@@ -97,7 +97,16 @@ def synthetic(a):
     checkpoint = os.path.join(SYN, "checkpoint.pth")
     cfg = ref.load_config(config)
     rig = ref.Rig(rig_path)
+    two = cfg["frames"] == 2
     model = T.load_trained(checkpoint, cfg)
+    os.makedirs(a.work, exist_ok=True)
+    # The same checkpoint as a single-frame model (the decoder's weights do not depend on the
+    # frame count): for the checks that need one.
+    single_config = os.path.join(a.work, "single_frame.json")
+    with open(config) as f:
+        single = json.load(f)
+    with open(single_config, "w") as f:
+        json.dump(dict(single, frames=1), f)
     with open(os.path.join(SYN, "val", "dets_torch.json")) as f:
         torch_dets = {fr["id"]: fr["detections"] for fr in json.load(f)["frames"]}
     failures, worst_ref, worst_cpp, dets_total, ms = [], 0.0, 0.0, 0, []
@@ -106,7 +115,7 @@ def synthetic(a):
     first = None
     for seed in range(a.first_seed, a.first_seed + a.frames):
         fid = gen.frame_id(seed)
-        _, images, _, _, _ = gen.render_frame(seed, rig)
+        _, images, _, prev, motion = gen.render_frame(seed, rig, past=two)
         with torch.no_grad():
             want = model.image_features(T.prepare_images(images[None], rig)).numpy()
         committed = np.load(os.path.join(SYN, "val", "features", fid + ".npy"))
@@ -114,25 +123,39 @@ def synthetic(a):
                                                  a.rtol, failures))
         d = os.path.join(a.work, fid)
         pngs = write_pngs(images, d)
+        past = []
+        if two:
+            with torch.no_grad():
+                want_prev = model.image_features(T.prepare_images(prev[None], rig)).numpy()
+            committed = np.load(os.path.join(SYN, "val", "prev_features", fid + ".npy"))
+            worst_ref = max(worst_ref, feature_error(f"{fid} past frame, PyTorch vs committed", want_prev,
+                                                     committed, a.rtol, failures))
+            with open(os.path.join(d, "motion.json"), "w") as f:
+                json.dump(motion, f)
+            past = ["--prev-images"] + write_pngs(prev, os.path.join(d, "prev")) + \
+                   ["--motion", os.path.join(d, "motion.json")]
         feats, dets = os.path.join(d, "features.npy"), os.path.join(d, "dets.json")
         t0 = time.time()
-        run([vedet_run] + common + ["--images"] + pngs + ["--out", dets, "--features-out", feats,
-                                                          "--threads", str(a.threads)])
+        run([vedet_run] + common + ["--images"] + pngs + past + ["--out", dets, "--features-out", feats,
+                                                                 "--threads", str(a.threads)])
         ms.append(1e3 * (time.time() - t0))
         worst_cpp = max(worst_cpp, feature_error(f"{fid} C++ vs PyTorch", np.load(feats), want,
                                                  a.rtol, failures))
         required, _ = match_detections(fid, torch_dets[fid], dets, a.work, failures)
         dets_total += required
         if first is None:
-            first = (d, pngs)
-    # Thread count does not change a bit.
-    d, pngs = first
-    outs = []
+            first = (d, pngs, past)
+    # Thread count does not change a bit (detections included).
+    d, pngs, past = first
+    outs, dets_out = [], []
     for threads in (1, 2):
         f = os.path.join(d, f"features_t{threads}.npy")
-        run([vedet_run] + common + ["--images"] + pngs + ["--out", os.path.join(d, f"dets_t{threads}.json"),
-                                                          "--features-out", f, "--threads", str(threads)])
+        run([vedet_run] + common + ["--images"] + pngs + past + ["--out", os.path.join(d, f"dets_t{threads}.json"),
+                                                                 "--features-out", f, "--threads", str(threads)])
         outs.append(open(f, "rb").read())
+        dets_out.append(open(os.path.join(d, f"dets_t{threads}.json"), "rb").read())
+    if dets_out[0] != dets_out[1]:
+        failures.append("detections with --threads 1 and --threads 2 differ")
     if outs[0] != outs[1]:
         failures.append("features with --threads 1 and --threads 2 differ")
     # --images-dir: the same images by camera name (one a JPEG-named PNG would be wrong: PNGs).
@@ -143,35 +166,40 @@ def synthetic(a):
         if not os.path.exists(dst):
             os.symlink(png, dst)
     f = os.path.join(d, "features_dir.npy")
-    run([vedet_run] + common + ["--images-dir", named, "--out", os.path.join(d, "dets_dir.json"),
-                                "--features-out", f, "--threads", "2"])
+    run([vedet_run] + common + ["--images-dir", named] + past + ["--out", os.path.join(d, "dets_dir.json"),
+                                                                 "--features-out", f, "--threads", "2"])
     if open(f, "rb").read() != outs[1]:
         failures.append("--images-dir gives other features than --images with the same files")
     from tool_check import check_error
     os.remove(os.path.join(named, rig.names[3] + ".png"))
     check_error(failures, "bad input: --images-dir without one camera", vedet_run,
-                common + ["--images-dir", named, "--out", os.path.join(d, "x.json")], 1, [named, rig.names[3]])
+                common + ["--images-dir", named] + past + ["--out", os.path.join(d, "x.json")], 1,
+                [named, rig.names[3]])
     check_error(failures, "bad input: --out into --images-dir's image", vedet_run,
-                common + ["--images-dir", named, "--out", os.path.join(named, rig.names[0] + ".png")], 2,
+                common + ["--images-dir", named] + past + ["--out", os.path.join(named, rig.names[0] + ".png")], 2,
                 [rig.names[0] + ".png"])
-    bad_inputs(vedet_run, checkpoint, config, rig_path, pngs, d, failures)
+    if two:
+        check_error(failures, "bad input: a 2-frame model without the past frame", vedet_run,
+                    common + ["--images"] + pngs + ["--out", os.path.join(d, "x.json")], 1, ["past"])
+    bad_inputs(vedet_run, checkpoint, config, single_config, rig_path, pngs, past, d, failures)
     for rig_name in ("synthetic", "nuscenes-scene0061-small"):
-        resize_check(a, vedet_run, checkpoint, config, rig_name, failures)
+        resize_check(a, vedet_run, checkpoint, single_config, rig_name, failures)
     print(f"{a.frames} frames: PyTorch vs committed features worst max|diff|/RMS {worst_ref:.3g}; "
           f"C++ vs PyTorch worst {worst_cpp:.3g} (rtol {a.rtol:g}); {dets_total} detections compared; "
           f"vedet-run per frame {np.median(ms):.0f} ms median (load + backbone + decoder)")
     return failures
 
 
-def bad_inputs(vedet_run, checkpoint, config, rig_path, pngs, work, failures):
+def bad_inputs(vedet_run, checkpoint, config, single_config, rig_path, pngs, past, work, failures):
     """Bad images, configurations and checkpoints: one line naming the file and the problem,
-    exit 1 (2 for bad usage)."""
+    exit 1 (2 for bad usage). past: the --prev-images / --motion arguments a 2-frame model
+    needs (empty for a single-frame one); single_config: the model as a single-frame one."""
     from tool_check import check_error
     out = os.path.join(work, "bad_dets.json")
 
-    def args(ck=checkpoint, cfg=config, images=pngs, extra=()):
+    def args(ck=checkpoint, cfg=config, images=pngs, extra=(), with_past=True):
         return ["--checkpoint", ck, "--config", cfg, "--rig", rig_path, "--images"] + list(images) + \
-               ["--out", out] + list(extra)
+               (list(past) if with_past else []) + ["--out", out] + list(extra)
 
     def check(name, argv, rc, needles):
         check_error(failures, "bad input: " + name, vedet_run, argv, rc, needles)
@@ -259,7 +287,8 @@ def bad_inputs(vedet_run, checkpoint, config, rig_path, pngs, work, failures):
           [dicom, "not a PNG or JPEG"])
     check("--images and --features", args(extra=["--features", os.path.join(SYN, "calib", "features_0.npy")]),
           2, ["--features"])
-    check("--prev-images on a single-frame model", args(extra=["--prev-images"] + pngs), 1, [config, "single-frame"])
+    check("--prev-images on a single-frame model",
+          args(cfg=single_config, extra=["--prev-images"] + pngs, with_past=False), 1, [single_config, "single-frame"])
     check("--features-out onto an image", args(extra=["--features-out", pngs[0]]), 2, [pngs[0]])
 
 

@@ -30,6 +30,7 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 SYN = os.path.join(ROOT, "models", "synthetic")
 sys.path.insert(0, SYN)
 sys.path.insert(0, os.path.join(ROOT, "tests", "reference"))
+import layout  # noqa: E402
 
 
 def run(cmd):
@@ -46,16 +47,6 @@ def seeds(spec):
         return []
     a, b = spec.split(":")
     return list(range(int(a), int(b)))
-
-
-def render(gen, rig, seed, directory):
-    _, images, gt, _, _ = gen.render_frame(seed, rig)
-    if not os.path.exists(os.path.join(directory, rig.names[-1] + ".png")):
-        import contextlib
-        import io
-        with contextlib.redirect_stdout(io.StringIO()):
-            gen.write_pngs(images, rig.names, directory)
-    return gt
 
 
 def evaluate(a, name, frames, gt_path):
@@ -89,13 +80,14 @@ def main():
     config = os.path.join(SYN, "vedet_synthetic.json")
     rig_path = os.path.join(SYN, "rig.json")
     rig = ref.Rig(rig_path)
+    past = ref.load_config(config)["frames"] == 2      # a 2-frame model: the past frame's images too
     common = ["--checkpoint", checkpoint, "--config", config, "--rig", rig_path]
 
     calib = [os.path.join(a.work, "calib", gen.frame_id(s)) for s in seeds(a.calib_seeds)]
     for s, d in zip(seeds(a.calib_seeds), calib):
-        render(gen, rig, s, d)
+        gen.write_frame_dir(s, rig, d, past)
     model = os.path.join(a.work, "synthetic_images.vdet")
-    run([os.path.join(a.bin, "vedet-convert"), "--quiet"] + common + ["--calib-images"] + calib +
+    run([os.path.join(a.bin, "vedet-convert"), "--quiet"] + common + layout.calib_dir_args(calib) +
         a.convert_args.split() + ["--out", model])
 
     evaluated = seeds(a.seeds) + seeds(a.extra_seeds)
@@ -107,17 +99,17 @@ def main():
     for s in evaluated:
         fid = gen.frame_id(s)
         d = os.path.join(a.work, "frames", fid)
-        gt_frames.append({"id": fid, "detections": render(gen, rig, s, d)})
+        gt_frames.append({"id": fid, "detections": gen.write_frame_dir(s, rig, d, past)})
         for name, args in (("float", common), ("int8", ["--model", model])):
             out = os.path.join(a.work, name, fid + ".json")
             os.makedirs(os.path.dirname(out), exist_ok=True)
-            run([os.path.join(a.bin, "vedet-run")] + args + ["--images-dir", d, "--out", out] + threads)
+            run([os.path.join(a.bin, "vedet-run")] + args + layout.frame_dir_args(d) + ["--out", out] + threads)
             with open(out) as f:
                 dets[name].append({"id": fid, "detections": json.load(f)["detections"]})
         js = os.path.join(a.work, "drift", fid + ".json")
         os.makedirs(os.path.dirname(js), exist_ok=True)
         run([os.path.join(a.bin, "vedet-drift"), "--model", model] + common +
-            ["--images-dir", d, "--json", js] + threads)
+            layout.frame_dir_args(d) + ["--json", js] + threads)
         with open(js) as f:
             r = json.load(f)
         for group, sums in (("image_stages", image_sums), ("stages", stage_sums)):

@@ -1,11 +1,16 @@
 #!/usr/bin/python3
 """Detection quality of the trained synthetic model (models/synthetic), float and int8.
 
-On the committed validation frames (models/synthetic/val):
-  1. the PyTorch reference (tests/reference/vedet_ref.py) decodes every frame;
+On the committed validation frames (models/synthetic/val: the features of every frame and, for
+a 2-frame model, of its past frame with the motion), or with --seeds from camera images (each
+frame rendered by generate.py as PNGs, its past frame too; the whole detector, backbone and
+neck included):
+  1. the PyTorch reference (tests/reference/vedet_ref.py; from images, the backbone and neck of
+     models/synthetic/train.py first) decodes every frame;
   2. the C++ float path (vedet-run --checkpoint) decodes every frame;
-  3. vedet-convert calibrates on models/synthetic/calib (frames disjoint from the validation
-     ones) and the int8 path (vedet-run --model) decodes every frame;
+  3. vedet-convert calibrates on models/synthetic/calib (from images: on the rendered frames of
+     --calib-seeds; frames disjoint from the validation ones) and the int8 path (vedet-run
+     --model) decodes every frame;
   4. vedet-eval scores all three against val/gt.json;
   5. vedet-drift --json compares int8 with float on every frame; the per-tensor sums are pooled
      over the frames (SQNR = 10 log10(sum x^2 / sum e^2) over all of them).
@@ -30,10 +35,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 SYN = os.path.join(ROOT, "models", "synthetic")
 sys.path.insert(0, os.path.join(ROOT, "tests", "reference"))
+sys.path.insert(0, SYN)
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import vedet_ref as ref  # noqa: E402
+import layout  # noqa: E402
 
 
 def write_json(path, obj):
@@ -50,16 +57,62 @@ def run(cmd, **kw):
     return p.stdout
 
 
+class Frame:
+    """One evaluated frame: its id, the vedet-run / vedet-drift arguments naming its input, and
+    the PyTorch reference's decoder inputs."""
+
+    def __init__(self, fid, args, torch_inputs):
+        self.id, self.args, self.torch_inputs = fid, args, torch_inputs
+
+
+def feature_frames(a, cfg, rig):
+    """The committed frames: DIR/<id>.npy, for a 2-frame model with DIR/../prev_features/<id>.npy
+    and DIR/../motion/<id>.json (export_val.py's layout)."""
+    frames = []
+    for path in sorted(glob.glob(os.path.join(a.features_dir, "*.npy"))):
+        fid = os.path.splitext(os.path.basename(path))[0]
+        past = layout.past_args(path)
+        if cfg["frames"] == 2 and not past:
+            raise SystemExit(f"{path}: a 2-frame model needs the past frame's features (prev_features/)")
+
+        def inputs(path=path, past=past):
+            if past:
+                return ref.decoder_inputs(cfg, rig, np.load(path), np.load(past[1]), past[3])
+            return ref.decoder_inputs(cfg, rig, np.load(path))
+        frames.append(Frame(fid, ["--features", path] + past, inputs))
+    return frames
+
+
+def image_frames(a, cfg, rig, seeds, gt_frames):
+    """Rendered frames (generate.py) as PNG directories under WORK/frames; the reference runs the
+    trained backbone and neck (train.py, eval mode) on the images, then the decoder."""
+    import generate as gen
+    import train as T
+    net = T.load_trained(a.checkpoint, cfg)
+    frames = []
+    for seed in seeds:
+        fid = gen.frame_id(seed)
+        d = os.path.join(a.work, "frames", fid)
+        gt_frames.append({"id": fid, "detections": gen.write_frame_dir(seed, rig, d, cfg["frames"] == 2)})
+
+        def inputs(seed=seed):
+            _, images, _, prev, motion = gen.render_frame(seed, rig, past=cfg["frames"] == 2)
+            with torch.no_grad():
+                f = [net.image_features(T.prepare_images(x[None], rig)).numpy()
+                     for x in ([images, prev] if prev is not None else [images])]
+            return ref.decoder_inputs(cfg, rig, *f, motion) if prev is not None else ref.decoder_inputs(cfg, rig, f[0])
+        frames.append(Frame(fid, layout.frame_dir_args(d), inputs))
+    return frames
+
+
 def torch_detections(a, frames):
     torch.set_num_threads(max(1, a.threads or 2))
     cfg = ref.load_config(a.config)
-    rig = ref.Rig(a.rig)
     model = ref.load_model(a.checkpoint, cfg)
     out = []
-    for fid, path in frames:
-        inputs = ref.decoder_inputs(cfg, rig, np.load(path))
-        _, dets = ref.run_reference(model, cfg, inputs)
-        out.append({"id": fid, "detections": dets})
+    for fr in frames:
+        _, dets = ref.run_reference(model, cfg, fr.torch_inputs())
+        out.append({"id": fr.id, "detections": dets})
     return out
 
 
@@ -67,9 +120,10 @@ def cpp_detections(a, frames, path_args, tag):
     out = []
     d = os.path.join(a.work, tag)
     os.makedirs(d, exist_ok=True)
-    for fid, path in frames:
+    for fr in frames:
+        fid = fr.id
         dets = os.path.join(d, fid + ".json")
-        cmd = [os.path.join(a.bin, "vedet-run")] + path_args + ["--features", path, "--out", dets]
+        cmd = [os.path.join(a.bin, "vedet-run")] + path_args + fr.args + ["--out", dets]
         if a.threads:
             cmd += ["--threads", str(a.threads)]
         run(cmd)
@@ -95,14 +149,14 @@ def pooled_drift(a, model, frames):
     det = {"float": 0, "int8": 0, "matched": 0, "dist": 0.0, "score": 0.0, "max_dist": 0.0}
     d = os.path.join(a.work, "drift")
     os.makedirs(d, exist_ok=True)
-    for fid, path in frames:
-        js = os.path.join(d, fid + ".json")
+    for fr in frames:
+        js = os.path.join(d, fr.id + ".json")
         run([os.path.join(a.bin, "vedet-drift"), "--model", model, "--checkpoint", a.checkpoint,
-             "--config", a.config, "--rig", a.rig, "--features", path, "--json", js])
+             "--config", a.config, "--rig", a.rig, "--json", js] + fr.args)
         with open(js) as f:
             r = json.load(f)
-        for group in ("outputs", "stages"):
-            for t in r[group]:
+        for group in ("outputs", "stages", "image_stages"):
+            for t in r.get(group, []):
                 key = (group, t["name"], t["layer"])
                 s = sums.setdefault(key, [0.0, 0.0])
                 s[0] += t["sum_xx"]
@@ -132,21 +186,33 @@ def pooled_drift(a, model, frames):
     return tensors, agreement
 
 
+def seed_range(spec):
+    """'1000:1016' -> [1000, ..., 1015]."""
+    first, end = (int(x) for x in spec.split(":"))
+    return list(range(first, end))
+
+
 def fmt(v, nd=4):
     return "-" if v is None else f"{v:.{nd}f}"
 
 
 def summary_md(s):
-    lines = [f"Validation set: {s['frames']} frames, {s['gt_boxes']} ground-truth boxes.", "",
+    lines = [f"Validation set: {s['frames']} frames, {s['gt_boxes']} ground-truth boxes; input: {s['input']}.", "",
              "| detections | mAP | NDS | mATE | mASE | mAOE | mAVE |", "|---|---|---|---|---|---|---|"]
     for name, label in (("torch", "PyTorch reference"), ("float", "C++ float path"),
                         ("int8", "int8 path")):
         e = s["eval"][name]
         lines.append(f"| {label} | {fmt(e['mAP'])} | {fmt(e['NDS'])} | {fmt(e['mATE'], 3)} | "
                      f"{fmt(e['mASE'], 3)} | {fmt(e['mAOE'], 3)} | {fmt(e['mAVE'], 3)} |")
-    lines += ["", "Per class AP (float / int8):", "", "| class | float AP | int8 AP |", "|---|---|---|"]
-    for c, v in s["eval"]["float"]["per_class"].items():
-        lines.append(f"| {c} | {v['AP']:.4f} | {s['eval']['int8']['per_class'][c]['AP']:.4f} |")
+    lines += ["", "Per class, float / int8 (ATE in m, AOE in rad, AVE in m/s; - where the class has no "
+              "true positive or the error is not defined for it):", "",
+              "| class | AP | ATE | AOE | AVE |", "|---|---|---|---|---|"]
+
+    def pair(c, k, nd):
+        f, q = s["eval"]["float"]["per_class"][c].get(k), s["eval"]["int8"]["per_class"][c].get(k)
+        return f"{fmt(f, nd)} / {fmt(q, nd)}"
+    for c in s["eval"]["float"]["per_class"]:
+        lines.append(f"| {c} | {pair(c, 'AP', 4)} | {pair(c, 'ATE', 3)} | {pair(c, 'AOE', 3)} | {pair(c, 'AVE', 3)} |")
     layers = sorted({t["layer"] for t in s["tensors"] if t["layer"] >= 0})
     lines += ["", "SQNR of int8 against float (dB), pooled over the frames (worst frame in "
               "brackets):", "", "| tensor | " + " | ".join(f"layer {l}" for l in layers) + " |",
@@ -162,7 +228,8 @@ def summary_md(s):
             t = by.get((group, name, l))
             cells.append("" if t is None else
                          f"{fmt(t['sqnr_db'], 1)} ({fmt(t['worst_frame_sqnr_db'], 1)})")
-        lines.append(f"| {name}{' (stage)' if group == 'stages' else ''} | " + " | ".join(cells) + " |")
+        kind = {"stages": " (stage)", "image_stages": " (image network)"}.get(group, "")
+        lines.append(f"| {name}{kind} | " + " | ".join(cells) + " |")
     g = s["agreement"]
     lines += ["", f"Detections with score >= 0.3: float {g['float']}, int8 {g['int8']}, matched "
               f"{g['matched']} ({100 * g['matched_fraction']:.1f}% of float; same class, centre "
@@ -181,7 +248,11 @@ def main():
     ap.add_argument("--rig", default=os.path.join(SYN, "rig.json"))
     ap.add_argument("--features-dir", default=os.path.join(SYN, "val", "features"))
     ap.add_argument("--gt", default=os.path.join(SYN, "val", "gt.json"))
-    ap.add_argument("--calib", nargs="+", default=sorted(glob.glob(os.path.join(SYN, "calib", "features_*.npy"))))
+    ap.add_argument("--calib-dir", default=os.path.join(SYN, "calib"),
+                    help="calibration features (export_val.py's layout), for the features mode")
+    ap.add_argument("--seeds", default="", help="from camera images: the rendered seeds FIRST:END "
+                    "(1000:1016 are the committed validation frames); --gt is then the rendered GT")
+    ap.add_argument("--calib-seeds", default="2000:2008", help="from camera images: calibration seeds")
     ap.add_argument("--convert-args", default="", help="extra vedet-convert flags, space separated")
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--map-tolerance", type=float, default=0.001)
@@ -192,22 +263,39 @@ def main():
     a = ap.parse_args()
     os.makedirs(a.work, exist_ok=True)
     t0 = time.time()
-    frames = [(os.path.splitext(os.path.basename(p))[0], p)
-              for p in sorted(glob.glob(os.path.join(a.features_dir, "*.npy")))]
-    if not frames:
-        raise SystemExit(f"no .npy in {a.features_dir}")
+    cfg = ref.load_config(a.config)
+    rig = ref.Rig(a.rig)
+    import generate as gen
+    if a.seeds:
+        evaluated, calib_seeds = seed_range(a.seeds), seed_range(a.calib_seeds)
+        if set(evaluated) & set(calib_seeds):
+            raise SystemExit("synthetic_eval: the evaluated seeds overlap the calibration seeds")
+        gt_frames = []
+        frames = image_frames(a, cfg, rig, evaluated, gt_frames)
+        a.gt = os.path.join(a.work, "gt.json")
+        write_json(a.gt, {"frames": gt_frames})
+        calib_dirs = [os.path.join(a.work, "calib", gen.frame_id(s)) for s in calib_seeds]
+        for s, d in zip(calib_seeds, calib_dirs):
+            gen.write_frame_dir(s, rig, d, cfg["frames"] == 2)
+        calib_args = layout.calib_dir_args(calib_dirs)
+    else:
+        frames = feature_frames(a, cfg, rig)
+        if not frames:
+            raise SystemExit(f"no .npy in {a.features_dir}")
+        calib_args = layout.calib_args(a.calib_dir)
 
     ev = {"torch": evaluate(a, "torch", torch_detections(a, frames))}
     ev["float"] = evaluate(a, "float", cpp_detections(
         a, frames, ["--checkpoint", a.checkpoint, "--config", a.config, "--rig", a.rig], "float"))
     model = os.path.join(a.work, "model.vdet")
     run([os.path.join(a.bin, "vedet-convert"), "--checkpoint", a.checkpoint, "--config", a.config,
-         "--rig", a.rig, "--calib"] + a.calib + ["--out", model] + a.convert_args.split())
+         "--rig", a.rig, "--quiet"] + calib_args + ["--out", model] + a.convert_args.split())
     ev["int8"] = evaluate(a, "int8", cpp_detections(a, frames, ["--model", model], "int8"))
     tensors, agreement = pooled_drift(a, model, frames)
     with open(a.gt) as f:
         gt_boxes = sum(len(fr["detections"]) for fr in json.load(f)["frames"])
     s = {"frames": len(frames), "gt_boxes": gt_boxes, "convert_args": a.convert_args,
+         "input": f"images, seeds {a.seeds}" if a.seeds else "features",
          "eval": ev, "tensors": tensors, "agreement": agreement}
     write_json(os.path.join(a.work, "summary.json"), s)
     md = summary_md(s)
@@ -233,14 +321,15 @@ def main():
             failures.append(f"{t['name']} layer {t['layer']}: {t['worst_frame_sqnr_db']:.1f} dB "
                             f"on some frame, below {a.min_sqnr}")
     # vedet-drift on bad inputs: exit status 1 and one line on stderr naming the file.
-    fid, path = frames[0]
     drift = [os.path.join(a.bin, "vedet-drift"), "--model", model, "--checkpoint", a.checkpoint,
-             "--config", a.config, "--features", path]
+             "--config", a.config] + frames[0].args
     other_rig = os.path.join(ROOT, "models", "rigs", "nuscenes-scene0061.json")
     for args, name, needle in [
             (["--rig", a.rig, "--json", "/nonexistent/dir/d.json"], "/nonexistent/dir/d.json",
              "cannot create file"),
-            (["--rig", other_rig], other_rig, "converted for another rig")]:
+            (["--rig", other_rig], other_rig, "converted for another rig")][:1 if a.seeds else 2]:
+        # (from images, the other rig's image size is refused first: the second check is the
+        # features mode's)
         p = subprocess.run(drift + args, capture_output=True, text=True)
         lines = p.stderr.strip().splitlines()
         if p.returncode != 1 or len(lines) != 1 or name not in lines[0] or needle not in lines[0]:

@@ -113,7 +113,7 @@ else
   echo "installed Python module: not built (no pybind11)"
 fi
 
-# 6. Camera images in: the synthetic model converted with --calib-images (4 calibration
+# 6. Camera images in: the synthetic model (as a single-frame one) converted with --calib-images (4 calibration
 # frames), one validation frame's images brought to the rig's original size (so that the
 # session's own resize and crop run), as raw BGR for detect (vedet_session_run_images) and as
 # PNG for vedet-run --model --images: the same detections. The aarch64 test (scripts/test.sh)
@@ -124,7 +124,11 @@ mkdir -p "$img"
 for seed in 2000 2001 2002 2003 1000; do
   /usr/bin/python3 "$syn/generate.py" --seed $seed --png "$img/png_$seed" >/dev/null
 done
-"$build/bin/vedet-convert" --checkpoint "$syn/checkpoint.pth" --config "$syn/vedet_synthetic.json" \
+# detect --images runs single-frame models: the bundled checkpoint as one (its weights do not
+# depend on the frame count; a 2-frame configuration only adds the past frame's tokens).
+/usr/bin/python3 -c 'import json, sys; c = json.load(open(sys.argv[1])); c["frames"] = 1; json.dump(c, open(sys.argv[2], "w"))' \
+  "$syn/vedet_synthetic.json" "$work/syn_single_frame.json"
+"$build/bin/vedet-convert" --checkpoint "$syn/checkpoint.pth" --config "$work/syn_single_frame.json" \
   --rig "$syn/rig.json" --calib-images "$img"/png_200{0,1,2,3} --out "$work/syn_images.vdet" --quiet >/dev/null
 /usr/bin/python3 - "$syn/rig.json" "$img/png_1000" "$img/full" <<'PY'
 import json, os, sys

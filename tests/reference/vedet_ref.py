@@ -517,7 +517,9 @@ def load_model(checkpoint_path, cfg):
     head_sd = OrderedDict((k[len(prefix):], v.float()) for k, v in sd.items() if k.startswith(prefix))
     model = VEDet(cfg, independent_heads=True)
     head = model.pts_bbox_head
-    head_sd.setdefault("code_weights", head.code_weights.clone())
+    # Training-only loss weights, 10 per decoded view (30 in a checkpoint trained with two
+    # virtual views): not part of the inference function, whatever their length.
+    head_sd["code_weights"] = head.code_weights.clone()
     expected = head.state_dict()
     for key, value in expected.items():
         if key not in head_sd:
