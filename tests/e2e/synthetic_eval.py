@@ -132,6 +132,28 @@ def cpp_detections(a, frames, path_args, tag):
     return out
 
 
+def detections_equal(a, torch_frames):
+    """Every frame's C++ float detections against PyTorch's, by compare.py's rule (tests/reference:
+    the same query and class for every detection above the cut, score within 1e-4, centre,
+    size and velocity within 1e-3, yaw within 1e-3 rad). Returns (failures, detections compared)."""
+    import contextlib
+    import io
+    from types import SimpleNamespace
+    import compare
+    opts = SimpleNamespace(score_tol=1e-4, box_tol=1e-3, yaw_tol=1e-3, margin=1e-4)
+    failures, compared = [], 0
+    for fr in torch_frames:
+        gdir = os.path.join(a.work, "golden", fr["id"])
+        os.makedirs(gdir, exist_ok=True)
+        write_json(os.path.join(gdir, "dets.json"), {"detections": fr["detections"]})
+        local = []
+        with contextlib.redirect_stdout(io.StringIO()):
+            required, _ = compare.compare_dets(gdir, os.path.join(a.work, "float", fr["id"] + ".json"), opts, local)
+        compared += required
+        failures += [f"{fr['id']}: C++ float vs PyTorch: {x}" for x in local]
+    return failures, compared
+
+
 def evaluate(a, name, frames):
     pred = os.path.join(a.work, f"dets_{name}.json")
     write_json(pred, {"precision": name, "frames": frames})
@@ -284,9 +306,11 @@ def main():
             raise SystemExit(f"no .npy in {a.features_dir}")
         calib_args = layout.calib_args(a.calib_dir)
 
-    ev = {"torch": evaluate(a, "torch", torch_detections(a, frames))}
-    ev["float"] = evaluate(a, "float", cpp_detections(
-        a, frames, ["--checkpoint", a.checkpoint, "--config", a.config, "--rig", a.rig], "float"))
+    torch_frames = torch_detections(a, frames)
+    float_frames = cpp_detections(a, frames, ["--checkpoint", a.checkpoint, "--config", a.config, "--rig", a.rig],
+                                  "float")
+    ev = {"torch": evaluate(a, "torch", torch_frames), "float": evaluate(a, "float", float_frames)}
+    equal_failures, compared = detections_equal(a, torch_frames)
     model = os.path.join(a.work, "model.vdet")
     run([os.path.join(a.bin, "vedet-convert"), "--checkpoint", a.checkpoint, "--config", a.config,
          "--rig", a.rig, "--quiet"] + calib_args + ["--out", model] + a.convert_args.split())
@@ -296,6 +320,7 @@ def main():
         gt_boxes = sum(len(fr["detections"]) for fr in json.load(f)["frames"])
     s = {"frames": len(frames), "gt_boxes": gt_boxes, "convert_args": a.convert_args,
          "input": f"images, seeds {a.seeds}" if a.seeds else "features",
+         "float_vs_torch": {"detections_compared": compared, "failures": len(equal_failures)},
          "eval": ev, "tensors": tensors, "agreement": agreement}
     write_json(os.path.join(a.work, "summary.json"), s)
     md = summary_md(s)
@@ -303,7 +328,9 @@ def main():
         f.write(md)
     print(md)
 
-    failures = []
+    failures = list(equal_failures)
+    print(f"C++ float against PyTorch on every frame: {compared} detections compared (compare.py's rule: "
+          f"same query and class, score within 1e-4, box within 1e-3)")
     for k in ("mAP", "NDS"):
         d = abs(ev["float"][k] - ev["torch"][k])
         if d > a.map_tolerance:

@@ -113,37 +113,57 @@ else
   echo "installed Python module: not built (no pybind11)"
 fi
 
-# 6. Camera images in: the synthetic model (as a single-frame one) converted with --calib-images (4 calibration
+# 6. Camera images in: the synthetic model converted with --calib-images (4 calibration
 # frames), one validation frame's images brought to the rig's original size (so that the
 # session's own resize and crop run), as raw BGR for detect (vedet_session_run_images) and as
 # PNG for vedet-run --model --images: the same detections. The aarch64 test (scripts/test.sh)
 # runs the cross-built detect on the same files against want_images.txt.
 syn=$src/models/synthetic
 img=$work/images
+rm -rf "$img"
 mkdir -p "$img"
+past=() past_calib=()
+if grep -q '"frames": 2' "$syn/vedet_synthetic.json"; then     # a 2-frame model: the past frames too
+  past=(--past)
+  past_calib=(--calib-prev-images "$img"/png_200{0,1,2,3}/prev --calib-motion "$img"/png_200{0,1,2,3}/motion.json)
+fi
 for seed in 2000 2001 2002 2003 1000; do
-  /usr/bin/python3 "$syn/generate.py" --seed $seed --png "$img/png_$seed" >/dev/null
+  /usr/bin/python3 "$syn/generate.py" --seed $seed "${past[@]}" --png "$img/png_$seed" >/dev/null
 done
-# detect --images runs single-frame models: the bundled checkpoint as one (its weights do not
-# depend on the frame count; a 2-frame configuration only adds the past frame's tokens).
-/usr/bin/python3 -c 'import json, sys; c = json.load(open(sys.argv[1])); c["frames"] = 1; json.dump(c, open(sys.argv[2], "w"))' \
-  "$syn/vedet_synthetic.json" "$work/syn_single_frame.json"
-"$build/bin/vedet-convert" --checkpoint "$syn/checkpoint.pth" --config "$work/syn_single_frame.json" \
-  --rig "$syn/rig.json" --calib-images "$img"/png_200{0,1,2,3} --out "$work/syn_images.vdet" --quiet >/dev/null
+"$build/bin/vedet-convert" --checkpoint "$syn/checkpoint.pth" --config "$syn/vedet_synthetic.json" \
+  --rig "$syn/rig.json" --calib-images "$img"/png_200{0,1,2,3} "${past_calib[@]}" \
+  --out "$work/syn_images.vdet" --quiet >/dev/null
 /usr/bin/python3 - "$syn/rig.json" "$img/png_1000" "$img/full" <<'PY'
 import json, os, sys
 import cv2
 rig, src, dst = sys.argv[1:]
 r = json.load(open(rig))
 h, w = r["original_size"]
-os.makedirs(dst, exist_ok=True)
-for c in r["cameras"]:
-    a = cv2.resize(cv2.imread(os.path.join(src, c["name"] + ".png")), (w, h), interpolation=cv2.INTER_LINEAR)
-    cv2.imwrite(os.path.join(dst, c["name"] + ".png"), a)
-    a.tofile(os.path.join(dst, c["name"] + ".bgr"))
-print(h, w, " ".join(os.path.join(dst, c["name"] + ".bgr") for c in r["cameras"]), file=open(os.path.join(dst, "args.txt"), "w"))
+frames = [(src, dst)]
+if os.path.exists(os.path.join(src, "motion.json")):          # a 2-frame model's past frame
+    frames.append((os.path.join(src, "prev"), os.path.join(dst, "prev")))
+bgr = []
+for s, d in frames:
+    os.makedirs(d, exist_ok=True)
+    for c in r["cameras"]:
+        a = cv2.resize(cv2.imread(os.path.join(s, c["name"] + ".png")), (w, h), interpolation=cv2.INTER_LINEAR)
+        cv2.imwrite(os.path.join(d, c["name"] + ".png"), a)
+        a.tofile(os.path.join(d, c["name"] + ".bgr"))
+        bgr.append(os.path.join(d, c["name"] + ".bgr"))
+n = len(r["cameras"])
+args = [str(h), str(w)] + bgr[:n]
+if len(frames) == 2:
+    m = json.load(open(os.path.join(src, "motion.json")))
+    with open(os.path.join(dst, "motion.json"), "w") as f:
+        json.dump(m, f)
+    with open(os.path.join(dst, "cur_from_past.txt"), "w") as f:
+        f.write(" ".join(repr(float(v)) for row in m["cur_from_past"] for v in row) + "\n")
+    args += ["--prev"] + bgr[n:] + [os.path.join(dst, "cur_from_past.txt"), repr(float(m["dt"]))]
+print(" ".join(args), file=open(os.path.join(dst, "args.txt"), "w"))
 PY
-"$build/bin/vedet-run" --model "$work/syn_images.vdet" --images-dir "$img/full" --threads 1 \
+past_run=()
+[ -f "$img/full/motion.json" ] && past_run=(--prev-images-dir "$img/full/prev" --motion "$img/full/motion.json")
+"$build/bin/vedet-run" --model "$work/syn_images.vdet" --images-dir "$img/full" "${past_run[@]}" --threads 1 \
   --out "$work/vedet_run_images.json" >/dev/null 2>&1
 /usr/bin/python3 - "$work/vedet_run_images.json" > "$work/want_images.txt" <<'PY'
 import json, sys

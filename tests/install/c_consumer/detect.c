@@ -3,7 +3,11 @@
  * one per line.
  *
  *   detect MODEL FEATURES.f32 [PREV_FEATURES.f32 PAST_CAM2LIDAR.txt MEAN_DT]
- *   detect MODEL --images HEIGHT WIDTH CAMERA.bgr...      (single-frame models)
+ *   detect MODEL --images HEIGHT WIDTH CAMERA.bgr... [--prev PREV.bgr... CUR_FROM_PAST.txt DT]
+ *
+ * (--prev: a 2-frame model's past frame, same size, with the ego motion between the frames:
+ * CUR_FROM_PAST 16 numbers (row-major 4x4, the past lidar frame -> the current one), DT the
+ * seconds between them; the past cameras' extrinsics come from the library.)
  *
  * FEATURES: [cameras, C, H, W] float32, native byte order, no header. PAST_CAM2LIDAR: cameras x
  * 16 numbers (row-major 4x4), whitespace-separated. CAMERA.bgr: HEIGHT x WIDTH x 3 bytes (B, G,
@@ -53,7 +57,27 @@ static void print_detections(const vedet_model* model, const vedet_detection* de
   }
 }
 
-/* detect MODEL --images H W CAMERA.bgr...: the session's arena from the library. */
+/* Exactly n whitespace-separated numbers from path; 0 and one line naming the file otherwise. */
+static int read_numbers(const char* path, double* v, int n) {
+  FILE* f = fopen(path, "r");
+  if (!f) {
+    fprintf(stderr, "detect: %s: cannot open\n", path);
+    return 0;
+  }
+  int i = 0;
+  while (i < n && fscanf(f, "%lf", &v[i]) == 1) ++i;
+  double extra;
+  const int more = fscanf(f, "%lf", &extra) == 1;
+  fclose(f);
+  if (i != n || more) {
+    fprintf(stderr, "detect: %s: expected exactly %d numbers\n", path, n);
+    return 0;
+  }
+  return 1;
+}
+
+/* detect MODEL --images H W CAMERA.bgr... [--prev PREV.bgr... CUR_FROM_PAST.txt DT]: the
+ * session's arena from the library. */
 static int detect_images(int argc, char** argv) {
   char err[256];
   vedet_model* model = NULL;
@@ -64,14 +88,31 @@ static int detect_images(int argc, char** argv) {
   vedet_model_info info;
   vedet_model_get_info(model, &info);
   const int h = atoi(argv[3]), w = atoi(argv[4]);
-  if (!info.images || info.frames != 1 || argc != 5 + info.cameras || h <= 0 || w <= 0) {
-    fprintf(stderr, "detect: --images needs a single-frame model with an image network and %d "
-            "camera files\n", info.cameras);
+  const int cams = info.cameras;
+  const int two = info.frames == 2;
+  const int want_argc = 5 + cams + (two ? 1 + cams + 2 : 0);
+  if (!info.images || cams > 64 || argc != want_argc || h <= 0 || w <= 0 ||
+      (two && strcmp(argv[5 + cams], "--prev") != 0)) {
+    fprintf(stderr, "detect: --images needs a model with an image network and %d camera files%s\n",
+            cams, two ? ", then --prev, the past frame's files, CUR_FROM_PAST.txt and DT" : "");
     return 2;
   }
   const unsigned char* images[64];
-  for (int c = 0; c < info.cameras; ++c)
+  const unsigned char* prev_images[64];
+  double cur_from_past[16], past[64 * 16];
+  double dt = 0;
+  for (int c = 0; c < cams; ++c)
     if (!(images[c] = read_bytes(argv[5 + c], (size_t)h * w * 3))) return 1;
+  if (two) {
+    for (int c = 0; c < cams; ++c)
+      if (!(prev_images[c] = read_bytes(argv[6 + cams + c], (size_t)h * w * 3))) return 1;
+    if (!read_numbers(argv[6 + 2 * cams], cur_from_past, 16)) return 1;
+    dt = strtod(argv[7 + 2 * cams], NULL);
+    if (vedet_past_cam2lidar_from_ego_motion(model, cur_from_past, past) != VEDET_OK) {
+      fprintf(stderr, "detect: %s: not a usable ego motion\n", argv[6 + 2 * cams]);
+      return 1;
+    }
+  }
   vedet_session* session = NULL;
   if (vedet_session_create(model, 1, NULL, 0, &session, err, sizeof err) != VEDET_OK) {
     fprintf(stderr, "detect: %s\n", err);
@@ -79,8 +120,8 @@ static int detect_images(int argc, char** argv) {
   }
   vedet_detection* det = calloc((size_t)info.max_detections, sizeof(vedet_detection));
   int count = 0;
-  if (vedet_session_run_images(session, images, NULL, h, w, 0, NULL, 0, det, info.max_detections,
-                               &count, err, sizeof err) != VEDET_OK) {
+  if (vedet_session_run_images(session, images, two ? prev_images : NULL, h, w, 0, two ? past : NULL,
+                               dt, det, info.max_detections, &count, err, sizeof err) != VEDET_OK) {
     fprintf(stderr, "detect: %s\n", err);
     return 1;
   }
@@ -88,7 +129,10 @@ static int detect_images(int argc, char** argv) {
   vedet_session_free(session);
   vedet_model_free(model);
   free(det);
-  for (int c = 0; c < info.cameras; ++c) free((void*)images[c]);
+  for (int c = 0; c < cams; ++c) {
+    free((void*)images[c]);
+    if (two) free((void*)prev_images[c]);
+  }
   return 0;
 }
 
