@@ -8,13 +8,27 @@ checkpoint reader use, so the saved state_dict has the official key layout). The
 is re-written here batched (same modules, same arithmetic; checked against vedet_ref's
 unbatched forward by `--selftest`) and with differentiable query points.
 
-Loss as VEDet/PETR: per decoder layer (auxiliary losses on every layer) a Hungarian matching
-(scipy linear_sum_assignment) with cost 2 * focal classification cost + 0.25 * L1 of the box
-code (first 8 channels), then sigmoid focal loss (alpha 0.25, gamma 2, weight 2) over all
-queries and L1 box loss (weight 0.25, code weights 1 x 8 and 0.2 for velocity) on the matched
-ones, both normalised by the number of GT boxes. The box code is the one the head predicts:
-cx, cy (metres, after the reference correction), log w, log l, cz (metres, the box centre),
-log h, sin yaw, cos yaw, vx, vy. No viewpoint-equivariance (virtual views) training.
+Loss as the released VEDet head: per decoder layer (auxiliary losses on every layer) a
+Hungarian matching (scipy linear_sum_assignment) with cost 2 * focal classification cost +
+0.25 * the loss's weighted L1 of the box code (the released assigner's align_with_loss; with
+--legacy-match the unweighted L1 of the first 8 channels), then sigmoid focal loss (alpha 0.25,
+gamma 2, weight 2) over all queries and L1 box loss (weight 0.25, code weights 1 x 8 and 0.2 for
+velocity) on the matched ones, both normalised by the number of GT boxes. The box code is the
+one the head predicts: cx, cy (metres, after the reference correction), log w, log l, cz
+(metres, the box centre), log h, sin yaw, cos yaw, vx, vy; a 2-frame model's velocity channels
+divided by mean_dt (the released with_time), so the loss is in m/s.
+
+--frames 2 (the default): the current frame and the one 0.5 s earlier (generate.py's past
+frame), 12 "cameras" of tokens, the past cameras moved into the current lidar frame as the
+motion JSON says (vedet_ref.decoder_inputs: exactly what the C++ paths read).
+--virtual-views V: viewpoint-equivariance training as the released code does it (V = 2 in its
+configuration): per sample V virtual frames (a rotation about the vertical by pi * U(-1, 1), a
+translation in [-0.6, 0.6] x [-1, 1] x [-0.3, 0] m); the learned queries are also decoded in
+each, their points moved into that frame and their geometry carrying its pose (quaternion,
+translation) instead of the identity, in self-attention blocks of their own; their boxes (the
+GT moved into the frame) enter the matching and the loss with code weights 0.2 (velocity
+0.04); only the ego view's classification is used. Inference decodes the ego view alone: the
+checkpoint has the released layout (code_weights of 10 (V + 1) entries).
 
 Two stages. 1 (joint, --steps): backbone, neck and head on frames rendered on the fly by a
 DataLoader worker (frame i from seed TRAIN_SEED_BASE + i; validation / calibration seeds are
@@ -283,38 +297,59 @@ def prepare_images(images_u8, rig):
 # The head, batched (training): same modules and arithmetic as vedet_ref.VEDetHead.forward
 # ----------------------------------------------------------------------------------------------
 
-def encode_points(head, q, dtype=torch.float32):
-    """gamma([q, 1, 0 x 6]) of normalised points q [..., 3] in torch, differentiable (vedet_ref
-    computes the same in float64 and rounds once; the difference is float32 rounding)."""
-    g = torch.cat([q, torch.ones_like(q[..., :1]), torch.zeros(*q.shape[:-1], ref.D0 - 4, dtype=q.dtype)], -1)
-    f = torch.as_tensor(ref.fourier_frequencies(head.bands, head.f_max), dtype=q.dtype)
+def encode_geometry(head, g, dtype=torch.float32):
+    """gamma(g) of query geometry g [..., 10] in torch, differentiable (vedet_ref computes the
+    same in float64 and rounds once; the difference is float32 rounding)."""
+    f = torch.as_tensor(ref.fourier_frequencies(head.bands, head.f_max), dtype=g.dtype)
     A = math.pi * (g[..., :, None] * f).flatten(-2)
     return torch.cat([torch.sin(A), torch.cos(A)], -1).to(dtype)
+
+
+def encode_points(head, q, dtype=torch.float32):
+    """gamma([q, 1, 0 x 6]) of normalised points q [..., 3]: the ego view's query geometry
+    (identity quaternion, zero translation)."""
+    g = torch.cat([q, torch.ones_like(q[..., :1]), torch.zeros(*q.shape[:-1], ref.D0 - 4, dtype=q.dtype)], -1)
+    return encode_geometry(head, g, dtype)
 
 
 def query_encoding(head, dtype=torch.float32):
     return encode_points(head, head.query_points, dtype)
 
 
-def head_forward_batched(head, memory, token_encoding, key_padding_mask, dn_points=None, dn_group=0):
-    """memory [B, N, C]; token_encoding [N, E]; key_padding_mask [N] -> cls [L, B, Q, K],
-    reg [L, B, Q, 10] (raw box code). Q = M learned queries, plus (training only) denoising
-    queries at dn_points [B, D, 3] (normalised), in groups of dn_group: the learned queries
-    cannot attend to them and the groups not to each other, so the learned queries compute
-    exactly what they compute without them (the inference function)."""
+def head_forward_batched(head, memory, token_encoding, key_padding_mask, dn_points=None, dn_group=0,
+                         view_geometry=None):
+    """memory [B, N, C]; token_encoding [N, E] (one rig for the batch) or [B, N, E] (per sample:
+    2-frame models, whose past cameras move); key_padding_mask [N] -> cls [L, B, Q, K], reg
+    [L, B, Q, 10] (raw box code). Q = M learned queries, plus (training only) either denoising
+    queries at dn_points [B, D, 3] (normalised) in groups of dn_group, or the queries of virtual
+    views (viewpoint equivariance), view_geometry [B, V*M, 10]: the learned queries in each
+    virtual view's frame with that view's pose. The learned (ego) queries cannot attend to the
+    extra ones and the groups / views not to each other, so the ego queries compute exactly what
+    they compute without them (the inference function)."""
     B = memory.shape[0]
     M = head.query_points.shape[0]
-    key_pos = head.input_ray_encoding(token_encoding)[None]
+    key_pos = head.input_ray_encoding(token_encoding)
+    if key_pos.dim() == 2:
+        key_pos = key_pos[None]
     query_pos = head.output_det_encoding(query_encoding(head))[None].expand(B, -1, -1)
     attn_mask = None
-    if dn_points is not None:
-        query_pos = torch.cat([query_pos, head.output_det_encoding(encode_points(head, dn_points))], 1)
+    assert dn_points is None or view_geometry is None, "denoising and virtual views are exclusive"
+    if dn_points is not None or view_geometry is not None:
+        if dn_points is not None:
+            extra = encode_points(head, dn_points)
+            group = dn_group
+        else:
+            extra = encode_geometry(head, view_geometry)
+            group = M
+        query_pos = torch.cat([query_pos, head.output_det_encoding(extra)], 1)
         Q = query_pos.shape[1]
         attn_mask = torch.zeros(Q, Q, dtype=torch.bool)
         attn_mask[:M, M:] = True
-        for s0 in range(M, Q, dn_group):
-            attn_mask[s0:s0 + dn_group, M:s0] = True
-            attn_mask[s0:s0 + dn_group, s0 + dn_group:] = True
+        for s0 in range(M, Q, group):
+            if view_geometry is not None:          # views are decoded independently (block mask)
+                attn_mask[s0:s0 + group, :M] = True
+            attn_mask[s0:s0 + group, M:s0] = True
+            attn_mask[s0:s0 + group, s0 + group:] = True
     key = memory + key_pos
     mask = key_padding_mask[None].expand(B, -1)
     dec = head.det_transformer.det_decoders
@@ -332,14 +367,90 @@ def head_forward_batched(head, memory, token_encoding, key_padding_mask, dn_poin
     return torch.stack(cls), torch.stack(reg)
 
 
-def correct_boxes_at(reg, points, pc_range):
-    """ref.correct_boxes with per-sample reference points: reg [L, B, Q, 10], points [B, Q, 3]."""
+def correct_boxes_batched(reg, points, pc_range, mean_dt=None):
+    """ref.correct_boxes for a batch: reg [L, B, Q, 10] raw code; points [Q, 3] (shared) or
+    [B, Q, 3] (per sample) normalised reference points; mean_dt None (single frame) or [B]
+    (2 frames: the velocity channels are divided by it, as the released head does)."""
     box = reg.clone()
     logit = ref.inverse_sigmoid(points)
+    if logit.dim() == 2:
+        logit = logit[None]
     for code_index, axis in ((0, 0), (1, 1), (4, 2)):
         b = torch.sigmoid(reg[..., code_index] + logit[None, ..., axis])
         box[..., code_index] = b * (pc_range[axis + 3] - pc_range[axis]) + pc_range[axis]
+    if mean_dt is not None:
+        box[..., 8:10] = reg[..., 8:10] / mean_dt[None, :, None, None]
     return box
+
+
+# Viewpoint equivariance (training only): virtual views as the released code samples them
+# (ComputeMultiviewTargets.sample_virtual_cam, use_virtual=True): a rotation about the vertical
+# by pi * U(-1, 1) and a translation uniform in these ranges (metres, lidar axes).
+VIRTUAL_XYZ_RANGES = ((-0.6, 0.6), (-1.0, 1.0), (-0.3, 0.0))
+VIRTUAL_WEIGHT = 0.2           # code weight of a virtual view's box (velocity: 0.2 of that)
+
+
+def code_weights_for(views):
+    """[1 x 8, 0.2 x 2] for the ego view, then per virtual view 0.2 x 8, 0.04 x 2 (the released
+    2-view configuration's code_weights)."""
+    w = [1.0] * 8 + [0.2] * 2
+    for _ in range(views):
+        w += [VIRTUAL_WEIGHT] * 8 + [0.2 * VIRTUAL_WEIGHT] * 2
+    return torch.tensor(w)
+
+
+def sample_virtual_views(rng, batch, views):
+    """psi [B, V] (rotation about z), t [B, V, 3] (metres): each virtual frame's pose in the
+    ego (lidar) frame, cam2lidar-like: p_lidar = R(psi) p_view + t."""
+    psi = math.pi * rng.uniform(-1.0, 1.0, (batch, views))
+    lo = np.array([r[0] for r in VIRTUAL_XYZ_RANGES])
+    hi = np.array([r[1] for r in VIRTUAL_XYZ_RANGES])
+    t = lo + (hi - lo) * rng.uniform(size=(batch, views, 3))
+    return psi, t
+
+
+def virtual_view_geometry(head, psi, t, pc_range):
+    """The learned query points (differentiable) in every virtual frame, R^T (p - t),
+    normalised as the released get_mtv_points_local does (divider + 1e-6), with the view's pose
+    appended as its add_pose_info does: [q(3), quaternion of R^T (4, vedet_ref's rule), t (3,
+    metres)]. Returns geometry [B, V*M, 10] and the normalised points [B, V*M, 3]."""
+    B, V = psi.shape
+    M = head.query_points.shape[0]
+    lo = torch.tensor(pc_range[:3], dtype=torch.float32)
+    span = torch.tensor(pc_range[3:], dtype=torch.float32) - lo
+    p = head.query_points * span + lo                                  # [M, 3] metres
+    c = torch.from_numpy(np.cos(psi)).float()[..., None]
+    s_ = torch.from_numpy(np.sin(psi)).float()[..., None]
+    tt = torch.from_numpy(t).float()
+    d = p[None, None] - tt[:, :, None]                                  # [B, V, M, 3]
+    local = torch.stack([c * d[..., 0] + s_ * d[..., 1], -s_ * d[..., 0] + c * d[..., 1], d[..., 2]], -1)
+    qn = (local - lo) / (span + 1e-6)
+    pose = np.zeros((B, V, 7))
+    for b in range(B):
+        for v in range(V):
+            cp, sp = math.cos(psi[b, v]), math.sin(psi[b, v])
+            R = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]])
+            pose[b, v, :4] = ref.quaternion_wxyz_of_matrix(R.T)
+            pose[b, v, 4:] = t[b, v]
+    pose = torch.from_numpy(pose).float()[:, :, None].expand(B, V, M, 7)
+    g = torch.cat([qn, pose], -1)
+    return g.reshape(B, V * M, ref.D0), qn.reshape(B, V * M, 3)
+
+
+def view_targets(code, psi, t):
+    """Box code targets [n, 10] in the ego frame -> the same boxes in a virtual frame (psi, t):
+    centre R^T (c - t), heading - psi, velocity R^T v; sizes unchanged."""
+    cp, sp = math.cos(psi), math.sin(psi)
+    dx, dy, dz = code[:, 0] - t[0], code[:, 1] - t[1], code[:, 4] - t[2]
+    out = code.clone()
+    out[:, 0] = cp * dx + sp * dy
+    out[:, 1] = -sp * dx + cp * dy
+    out[:, 4] = dz
+    out[:, 6] = code[:, 6] * cp - code[:, 7] * sp          # sin(heading - psi)
+    out[:, 7] = code[:, 7] * cp + code[:, 6] * sp          # cos(heading - psi)
+    out[:, 8] = cp * code[:, 8] + sp * code[:, 9]
+    out[:, 9] = -sp * code[:, 8] + cp * code[:, 9]
+    return out
 
 
 def make_denoising(targets, groups, pc_range, rng, xy_noise, z_noise):
@@ -417,18 +528,26 @@ def focal_cost(logits, labels):
 
 
 @torch.no_grad()
-def hungarian(logits, boxes, labels, code):
-    """One sample, one layer: (query indices, gt indices)."""
+def hungarian(logits, boxes, labels, code, code_weights, legacy_match=False):
+    """One sample, one layer: (query indices, gt indices). The box cost is the loss's weighted
+    L1 over every channel and view (the released assigner's align_with_loss=True); legacy_match:
+    the unweighted L1 of the first 8 channels (align_with_loss=False; how the committed
+    single-frame checkpoint was trained)."""
     if len(labels) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    cost = W_CLS * focal_cost(logits, labels) + W_BOX * torch.cdist(boxes[:, :8], code[:, :8], p=1)
+    if legacy_match:
+        box_cost = torch.cdist(boxes[:, :8], code[:, :8], p=1)
+    else:
+        box_cost = torch.cdist(boxes * code_weights, code * code_weights, p=1)
+    cost = W_CLS * focal_cost(logits, labels) + W_BOX * box_cost
     rows, cols = linear_sum_assignment(cost.numpy())
     return rows, cols
 
 
-def detection_loss(cls, box, targets, code_weights):
-    """cls [L, B, M, K] logits, box [L, B, M, 10] corrected code, targets per sample
-    (labels tensor, code tensor). Returns total loss and per-layer statistics."""
+def detection_loss(cls, box, targets, code_weights, legacy_match=False):
+    """cls [L, B, M, K] logits (ego view), box [L, B, M, 10 (V+1)] corrected code of the ego
+    view and of the V virtual views, targets per sample (labels tensor, code tensor [n, 10 (V+1)]).
+    Returns total loss and per-layer statistics (the centre error of the ego view)."""
     L, B, M, K = cls.shape
     num_gt = max(1, sum(len(t[0]) for t in targets))
     total = cls.new_zeros(())
@@ -437,7 +556,8 @@ def detection_loss(cls, box, targets, code_weights):
         cls_t = torch.zeros(B, M, K)
         pred, tgt = [], []
         for b, (labels, code) in enumerate(targets):
-            rows, cols = hungarian(cls[l, b].detach(), box[l, b].detach(), labels, code)
+            rows, cols = hungarian(cls[l, b].detach(), box[l, b].detach(), labels, code, code_weights,
+                                   legacy_match)
             cls_t[b, rows, labels[cols]] = 1.0
             pred.append(box[l, b, rows])
             tgt.append(code[cols])
@@ -466,11 +586,14 @@ def torchvision_free_focal(logits, targets):
 # ----------------------------------------------------------------------------------------------
 
 class SceneStream(torch.utils.data.IterableDataset):
-    """Training frames start, start+1, ... (seed TRAIN_SEED_BASE + index), rendered on the fly."""
+    """Training frames start, start+1, ... (seed TRAIN_SEED_BASE + index), rendered on the fly.
+    With frames=2 the images are the current then the past cameras (12), and the motion JSON
+    of the past frame comes along."""
 
-    def __init__(self, rig_path, start, feature_size, stride, offset=False):
+    def __init__(self, rig_path, start, feature_size, stride, offset=False, frames=1):
         self.rig_path, self.start = rig_path, start
         self.feature_size, self.stride, self.offset = feature_size, stride, offset
+        self.frames = frames
 
     def __iter__(self):
         import cv2
@@ -479,17 +602,20 @@ class SceneStream(torch.utils.data.IterableDataset):
         rig = ref.Rig(self.rig_path)
         i = self.start
         while True:
-            _, images, gt, _, _ = gen.render_frame(TRAIN_SEED_BASE + i, rig)
+            _, images, gt, prev, motion = gen.render_frame(TRAIN_SEED_BASE + i, rig, past=self.frames == 2)
+            if self.frames == 2:
+                images = np.concatenate([images, prev])
             labels, code = gt_targets(gt)
             heat, peaks = dense_targets(gt, rig, self.feature_size, self.stride, self.offset)
-            yield images, labels, code, heat, peaks
+            yield images, labels, code, heat, peaks, motion
             i += 1
 
 
 def collate(batch):
-    """images [B, cams, H, W, 3] uint8, targets per frame, heatmaps [B*cams, K, H, W], peaks
-    [n, 5] with the camera index made global (b*cams + cam)."""
-    cams = batch[0][0].shape[0]
+    """images [B, frames*cams, H, W, 3] uint8, targets per frame, heatmaps [B*cams, K, H, W]
+    (current cameras), peaks [n, 10] with the camera index made global (b*cams + cam), motions
+    (None for single-frame)."""
+    cams = batch[0][3].shape[0]
     peaks = []
     for b, item in enumerate(batch):
         pk = item[4].copy()
@@ -498,7 +624,37 @@ def collate(batch):
     return (np.stack([b[0] for b in batch]),
             [(torch.from_numpy(b[1]), torch.from_numpy(b[2])) for b in batch],
             torch.from_numpy(np.concatenate([b[3] for b in batch])),
-            torch.from_numpy(np.concatenate(peaks)))
+            torch.from_numpy(np.concatenate(peaks)),
+            [b[5] for b in batch])
+
+
+class TokenEncoder:
+    """gamma(g) of every key token, as vedet_ref.decoder_inputs computes it: the current cameras
+    (fixed rig, computed once) and, for 2-frame models, the past cameras of each sample (moved
+    by its cur_from_past), plus mean_dt per sample."""
+
+    def __init__(self, cfg, rig):
+        self.cfg, self.rig = cfg, rig
+        self.H, self.W = rig.feature_size(cfg)
+        single = dict(cfg, frames=1)
+        dummy = np.zeros((rig.num_cameras, cfg["embed_dims"], self.H, self.W), np.float32)
+        inp = ref.decoder_inputs(single, rig, dummy)
+        self.current = inp["token_encoding"]
+        self.key_padding_mask = torch.cat([inp["key_padding_mask"]] * cfg["frames"])
+
+    def __call__(self, motions):
+        """-> token_encoding ([N, E] shared, or [B, N, E]), mean_dt (None or [B])."""
+        if self.cfg["frames"] == 1:
+            return self.current, None
+        enc, dts = [], []
+        for m in motions:
+            past = ref.past_extrinsics(m, self.rig)
+            g = np.concatenate([ref.camera_token_geometry(K, E, (self.H, self.W), self.rig.pad_size,
+                                                          self.cfg["pc_range"]) for K, E in zip(self.rig.K, past)])
+            enc.append(torch.cat([self.current, ref.fourier_encode(g, self.cfg["fourier_bands"],
+                                                                    self.cfg["max_frequency"])]))
+            dts.append(ref.mean_dt(m, self.cfg["time_range"], self.rig.num_cameras))
+        return torch.stack(enc), torch.tensor(dts, dtype=torch.float32)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -560,6 +716,9 @@ def load_trained(checkpoint_path, cfg):
     obj = torch.load(checkpoint_path, map_location="cpu")
     sd = obj["state_dict"] if "state_dict" in obj else obj
     model = SyntheticVEDet(cfg)
+    cw = sd.get("pts_bbox_head.code_weights")
+    if cw is not None:                       # 10 (V + 1) entries when trained with virtual views
+        model.pts_bbox_head.code_weights = torch.zeros(cw.shape)
     model.load_state_dict(OrderedDict((k, v.float() if v.is_floating_point() else v) for k, v in sd.items()))
     return model.eval()
 
@@ -570,42 +729,90 @@ def load_trained(checkpoint_path, cfg):
 
 @torch.no_grad()
 def selftest(rig_path):
-    cfg = dict(CONFIG)
+    """The batched training forward against vedet_ref's unbatched inference forward, for the
+    single-frame and the 2-frame model; extra (denoising, virtual-view) queries leave the ego
+    queries unchanged; the virtual-view box targets against the box corners moved by the view's
+    pose; the state_dict's key prefixes."""
     rig = ref.Rig(rig_path)
-    model = init_model(cfg, 0).eval()
-    imgs = np.stack([gen.render_frame(SEEDS["val"] + k, rig)[1] for k in range(2)])
-    feats = model.image_features(prepare_images(imgs, rig))
-    H, W = rig.feature_size(cfg)
-    assert feats.shape == (2 * rig.num_cameras, cfg["embed_dims"], H, W), feats.shape
-    memory = flatten_memory(feats, 2)
     worst = 0.0
-    for b in range(2):
-        f = feats[b * rig.num_cameras:(b + 1) * rig.num_cameras].numpy()
-        inp = ref.decoder_inputs(cfg, rig, f)
-        out = model.pts_bbox_head(inp["memory"], inp["token_encoding"], inp["key_padding_mask"])
-        cls, reg = head_forward_batched(model.pts_bbox_head, memory, inp["token_encoding"], inp["key_padding_mask"])
-        assert torch.equal(inp["memory"], memory[b])
-        for name, a, e in (("cls", cls[:, b], out["cls"]), ("reg", reg[:, b], out["reg"])):
-            d = ((a - e).abs().max() / e.abs().max()).item()
+
+    def compare(name, a, e):
+        nonlocal worst
+        d = ((a - e).abs().max() / e.abs().max()).item()
+        worst = max(worst, d)
+        print(f"{name}: max|batched - vedet_ref| / max|vedet_ref| = {d:.2e}")
+
+    frames_data = [gen.render_frame(SEEDS["val"] + k, rig, past=True) for k in range(2)]
+    targets = [tuple(torch.from_numpy(v) for v in gt_targets(fd[2])) for fd in frames_data]
+    for frames in (1, 2):
+        cfg = dict(CONFIG, frames=frames)
+        model = init_model(cfg, 0).eval()
+        head = model.pts_bbox_head
+        imgs = np.stack([np.concatenate([fd[1], fd[3]]) if frames == 2 else fd[1] for fd in frames_data])
+        motions = [fd[4] for fd in frames_data]
+        feats = model.image_features(prepare_images(imgs, rig))
+        H, W = rig.feature_size(cfg)
+        assert feats.shape == (2 * frames * rig.num_cameras, cfg["embed_dims"], H, W), feats.shape
+        memory = flatten_memory(feats, 2)
+        tokens = TokenEncoder(cfg, rig)
+        tok, mdt = tokens(motions)
+        cls, reg = head_forward_batched(head, memory, tok, tokens.key_padding_mask)
+        box = correct_boxes_batched(reg, head.query_points, cfg["pc_range"], mdt)
+        C = rig.num_cameras
+        for b in range(2):
+            f = feats[b * frames * C:(b + 1) * frames * C].numpy()
+            if frames == 2:
+                inp = ref.decoder_inputs(cfg, rig, f[:C], f[C:], motions[b])
+            else:
+                inp = ref.decoder_inputs(cfg, rig, f)
+            assert torch.equal(inp["memory"], memory[b]) and torch.equal(inp["key_padding_mask"],
+                                                                          tokens.key_padding_mask)
+            out = model.pts_bbox_head(inp["memory"], inp["token_encoding"], inp["key_padding_mask"])
+            ebox = ref.correct_boxes(out["reg"], head.query_points, cfg["pc_range"], inp["mean_dt"])
+            for name, x, e in (("cls", cls[:, b], out["cls"]), ("box", box[:, b], ebox)):
+                compare(f"{frames} frame(s), sample {b} {name}", x, e)
+        # Extra queries (denoising groups, or virtual views) must not change the ego queries.
+        M = cfg["num_query"]
+        dn_pts, _, dn_group = make_denoising(targets, 2, cfg["pc_range"], np.random.default_rng(0), 2.5, 0.5)
+        psi, t = sample_virtual_views(np.random.default_rng(1), 2, 2)
+        view_geom, _ = virtual_view_geometry(head, psi, t, cfg["pc_range"])
+        for name, kw in (("denoising", dict(dn_points=dn_pts, dn_group=dn_group)),
+                         ("virtual views", dict(view_geometry=view_geom))):
+            cls1, reg1 = head_forward_batched(head, memory, tok, tokens.key_padding_mask, **kw)
+            d = max(((cls1[:, :, :M] - cls).abs().max() / cls.abs().max()).item(),
+                    ((reg1[:, :, :M] - reg).abs().max() / reg.abs().max()).item())
+            print(f"{frames} frame(s), with {cls1.shape[2] - M} {name} queries: ego queries change by {d:.2e}")
             worst = max(worst, d)
-            print(f"sample {b} {name}: max|batched - vedet_ref| / max|vedet_ref| = {d:.2e}")
-    # Denoising queries must not change what the learned queries compute.
-    targets = [tuple(torch.from_numpy(v) for v in gt_targets(gen.render_frame(SEEDS["val"] + k, rig)[2]))
-               for k in range(2)]
-    dn_pts, _, dn_group = make_denoising(targets, 2, cfg["pc_range"], np.random.default_rng(0), 2.5, 0.5)
-    cls0, reg0 = head_forward_batched(model.pts_bbox_head, memory, inp["token_encoding"], inp["key_padding_mask"])
-    cls1, reg1 = head_forward_batched(model.pts_bbox_head, memory, inp["token_encoding"], inp["key_padding_mask"],
-                                      dn_pts, dn_group)
-    M = cfg["num_query"]
-    d = max(((cls1[:, :, :M] - cls0).abs().max() / cls0.abs().max()).item(),
-            ((reg1[:, :, :M] - reg0).abs().max() / reg0.abs().max()).item())
-    print(f"with {dn_pts.shape[1]} denoising queries: learned queries change by {d:.2e} (relative)")
-    worst = max(worst, d)
+    # A virtual view's box target is the GT box seen from that view: its corners (generate.py's
+    # box_corners of the target box) equal the ego box's corners moved by R^T (p - t).
+    gt = frames_data[0][2]
+    code = targets[0][1]
+    corner_err = 0.0
+    for v in range(2):
+        vc = view_targets(code, psi[0, v], t[0, v])
+        cp, sp = math.cos(psi[0, v]), math.sin(psi[0, v])
+        R = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]])
+        for d, row in zip(gt, vc.double().numpy()):
+            ego = gen.box_corners(dict(size=d["size"], yaw=d["yaw"], xy=np.array(d["center"][:2]),
+                                       z_bottom=d["center"][2]))
+            moved = (ego - t[0, v]) @ R
+            h = math.exp(row[5])
+            local = gen.box_corners(dict(size=[math.exp(row[2]), math.exp(row[3]), h],
+                                         yaw=math.atan2(row[6], row[7]), xy=row[:2], z_bottom=row[4] - h / 2))
+            corner_err = max(corner_err, float(np.abs(local - moved).max()))
+            vel = R.T @ np.array([d["velocity"][0], d["velocity"][1], 0.0])
+            corner_err = max(corner_err, float(np.abs(vel[:2] - row[8:10]).max()))
+    print(f"virtual-view targets: largest corner / velocity difference {corner_err:.2e} m")
+    cfg = dict(CONFIG, frames=2)
+    model = init_model(cfg, 0)
+    model.pts_bbox_head.code_weights = code_weights_for(2)
     sd = export_state_dict(model, cfg)
     prefixes = sorted({k.split(".")[0] for k in sd})
     print("state_dict prefixes:", prefixes, len(sd), "keys,",
-          sum(v.numel() for v in model.parameters()), "parameters")
-    ok = worst < 1e-4 and prefixes == ["img_backbone", "img_neck", "pts_bbox_head"]
+          sum(v.numel() for v in model.parameters()), "parameters; code_weights",
+          tuple(sd["pts_bbox_head.code_weights"].shape))
+    ok = (worst < 1e-4 and corner_err < 1e-4 and prefixes == ["img_backbone", "img_neck", "pts_bbox_head"]
+          and sd["pts_bbox_head.code_weights"].shape == (30,))
     print("selftest", "passed" if ok else "FAILED")
     return 0 if ok else 1
 
@@ -650,20 +857,23 @@ def build_feature_cache(model, rig, cfg, a, path):
     model.img_neck.eval()
     H, W = rig.feature_size(cfg)
     start = a.steps * a.batch
-    loader = torch.utils.data.DataLoader(SceneStream(a.rig, start, (H, W), cfg["feature_stride"]),
+    loader = torch.utils.data.DataLoader(SceneStream(a.rig, start, (H, W), cfg["feature_stride"],
+                                                     frames=cfg["frames"]),
                                          batch_size=4, collate_fn=collate, num_workers=a.workers,
                                          prefetch_factor=4 if a.workers else 2)
-    feats, targets = [], []
+    feats, targets, motions = [], [], []
     t0 = time.time()
-    for images, tg, _, _ in loader:
+    for images, tg, _, _, mo in loader:
         f = model.image_features(prepare_images(images, rig))
-        feats.append(f.view(len(tg), rig.num_cameras, *f.shape[1:]).half())
+        feats.append(f.view(len(tg), cfg["frames"] * rig.num_cameras, *f.shape[1:]).half())
         targets += tg
+        motions += mo
         if len(targets) % 400 == 0:
             print(f"feature cache: {len(targets)}/{a.cache_frames} frames, {time.time() - t0:.0f} s", flush=True)
         if len(targets) >= a.cache_frames:
             break
     cache = {"features": torch.cat(feats)[:a.cache_frames], "targets": targets[:a.cache_frames],
+             "motions": motions[:a.cache_frames],
              "seeds": [TRAIN_SEED_BASE + start, TRAIN_SEED_BASE + start + a.cache_frames - 1]}
     torch.save(cache, path + ".tmp")
     os.replace(path + ".tmp", path)
@@ -672,13 +882,16 @@ def build_feature_cache(model, rig, cfg, a, path):
 
 def train(a):
     torch.set_num_threads(a.threads)
-    cfg = dict(CONFIG)
+    cfg = dict(CONFIG, frames=a.frames)
     rig = ref.Rig(a.rig)
     os.makedirs(a.work, exist_ok=True)
     os.makedirs(a.out, exist_ok=True)
     total_steps = a.steps + a.decoder_steps
     model = init_model(cfg, a.seed)
     head = model.pts_bbox_head
+    # The checkpoint keeps the code weights the loss used: 10 (V + 1) with V virtual views (the
+    # released layout), 10 without.
+    head.code_weights = code_weights_for(a.virtual_views)
     aux = AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), 8 if a.aux_offset else 6)
     opt1 = make_optimizer(list(model.named_parameters()) + list(aux.named_parameters()), a.lr, a.weight_decay)
     opt2 = make_optimizer(list(head.named_parameters()), a.decoder_lr, a.weight_decay)
@@ -699,17 +912,17 @@ def train(a):
         step, history = st["step"], st["history"]
         print(f"resumed from {state_path_in} at step {step}", flush=True)
 
-    # Constant decoder inputs of the fixed rig: token encoding and key padding mask.
+    # Decoder inputs of the fixed rig: token encodings (per sample for the past cameras) and the
+    # key padding mask.
     H, W = rig.feature_size(cfg)
-    dummy = np.zeros((rig.num_cameras, cfg["embed_dims"], H, W), np.float32)
-    inp = ref.decoder_inputs(cfg, rig, dummy)
-    token_encoding, kpm = inp["token_encoding"], inp["key_padding_mask"]
+    tokens = TokenEncoder(cfg, rig)
+    kpm = tokens.key_padding_mask
     code_weights = head.code_weights
     pc_range = cfg["pc_range"]
-    print(f"training: stage 1 (joint) {a.steps} steps of {a.batch} frames, lr {a.lr}; stage 2 (decoder on "
-          f"{a.cache_frames} cached frames) {a.decoder_steps} steps of {a.decoder_batch}, lr {a.decoder_lr}; "
-          f"{sum(p.numel() for p in model.parameters())} parameters, tokens {len(kpm)} ({int(kpm.sum())} masked)",
-          flush=True)
+    print(f"training: {cfg['frames']} frame(s), {a.virtual_views} virtual views; stage 1 (joint) {a.steps} steps "
+          f"of {a.batch} frames, lr {a.lr}; stage 2 (decoder on {a.cache_frames} cached frames) {a.decoder_steps} "
+          f"steps of {a.decoder_batch}, lr {a.decoder_lr}; {sum(p.numel() for p in model.parameters())} "
+          f"parameters, tokens {len(kpm)} ({int(kpm.sum())} masked)", flush=True)
 
     t_start = time.time()
     elapsed_before = history[-1]["elapsed"] if history else 0.0
@@ -738,34 +951,50 @@ def train(a):
             last_save = time.time()
             print(f"saved {state_path} at step {step}", flush=True)
 
-    def head_loss(memory, targets, step):
+    def head_loss(memory, targets, motions, step):
         """The head's Hungarian detection loss (and the denoising queries' loss when enabled) on
-        one batch of flattened image features; both stages train the head with it."""
+        one batch of flattened image features; both stages train the head with it. With virtual
+        views, the queries are also decoded in V random virtual frames per sample (one matching
+        for all views: the ego classification and the box of every view, weighted)."""
+        token_encoding, mdt = tokens(motions)
         dn_pts, dn_idx, dn_group = make_denoising(targets, a.dn_groups, pc_range,
                                                   np.random.default_rng([a.seed, 7, step]), a.dn_xy, a.dn_z)
-        cls, reg = head_forward_batched(head, memory, token_encoding, kpm, dn_pts, dn_group)
-        M = cfg["num_query"]
-        box = ref.correct_boxes(reg[:, :, :M], head.query_points, pc_range)
-        loss, stats = detection_loss(cls[:, :, :M], box, targets, code_weights)
+        B, M, V = len(targets), cfg["num_query"], a.virtual_views
+        view_geom = None
+        if V:
+            psi, t = sample_virtual_views(np.random.default_rng([a.seed, 11, step]), B, V)
+            view_geom, view_pts = virtual_view_geometry(head, psi, t, pc_range)
+        cls, reg = head_forward_batched(head, memory, token_encoding, kpm, dn_pts, dn_group, view_geom)
+        box = correct_boxes_batched(reg[:, :, :M], head.query_points, pc_range, mdt)
+        if V:
+            L = reg.shape[0]
+            vbox = correct_boxes_batched(reg[:, :, M:], view_pts, pc_range, mdt)
+            vbox = vbox.view(L, B, V, M, ref.CODE_SIZE).permute(0, 1, 3, 2, 4).reshape(L, B, M, V * ref.CODE_SIZE)
+            box = torch.cat([box, vbox], -1)
+            targets = [(labels, torch.cat([code] + [view_targets(code, psi[b, v], t[b, v]) for v in range(V)], 1))
+                       for b, (labels, code) in enumerate(targets)]
+        loss, stats = detection_loss(cls[:, :, :M], box, targets, code_weights, a.legacy_match)
         if dn_pts is not None:
-            loss = loss + denoising_loss(cls[:, :, M:], correct_boxes_at(reg[:, :, M:], dn_pts, pc_range),
-                                         targets, dn_idx, code_weights)
+            loss = loss + denoising_loss(cls[:, :, M:], correct_boxes_batched(reg[:, :, M:], dn_pts, pc_range, mdt),
+                                         targets, dn_idx, code_weights[:ref.CODE_SIZE])
         return loss, stats
 
     # ---- stage 1: backbone, neck, head and the auxiliary dense head together, live frames
     if step < a.steps:
         model.train()
         aux.train()
-        stream = SceneStream(a.rig, step * a.batch, (H, W), cfg["feature_stride"], a.aux_offset)
+        stream = SceneStream(a.rig, step * a.batch, (H, W), cfg["feature_stride"], a.aux_offset, cfg["frames"])
         loader = torch.utils.data.DataLoader(stream, batch_size=a.batch, collate_fn=collate, num_workers=a.workers,
                                              prefetch_factor=4 if a.workers else 2)
-        for images, targets, heat_t, peaks in loader:
+        for images, targets, heat_t, peaks, motions in loader:
             lr = lr_at(step, a)
             for g in opt1.param_groups:
                 g["lr"] = lr
             feats = model.image_features(prepare_images(images, rig))
-            loss, stats = head_loss(flatten_memory(feats, len(targets)), targets, step)
-            heat, abox = aux(feats)
+            loss, stats = head_loss(flatten_memory(feats, len(targets)), targets, motions, step)
+            # The dense head sees the current cameras (its targets are the current boxes).
+            current = feats.view(len(targets), cfg["frames"], rig.num_cameras, *feats.shape[1:])[:, 0]
+            heat, abox = aux(current.flatten(0, 1))
             l_heat, l_abox = dense_loss(heat, abox, heat_t, peaks)
             loss = loss + a.aux_weight * (l_heat + l_abox)
             opt1.zero_grad(set_to_none=True)
@@ -790,7 +1019,7 @@ def train(a):
             print(f"feature cache {cache_path}: {len(cache['targets'])} frames", flush=True)
         else:
             cache = build_feature_cache(model, rig, cfg, a, cache_path)
-        feats_all, targets_all = cache["features"], cache["targets"]
+        feats_all, targets_all, motions_all = cache["features"], cache["targets"], cache["motions"]
         n = len(targets_all)
         head.train()
         while step < total_steps:
@@ -807,7 +1036,7 @@ def train(a):
             f = feats_all[torch.from_numpy(idx)].float()
             memory = flatten_memory(f.flatten(0, 1), len(idx))
             targets = [targets_all[i] for i in idx]
-            loss, stats = head_loss(memory, targets, step)
+            loss, stats = head_loss(memory, targets, [motions_all[i] for i in idx], step)
             opt2.zero_grad(set_to_none=True)
             loss.backward()
             gnorm = torch.nn.utils.clip_grad_norm_(head.parameters(), a.clip).item()
@@ -829,6 +1058,74 @@ def train(a):
         json.dump(history, f, indent=1)
     print(f"done: {step} steps, {total_minutes:.1f} min; wrote {a.out}/checkpoint.pth and vedet_synthetic.json",
           flush=True)
+
+
+def bench(a):
+    """Seconds per training step of each stage on fixed inputs (one stage-1 batch of rendered
+    frames, random stage-2 features), --bench-steps steps after two warm-up steps: which torch
+    trains faster here. Prints one JSON line."""
+    torch.set_num_threads(a.threads)
+    cfg = dict(CONFIG, frames=a.frames)
+    rig = ref.Rig(a.rig)
+    model = init_model(cfg, a.seed)
+    head = model.pts_bbox_head
+    head.code_weights = code_weights_for(a.virtual_views)
+    H, W = rig.feature_size(cfg)
+    aux = AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), 6)
+    stream = iter(SceneStream(a.rig, 0, (H, W), cfg["feature_stride"], frames=cfg["frames"]))
+    images, targets, heat_t, peaks, motions = collate([next(stream) for _ in range(a.batch)])
+    tokens = TokenEncoder(cfg, rig)
+    M, V = cfg["num_query"], a.virtual_views
+
+    def head_loss(memory, tg, mo, step):
+        tok, mdt = tokens(mo)
+        view_geom = None
+        if V:
+            psi, t = sample_virtual_views(np.random.default_rng(step), len(tg), V)
+            view_geom, view_pts = virtual_view_geometry(head, psi, t, cfg["pc_range"])
+        cls, reg = head_forward_batched(head, memory, tok, tokens.key_padding_mask, view_geometry=view_geom)
+        box = correct_boxes_batched(reg[:, :, :M], head.query_points, cfg["pc_range"], mdt)
+        if V:
+            L, B = reg.shape[:2]
+            vbox = correct_boxes_batched(reg[:, :, M:], view_pts, cfg["pc_range"], mdt)
+            box = torch.cat([box, vbox.view(L, B, V, M, 10).permute(0, 1, 3, 2, 4).reshape(L, B, M, V * 10)], -1)
+            tg = [(lb, torch.cat([c] + [view_targets(c, psi[b, v], t[b, v]) for v in range(V)], 1))
+                  for b, (lb, c) in enumerate(tg)]
+        return detection_loss(cls[:, :, :M], box, tg, head.code_weights)[0]
+
+    opt1 = make_optimizer(list(model.named_parameters()) + list(aux.named_parameters()), a.lr, a.weight_decay)
+    opt2 = make_optimizer(list(head.named_parameters()), a.decoder_lr, a.weight_decay)
+    feats2 = torch.randn(a.decoder_batch, cfg["frames"] * rig.num_cameras, cfg["embed_dims"], H, W)
+    rep_targets = (targets * a.decoder_batch)[:a.decoder_batch]
+    rep_motions = (motions * a.decoder_batch)[:a.decoder_batch]
+    times = {1: [], 2: []}
+    model.train()
+    for step in range(a.bench_steps + 2):
+        t0 = time.perf_counter()
+        feats = model.image_features(prepare_images(images, rig))
+        loss = head_loss(flatten_memory(feats, len(targets)), targets, motions, step)
+        cur = feats.view(len(targets), cfg["frames"], rig.num_cameras, *feats.shape[1:])[:, 0]
+        heat, abox = aux(cur.flatten(0, 1))
+        loss = loss + sum(dense_loss(heat, abox, heat_t, peaks))
+        opt1.zero_grad(set_to_none=True)
+        loss.backward()
+        opt1.step()
+        t1 = time.perf_counter()
+        loss = head_loss(flatten_memory(feats2.flatten(0, 1), a.decoder_batch), rep_targets, rep_motions, step)
+        opt2.zero_grad(set_to_none=True)
+        loss.backward()
+        opt2.step()
+        t2 = time.perf_counter()
+        if step >= 2:
+            times[1].append(t1 - t0)
+            times[2].append(t2 - t1)
+    print(json.dumps({"torch": torch.__version__, "python": sys.version.split()[0], "threads": a.threads,
+                      "frames": a.frames, "virtual_views": V, "steps": a.bench_steps,
+                      "stage1_s_per_step": {"median": float(np.median(times[1])), "min": min(times[1]),
+                                            "max": max(times[1])},
+                      "stage2_s_per_step": {"median": float(np.median(times[2])), "min": min(times[2]),
+                                            "max": max(times[2])}}), flush=True)
+    return 0
 
 
 def main(argv=None):
@@ -866,10 +1163,23 @@ def main(argv=None):
     p.add_argument("--resume", action="store_true", help="continue from --work's train_state.pth")
     p.add_argument("--resume-stage2", action="store_true",
                    help="start stage 2 afresh from --work's train_state_stage1.pth (and its feature cache)")
+    p.add_argument("--frames", type=int, choices=(1, 2), default=2,
+                   help="2: the current and the 0.5 s earlier frame (the released model's temporal input)")
+    p.add_argument("--virtual-views", type=int, default=0,
+                   help="viewpoint-equivariance training: virtual views decoded per sample (released: 2)")
+    p.add_argument("--legacy-match", action="store_true",
+                   help="match on the unweighted L1 of the first 8 box channels (align_with_loss=False), "
+                        "as the committed single-frame checkpoint was trained; default: the released "
+                        "assigner's weighted L1 over every channel and view")
     p.add_argument("--selftest", action="store_true")
+    p.add_argument("--bench-steps", type=int, default=0,
+                   help="time this many training steps of each stage on fixed inputs (JSON line) and exit")
     a = p.parse_args(argv)
     if a.selftest:
+        torch.set_num_threads(a.threads)
         return selftest(a.rig)
+    if a.bench_steps:
+        return bench(a)
     train(a)
     return 0
 

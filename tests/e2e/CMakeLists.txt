@@ -97,6 +97,15 @@ drift_test(v299_2frame_agreement ${V299} 36 0.95 ${AGREEMENT} ${V299_CASE})
 set_tests_properties(drift.v299_2frame drift.v299_2frame_agreement PROPERTIES
   FIXTURES_REQUIRED v299_case TIMEOUT 1500 COST 150)
 
+# The synthetic model's training (models/synthetic/train.py --selftest): its batched training
+# forward against vedet_ref's inference forward, single- and 2-frame (1e-4 relative; measured
+# 1.7e-7), denoising and virtual-view queries leaving the ego queries unchanged, the virtual
+# views' box targets against the box corners moved by the view's pose (measured 2.8e-6 m), the
+# checkpoint's key layout (code_weights of the released 30 entries with two virtual views).
+add_test(NAME synthetic.train_selftest
+  COMMAND ${VEDET_TORCH_PYTHON} ${CMAKE_SOURCE_DIR}/models/synthetic/train.py --selftest --threads 1)
+set_tests_properties(synthetic.train_selftest PROPERTIES LABELS "e2e;synthetic")
+
 # The trained synthetic model (models/synthetic) on its 16 validation frames: PyTorch and the
 # C++ float path give the same mAP / NDS (within 0.001); the int8 model, calibrated on frames
 # distinct from those, loses at most 0.2 mAP points; every layer output stays above 28 dB on

@@ -11,6 +11,7 @@
       file; nothing crashes.
 """
 import argparse
+import json
 import os
 import shutil
 import struct
@@ -70,8 +71,15 @@ def make(a):
                    ["--out", tmp], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     os.replace(tmp, model)
     # images.vdet: the trained synthetic model with its image network (--calib-images on four
-    # rendered frames), and one more frame's camera images in images_frame/.
+    # rendered frames), and one more frame's camera images in images_frame/. As a single-frame
+    # model whatever the bundled configuration says (its weights do not depend on the frame
+    # count): the tests of the camera-image entry run one frame's images.
     syn = os.path.join(ROOT, "models", "synthetic")
+    with open(os.path.join(syn, "vedet_synthetic.json")) as f:
+        single = dict(json.load(f), frames=1)
+    single_config = os.path.join(w, "synthetic_single_frame.json")
+    with open(single_config, "w") as f:
+        json.dump(single, f)
     pngs = []
     for seed in (2000, 2001, 2002, 2003, 1000):
         d = os.path.join(w, "images_frame" if seed == 1000 else f"images_calib_{seed}")
@@ -80,7 +88,7 @@ def make(a):
         pngs.append(d)
     images_model = os.path.join(w, "images.vdet")
     subprocess.run([a.vedet_convert, "--quiet", "--checkpoint", os.path.join(syn, "checkpoint.pth"),
-                    "--config", os.path.join(syn, "vedet_synthetic.json"), "--rig", os.path.join(syn, "rig.json"),
+                    "--config", single_config, "--rig", os.path.join(syn, "rig.json"),
                     "--calib-images"] + pngs[:4] + ["--out", images_model + ".tmp"], check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     os.replace(images_model + ".tmp", images_model)
