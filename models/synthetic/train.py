@@ -821,6 +821,39 @@ def selftest(rig_path):
 # Training
 # ----------------------------------------------------------------------------------------------
 
+def batch_head_loss(head, cfg, tokens, memory, targets, motions, step, a):
+    """The head's Hungarian detection loss (and the denoising queries' loss when enabled) on one
+    batch of flattened image features; both stages train the head with it. With virtual views
+    (a.virtual_views), the queries are also decoded in that many random virtual frames per
+    sample (one matching for all views: the ego classification and the box of every view,
+    weighted by head.code_weights). Random draws from (a.seed, step): reproducible on resume."""
+    pc_range = cfg["pc_range"]
+    code_weights = head.code_weights
+    token_encoding, mdt = tokens(motions)
+    dn_pts, dn_idx, dn_group = make_denoising(targets, a.dn_groups, pc_range,
+                                              np.random.default_rng([a.seed, 7, step]), a.dn_xy, a.dn_z)
+    B, M, V = len(targets), cfg["num_query"], a.virtual_views
+    view_geom = None
+    if V:
+        psi, t = sample_virtual_views(np.random.default_rng([a.seed, 11, step]), B, V)
+        view_geom, view_pts = virtual_view_geometry(head, psi, t, pc_range)
+    cls, reg = head_forward_batched(head, memory, token_encoding, tokens.key_padding_mask, dn_pts, dn_group,
+                                    view_geom)
+    box = correct_boxes_batched(reg[:, :, :M], head.query_points, pc_range, mdt)
+    if V:
+        L = reg.shape[0]
+        vbox = correct_boxes_batched(reg[:, :, M:], view_pts, pc_range, mdt)
+        vbox = vbox.view(L, B, V, M, ref.CODE_SIZE).permute(0, 1, 3, 2, 4).reshape(L, B, M, V * ref.CODE_SIZE)
+        box = torch.cat([box, vbox], -1)
+        targets = [(labels, torch.cat([code] + [view_targets(code, psi[b, v], t[b, v]) for v in range(V)], 1))
+                   for b, (labels, code) in enumerate(targets)]
+    loss, stats = detection_loss(cls[:, :, :M], box, targets, code_weights, a.legacy_match)
+    if dn_pts is not None:
+        loss = loss + denoising_loss(cls[:, :, M:], correct_boxes_batched(reg[:, :, M:], dn_pts, pc_range, mdt),
+                                     targets, dn_idx, code_weights[:ref.CODE_SIZE])
+    return loss, stats
+
+
 def lr_at(step, a):
     """Stage 1 (joint): linear warm-up, then constant. Stage 2 (decoder on cached features):
     a short warm-up, then cosine decay to min_lr_ratio."""
@@ -917,8 +950,6 @@ def train(a):
     H, W = rig.feature_size(cfg)
     tokens = TokenEncoder(cfg, rig)
     kpm = tokens.key_padding_mask
-    code_weights = head.code_weights
-    pc_range = cfg["pc_range"]
     print(f"training: {cfg['frames']} frame(s), {a.virtual_views} virtual views; stage 1 (joint) {a.steps} steps "
           f"of {a.batch} frames, lr {a.lr}; stage 2 (decoder on {a.cache_frames} cached frames) {a.decoder_steps} "
           f"steps of {a.decoder_batch}, lr {a.decoder_lr}; {sum(p.numel() for p in model.parameters())} "
@@ -952,32 +983,7 @@ def train(a):
             print(f"saved {state_path} at step {step}", flush=True)
 
     def head_loss(memory, targets, motions, step):
-        """The head's Hungarian detection loss (and the denoising queries' loss when enabled) on
-        one batch of flattened image features; both stages train the head with it. With virtual
-        views, the queries are also decoded in V random virtual frames per sample (one matching
-        for all views: the ego classification and the box of every view, weighted)."""
-        token_encoding, mdt = tokens(motions)
-        dn_pts, dn_idx, dn_group = make_denoising(targets, a.dn_groups, pc_range,
-                                                  np.random.default_rng([a.seed, 7, step]), a.dn_xy, a.dn_z)
-        B, M, V = len(targets), cfg["num_query"], a.virtual_views
-        view_geom = None
-        if V:
-            psi, t = sample_virtual_views(np.random.default_rng([a.seed, 11, step]), B, V)
-            view_geom, view_pts = virtual_view_geometry(head, psi, t, pc_range)
-        cls, reg = head_forward_batched(head, memory, token_encoding, kpm, dn_pts, dn_group, view_geom)
-        box = correct_boxes_batched(reg[:, :, :M], head.query_points, pc_range, mdt)
-        if V:
-            L = reg.shape[0]
-            vbox = correct_boxes_batched(reg[:, :, M:], view_pts, pc_range, mdt)
-            vbox = vbox.view(L, B, V, M, ref.CODE_SIZE).permute(0, 1, 3, 2, 4).reshape(L, B, M, V * ref.CODE_SIZE)
-            box = torch.cat([box, vbox], -1)
-            targets = [(labels, torch.cat([code] + [view_targets(code, psi[b, v], t[b, v]) for v in range(V)], 1))
-                       for b, (labels, code) in enumerate(targets)]
-        loss, stats = detection_loss(cls[:, :, :M], box, targets, code_weights, a.legacy_match)
-        if dn_pts is not None:
-            loss = loss + denoising_loss(cls[:, :, M:], correct_boxes_batched(reg[:, :, M:], dn_pts, pc_range, mdt),
-                                         targets, dn_idx, code_weights[:ref.CODE_SIZE])
-        return loss, stats
+        return batch_head_loss(head, cfg, tokens, memory, targets, motions, step, a)
 
     # ---- stage 1: backbone, neck, head and the auxiliary dense head together, live frames
     if step < a.steps:
@@ -1075,23 +1081,10 @@ def bench(a):
     stream = iter(SceneStream(a.rig, 0, (H, W), cfg["feature_stride"], frames=cfg["frames"]))
     images, targets, heat_t, peaks, motions = collate([next(stream) for _ in range(a.batch)])
     tokens = TokenEncoder(cfg, rig)
-    M, V = cfg["num_query"], a.virtual_views
+    V = a.virtual_views
 
     def head_loss(memory, tg, mo, step):
-        tok, mdt = tokens(mo)
-        view_geom = None
-        if V:
-            psi, t = sample_virtual_views(np.random.default_rng(step), len(tg), V)
-            view_geom, view_pts = virtual_view_geometry(head, psi, t, cfg["pc_range"])
-        cls, reg = head_forward_batched(head, memory, tok, tokens.key_padding_mask, view_geometry=view_geom)
-        box = correct_boxes_batched(reg[:, :, :M], head.query_points, cfg["pc_range"], mdt)
-        if V:
-            L, B = reg.shape[:2]
-            vbox = correct_boxes_batched(reg[:, :, M:], view_pts, cfg["pc_range"], mdt)
-            box = torch.cat([box, vbox.view(L, B, V, M, 10).permute(0, 1, 3, 2, 4).reshape(L, B, M, V * 10)], -1)
-            tg = [(lb, torch.cat([c] + [view_targets(c, psi[b, v], t[b, v]) for v in range(V)], 1))
-                  for b, (lb, c) in enumerate(tg)]
-        return detection_loss(cls[:, :, :M], box, tg, head.code_weights)[0]
+        return batch_head_loss(head, cfg, tokens, memory, tg, mo, step, a)[0]
 
     opt1 = make_optimizer(list(model.named_parameters()) + list(aux.named_parameters()), a.lr, a.weight_decay)
     opt2 = make_optimizer(list(head.named_parameters()), a.decoder_lr, a.weight_decay)
