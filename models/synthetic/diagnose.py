@@ -1,0 +1,112 @@
+#!/usr/bin/python3
+"""What a trained synthetic model has learned of the heading and the speed.
+
+dense STATE.pth: the training-only dense head of a training state (train.py's --work
+  train_state*.pth, which keeps it) on the committed validation seeds: at each GT box's centre
+  cell, the error of its yaw relative to the viewing ray (sin, cos) and of its log depth.
+attributes GT.json DETS.json: detections (score >= 0.2) matched greedily to the GT (same class,
+  centre within 2 m, highest score first): the histogram of the yaw error over +-180 degrees (12
+  bins; traffic cones left out, their yaw is not scored) and the predicted against the GT
+  velocity (mean speeds, correlation per axis, the error on moving objects).
+
+usage:
+  /usr/bin/python3 models/synthetic/diagnose.py dense /tmp/ve2/train_state_stage1.pth
+  /usr/bin/python3 models/synthetic/diagnose.py attributes /tmp/eval_ve2/val/gt.json /tmp/eval_ve2/val/dets_torch.json
+"""
+import json
+import math
+import os
+import sys
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+
+def dense(state_path, first_seed=1000, frames=16):
+    import torch
+    import train as T
+    ref, gen = T.ref, T.gen
+    torch.set_num_threads(1)
+    st = torch.load(state_path, map_location="cpu")
+    saved = json.loads(json.dumps(st.get("args", {})))
+    cfg = dict(T.CONFIG, frames=saved.get("frames", 2))
+    model = T.SyntheticVEDet(cfg)
+    cw = st["model"].get("pts_bbox_head.code_weights")
+    if cw is not None:
+        model.pts_bbox_head.code_weights = torch.zeros(cw.shape)
+    model.load_state_dict(st["model"])
+    aux = T.AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), 8 if saved.get("aux_offset") else 6)
+    aux.load_state_dict(st["aux"])
+    model.eval()
+    aux.eval()
+    rig = ref.Rig(gen.DEFAULT_RIG)
+    H, W = rig.feature_size(cfg)
+    yaw_err, depth_err = [], []
+    for seed in range(first_seed, first_seed + frames):
+        _, images, gt, _, _ = gen.render_frame(seed, rig)
+        with torch.no_grad():
+            _, box = aux(model.image_features(T.prepare_images(images[None], rig)))
+        _, peaks = T.dense_targets(gt, rig, (H, W), cfg["feature_stride"])
+        for row in peaks:
+            if gen.CLASSES[int(row[3])] == "traffic_cone":
+                continue
+            p = box[int(row[0]), :, int(row[1]), int(row[2])].numpy()
+            d = math.atan2(p[4], p[5]) - math.atan2(row[8], row[9])
+            yaw_err.append(abs((d + math.pi) % (2 * math.pi) - math.pi))
+            depth_err.append(abs(p[0] - row[4]))
+    e = np.array(yaw_err)
+    print(f"{len(e)} GT centre cells ({frames} frames from seed {first_seed}): relative yaw error median "
+          f"{np.median(e):.3f} rad, within 0.5 rad {100 * (e < 0.5).mean():.1f}% (uniform: 15.9%), "
+          f"log-depth error median {np.median(depth_err):.3f}")
+
+
+def attributes(gt_path, dets_path, min_score=0.2, max_dist=2.0):
+    G = {f["id"]: f["detections"] for f in json.load(open(gt_path))["frames"]}
+    D = {f["id"]: f["detections"] for f in json.load(open(dets_path))["frames"]}
+    rows = []
+    for fid, gt in G.items():
+        used = set()
+        for x in sorted((d for d in D.get(fid, []) if d["score"] >= min_score), key=lambda d: -d["score"]):
+            best, bd = None, max_dist
+            for i, y in enumerate(gt):
+                if i in used or y["label"] != x["label"]:
+                    continue
+                dd = math.hypot(x["center"][0] - y["center"][0], x["center"][1] - y["center"][1])
+                if dd < bd:
+                    best, bd = i, dd
+            if best is None:
+                continue
+            used.add(best)
+            g = gt[best]
+            dyaw = (x["yaw"] - g["yaw"] + math.pi) % (2 * math.pi) - math.pi
+            rows.append((g["velocity"][0], g["velocity"][1], x["velocity"][0], x["velocity"][1], dyaw,
+                         g["label"] != "traffic_cone"))
+    r = np.array([row[:5] for row in rows])
+    yaw = r[np.array([row[5] for row in rows]), 4]
+    hist, _ = np.histogram(yaw, bins=12, range=(-math.pi, math.pi))
+    gs, ps = np.hypot(r[:, 0], r[:, 1]), np.hypot(r[:, 2], r[:, 3])
+    moving = gs > 1.0
+    print(f"{len(r)} matched detections; yaw error histogram (12 bins over +-180 deg, no cones): "
+          f"{hist.tolist()}, median |error| {np.median(np.abs(yaw)):.3f} rad")
+    print(f"speed: GT mean {gs.mean():.3f} m/s, predicted mean {ps.mean():.4f} m/s; correlation vx "
+          f"{np.corrcoef(r[:, 0], r[:, 2])[0, 1]:.3f}, vy {np.corrcoef(r[:, 1], r[:, 3])[0, 1]:.3f}; "
+          f"{int(moving.sum())} moving (> 1 m/s): median velocity error "
+          f"{np.median(np.hypot(r[moving, 0] - r[moving, 2], r[moving, 1] - r[moving, 3])):.3f} m/s")
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) == 2 and argv[0] == "dense":
+        dense(argv[1])
+    elif len(argv) == 3 and argv[0] == "attributes":
+        attributes(argv[1], argv[2])
+    else:
+        print(__doc__, file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
