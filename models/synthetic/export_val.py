@@ -90,8 +90,9 @@ def export(a):
         vdir = os.path.join(a.out, "val")
         fdir, pdir, mdir = (os.path.join(vdir, d) for d in ("features", "prev_features", "motion"))
         clear(fdir, "*.npy")
-        clear(pdir, "*.npy") if two else None
-        clear(mdir, "*.json") if two else None
+        if two:
+            clear(pdir, "*.npy")
+            clear(mdir, "*.json")
         gt_frames, det_frames = [], []
         for seed, feats, gt, prev, motion in frame_features(model, rig, range(base, base + a.frames), cfg["frames"]):
             fid = gen.frame_id(seed)

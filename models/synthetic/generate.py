@@ -367,6 +367,16 @@ def write_pngs(images, names, directory, quiet=False):
             print(path)
 
 
+def write_past(prev, motion, names, directory):
+    """The past frame beside a frame's PNGs: DIR/prev/<camera name>.png and DIR/motion.json
+    (written to a temporary name and renamed: never half-written)."""
+    write_pngs(prev, names, os.path.join(directory, "prev"), quiet=True)
+    tmp = os.path.join(directory, "motion.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(motion, f, indent=1)
+    os.replace(tmp, os.path.join(directory, "motion.json"))
+
+
 def write_frame_dir(seed, rig, directory, past=False):
     """One frame as the tools read it from camera images: DIR/<camera name>.png and, with past,
     the frame PAST_DT earlier as DIR/prev/<camera name>.png with DIR/motion.json. Files already
@@ -375,11 +385,7 @@ def write_frame_dir(seed, rig, directory, past=False):
     if not os.path.exists(os.path.join(directory, rig.names[-1] + ".png")):
         write_pngs(images, rig.names, directory, quiet=True)
     if past and not os.path.exists(os.path.join(directory, "motion.json")):
-        write_pngs(prev, rig.names, os.path.join(directory, "prev"), quiet=True)
-        tmp = os.path.join(directory, "motion.json.tmp")
-        with open(tmp, "w") as f:
-            json.dump(motion, f, indent=1)
-        os.replace(tmp, os.path.join(directory, "motion.json"))
+        write_past(prev, motion, rig.names, directory)
     return gt
 
 
@@ -416,9 +422,7 @@ def main(argv=None):
                 preview(prev, rig.names, root + "_past" + ext)
         if a.png and k == 0:
             if prev is not None:
-                write_pngs(prev, rig.names, os.path.join(a.png, "prev"), quiet=True)
-                with open(os.path.join(a.png, "motion.json"), "w") as f:
-                    json.dump(motion, f, indent=1)
+                write_past(prev, motion, rig.names, a.png)
             write_pngs(images, rig.names, a.png)
         counts = {}
         for d in gt:
