@@ -97,25 +97,38 @@ LOOPS = [
     {"loop": "attention_scores", "backend": "dotprod", "src": "attention_dotprod.cc",
      "func": "scores_s8_dotprod(", "op": "sdot", "pairs": 4, "dims": 16,
      "work": "4 query-key pairs x 16 head-dim elements (int8)"},
+    # scores_s13_dotprod: i += 16 over hd16 for 4 keys (13-bit int16 split into bytes); 16 sdot
+    # of 16 (4 per key: qh.kh, qh.kl, ql.kh, ql.kl).
+    {"loop": "attention_scores", "backend": "dotprod", "src": "attention_dotprod.cc",
+     "func": "scores_s13_dotprod(", "op": "sdot", "pairs": 4, "dims": 16,
+     "work": "4 query-key pairs x 16 head-dim elements (13-bit int16 as bytes)"},
     # pv_chunk<4>: j += 8 keys, 4 x 8 = 32 output dims; 64 smlal by element.
     {"loop": "attention_pv", "backend": "neon", "src": "attention_neon.cc",
      "func": "pv_chunk<4>(", "op": "smlal", "pairs": 8, "dims": 32,
      "work": "8 keys x 32 head-dim elements"},
-    # exp_block: j += 4, one exp4 (softmax_exp of 4 scores).
+    # pv_bytes_chunk<8>: j += 16 keys, 8 x 4 = 32 output dims; 64 sdot by element (e_j split
+    # into two bytes, so 2 sdot per 4 keys x 4 dims).
+    {"loop": "attention_pv", "backend": "dotprod", "src": "attention_dotprod.cc",
+     "func": "pv_bytes_chunk<8>(", "op": "sdot", "pairs": 16, "dims": 32,
+     "work": "16 keys x 32 head-dim elements"},
+    # exp_block: j += 8, one exp8 (softmax_exp of 8 scores).
     {"loop": "softmax_exp", "backend": "neon", "src": "attention_neon.cc",
-     "func": "exp_block(", "op": "tbl", "keys": 4, "work": "4 keys"},
+     "func": "exp_block(", "op": "tbl", "keys": 8, "work": "8 keys"},
 ]
 
 # The attention pair loop at HEAD_DIM: scores, exp and P.V per query-key pair. int16 queries
-# and keys (the decoder's 13-bit attention_s16, every backend's table) run scores_neon; int8
-# ones (attention_s8) run the dotprod scores on the dotprod and i8mm backends.
+# and keys (the decoder's 13-bit attention_s16) run scores_neon on every backend; int8 ones
+# (attention_s8) run the dotprod scores on the dotprod and i8mm backends; P.V is sdot on both.
 PAIR_LOOPS = [
     {"loop": "attention_pair", "backend": "neon",
-     "parts": [("attention_scores", "neon"), ("softmax_exp", "neon"), ("attention_pv", "neon")],
-     "work": f"one query-key pair at head dim {HEAD_DIM}, int16 q / k (attention_s16)"},
+     "parts": ["scores_neon", "exp_block", "pv_chunk<4>"],
+     "work": f"one query-key pair at head dim {HEAD_DIM}, int16 q and k: attention_s16"},
     {"loop": "attention_pair", "backend": "dotprod",
-     "parts": [("attention_scores", "dotprod"), ("softmax_exp", "neon"), ("attention_pv", "neon")],
-     "work": f"one query-key pair at head dim {HEAD_DIM}, int8 q / k (attention_s8)"},
+     "parts": ["scores_s13_dotprod", "exp_block", "pv_bytes_chunk<8>"],
+     "work": f"one query-key pair at head dim {HEAD_DIM}, int16 q and k: attention_s16"},
+    {"loop": "attention_pair", "backend": "dotprod",
+     "parts": ["scores_s8_dotprod", "exp_block", "pv_bytes_chunk<8>"],
+     "work": f"one query-key pair at head dim {HEAD_DIM}, int8 q and k: attention_s8, --qk-bits 8"},
 ]
 
 BRANCH = re.compile(r"^\s+(b(\.?(eq|ne|cs|hs|cc|lo|mi|pl|vs|vc|hi|ls|ge|lt|gt|le|al))?|cbn?z|tbn?z)"
@@ -329,7 +342,7 @@ def main():
             results.append(entry)
 
     # The pair loop: the parts' cycles weighted by iterations per pair at HEAD_DIM.
-    by_key = {(r["loop"], r["backend"]): r for r in results}
+    by_key = {r["kernel"]: r for r in results}
     for pl in PAIR_LOOPS:
         per_core = {}
         for core in CORES + [I8MM_CORE]:
@@ -344,7 +357,7 @@ def main():
                 "figure": cyc / core["ghz"] if core["ghz"] else None,
                 "sched_model": parts[0][1]["sched_model"]}
         results.append({"loop": pl["loop"], "backend": pl["backend"], "work": pl["work"],
-                        "parts": [f"{l}/{b}" for l, b in pl["parts"]],
+                        "parts": list(pl["parts"]),
                         "unit": f"ns per query-key pair (head dim {HEAD_DIM})",
                         "note": "instructions and cycles per pair", "per_core": per_core})
 
@@ -359,7 +372,7 @@ def main():
             c = r["per_core"][core["cpu"]]
             cells.append(f"{core['name']} " + ("-" if c.get("cycles") is None else
                          f"{c['cycles']:.1f} cyc" + (f" {c['figure']:.3g}" if c["figure"] else "")))
-        print(f"{r['loop']:17} {r['backend']:8} " + "; ".join(cells))
+        print(f"{r['loop']:17} {r['backend']:8} {r.get('kernel', ''):19} " + "; ".join(cells))
 
 
 if __name__ == "__main__":

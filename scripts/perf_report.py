@@ -76,10 +76,11 @@ def arm_mca_section(p, path, gemm, att):
       f"docstring) and runs it through llvm-mca ({d['llvm_mca']}, `-mcpu` per core, "
       f"{d['iterations']} iterations). The work of one iteration is counted from the code: GEMM "
       "multiply-adds (2 operations each); attention per query-key pair and head at head dim "
-      f"{hd} (a scores iteration is 4 pairs x 8 int16 or 16 int8 elements, a P.V iteration 8 "
-      "keys x 32 elements, an exp iteration 4 keys); the pair loop adds the three. In the "
-      "attention rows neon is the int16 path (the decoder's 13-bit queries and keys, on every "
-      "backend), dotprod the int8 one (`--qk-bits 8`). In brackets: llvm-mca's cycles per loop "
+      f"{hd} (a scores iteration is 4 pairs x 8 int16 elements by smlal, or 16 int8 elements, "
+      "or 16 13-bit int16 elements split into bytes, by sdot; a P.V iteration 8 keys x 32 "
+      "elements by smlal or 16 keys x 32 by sdot with e_j split into bytes; an exp iteration 8 "
+      "keys); the pair loop adds the three. The decoder's 13-bit queries and keys are the int16 "
+      "rows; the int8 row is `--qk-bits 8`. In brackets: llvm-mca's cycles per loop "
       f"iteration (per pair for the pair loop). Assumed clocks of typical boards, not measured: "
       f"{clocks}. llvm-mca models the core's pipeline from its scheduling model only: no caches, "
       "no memory stalls, no branch mispredictions, and only the inner loops count (no "
@@ -89,7 +90,8 @@ def arm_mca_section(p, path, gemm, att):
     p("| loop | backend | " + " | ".join(c["name"] for c in cores) + " |")
     p("|---|---|" + "---|" * len(cores))
     for l in d["loops"]:
-        what = labels.get(l["loop"], l["loop"]) + (f" (`{l['kernel']}`)" if l.get("kernel") else "")
+        what = labels.get(l["loop"], l["loop"]) + (f" (`{l['kernel']}`)" if l.get("kernel") else
+                                                    " (" + l["work"].split(", ", 1)[-1] + ")")
         cells = []
         for c in cores:
             r = l["per_core"][c["cpu"]]

@@ -1149,10 +1149,12 @@ class AttentionS16 : public testing::TestWithParam<Isa> {};
 
 TEST_P(AttentionS16, EqualsScalarOnSweeps) {
   REQUIRE_ISA(GetParam());
-  attention_sweeps<int16_t>(attention_s16_neon, "neon", kHd16, 6001);
+  attention_sweeps<int16_t>(GetParam() == Isa::kNeon ? attention_s16_neon : attention_s16_dotprod,
+                            isa_name(GetParam()), kHd16, 6001 + uint64_t(GetParam()));
 }
 
-INSTANTIATE_TEST_SUITE_P(Arm, AttentionS16, testing::Values(Isa::kNeon), isa_param_name);
+INSTANTIATE_TEST_SUITE_P(Arm, AttentionS16, testing::Values(Isa::kNeon, Isa::kDotprod),
+                         isa_param_name);
 
 TEST(ArmKernels, ReportsTheCpu) {
   std::printf("[cpu] %s\n", cpu_features().describe().c_str());

@@ -12,10 +12,11 @@
 // Scratch (attention_scratch_bytes): per row hd16 int64 accumulators, 256 int32 scores and 64
 // bytes of row state; then the K tile and the V tile (<= 4 * hd16 * 256 bytes each).
 //
-// Scores (neon): K tile rows sign-extended to int16, zero padded to hd8; q . k_j by smlal /
+// The backend's AttentionOps supply the K and V tile packing, the scores and P.V; neon's:
+// Scores: K tile rows sign-extended to int16, zero padded to hd8; q . k_j by smlal /
 // smlal2 (int16 x int16 -> int32), four keys reduced by two addp. P.V: the V tile as int16
 // [key][hd8]; per 8 keys, 8 dims: one load and smlal / smlal2 by element with e_j; groups of
-// 8 keys whose e_j are all 0 are skipped (exact).
+// 8 keys whose e_j are all 0 are skipped (exact). dotprod's are in attention_dotprod.cc.
 //
 // softmax_exp, vectorised exactly (4 keys per step):
 //   d = min(sqsub(s, m), 0) = clamp(s - m, INT32_MIN, 0); t = sqxtn(srshl(smull(d, M), -n))
@@ -23,8 +24,8 @@
 //   quant::softmax_exp2 in 32-bit lanes: k, j, r by shifts and masks, TP[j] by one tbl on the
 //   table's bytes, lin / p30 / p16 by mul and shifts (p16 = urshr(p30, 14)), prod = TP[j] p16,
 //   e = urshl(prod, -(16 + b + k)).
-// Groups of 4 keys with k >= 17 - b everywhere are 0 without the polynomial (the recipe's
-// s >= 32). About 20 instructions per 4 keys. tests/kernels/test_kernels_arm.cc compares the
+// Groups of 8 keys with k >= 17 - b everywhere are 0 without the polynomial (the recipe's
+// s >= 32). About 20 instructions per 4 keys, two groups of 4 side by side. tests/kernels/test_kernels_arm.cc compares the
 // exp2 part with quant::softmax_exp2 and the whole with quant::softmax_exp on sweeps of every
 // octave, table entry and rounding edge.
 #include <arm_neon.h>
@@ -81,41 +82,72 @@ ExpCtx make_exp_ctx(int32_t row_max, const quant::SoftmaxParams& sp) {
   return c;
 }
 
-// quant::softmax_exp2 of four u (u32, <= 2^31): e (u32, <= P). The table read is one tbl on
-// bytes: lane j gets bytes 2j, 2j + 1 and two out-of-range indices (0xff: zero), and the final
-// ((prod >> s) + 1) >> 1 is urshl by -(s + 1) (0 for s + 1 > 32, as the recipe's s >= 32).
-inline uint32x4_t exp2p_4(uint32x4_t u, const ExpCtx& c) {
-  const uint32x4_t k = vshrq_n_u32(u, 26);
-  if (vminvq_u32(k) >= c.kzero) return vdupq_n_u32(0);
-  const uint32x4_t j = vandq_u32(vshrq_n_u32(u, 21), vdupq_n_u32(31));
-  const uint32x4_t idx = vmlaq_u32(vdupq_n_u32(0xffff0100u), j, vdupq_n_u32(0x0202u));
-  const uint32x4_t tp = vreinterpretq_u32_u8(vqtbl4q_u8(c.tp, vreinterpretq_u8_u32(idx)));
-  const uint32x4_t r = vandq_u32(vshrq_n_u32(u, 5), vdupq_n_u32(0xffff));
-  const uint32x4_t lin = vshrq_n_u32(vmulq_u32(r, vdupq_n_u32(quant::kSoftmaxLn2Q16)), 7);
-  const uint32x4_t l16 = vshrq_n_u32(lin, 14);
-  const uint32x4_t p30 = vaddq_u32(vsubq_u32(vdupq_n_u32(1u << 30), lin),
-                                   vshrq_n_u32(vmulq_u32(l16, l16), 3));
-  const uint32x4_t p16 = vrshrq_n_u32(p30, 14);
-  const int32x4_t cnt = vsubq_s32(c.neg_sb, vreinterpretq_s32_u32(k));
-  return vrshlq_u32(vmulq_u32(tp, p16), cnt);
+// quant::softmax_exp2 of two vectors of four u (u32, <= 2^31): e (u32, <= P). The two
+// dependency chains run step by step side by side (the kernels are compiled without
+// pre-allocation scheduling, so in-order cores issue them in this order). The table read is one
+// tbl on bytes: lane j gets bytes 2j, 2j + 1 and two out-of-range indices (0xff: zero); and
+// the final ((prod >> s) + 1) >> 1 is urshl by -(s + 1) (0 for s + 1 > 32, as the recipe's
+// s >= 32).
+inline void exp2p_8(uint32x4_t ua, uint32x4_t ub, const ExpCtx& c, uint32x4_t* ea,
+                    uint32x4_t* eb) {
+  const uint32x4_t ka = vshrq_n_u32(ua, 26), kb = vshrq_n_u32(ub, 26);
+  if (vminvq_u32(vminq_u32(ka, kb)) >= c.kzero) {
+    *ea = *eb = vdupq_n_u32(0);
+    return;
+  }
+  // 2j = (u >> 20) & 62; the index bytes (2j, 2j + 1, 0xff, 0xff) = (2j | 2j << 8) | 0xffff0100.
+  const uint32x4_t m62 = vdupq_n_u32(62), idx_hi = vdupq_n_u32(0xffff0100u);
+  const uint32x4_t ja = vandq_u32(vshrq_n_u32(ua, 20), m62), jb = vandq_u32(vshrq_n_u32(ub, 20), m62);
+  const uint32x4_t ia = vorrq_u32(vsliq_n_u32(ja, ja, 8), idx_hi),
+                   ib = vorrq_u32(vsliq_n_u32(jb, jb, 8), idx_hi);
+  const uint32x4_t tpa = vreinterpretq_u32_u8(vqtbl4q_u8(c.tp, vreinterpretq_u8_u32(ia))),
+                   tpb = vreinterpretq_u32_u8(vqtbl4q_u8(c.tp, vreinterpretq_u8_u32(ib)));
+  const uint32x4_t m16 = vdupq_n_u32(0xffff), ln2 = vdupq_n_u32(quant::kSoftmaxLn2Q16);
+  const uint32x4_t ra = vandq_u32(vshrq_n_u32(ua, 5), m16), rb = vandq_u32(vshrq_n_u32(ub, 5), m16);
+  const uint32x4_t lina = vshrq_n_u32(vmulq_u32(ra, ln2), 7), linb = vshrq_n_u32(vmulq_u32(rb, ln2), 7);
+  const uint32x4_t l16a = vshrq_n_u32(lina, 14), l16b = vshrq_n_u32(linb, 14);
+  const uint32x4_t one30 = vdupq_n_u32(1u << 30);
+  const uint32x4_t p30a = vaddq_u32(vsubq_u32(one30, lina), vshrq_n_u32(vmulq_u32(l16a, l16a), 3)),
+                   p30b = vaddq_u32(vsubq_u32(one30, linb), vshrq_n_u32(vmulq_u32(l16b, l16b), 3));
+  const uint32x4_t p16a = vrshrq_n_u32(p30a, 14), p16b = vrshrq_n_u32(p30b, 14);
+  const int32x4_t cnta = vsubq_s32(c.neg_sb, vreinterpretq_s32_u32(ka)),
+                  cntb = vsubq_s32(c.neg_sb, vreinterpretq_s32_u32(kb));
+  *ea = vrshlq_u32(vmulq_u32(tpa, p16a), cnta);
+  *eb = vrshlq_u32(vmulq_u32(tpb, p16b), cntb);
 }
 
-// e_j of four scores (u32, <= P).
-inline uint32x4_t exp4(int32x4_t s, const ExpCtx& c) {
-  const int32x4_t d = vminq_s32(vqsubq_s32(s, c.row_max), vdupq_n_s32(0));
-  const int64x2_t p0 = vrshlq_s64(vmull_s32(vget_low_s32(d), vget_low_s32(c.mult)), c.neg_n);
-  const int64x2_t p1 = vrshlq_s64(vmull_high_s32(d, c.mult), c.neg_n);
-  const int32x4_t t = vqmovn_high_s64(vqmovn_s64(p0), p1);  // <= 0: d M <= 0
-  return exp2p_4(vreinterpretq_u32_s32(vnegq_s32(t)), c);   // -INT32_MIN wraps to 2^31
+// e_j of two vectors of four scores (u32, <= P), side by side as above.
+inline void exp8(int32x4_t sa, int32x4_t sb, const ExpCtx& c, uint32x4_t* ea, uint32x4_t* eb) {
+  const int32x4_t z = vdupq_n_s32(0);
+  const int32x4_t da = vminq_s32(vqsubq_s32(sa, c.row_max), z),
+                  db = vminq_s32(vqsubq_s32(sb, c.row_max), z);
+  const int64x2_t pa0 = vrshlq_s64(vmull_s32(vget_low_s32(da), vget_low_s32(c.mult)), c.neg_n),
+                  pb0 = vrshlq_s64(vmull_s32(vget_low_s32(db), vget_low_s32(c.mult)), c.neg_n);
+  const int64x2_t pa1 = vrshlq_s64(vmull_high_s32(da, c.mult), c.neg_n),
+                  pb1 = vrshlq_s64(vmull_high_s32(db, c.mult), c.neg_n);
+  const int32x4_t ta = vqmovn_high_s64(vqmovn_s64(pa0), pa1),  // <= 0: d M <= 0
+                  tb = vqmovn_high_s64(vqmovn_s64(pb0), pb1);
+  // -INT32_MIN wraps to 2^31.
+  exp2p_8(vreinterpretq_u32_s32(vnegq_s32(ta)), vreinterpretq_u32_s32(vnegq_s32(tb)), c, ea, eb);
 }
 
 // e[0, n4) from scores[0, n4) (n4 a multiple of 4, the scores readable); returns nothing, the
-// caller zeroes the padding and sums.
+// caller zeroes the padding and sums. The context is copied in, so that its vectors stay in
+// registers (through the reference GCC reloads them around every store to e).
 __attribute__((noinline)) VEDET_KERNEL_NOSCHED void exp_block(const int32_t* scores, int n4,
-                                                              const ExpCtx& c, int16_t* e) {
-  for (int j = 0; j < n4; j += 4) {
-    const uint32x4_t x = exp4(vld1q_s32(scores + j), c);
-    vst1_s16(e + j, vreinterpret_s16_u16(vmovn_u32(x)));
+                                                              const ExpCtx& ctx, int16_t* e) {
+  const ExpCtx c = ctx;
+  int j = 0;
+  for (; j + 8 <= n4; j += 8) {
+    uint32x4_t xa, xb;
+    exp8(vld1q_s32(scores + j), vld1q_s32(scores + j + 4), c, &xa, &xb);
+    vst1q_s16(e + j, vreinterpretq_s16_u16(vmovn_high_u32(vmovn_u32(xa), xb)));
+  }
+  if (j < n4) {
+    uint32x4_t xa, xb;
+    const int32x4_t s = vld1q_s32(scores + j);
+    exp8(s, s, c, &xa, &xb);
+    vst1_s16(e + j, vreinterpret_s16_u16(vmovn_u32(xa)));
   }
 }
 
@@ -183,8 +215,12 @@ void pv_tile(const int16_t* e, int nk8, const int16_t* vt, int hd8, int64_t* acc
   }
 }
 
-// V tile: keys [j0, j0 + n) as int16 rows of hd8 (zero padded), zero rows up to nk8.
-void pack_v(const int8_t* v, int ldv, int j0, int n, int hd, int hd8, int nk8, int16_t* vt) {
+}  // namespace
+
+// V tile: keys [j0, j0 + n) as int16 rows of hd8 (zero padded), zero rows up to a multiple of 8.
+void pack_v_neon(const int8_t* v, int ldv, int j0, int n, int hd, void* tile) {
+  int16_t* vt = static_cast<int16_t*>(tile);
+  const int hd8 = round_up(hd, 8), nk8 = round_up(n, 8);
   for (int j = 0; j < n; ++j) {
     const int8_t* src = v + static_cast<size_t>(j0 + j) * ldv;
     int16_t* dst = vt + static_cast<size_t>(j) * hd8;
@@ -196,6 +232,12 @@ void pack_v(const int8_t* v, int ldv, int j0, int n, int hd, int hd8, int nk8, i
   std::memset(vt + static_cast<size_t>(n) * hd8, 0,
               sizeof(int16_t) * static_cast<size_t>(nk8 - n) * hd8);
 }
+
+void pv_neon(const int16_t* e, int n, const void* tile, int hd, int64_t* acc64) {
+  pv_tile(e, round_up(n, 8), static_cast<const int16_t*>(tile), round_up(hd, 8), acc64);
+}
+
+namespace {
 
 // ---------------------------------------------------------------------------------------------
 // neon score ops (int16 rows of hd8)
@@ -276,12 +318,15 @@ void softmax_exp2_neon(const uint32_t* u, int n, int32_t prob_one, int32_t* e) {
   quant::SoftmaxParams p;
   p.prob_one = prob_one;
   const ExpCtx c = make_exp_ctx(0, p);
-  uint32_t ub[4];
-  int32_t eb[4];
-  for (int j = 0; j < n; j += 4) {
-    const int cnt = n - j < 4 ? n - j : 4;
-    for (int i = 0; i < 4; ++i) ub[i] = i < cnt ? u[j + i] : 0;
-    vst1q_s32(eb, vreinterpretq_s32_u32(exp2p_4(vld1q_u32(ub), c)));
+  uint32_t ub[8];
+  int32_t eb[8];
+  for (int j = 0; j < n; j += 8) {
+    const int cnt = n - j < 8 ? n - j : 8;
+    for (int i = 0; i < 8; ++i) ub[i] = i < cnt ? u[j + i] : 0;
+    uint32x4_t xa, xb;
+    exp2p_8(vld1q_u32(ub), vld1q_u32(ub + 4), c, &xa, &xb);
+    vst1q_s32(eb, vreinterpretq_s32_u32(xa));
+    vst1q_s32(eb + 4, vreinterpretq_s32_u32(xb));
     for (int i = 0; i < cnt; ++i) e[j + i] = eb[i];
   }
 }
@@ -290,18 +335,16 @@ int64_t softmax_exp_row_neon(const int32_t* scores, int n, int32_t row_max,
                              const quant::SoftmaxParams& p, int16_t* e) {
   const ExpCtx c = make_exp_ctx(row_max, p);
   int64_t sum = 0;
-  int j = 0;
-  for (; j + 4 <= n; j += 4) {
-    const uint32x4_t x = exp4(vld1q_s32(scores + j), c);
-    sum += vaddvq_u32(x);
-    vst1_s16(e + j, vreinterpret_s16_u16(vmovn_u32(x)));
-  }
-  if (j < n) {
-    int32_t s[4] = {row_max, row_max, row_max, row_max};
-    std::memcpy(s, scores + j, sizeof(int32_t) * static_cast<size_t>(n - j));
-    uint32_t x[4];
-    vst1q_u32(x, exp4(vld1q_s32(s), c));
-    for (int i = 0; j + i < n; ++i) {
+  for (int j = 0; j < n; j += 8) {
+    const int cnt = n - j < 8 ? n - j : 8;
+    int32_t s[8] = {row_max, row_max, row_max, row_max, row_max, row_max, row_max, row_max};
+    std::memcpy(s, scores + j, sizeof(int32_t) * static_cast<size_t>(cnt));
+    uint32x4_t xa, xb;
+    exp8(vld1q_s32(s), vld1q_s32(s + 4), c, &xa, &xb);
+    uint32_t x[8];
+    vst1q_u32(x, xa);
+    vst1q_u32(x + 4, xb);
+    for (int i = 0; i < cnt; ++i) {
       e[j + i] = int16_t(x[i]);
       sum += x[i];
     }
@@ -311,7 +354,7 @@ int64_t softmax_exp_row_neon(const int32_t* scores, int n, int32_t row_max,
 
 void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k, int ldk,
                       const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
-                      int16_t* out, int ldo, void* scratch, const AttentionScoreOps& ops) {
+                      int16_t* out, int ldo, void* scratch, const AttentionOps& ops) {
   constexpr int kTile = kAttentionKeyTile;
   static_assert(kTile % 8 == 0 && kTile <= kAttentionMaxKeyTile, "int32 partial sums of P*V");
   const int hd8 = round_up(hd, 8), hd16 = round_up(hd, 16);
@@ -325,11 +368,11 @@ void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k
   base += 64 * static_cast<size_t>(r_alloc);
   void* ktile = base;
   base += 4 * static_cast<size_t>(hd16) * kTile;
-  int16_t* vtile = reinterpret_cast<int16_t*>(base);
+  void* vtile = base;
 
   const char* qb = static_cast<const char*>(q);
   alignas(16) unsigned char qbuf[2 * kMaxHeadDim];  // pack_q: at most hd8 int16
-  alignas(16) int16_t e[kTile];
+  alignas(16) int16_t e[kTile];  // kTile: a multiple of 16
   const int ntiles = (tokens + kTile - 1) / kTile;
 
   for (int r = 0; r < rows; ++r) {
@@ -344,9 +387,9 @@ void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k
   for (int t = 0; t < ntiles; ++t) {
     const int j0 = t * kTile;
     const int n = tokens - j0 < kTile ? tokens - j0 : kTile;
-    const int nk4 = round_up(n, 4), nk8 = round_up(n, 8);
+    const int nk4 = round_up(n, 4), nk16 = round_up(n, 16);
     ops.pack_k(k, ldk, j0, n, hd, ktile);
-    pack_v(v, ldv, j0, n, hd, hd8, nk8, vtile);
+    ops.pack_v(v, ldv, j0, n, hd, vtile);
     for (int r = 0; r < rows; ++r) {
       ops.pack_q(qb + static_cast<size_t>(r) * q_row_bytes, hd, qbuf);
       ops.scores(qbuf, ktile, nk4, hd, scores);
@@ -355,9 +398,9 @@ void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k
                                    &state[r].sum, acc, hd);
       const ExpCtx c = make_exp_ctx(state[r].max, p.softmax);
       exp_block(scores, nk4, c, e);
-      for (int j = n; j < nk8; ++j) e[j] = 0;
-      state[r].sum += sum_e(e, nk8);
-      pv_tile(e, nk8, vtile, hd8, acc);
+      for (int j = n; j < nk16; ++j) e[j] = 0;
+      state[r].sum += sum_e(e, nk16);
+      ops.pv(e, n, vtile, hd, acc);
     }
   }
 
@@ -372,9 +415,11 @@ void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k
 }
 
 namespace {
-const AttentionScoreOps kOpsS8 = {pack_k_neon<int8_t>, pack_q_neon<int8_t>, scores_neon};
-const AttentionScoreOps kOpsS16 = {pack_k_neon<int16_t>, pack_q_neon<int16_t>, scores_neon};
+const AttentionOps kOpsS8 = {pack_k_neon<int8_t>, pack_q_neon<int8_t>, scores_neon, pack_v_neon,
+                             pv_neon};
 }  // namespace
+const AttentionOps kNeonOpsS16 = {pack_k_neon<int16_t>, pack_q_neon<int16_t>, scores_neon,
+                                  pack_v_neon, pv_neon};
 
 }  // namespace arm_detail
 
@@ -397,7 +442,7 @@ void attention_s16_neon(const int16_t* q, int ldq, int rows, const int16_t* k, i
     return;
   }
   arm_detail::attention_driver(q, sizeof(int16_t) * static_cast<size_t>(ldq), rows, k, ldk, v, ldv,
-                               tokens, hd, p, out, ldo, scratch, arm_detail::kOpsS16);
+                               tokens, hd, p, out, ldo, scratch, arm_detail::kNeonOpsS16);
 }
 
 }  // namespace kernels

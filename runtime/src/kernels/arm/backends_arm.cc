@@ -13,7 +13,7 @@ const Int8Kernels& int8_kernels_neon() {
   return t;
 }
 
-// dotprod (armv8.2 sdot): the int8 GEMMs and the int8 attention's scores.
+// dotprod (armv8.2 sdot): the int8 GEMMs, the int8 attention's scores and both attentions' P.V.
 const Int8Kernels& int8_kernels_dotprod() {
   static const Int8Kernels t = [] {
     Int8Kernels k = int8_kernels_neon();
@@ -24,12 +24,13 @@ const Int8Kernels& int8_kernels_dotprod() {
     k.gemm_dual_s8s8_requant = gemm_dual_s8s8_requant_dotprod;
     k.gemm_dual_s8s8_requant_s16 = gemm_dual_s8s8_requant_s16_dotprod;
     k.attention_s8 = attention_s8_dotprod;
+    k.attention_s16 = attention_s16_dotprod;
     return k;
   }();
   return t;
 }
 
-// i8mm (armv8.6 smmla) for the int8 GEMMs, dotprod's int8 attention (so it needs both features).
+// i8mm (armv8.6 smmla) for the int8 GEMMs, dotprod's attentions (so it needs both features).
 const Int8Kernels& int8_kernels_i8mm() {
   static const Int8Kernels t = [] {
     Int8Kernels k = int8_kernels_dotprod();

@@ -8,7 +8,8 @@
 //            int64; s16 x s16 (12-bit int16 weights) by smlal on ld2-deinterleaved weights
 //            over k-chunks of 32, then int64; attention with int16 smlal scores and P.V;
 //            vectorised softmax_exp.
-//   dotprod  armv8.2 sdot for the s8 x s8 GEMMs and the int8 attention scores.
+//   dotprod  armv8.2 sdot for the s8 x s8 GEMMs, the int8 attention scores and both
+//            attentions' P.V (e_j split into two bytes, see attention_dotprod.cc).
 //   i8mm     armv8.6 smmla for the s8 x s8 GEMMs (the canonical 16 lanes x 4 bytes packing
 //            turned into smmla's 2 x 8 operands with one zip1/zip2 per pair of k-groups).
 //
@@ -27,13 +28,14 @@
 //   gemm_s16s16_requant_s16      _neon               _neon                _neon
 //   gemm_s16s8_s64               _neon               _neon                _neon
 //   attention_s8                 _neon               _dotprod             _dotprod (*)
-//   attention_s16                _neon               _neon                _neon
+//   attention_s16                _neon               _dotprod             _dotprod
 //   add_s16s16_s16               _neon               _neon                _neon
 //
 // (*) the i8mm table uses dotprod's int8 attention, so it must be selected only when the CPU has
 // dotprod as well as i8mm (every core shipping i8mm has dotprod; check both HWCAP bits).
-// int16 x int16 products (s16 GEMMs, 13-bit attention scores, P.V with int16 e_j) have no
-// dotprod/i8mm instruction in Advanced SIMD: smlal is the best on every backend.
+// int16 x int16 products (s16 GEMMs, 13-bit attention scores) have no dotprod/i8mm instruction
+// in Advanced SIMD: smlal is the best on every backend. P.V with int16 e_j in [0, 32767] is
+// the exception: e = 256 eh + el with both bytes small enough for sdot (attention_dotprod.cc).
 //
 // Everything here is compiled with the baseline -march=armv8-a; the dotprod and i8mm functions
 // carry __attribute__((target("arch=armv8.2-a+dotprod"))) / target("arch=armv8.2-a+i8mm") on
@@ -103,6 +105,9 @@ void gemm_dual_s8s8_requant_s16_dotprod(const int8_t* a, int lda, const int8_t* 
 void attention_s8_dotprod(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
                           const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
                           int16_t* out, int ldo, void* scratch);
+void attention_s16_dotprod(const int16_t* q, int ldq, int rows, const int16_t* k, int ldk,
+                           const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                           int16_t* out, int ldo, void* scratch);
 
 // ---- i8mm (armv8.6 smmla) ----
 void gemm_s8s8_s32_i8mm(const int8_t* a, int m, int k, int lda, const int8_t* packed_w, int n,
@@ -152,12 +157,12 @@ void store_dual_s16(const DualBlock& b, const int32_t* acc_a, const int32_t* acc
                     int nn);
 
 // The fused attention driver (attention_neon.cc): the one pass over key tiles, the
-// vectorised softmax_exp, P.V by int16 smlal and the output rounding; the backend supplies
-// the key-tile packing and the score kernel.
+// vectorised softmax_exp and the output rounding; the backend supplies the key-tile packing,
+// the score kernel, the value-tile packing and the P.V kernel.
 // Head dimensions of the driver: every documented one (int8: 1..256, int16: 1..128); the entry
 // points hand larger ones to the scalar kernel.
 constexpr int kMaxHeadDim = 256;
-struct AttentionScoreOps {
+struct AttentionOps {
   // Keys [j0, j0 + n) of k (row stride ldk, elements of the backend's input type) into `tile`
   // (at most 4 * hd16 * kAttentionKeyTile bytes), zero rows up to a multiple of 4 keys.
   void (*pack_k)(const void* k, int ldk, int j0, int n, int hd, void* tile);
@@ -165,10 +170,21 @@ struct AttentionScoreOps {
   void (*pack_q)(const void* q_row, int hd, void* qbuf);
   // scores[j] = q . k_j for j in [0, nk4) (nk4 a multiple of 4) of the packed tile.
   void (*scores)(const void* qbuf, const void* tile, int nk4, int hd, int32_t* scores);
+  // Values [j0, j0 + n) of v (row stride ldv) into `tile` (at most 4 * hd16 *
+  // kAttentionKeyTile bytes, 16-byte aligned).
+  void (*pack_v)(const int8_t* v, int ldv, int j0, int n, int hd, void* tile);
+  // acc64[0, hd8) += sum_j e[j] v_j over the packed tile's n keys (e zero from n up to a
+  // multiple of 16; every e in [0, 32767]).
+  void (*pv)(const int16_t* e, int n, const void* tile, int hd, int64_t* acc64);
 };
+// The neon value side (int16 V rows, smlal by element), for backends that keep it.
+void pack_v_neon(const int8_t* v, int ldv, int j0, int n, int hd, void* tile);
+void pv_neon(const int16_t* e, int n, const void* tile, int hd, int64_t* acc64);
+// neon's int16 attention ops (13-bit scores by smlal, the neon value side).
+extern const AttentionOps kNeonOpsS16;
 void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k, int ldk,
                       const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
-                      int16_t* out, int ldo, void* scratch, const AttentionScoreOps& ops);
+                      int16_t* out, int ldo, void* scratch, const AttentionOps& ops);
 
 // Test hooks of the driver's vectorised exp: e[j] = quant::softmax_exp2(u[j], prob_one) (the
 // exponential itself, on any u), and e[j] = quant::softmax_exp(scores[j], row_max, p) for j in
