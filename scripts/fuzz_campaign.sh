@@ -22,7 +22,9 @@ for t in "${targets[@]}"; do
   bin=build-asan/bin/vedet_fuzz_$t
   [ -x "$bin" ] || { echo "fuzz_campaign: $bin missing: run scripts/test_sanitizers.sh first" >&2; exit 1; }
   extra=()
-  [ "$t" = model_loader ] && extra=(-- build-asan/int8/fuzz_seeds)
+  # model_loader: inputs up to 2 MiB, so that the 1.7 MB seed with an image network is fuzzed
+  # whole (libFuzzer's default -max_len is the largest seed, capped at 1 MB).
+  [ "$t" = model_loader ] && extra=(-max_len=2097152 -- build-asan/int8/fuzz_seeds)
   stamp=$(date -u +%FT%TZ)
   log=$root/$t.$stamp.log
   echo "== $t: $secs s ($stamp)"
