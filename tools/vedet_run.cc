@@ -497,7 +497,13 @@ int run(int argc, char** argv) {
                         &dumper);
     ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     tokens = cfg.frames * job.model->cameras() * job.model->dims().cells;
-    what = std::string("int8 path (") + job.session->backend() + " kernels, " + std::to_string(job.session->threads()) + " threads)";
+    what = std::string("int8 path (") + job.session->backend() + " kernels, " + std::to_string(job.session->threads()) + " threads";
+    if (images_given) {
+      char buf[64];
+      std::snprintf(buf, sizeof buf, "; backbone and neck %.1f ms", job.session->last_image_network_ms());
+      what += buf;
+    }
+    what += ")";
   } else {
     const bool from_images = images_given;
     vedet::FloatJobFiles files{a.need("checkpoint"), a.need("config"),       a.need("rig"),

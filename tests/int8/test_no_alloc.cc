@@ -16,6 +16,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cerrno>
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -225,6 +226,7 @@ TEST_P(NoAllocRun, SecondRunAllocatesNothing) {
   e = session.run(in, out.data(), static_cast<int>(out.size()), &n2);
   const Counts after = now();
   ASSERT_EQ(e, nullptr) << e;
+  EXPECT_EQ(session.last_image_network_ms(), 0.0) << "a frame from features runs no image network";
   EXPECT_EQ(after.news - before.news, 0) << "operator new calls during run()";
   EXPECT_EQ(after.mallocs - before.mallocs, 0) << "malloc/calloc/realloc calls during run()";
   EXPECT_EQ(after.frees - before.frees, 0) << "free/operator delete calls during run()";
@@ -360,10 +362,16 @@ TEST(NoAllocImages, SecondRunAllocatesNothing) {
       int n = 0;
       const char* e = session.run(in, out.data(), static_cast<int>(out.size()), &n);
       ASSERT_EQ(e, nullptr) << e;
+      const auto t0 = std::chrono::steady_clock::now();
       const Counts before = now();
       e = session.run(in, out.data(), static_cast<int>(out.size()), &n);
       const Counts after = now();
+      const double wall_ms =
+          std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       ASSERT_EQ(e, nullptr) << e;
+      // The image network's share of the frame: some time, and within the frame's.
+      EXPECT_GT(session.last_image_network_ms(), 0.0);
+      EXPECT_LE(session.last_image_network_ms(), wall_ms);
       EXPECT_EQ(after.news - before.news, 0) << threads << " threads, original size " << original;
       EXPECT_EQ(after.mallocs - before.mallocs, 0) << threads << " threads, original size " << original;
       EXPECT_EQ(after.frees - before.frees, 0) << threads << " threads, original size " << original;

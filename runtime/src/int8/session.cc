@@ -4,6 +4,7 @@
 #include <sys/resource.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -190,6 +191,7 @@ struct PreparedOp {
 
 struct Session::Impl {
   const Model* model = nullptr;
+  double image_ms = 0;  // the image network's time in the last frame (last_image_network_ms)
   const kernels::Int8Kernels* k = &kernels::int8_kernels_scalar();
   DecoderDims d;
   std::unique_ptr<ThreadPool> pool;
@@ -451,6 +453,7 @@ void Session::Impl::prepare() {
 
 int Session::threads() const { return impl_->pool ? impl_->pool->size() : 0; }
 const char* Session::backend() const { return impl_->k->name; }
+double Session::last_image_network_ms() const { return impl_->image_ms; }
 
 int int8_backend_count() { return kernels::int8_backend_count(); }
 BackendInfo int8_backend(int i) {
@@ -494,7 +497,19 @@ const char* Session::Impl::quantize_features(const FrameInput& in) {
 // Entry from camera images: per camera the image (resized and cropped when it comes at the
 // rig's original size) through the int8 backbone and neck, whose output is requantised channel
 // by channel into the frame's feature tokens (padding cells dropped).
+namespace {
+// Adds the time of its scope to *ms (steady_clock: no allocation, no system call on Linux).
+struct ScopeTimer {
+  double* ms;
+  std::chrono::steady_clock::time_point t0 = std::chrono::steady_clock::now();
+  ~ScopeTimer() {
+    *ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  }
+};
+}  // namespace
+
 const char* Session::Impl::features_from_images(const CameraImages& images, int8_t* tokens) {
+  const ScopeTimer timer{&image_ms};
   const ImageLayout& l = model->layout();
   const bool input_size = images.height == l.input_h && images.width == l.input_w;
   const bool original = can_resize && images.height == model->original_h() &&
@@ -786,6 +801,7 @@ void Session::Impl::heads(const PreparedOp& op, float velocity_divisor) {
 const char* Session::run(const FrameInput& in, Detection* out, int capacity, int* count,
                          const DumpSink* sink) {
   if (!impl_->model) return "session not initialised";
+  impl_->image_ms = 0;
   return impl_->run_frame(in, false, out, capacity, count, sink);
 }
 
@@ -809,6 +825,7 @@ const char* Session::run_stream(const StreamFrame& f, Detection* out, int capaci
                                 const DumpSink* sink) {
   Impl& s = *impl_;
   if (!s.model) return "session not initialised";
+  s.image_ms = 0;
   if (count) *count = 0;
   if (!s.img) return "images: this model has no image network (convert it with --calib-images)";
   if (!s.stream) return "stream: the session was not initialised for streams (SessionOptions::stream)";

@@ -148,6 +148,9 @@ class Session {
   const char* backend() const;  // the kernels' backend name
   // After run(): the past frame's positional encoding [tokens_per_frame x C] (2-frame models).
   const int8_t* key_pos_past() const;
+  // After run() / run_stream(): wall time of the image network (resize, backbone, neck, tokens)
+  // in that frame, both frames' for a 2-frame run() from images; 0 for features.
+  double last_image_network_ms() const;
 
  private:
   struct Impl;
