@@ -404,6 +404,22 @@ void write_camera_picture_png(const std::string& path, const ModelConfig& cfg,
   write_png(path, canvas);
 }
 
+PictureCameras rig_cameras(const Rig& rig, int feature_stride) {
+  PictureCameras cams;
+  cams.layout = image_layout(rig, feature_stride);
+  cams.original_h = rig.original_h;
+  cams.original_w = rig.original_w;
+  for (const RigCamera& c : rig.cameras)
+    cams.cameras.push_back({c.name, intrinsics_as_used(c.intrinsic, cams.layout), c.cam2lidar});
+  return cams;
+}
+
+std::vector<std::string> camera_names(const PictureCameras& cams) {
+  std::vector<std::string> names;
+  for (const PictureCamera& c : cams.cameras) names.push_back(c.name);
+  return names;
+}
+
 std::vector<std::string> camera_files_in(const std::string& dir, const std::vector<std::string>& names) {
   struct stat st;
   if (stat(dir.c_str(), &st) != 0 || !S_ISDIR(st.st_mode))

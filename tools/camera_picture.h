@@ -38,6 +38,12 @@ std::vector<std::vector<uint8_t>> packed_pixels(const std::vector<cv::Mat>& imag
 // Throws vedet::Error naming the directory and the camera without an image.
 std::vector<std::string> camera_files_in(const std::string& dir, const std::vector<std::string>& names);
 
+// A rig's cameras as the image readers and the pictures take them (rig order; intrinsics of
+// the network input image), for the feature stride of the model.
+PictureCameras rig_cameras(const Rig& rig, int feature_stride);
+// The names of cams' cameras, in order.
+std::vector<std::string> camera_names(const PictureCameras& cams);
+
 // Projects the boxes of every layer (score >= min_score; ground truth always) into each
 // camera image, arranges the cameras as a driver sees them (front row left to right, back
 // row left to right) when the six nuScenes camera names are there, otherwise in rig order,

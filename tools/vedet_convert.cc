@@ -76,13 +76,8 @@ int run(int argc, char** argv) {
     const vedet::ModelConfig cfg = vedet::load_config(o.config);
     const vedet::Rig rig = vedet::load_rig(o.rig);
     if (std::string e = vedet::validate_rig(rig, cfg.feature_stride); !e.empty()) throw vedet::Error(o.rig, e);
-    vedet::PictureCameras cams;
-    std::vector<std::string> names;
-    for (const vedet::RigCamera& c : rig.cameras) names.push_back(c.name);
-    cams.layout = vedet::image_layout(rig, cfg.feature_stride);
-    cams.original_h = rig.original_h;
-    cams.original_w = rig.original_w;
-    cams.cameras.resize(rig.cameras.size());
+    const vedet::PictureCameras cams = vedet::rig_cameras(rig, cfg.feature_stride);
+    const std::vector<std::string> names = vedet::camera_names(cams);
     auto read_dirs = [&](const char* flag) {
       std::vector<vedet::CalibrationImages> out;
       for (const std::string& dir : a.all(flag)) {

@@ -14,6 +14,7 @@
 #include "vedet/host/inputs.h"
 #ifdef VEDET_HAVE_OPENCV
 #include "bev_picture.h"
+#include "camera_flags.h"
 #include "camera_picture.h"
 #include "drift_plot.h"
 #endif
@@ -83,18 +84,12 @@ int run(int argc, char** argv) {
     const vedet::Rig rig = vedet::load_rig(f.rig);
     const vedet::ModelConfig cfg = vedet::load_config(f.config);
     if (std::string e = vedet::validate_rig(rig, cfg.feature_stride); !e.empty()) throw vedet::Error(f.rig, e);
-    vedet::PictureCameras cams;
-    std::vector<std::string> names;
-    for (const vedet::RigCamera& c : rig.cameras) names.push_back(c.name);
-    cams.layout = vedet::image_layout(rig, cfg.feature_stride);
-    cams.original_h = rig.original_h;
-    cams.original_w = rig.original_w;
-    cams.cameras.resize(rig.cameras.size());
+    const vedet::PictureCameras cams = vedet::rig_cameras(rig, cfg.feature_stride);
+    const std::vector<std::string> names = vedet::camera_names(cams);
     auto read = [&](const char* flag, std::string* name) {
-      const std::string dir_flag = std::string(flag) + "-dir";
-      *name = a.has(dir_flag) ? a.get(dir_flag) : std::string("--") + flag;
-      return vedet::packed_pixels(vedet::load_camera_images(
-          cams, a.has(dir_flag) ? vedet::camera_files_in(a.get(dir_flag), names) : a.all(flag), flag));
+      *name = vedet::cli::camera_flag_name(a, flag);
+      return vedet::packed_pixels(
+          vedet::load_camera_images(cams, vedet::cli::camera_flag_files(a, flag, names), flag));
     };
     f.images = read("images", &f.images_name);
     if (prev_images) f.prev_images = read("prev-images", &f.prev_images_name);

@@ -15,6 +15,7 @@
 #include "cli.h"
 #ifdef VEDET_HAVE_OPENCV
 #include "bev_picture.h"
+#include "camera_flags.h"
 #include "camera_picture.h"
 #endif
 #include "vedet/host/eval.h"
@@ -450,15 +451,9 @@ int run(int argc, char** argv) {
   // The frame's camera images (--images or --images-dir, and the past frame's), loaded and
   // brought to the network input size, in camera order.
   auto camera_images = [&](const char* flag, const std::vector<std::string>& names) {
-    const std::string dir_flag = std::string(flag) + "-dir";
-    const std::vector<std::string> files_of =
-        a.has(dir_flag) ? vedet::camera_files_in(a.get(dir_flag), names) : a.all(flag);
-    return vedet::load_camera_images(cams, files_of, flag);
+    return vedet::load_camera_images(cams, vedet::cli::camera_flag_files(a, flag, names), flag);
   };
-  auto flag_name = [&](const char* flag) {
-    const std::string dir_flag = std::string(flag) + "-dir";
-    return a.has(dir_flag) ? a.get(dir_flag) : std::string("--") + flag;
-  };
+  auto flag_name = [&](const char* flag) { return vedet::cli::camera_flag_name(a, flag); };
 #endif
   if (int8) {
     vedet::Int8Job job = images_given
@@ -516,11 +511,7 @@ int run(int argc, char** argv) {
                                       : vedet::load_float_job(files, opt);
     cfg = job.cfg;
 #ifdef VEDET_HAVE_OPENCV
-    cams.layout = vedet::image_layout(job.rig, cfg.feature_stride);
-    cams.original_h = job.rig.original_h;
-    cams.original_w = job.rig.original_w;
-    for (const vedet::RigCamera& c : job.rig.cameras)
-      cams.cameras.push_back({c.name, vedet::intrinsics_as_used(c.intrinsic, cams.layout), c.cam2lidar});
+    cams = vedet::rig_cameras(job.rig, cfg.feature_stride);
 #endif
     const auto t0 = std::chrono::steady_clock::now();
     double backbone_ms = 0;
@@ -531,8 +522,7 @@ int run(int argc, char** argv) {
                                          "and its poses as --motion");
       if (cfg.frames == 1 && (prev_images_given || a.has("motion")))
         throw vedet::Error(files.config, "is a single-frame model: it takes no --prev-images or --motion");
-      std::vector<std::string> names;
-      for (const vedet::RigCamera& c : job.rig.cameras) names.push_back(c.name);
+      const std::vector<std::string> names = vedet::camera_names(cams);
       auto features_of = [&](const char* flag) {
         const std::vector<cv::Mat> mats = camera_images(flag, names);
         std::vector<vedet::fp::CameraImage> images;

@@ -6,7 +6,8 @@ dense STATE.pth: the training-only dense head of a training state (train.py's --
   cell, the error of its yaw relative to the viewing ray (sin, cos) and of its log depth.
 attributes GT.json DETS.json: detections (score >= 0.2) matched greedily to the GT (same class,
   centre within 2 m, highest score first): the histogram of the yaw error over +-180 degrees (12
-  bins; traffic cones left out, their yaw is not scored) and the predicted against the GT
+  bins; traffic cones left out, their yaw is not scored), its median, modulo 180 degrees (the box's
+  axis without its front) and relative to the ray to the centre, and the predicted against the GT
   velocity (mean speeds, correlation per axis, the error on moving objects).
 
 usage:
@@ -81,15 +82,25 @@ def attributes(gt_path, dets_path, min_score=0.2, max_dist=2.0):
             used.add(best)
             g = gt[best]
             dyaw = (x["yaw"] - g["yaw"] + math.pi) % (2 * math.pi) - math.pi
+            # The same relative to the ray from the ego origin to each centre: what one camera
+            # sees of the heading (a decoder that reads it but does not turn it by the ray's
+            # azimuth is right here and wrong above).
+            rel = dyaw - (math.atan2(x["center"][1], x["center"][0]) - math.atan2(g["center"][1], g["center"][0]))
+            rel = (rel + math.pi) % (2 * math.pi) - math.pi
             rows.append((g["velocity"][0], g["velocity"][1], x["velocity"][0], x["velocity"][1], dyaw,
-                         g["label"] != "traffic_cone"))
+                         g["label"] != "traffic_cone", rel))
     r = np.array([row[:5] for row in rows])
-    yaw = r[np.array([row[5] for row in rows]), 4]
+    scored = np.array([row[5] for row in rows])
+    yaw = r[scored, 4]
+    rel = np.array([row[6] for row in rows])[scored]
     hist, _ = np.histogram(yaw, bins=12, range=(-math.pi, math.pi))
+    axis = np.abs((yaw + math.pi / 2) % math.pi - math.pi / 2)  # the error modulo 180 degrees
     gs, ps = np.hypot(r[:, 0], r[:, 1]), np.hypot(r[:, 2], r[:, 3])
     moving = gs > 1.0
     print(f"{len(r)} matched detections; yaw error histogram (12 bins over +-180 deg, no cones): "
-          f"{hist.tolist()}, median |error| {np.median(np.abs(yaw)):.3f} rad")
+          f"{hist.tolist()}, median |error| {np.median(np.abs(yaw)):.3f} rad (uniform: 1.571); "
+          f"modulo 180 deg {np.median(axis):.3f} (uniform: 0.785); relative to the ray "
+          f"{np.median(np.abs(rel)):.3f}")
     print(f"speed: GT mean {gs.mean():.3f} m/s, predicted mean {ps.mean():.4f} m/s; correlation vx "
           f"{np.corrcoef(r[:, 0], r[:, 2])[0, 1]:.3f}, vy {np.corrcoef(r[:, 1], r[:, 3])[0, 1]:.3f}; "
           f"{int(moving.sum())} moving (> 1 m/s): median velocity error "
