@@ -374,6 +374,7 @@ void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k
   alignas(16) unsigned char qbuf[2 * kMaxHeadDim];  // pack_q: at most hd8 int16
   alignas(16) int16_t e[kTile];  // kTile: a multiple of 16
   const int ntiles = (tokens + kTile - 1) / kTile;
+  const ExpCtx exp_base = make_exp_ctx(0, p.softmax);
 
   for (int r = 0; r < rows; ++r) {
     state[r].max = INT32_MIN;
@@ -396,7 +397,8 @@ void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k
       int64_t* acc = acc64 + static_cast<size_t>(r) * hd16;
       quant::softmax_take_tile_max(max_of(scores, n, state[r].max), p.softmax, &state[r].max,
                                    &state[r].sum, acc, hd);
-      const ExpCtx c = make_exp_ctx(state[r].max, p.softmax);
+      ExpCtx c = exp_base;  // the row's maximum into the constants made once per call
+      c.row_max = vdupq_n_s32(state[r].max);
       exp_block(scores, nk4, c, e);
       for (int j = n; j < nk16; ++j) e[j] = 0;
       state[r].sum += sum_e(e, nk16);
