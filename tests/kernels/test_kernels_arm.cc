@@ -1132,6 +1132,25 @@ void attention_sweeps(Fn fn, const char* name, const std::vector<int>& hds, uint
   check_attention(fn, name, make_attn_case<T>(g, 64, 257, 8, Scores::kFlat));
   // Beyond the documented head dimensions (the scalar fallback; int16 scores keep to int32).
   if (sizeof(T) == 1) check_attention(fn, name, make_attn_case<T>(g, 3, 300, 300, Scores::kRandom));
+  // The largest sums of e_j v_j a tile can hold: every score equal (q = 0), so every e_j = P =
+  // 32767, against V all -128 or all 127, over whole and partial tiles; and the largest 13-bit
+  // scores, q and k all at +-4095 (|score| = hd 4095^2, < 2^31 at hd 128).
+  for (int8_t vfill : {int8_t(-128), int8_t(127)})
+    for (int tokens : {256, 512, 300}) {
+      AttnCase<T> c = make_attn_case<T>(g, 3, tokens, 32, Scores::kFlat);
+      std::fill(c.q.begin(), c.q.end(), T(0));
+      std::fill(c.v.begin(), c.v.end(), vfill);
+      EXPECT_TRUE(quant::prepare_softmax(1e-3, 32767, &c.p.softmax));
+      check_attention(fn, name, c);
+    }
+  if (sizeof(T) == 2)
+    for (int sign : {1, -1}) {
+      AttnCase<T> c = make_attn_case<T>(g, 2, 300, 128, Scores::kPeaked);
+      const T qmax = T(kAttentionQk16Max);
+      std::fill(c.q.begin(), c.q.end(), qmax);
+      for (size_t i = 0; i < c.k.size(); ++i) c.k[i] = T(((i / c.ldk) % 2 ? sign : -sign) * qmax);
+      check_attention(fn, name, c);
+    }
 }
 
 class AttentionS8 : public testing::TestWithParam<Isa> {};
