@@ -171,7 +171,7 @@ struct AttentionOps {
   // scores[j] = q . k_j for j in [0, nk4) (nk4 a multiple of 4) of the packed tile.
   void (*scores)(const void* qbuf, const void* tile, int nk4, int hd, int32_t* scores);
   // Values [j0, j0 + n) of v (row stride ldv) into `tile` (at most 4 * hd16 *
-  // kAttentionKeyTile bytes, 16-byte aligned).
+  // kAttentionKeyTile bytes, 8-byte aligned).
   void (*pack_v)(const int8_t* v, int ldv, int j0, int n, int hd, void* tile);
   // acc64[0, hd8) += sum_j e[j] v_j over the packed tile's n keys (e zero from n up to a
   // multiple of 16; every e in [0, 32767]).
