@@ -10,9 +10,17 @@ attributes GT.json DETS.json: detections (score >= 0.2) matched greedily to the 
   axis without its front) and relative to the ray to the centre, and the predicted against the GT
   velocity (mean speeds, correlation per axis, the error on moving objects).
 
+probe EVAL_DIR CHECKPOINT CONFIG: a linear probe of the decoder's last-layer query features.
+  EVAL_DIR is an export_val.py --out directory (val/features, prev_features, motion, gt.json).
+  Each GT box (no traffic cones) takes the query of highest score for its class among those
+  within 2 m. Ridge regressions fitted on the first 70% of the frames and tested on the rest
+  tell whether the features carry the yaw (absolute, and relative to the ray to the box's
+  centre) and the velocity, whatever the head makes of them.
+
 usage:
   /usr/bin/python3 models/synthetic/diagnose.py dense /tmp/ve2/train_state_stage1.pth
   /usr/bin/python3 models/synthetic/diagnose.py attributes /tmp/eval_ve2/val/gt.json /tmp/eval_ve2/val/dets_torch.json
+  /usr/bin/python3 models/synthetic/diagnose.py probe /tmp/eval_final CHECKPOINT.pth CONFIG.json
 """
 import json
 import math
@@ -107,12 +115,73 @@ def attributes(gt_path, dets_path, min_score=0.2, max_dist=2.0):
           f"{np.median(np.hypot(r[moving, 0] - r[moving, 2], r[moving, 1] - r[moving, 3])):.3f} m/s")
 
 
+def probe(eval_dir, checkpoint, config, lam=1.0):
+    import torch
+    ref = __import__("train").ref
+    gen = __import__("train").gen
+    torch.set_num_threads(1)
+    cfg = ref.load_config(config)
+    rig = ref.Rig(gen.DEFAULT_RIG)
+    dec = ref.load_model(checkpoint, cfg)
+    v = os.path.join(eval_dir, "val")
+    gt = {f["id"]: f["detections"] for f in json.load(open(os.path.join(v, "gt.json")))["frames"]}
+    ids = sorted(gt)
+    X, Y, F = [], [], []
+    for n, fid in enumerate(ids):
+        feats = np.load(os.path.join(v, "features", fid + ".npy"))
+        if cfg["frames"] == 2:
+            inp = ref.decoder_inputs(cfg, rig, feats, np.load(os.path.join(v, "prev_features", fid + ".npy")),
+                                     os.path.join(v, "motion", fid + ".json"))
+        else:
+            inp = ref.decoder_inputs(cfg, rig, feats)
+        with torch.no_grad():
+            t, _ = ref.run_reference(dec, cfg, inp)
+        o, box, cls = t["layer_out"][-1], t["head_box"][-1], 1 / (1 + np.exp(-t["head_cls"][-1]))
+        for g in gt[fid]:
+            if g["label"] == "traffic_cone":
+                continue
+            near = np.where(np.hypot(box[:, 0] - g["center"][0], box[:, 1] - g["center"][1]) < 2.0)[0]
+            if len(near) == 0:
+                continue
+            q = near[np.argmax(cls[near, cfg["classes"].index(g["label"])])]
+            rel = g["yaw"] - math.atan2(g["center"][1], g["center"][0])
+            X.append(o[q])
+            F.append(n)
+            Y.append([math.sin(g["yaw"]), math.cos(g["yaw"]), math.sin(rel), math.cos(rel),
+                      g["velocity"][0], g["velocity"][1], box[q, 6], box[q, 7]])
+    X, Y, F = np.array(X, np.float64), np.array(Y), np.array(F)
+    tr, te = F < 0.7 * len(ids), F >= 0.7 * len(ids)
+    Xb = np.hstack([X, np.ones((len(X), 1))])
+
+    def fit(cols):
+        A = Xb[tr]
+        w = np.linalg.solve(A.T @ A + lam * np.eye(A.shape[1]), A.T @ Y[tr][:, cols])
+        return Xb[te] @ w
+
+    def angle_error(p, s, c):
+        e = np.arctan2(p[:, 0], p[:, 1]) - np.arctan2(s, c)
+        return np.abs((e + np.pi) % (2 * np.pi) - np.pi)
+
+    y = Y[te]
+    moving = np.hypot(y[:, 4], y[:, 5]) > 1.0
+    pv = fit([4, 5])
+    print(f"{len(X)} matched GT boxes ({int(tr.sum())} fit, {int(te.sum())} tested), features of {X.shape[1]}; "
+          f"median errors on the tested ones (uniform yaw: 1.571 rad):")
+    print(f"  yaw from the head itself {np.median(angle_error(y[:, 6:8], y[:, 0], y[:, 1])):.3f} rad; "
+          f"probe: yaw {np.median(angle_error(fit([0, 1]), y[:, 0], y[:, 1])):.3f} rad, relative to the ray "
+          f"{np.median(angle_error(fit([2, 3]), y[:, 2], y[:, 3])):.3f} rad")
+    print(f"  velocity of moving boxes (> 1 m/s): probe {np.median(np.hypot(*(pv[moving] - y[moving, 4:6]).T)):.3f} m/s, "
+          f"predicting 0 {np.median(np.hypot(y[moving, 4], y[moving, 5])):.3f} m/s")
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) == 2 and argv[0] == "dense":
         dense(argv[1])
     elif len(argv) == 3 and argv[0] == "attributes":
         attributes(argv[1], argv[2])
+    elif len(argv) == 4 and argv[0] == "probe":
+        probe(argv[1], argv[2], argv[3])
     else:
         print(__doc__, file=sys.stderr)
         return 2
