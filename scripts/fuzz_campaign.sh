@@ -28,7 +28,11 @@ for t in "${targets[@]}"; do
   stamp=$(date -u +%FT%TZ)
   log=$root/$t.$stamp.log
   echo "== $t: $secs s ($stamp)"
+  rc=0
   VEDET_FUZZ_KEEP_CORPUS=1 nice -n 19 bash tests/fuzz/run_fuzz.sh "$bin" "$t" "$root/$t" \
-    -max_total_time="$secs" "${extra[@]}" > "$log" 2>&1 || echo "$t: FINDING (see $log)"
+    -max_total_time="$secs" "${extra[@]}" > "$log" 2>&1 || rc=$?
+  # libFuzzer exits 72 when interrupted (SIGINT): the corpus is kept, nothing was found.
+  if [ "$rc" = 72 ]; then echo "$t: interrupted (see $log)"
+  elif [ "$rc" != 0 ]; then echo "$t: FINDING (see $log)"; fi
   { grep -a -E "^stat::|Done [0-9]+ runs" "$log" || true; } | tail -4
 done
