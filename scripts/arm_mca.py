@@ -116,19 +116,19 @@ LOOPS = [
      "func": "exp_block(", "op": "tbl", "keys": 8, "work": "8 keys"},
 ]
 
-# The attention pair loop at HEAD_DIM: scores, exp and P.V per query-key pair. int16 queries
-# and keys (the decoder's 13-bit attention_s16) run scores_neon on every backend; int8 ones
-# (attention_s8) run the dotprod scores on the dotprod and i8mm backends; P.V is sdot on both.
+# The attention pair loop at HEAD_DIM: scores, exp and P.V per query-key pair, by the kernels'
+# names. The dotprod (and i8mm) backend runs both attentions' scores and P.V by sdot: the
+# decoder's 13-bit queries and keys (attention_s16) and int8 ones (attention_s8, --qk-bits 8).
 PAIR_LOOPS = [
     {"loop": "attention_pair", "backend": "neon",
-     "parts": ["scores_neon", "exp_block", "pv_chunk<4>"],
+     "parts": ["scores_neon", "exp_block", "pv_chunk<4>"], "variant": "int16 q and k: attention_s16",
      "work": f"one query-key pair at head dim {HEAD_DIM}, int16 q and k: attention_s16"},
     {"loop": "attention_pair", "backend": "dotprod",
      "parts": ["scores_s13_dotprod", "exp_block", "pv_bytes_chunk<8>"],
-     "work": f"one query-key pair at head dim {HEAD_DIM}, int16 q and k: attention_s16"},
+     "variant": "int16 q and k: attention_s16", "work": f"one query-key pair at head dim {HEAD_DIM}, int16 q and k: attention_s16"},
     {"loop": "attention_pair", "backend": "dotprod",
      "parts": ["scores_s8_dotprod", "exp_block", "pv_bytes_chunk<8>"],
-     "work": f"one query-key pair at head dim {HEAD_DIM}, int8 q and k: attention_s8, --qk-bits 8"},
+     "variant": "int8 q and k: attention_s8, --qk-bits 8", "work": f"one query-key pair at head dim {HEAD_DIM}, int8 q and k: attention_s8, --qk-bits 8"},
 ]
 
 BRANCH = re.compile(r"^\s+(b(\.?(eq|ne|cs|hs|cc|lo|mi|pl|vs|vc|hi|ls|ge|lt|gt|le|al))?|cbn?z|tbn?z)"
@@ -319,7 +319,7 @@ def main():
             if body is None:
                 sys.exit(f"arm_mca: no loop with {loop['op']} in {name}")
             if a.keep_asm:
-                open(os.path.join(a.keep_asm, f"{loop['loop']}_{loop['backend']}.s"), "w").write(
+                open(os.path.join(a.keep_asm, f"{loop['loop']}_{loop['backend']}_{loop['func'][:-1]}.s"), "w").write(
                     "\n".join(body) + "\n")
             attrs = [loop["backend"]] if loop["backend"] in ("dotprod", "i8mm") else []
             per_core = {}
@@ -356,7 +356,8 @@ def main():
                 "instructions": ins, "cycles": cyc,
                 "figure": cyc / core["ghz"] if core["ghz"] else None,
                 "sched_model": parts[0][1]["sched_model"]}
-        results.append({"loop": pl["loop"], "backend": pl["backend"], "work": pl["work"],
+        results.append({"loop": pl["loop"], "backend": pl["backend"], "variant": pl["variant"],
+                        "work": pl["work"],
                         "parts": list(pl["parts"]),
                         "unit": f"ns per query-key pair (head dim {HEAD_DIM})",
                         "note": "instructions and cycles per pair", "per_core": per_core})

@@ -91,7 +91,7 @@ def arm_mca_section(p, path, gemm, att):
     p("|---|---|" + "---|" * len(cores))
     for l in d["loops"]:
         what = labels.get(l["loop"], l["loop"]) + (f" (`{l['kernel']}`)" if l.get("kernel") else
-                                                    " (" + l["work"].split(", ", 1)[-1] + ")")
+                                                    f" ({l['variant']})")
         cells = []
         for c in cores:
             r = l["per_core"][c["cpu"]]

@@ -117,8 +117,8 @@ def attributes(gt_path, dets_path, min_score=0.2, max_dist=2.0):
 
 def probe(eval_dir, checkpoint, config, lam=1.0):
     import torch
-    ref = __import__("train").ref
-    gen = __import__("train").gen
+    import train as T
+    ref, gen = T.ref, T.gen
     torch.set_num_threads(1)
     cfg = ref.load_config(config)
     rig = ref.Rig(gen.DEFAULT_RIG)

@@ -18,14 +18,14 @@
 // [key][hd8]; per 8 keys, 8 dims: one load and smlal / smlal2 by element with e_j; groups of
 // 8 keys whose e_j are all 0 are skipped (exact). dotprod's are in attention_dotprod.cc.
 //
-// softmax_exp, vectorised exactly (4 keys per step):
+// softmax_exp, vectorised exactly (two vectors of 4 keys per step, side by side):
 //   d = min(sqsub(s, m), 0) = clamp(s - m, INT32_MIN, 0); t = sqxtn(srshl(smull(d, M), -n))
 //   (the score-to-exponent requantisation in 64-bit lanes), u = -t (u32, <= 2^31), then
 //   quant::softmax_exp2 in 32-bit lanes: k, j, r by shifts and masks, TP[j] by one tbl on the
 //   table's bytes, lin / p30 / p16 by mul and shifts (p16 = urshr(p30, 14)), prod = TP[j] p16,
 //   e = urshl(prod, -(16 + b + k)).
 // Groups of 8 keys with k >= 17 - b everywhere are 0 without the polynomial (the recipe's
-// s >= 32). About 20 instructions per 4 keys, two groups of 4 side by side. tests/kernels/test_kernels_arm.cc compares the
+// s >= 32). About 20 instructions per 4 keys. tests/kernels/test_kernels_arm.cc compares the
 // exp2 part with quant::softmax_exp2 and the whole with quant::softmax_exp on sweeps of every
 // octave, table entry and rounding edge.
 #include <arm_neon.h>
@@ -215,8 +215,6 @@ void pv_tile(const int16_t* e, int nk8, const int16_t* vt, int hd8, int64_t* acc
   }
 }
 
-}  // namespace
-
 // V tile: keys [j0, j0 + n) as int16 rows of hd8 (zero padded), zero rows up to a multiple of 8.
 void pack_v_neon(const int8_t* v, int ldv, int j0, int n, int hd, void* tile) {
   int16_t* vt = static_cast<int16_t*>(tile);
@@ -236,8 +234,6 @@ void pack_v_neon(const int8_t* v, int ldv, int j0, int n, int hd, void* tile) {
 void pv_neon(const int16_t* e, int n, const void* tile, int hd, int64_t* acc64) {
   pv_tile(e, round_up(n, 8), static_cast<const int16_t*>(tile), round_up(hd, 8), acc64);
 }
-
-namespace {
 
 // ---------------------------------------------------------------------------------------------
 // neon score ops (int16 rows of hd8)
@@ -419,9 +415,9 @@ void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k
 namespace {
 const AttentionOps kOpsS8 = {pack_k_neon<int8_t>, pack_q_neon<int8_t>, scores_neon, pack_v_neon,
                              pv_neon};
+const AttentionOps kOpsS16 = {pack_k_neon<int16_t>, pack_q_neon<int16_t>, scores_neon, pack_v_neon,
+                              pv_neon};
 }  // namespace
-const AttentionOps kNeonOpsS16 = {pack_k_neon<int16_t>, pack_q_neon<int16_t>, scores_neon,
-                                  pack_v_neon, pv_neon};
 
 }  // namespace arm_detail
 
@@ -444,7 +440,7 @@ void attention_s16_neon(const int16_t* q, int ldq, int rows, const int16_t* k, i
     return;
   }
   arm_detail::attention_driver(q, sizeof(int16_t) * static_cast<size_t>(ldq), rows, k, ldk, v, ldv,
-                               tokens, hd, p, out, ldo, scratch, arm_detail::kNeonOpsS16);
+                               tokens, hd, p, out, ldo, scratch, arm_detail::kOpsS16);
 }
 
 }  // namespace kernels

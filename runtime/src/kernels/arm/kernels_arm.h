@@ -177,11 +177,6 @@ struct AttentionOps {
   // multiple of 16; every e in [0, 32767]).
   void (*pv)(const int16_t* e, int n, const void* tile, int hd, int64_t* acc64);
 };
-// The neon value side (int16 V rows, smlal by element), for backends that keep it.
-void pack_v_neon(const int8_t* v, int ldv, int j0, int n, int hd, void* tile);
-void pv_neon(const int16_t* e, int n, const void* tile, int hd, int64_t* acc64);
-// neon's int16 attention ops (13-bit scores by smlal, the neon value side).
-extern const AttentionOps kNeonOpsS16;
 void attention_driver(const void* q, size_t q_row_bytes, int rows, const void* k, int ldk,
                       const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
                       int16_t* out, int ldo, void* scratch, const AttentionOps& ops);
