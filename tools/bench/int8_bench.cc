@@ -217,6 +217,43 @@ void register_attention(const Int8BenchShapes& s) {
             benchmark::Counter::kIsRate | benchmark::Counter::kInvert, benchmark::Counter::kIs1000);
       })->Unit(benchmark::kMillisecond)->UseRealTime();
     }
+  // The same with int8 Q and K (`--qk-bits 8`), on the two long shapes: the same real values
+  // (about +-1.4) on the int8 grid.
+  for (const Int8Kernels* k : backends_here())
+    for (int tokens : {s.tokens_per_frame, s.tokens}) {
+      const std::string name = std::string("BM_Int8AttentionQk8/") + k->name + "/" +
+                               std::to_string(s.queries) + "x" + std::to_string(tokens) + "x" +
+                               std::to_string(s.hd);
+      const int rows = s.queries, hd = s.hd;
+      benchmark::RegisterBenchmark(name.c_str(), [k, rows, tokens, hd](benchmark::State& st) {
+        const double qscale = 4.0 / 127;
+        const std::vector<int8_t> q = random_values<int8_t>(static_cast<size_t>(rows) * hd, -44, 44, 7);
+        const std::vector<int8_t> kk = random_values<int8_t>(static_cast<size_t>(tokens) * hd, -44, 44, 8);
+        const std::vector<int8_t> v = random_values<int8_t>(static_cast<size_t>(tokens) * hd, -127, 127, 9);
+        kernels::AttentionParams p;
+        quant::prepare_softmax(qscale * qscale / std::sqrt(static_cast<double>(hd)), 32767, &p.softmax);
+        quant::prepare_softmax_output(1.0 / 16, 1.0 / 64, &p.out_base);
+        std::vector<int16_t> out(static_cast<size_t>(rows) * hd);
+        std::vector<unsigned char> scratch(kernels::attention_scratch_bytes(64, hd) + 64);
+        void* sp = scratch.data() + (64 - reinterpret_cast<uintptr_t>(scratch.data()) % 64) % 64;
+        auto once = [&] {
+          for (int r0 = 0; r0 < rows; r0 += 64) {
+            const int n = rows - r0 < 64 ? rows - r0 : 64;
+            k->attention_s8(q.data() + static_cast<size_t>(r0) * hd, hd, n, kk.data(), hd, v.data(),
+                            hd, tokens, hd, p, out.data() + static_cast<size_t>(r0) * hd, hd, sp);
+          }
+        };
+        once();
+        for (auto _ : st) {
+          once();
+          benchmark::ClobberMemory();
+        }
+        set_gops(st, 4.0 * rows * tokens * hd);
+        st.counters["ns_per_token"] = benchmark::Counter(
+            static_cast<double>(tokens) * st.iterations(),
+            benchmark::Counter::kIsRate | benchmark::Counter::kInvert, benchmark::Counter::kIs1000);
+      })->Unit(benchmark::kMillisecond)->UseRealTime();
+    }
 }
 
 // x = LN(x + sub) on the query side, the runtime's add_norm: the residual add and the LayerNorm

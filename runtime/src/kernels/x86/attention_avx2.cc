@@ -257,9 +257,20 @@ struct Avx2 {
     return c;
   }
 
-  // K tile -> kp[g][i][8]: lane j of (g, i) = (k[8g + j][2i], k[8g + j][2i + 1]).
+  // Q and K as int16 pairs for both types (AVX2 has no byte dot product).
   template <class T>
-  static void pack_k(const T* k, int ldk, int n, int hd, int hp, int ng, int32_t* kp) {
+  static int qk_words(int hd) {
+    return (hd + 1) / 2;
+  }
+  template <class T>
+  static void pack_q(const T* q, int ldq, int rc, int rows_p, int hd, int hp, int32_t* qp) {
+    ::vedet::kernels::pack_q(q, ldq, rc, rows_p, hd, hp, qp);
+  }
+
+  // K tile -> kp[g][i][8]: lane j of (g, i) = (k[8g + j][2i], k[8g + j][2i + 1]); no offsets.
+  template <class T>
+  static void pack_k(const T* k, int ldk, int n, int hd, int hp, int ng, int32_t* kp,
+                     int32_t* /*kc*/) {
     for (int g = 0; g < ng; ++g) {
       for (int e0 = 0; e0 < hd; e0 += 16) {
         __m256i r[8];
@@ -302,8 +313,9 @@ struct Avx2 {
 
   // The scores of 4 query rows over one tile of n keys into ts[r][key] and their maxima
   // (tmax[r], over the n keys); then the exponentials of prev (the previous row block), if any.
-  static void qk_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, int32_t* ts,
-                       int32_t* tmax, ExpRows* prev) {
+  template <class T>
+  static void qk_rows4(const int32_t* qp, int hp, const int32_t* kp, const int32_t* /*kc*/,
+                       int n, int32_t* ts, int32_t* tmax, ExpRows* prev) {
     const int ng = (n + 7) / 8;
     const __m256i lowest = _mm256_set1_epi32(INT32_MIN);
     __m256i mx[4] = {lowest, lowest, lowest, lowest};

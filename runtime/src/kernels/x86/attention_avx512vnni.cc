@@ -122,6 +122,9 @@ constexpr int kpair(int l) { return (l & 2) * 8 + 4 * (l >> 2) + 2 * (l & 1); }
 inline __mmask32 prefix_mask32(int n) {
   return n >= 32 ? ~__mmask32(0) : n <= 0 ? __mmask32(0) : __mmask32((1u << n) - 1);
 }
+inline __mmask64 prefix_mask64(int n) {
+  return n >= 64 ? ~__mmask64(0) : n <= 0 ? __mmask64(0) : __mmask64((uint64_t(1) << n) - 1);
+}
 inline __mmask16 prefix_mask16(int n) {
   return n >= 16 ? __mmask16(0xffff) : n <= 0 ? __mmask16(0) : __mmask16((1u << n) - 1);
 }
@@ -170,30 +173,48 @@ inline void transpose16(__m512i (&r)[16]) {
 
 #define VEDET_DP(acc, a, b) acc = _mm512_dpwssd_epi32(acc, a, b)
 #define VEDET_ROWS4(X) X(0) X(1) X(2) X(3)
+
+// Q K^T's multiply-add: int16 pairs (vpdpwssd), or for int8 Q and K byte quads (vpdpbusd) of
+// q + 128 (unsigned, broadcast) times k (signed): sum_i (q_i + 128) k_i = q.k + 128 sum_i k_i,
+// so each key's accumulators start from its offset kc = -128 sum_i k_i (pack_k), and the sum is
+// exact in int32 (|terms| <= 255 * 128 * hd).
+template <bool kBytes>
+inline __m512i qk_dp(__m512i acc, __m512i k, __m512i q) {
+  if constexpr (kBytes)
+    return _mm512_dpbusd_epi32(acc, q, k);
+  else
+    return _mm512_dpwssd_epi32(acc, k, q);
+}
 #define VEDET_ROWS8(X) X(0) X(1) X(2) X(3) X(4) X(5) X(6) X(7)
 
-// Scores of 4 query rows (qp, row stride hp) against 4 key groups (kp, group stride hp * 16):
-// the accumulators a<row><group>, one pair i of Q elements per VEDET_QK_STEP.
+// Scores of 4 query rows (qp, row stride hw) against 4 key groups (kp, group stride hw * 16):
+// the accumulators a<row><group> (starting from the groups' offsets kc for byte quads), one
+// word i of Q (a pair or a quad of elements) per VEDET_QK_STEP.
 #define VEDET_QK_DECL                                                                     \
   const __m512i z = _mm512_setzero_si512();                                               \
-  __m512i a00 = z, a01 = z, a02 = z, a03 = z, a10 = z, a11 = z, a12 = z, a13 = z;         \
-  __m512i a20 = z, a21 = z, a22 = z, a23 = z, a30 = z, a31 = z, a32 = z, a33 = z;         \
-  const size_t gs = static_cast<size_t>(hp) * 16;                                         \
-  const int32_t* q1 = qp + hp;                                                            \
-  const int32_t* q2 = qp + 2 * hp;                                                        \
-  const int32_t* q3 = qp + 3 * hp;
-#define VEDET_QK_STEP                                                                     \
-  const int32_t* k = kp + static_cast<size_t>(i) * 16;                                    \
-  const __m512i k0 = _mm512_loadu_si512(k), k1 = _mm512_loadu_si512(k + gs),              \
-                k2 = _mm512_loadu_si512(k + 2 * gs), k3 = _mm512_loadu_si512(k + 3 * gs); \
-  __m512i q = _mm512_set1_epi32(qp[i]);                                                   \
-  VEDET_DP(a00, k0, q); VEDET_DP(a01, k1, q); VEDET_DP(a02, k2, q); VEDET_DP(a03, k3, q); \
-  q = _mm512_set1_epi32(q1[i]);                                                           \
-  VEDET_DP(a10, k0, q); VEDET_DP(a11, k1, q); VEDET_DP(a12, k2, q); VEDET_DP(a13, k3, q); \
-  q = _mm512_set1_epi32(q2[i]);                                                           \
-  VEDET_DP(a20, k0, q); VEDET_DP(a21, k1, q); VEDET_DP(a22, k2, q); VEDET_DP(a23, k3, q); \
-  q = _mm512_set1_epi32(q3[i]);                                                           \
-  VEDET_DP(a30, k0, q); VEDET_DP(a31, k1, q); VEDET_DP(a32, k2, q); VEDET_DP(a33, k3, q);
+  const __m512i c0 = kBytes ? _mm512_loadu_si512(kc) : z;                                 \
+  const __m512i c1 = kBytes ? _mm512_loadu_si512(kc + 16) : z;                            \
+  const __m512i c2 = kBytes ? _mm512_loadu_si512(kc + 32) : z;                            \
+  const __m512i c3 = kBytes ? _mm512_loadu_si512(kc + 48) : z;                            \
+  __m512i a00 = c0, a01 = c1, a02 = c2, a03 = c3, a10 = c0, a11 = c1, a12 = c2, a13 = c3; \
+  __m512i a20 = c0, a21 = c1, a22 = c2, a23 = c3, a30 = c0, a31 = c1, a32 = c2, a33 = c3; \
+  const size_t gs = static_cast<size_t>(hw) * 16;                                         \
+  const int32_t* q1 = qp + hw;                                                            \
+  const int32_t* q2 = qp + 2 * hw;                                                        \
+  const int32_t* q3 = qp + 3 * hw;
+#define VEDET_QDP(acc, kk, q) acc = qk_dp<kBytes>(acc, kk, q)
+#define VEDET_QK_STEP                                                                        \
+  const int32_t* k = kp + static_cast<size_t>(i) * 16;                                       \
+  const __m512i k0 = _mm512_loadu_si512(k), k1 = _mm512_loadu_si512(k + gs),                 \
+                k2 = _mm512_loadu_si512(k + 2 * gs), k3 = _mm512_loadu_si512(k + 3 * gs);    \
+  __m512i q = _mm512_set1_epi32(qp[i]);                                                      \
+  VEDET_QDP(a00, k0, q); VEDET_QDP(a01, k1, q); VEDET_QDP(a02, k2, q); VEDET_QDP(a03, k3, q); \
+  q = _mm512_set1_epi32(q1[i]);                                                              \
+  VEDET_QDP(a10, k0, q); VEDET_QDP(a11, k1, q); VEDET_QDP(a12, k2, q); VEDET_QDP(a13, k3, q); \
+  q = _mm512_set1_epi32(q2[i]);                                                              \
+  VEDET_QDP(a20, k0, q); VEDET_QDP(a21, k1, q); VEDET_QDP(a22, k2, q); VEDET_QDP(a23, k3, q); \
+  q = _mm512_set1_epi32(q3[i]);                                                              \
+  VEDET_QDP(a30, k0, q); VEDET_QDP(a31, k1, q); VEDET_QDP(a32, k2, q); VEDET_QDP(a33, k3, q);
 // s[r * kTileKeys + g * 16 + lane] = a<r><g> (s: the step's first key in row 0 of the tile).
 #define VEDET_QK_ROW(r, x0, x1, x2, x3)                                                   \
   _mm512_storeu_si512(s + r * kTileKeys + 0, x0);                                         \
@@ -205,9 +226,11 @@ inline void transpose16(__m512i (&r)[16]) {
   VEDET_QK_ROW(2, a20, a21, a22, a23) VEDET_QK_ROW(3, a30, a31, a32, a33)
 
 // The scores of one step (4 rows x 64 keys) into the tile layout above.
-__attribute__((noinline)) void qk4x4(const int32_t* qp, int hp, const int32_t* kp, int32_t* s) {
+template <bool kBytes>
+__attribute__((noinline)) void qk4x4(const int32_t* qp, int hw, const int32_t* kp,
+                                     const int32_t* kc, int32_t* s) {
   VEDET_QK_DECL
-  for (int i = 0; i < hp; ++i) {
+  for (int i = 0; i < hw; ++i) {
     VEDET_QK_STEP
   }
   VEDET_QK_STORE
@@ -274,15 +297,16 @@ inline void exp_pair(ExpRows* x, int p) {
 
 // qk4x4 of one step (into s) with the 8 exp_pair of x's current step (the previous row block,
 // same keys) spread over its loop, so that the exponentials overlap the vpdpwssd chains.
-__attribute__((noinline)) void qk4x4_exp(const int32_t* qp, int hp, const int32_t* kp,
-                                         int32_t* s, ExpRows* x) {
+template <bool kBytes>
+__attribute__((noinline)) void qk4x4_exp(const int32_t* qp, int hw, const int32_t* kp,
+                                         const int32_t* kc, int32_t* s, ExpRows* x) {
   VEDET_QK_DECL
   // One pair per iteration of the first 8 (spreading them over the loop measured no faster).
-  for (int i = 0; i < hp; ++i) {
+  for (int i = 0; i < hw; ++i) {
     VEDET_QK_STEP
     if (i < 8) exp_pair(x, i);
   }
-  for (int p = hp; p < 8; ++p) exp_pair(x, p);
+  for (int p = hw; p < 8; ++p) exp_pair(x, p);
   VEDET_QK_STORE
 }
 
@@ -378,10 +402,73 @@ struct Avx512Vnni {
     return c;
   }
 
-  // K tile -> kp[g][i][16]: lane j of (g, i) = (k[16g + j][2i], k[16g + j][2i + 1]) as int16, zero
-  // beyond the n keys and the hd elements; ng groups written.
+  // int8 Q and K are multiplied as bytes (qk_dp); 13-bit ones as int16 pairs.
   template <class T>
-  static void pack_k(const T* k, int ldk, int n, int hd, int hp, int ng, int32_t* kp) {
+  static constexpr bool qk_bytes() {
+    return sizeof(T) == 1;
+  }
+  template <class T>
+  static int qk_words(int hd) {
+    return qk_bytes<T>() ? (hd + 3) / 4 : (hd + 1) / 2;
+  }
+
+  // Q rows -> qp[r][i]: int16 pairs (pack_q of attention_x86_impl.h), or for int8 the bytes
+  // q[r][4i + t] + 128 (t = 0..3, low byte first); elements past hd and rows rc..rows_p-1 are
+  // q = 0 (the keys there are 0 anyway, and padded rows are never stored).
+  template <class T>
+  static void pack_q(const T* q, int ldq, int rc, int rows_p, int hd, int hw, int32_t* qp) {
+    if constexpr (!qk_bytes<T>()) {
+      ::vedet::kernels::pack_q(q, ldq, rc, rows_p, hd, hw, qp);
+    } else {
+      for (int r = 0; r < rows_p; ++r) {
+        const T* row = q + static_cast<size_t>(r) * ldq;
+        for (int i = 0; i < hw; ++i) {
+          uint32_t w = 0;
+          for (int t = 0; t < 4; ++t) {
+            const int e = 4 * i + t;
+            const int x = r < rc && e < hd ? int(row[e]) : 0;
+            w |= uint32_t(uint8_t(x + 128)) << (8 * t);
+          }
+          qp[static_cast<size_t>(r) * hw + i] = int32_t(w);
+        }
+      }
+    }
+  }
+
+  // K tile -> kp[g][i][16]: lane j of (g, i) = (k[16g + j][2i], k[16g + j][2i + 1]) as int16
+  // pairs, or for int8 the 4 bytes k[16g + j][4i .. 4i + 3] and kc[16g + j] = -128 x the key's
+  // element sum; zero beyond the n keys and the hd elements; ng groups written.
+  template <class T>
+  static void pack_k(const T* k, int ldk, int n, int hd, int hw, int ng, int32_t* kp,
+                     int32_t* kc) {
+    if constexpr (qk_bytes<T>()) {
+      const __m512i ones = _mm512_set1_epi8(1);
+      for (int g = 0; g < ng; ++g) {
+        __m512i ksum = _mm512_setzero_si512();
+        for (int e0 = 0; e0 < hd; e0 += 64) {
+          __m512i r[16];
+#pragma GCC unroll 16
+          for (int j = 0; j < 16; ++j) {
+            const int key = 16 * g + j;
+            r[j] = key < n ? _mm512_maskz_loadu_epi8(prefix_mask64(hd - e0),
+                                                     k + static_cast<size_t>(key) * ldk + e0)
+                           : _mm512_setzero_si512();
+          }
+          transpose16(r);
+          // As below: rows beyond hw land in the next group or in kp's slack.
+          int32_t* dst = kp + (static_cast<size_t>(g) * hw + e0 / 4) * 16;
+#pragma GCC unroll 16
+          for (int i = 0; i < 16; ++i) {
+            _mm512_storeu_si512(dst + 16 * i, r[i]);
+            ksum = _mm512_dpbusd_epi32(ksum, ones, r[i]);
+          }
+        }
+        _mm512_storeu_si512(kc + 16 * g,
+                            _mm512_sub_epi32(_mm512_setzero_si512(), _mm512_slli_epi32(ksum, 7)));
+      }
+      return;
+    }
+    const int hp = hw;
     for (int g = 0; g < ng; ++g) {
       for (int e0 = 0; e0 < hd; e0 += 32) {
         __m512i r[16];
@@ -425,18 +512,20 @@ struct Avx512Vnni {
   // The scores of 4 query rows over one tile of n keys into ts[r][key] and their maxima
   // (tmax[r], over the n keys); with prev, the exponentials of the previous row block run
   // inside the Q K^T loops (step by step: the same keys) and are finished.
-  static void qk_rows4(const int32_t* qp, int hp, const int32_t* kp, int n, int32_t* ts,
-                       int32_t* tmax, ExpRows* prev) {
+  template <class T>
+  static void qk_rows4(const int32_t* qp, int hw, const int32_t* kp, const int32_t* kc, int n,
+                       int32_t* ts, int32_t* tmax, ExpRows* prev) {
+    constexpr bool kBytes = qk_bytes<T>();
     const int ng = (n + 15) / 16;
     __m512i m0 = _mm512_set1_epi32(INT32_MIN), m1 = m0, m2 = m0, m3 = m0;
     for (int g0 = 0; g0 < ng; g0 += 4) {
-      const int32_t* kg = kp + static_cast<size_t>(g0) * hp * 16;
+      const int32_t* kg = kp + static_cast<size_t>(g0) * hw * 16;
       int32_t* s = ts + 16 * g0;
       if (prev != nullptr) {
         exp_step(prev, g0);
-        qk4x4_exp(qp, hp, kg, s, prev);
+        qk4x4_exp<kBytes>(qp, hw, kg, kc + 16 * g0, s, prev);
       } else {
-        qk4x4(qp, hp, kg, s);
+        qk4x4<kBytes>(qp, hw, kg, kc + 16 * g0, s);
       }
       for (int g = 0; g < 4; ++g) {
         const __mmask16 valid = prefix_mask16(n - 16 * (g0 + g));

@@ -7,9 +7,14 @@
 //   kPvRows8    P V may use 8-row register blocks (when hd16 <= 32)
 //   ExpConst, make_exp_const(p)           the vector constants of softmax_exp
 //   ExpRows                               the exponential step of 4 rows over one tile
-//   pack_k<T>(k, ldk, n, hd, hp, ng, kp)  K tile -> ng groups of int16 pairs (kp)
+//   qk_words<T>(hd)                       int32 words of one packed Q or K row (hw): int16
+//                                         pairs, or byte quads where the ISA multiplies int8
+//                                         Q and K as bytes
+//   pack_q<T>(q, ldq, rc, rows_p, hd, hw, qp)  Q rows -> qp (row stride hw)
+//   pack_k<T>(k, ldk, n, hd, hw, ng, kp, kc)   K tile -> ng groups of packed words (kp) and,
+//                                         for byte quads, each key's score offset (kc)
 //   pack_v(v, ldv, n, hd, hd16, nb, vp)   V tile -> nb blocks of 2 kLanes keys as int16 pairs
-//   qk_rows4(qp, hp, kp, n, ts, tmax, prev)  scores of 4 rows over one tile into ts (row
+//   qk_rows4(qp, hw, kp, kc, n, ts, tmax, prev)  scores of 4 rows over one tile into ts (row
 //                                         stride kTileKeys) and their maxima; runs and
 //                                         finishes the exponentials of `prev` (the previous
 //                                         row block) on the way, when it is not null
@@ -153,7 +158,8 @@ struct Layout {
   int32_t* thr;   // [rows_p]
   int64_t* sum;   // [rows_p]
   int32_t* qp;    // [rows_p][hp]
-  int32_t* kp;    // [256 / W][hp][W] + W rows of slack
+  int32_t* kp;    // [256 / W][hw <= hp][W] + W rows of slack
+  int32_t* kc;    // [256]: per-key score offsets (byte quads only)
   int32_t* vp;    // [128][hd16]
   int32_t* ts;    // [2][4][256]: the scores of two row blocks over the tile
   size_t bytes;
@@ -179,6 +185,7 @@ Layout carve(void* base, int rows_p, int hd16, int hp) {
   l.sum = reinterpret_cast<int64_t*>(take(sizeof(int64_t) * rp));
   l.qp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * rp * hp));
   l.kp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * ((kTileKeys / W) * hp + W) * W));
+  l.kc = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * kTileKeys));
   l.vp = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * (kTileKeys / 2) * hd16));
   l.ts = reinterpret_cast<int32_t*>(take(sizeof(int32_t) * 2 * kRowBlock * kTileKeys));
   l.bytes = off;
@@ -200,10 +207,10 @@ void chunk(const T* q, int ldq, int rc, const T* k, int ldk, const int8_t* v, in
   constexpr int W = Isa::kLanes, G = Isa::kQkGroups;
   constexpr int estride = kTileKeys / 2;  // int32 e pairs per row of ebuf
   const int hd16 = (hd + 15) / 16 * 16;
-  const int hp = (hd + 1) / 2;
+  const int hw = Isa::template qk_words<T>(hd);
   const int rows_p = (rc + kRowBlock - 1) / kRowBlock * kRowBlock;
   const int nrb = rows_p / 4;
-  pack_q(q, ldq, rc, rows_p, hd, hp, L.qp);
+  Isa::template pack_q<T>(q, ldq, rc, rows_p, hd, hw, L.qp);
   for (int r = 0; r < rows_p; ++r) {
     L.rmax[r] = INT32_MIN;
     L.thr[r] = row_threshold(INT32_MIN, d0);
@@ -217,7 +224,8 @@ void chunk(const T* q, int ldq, int rc, const T* k, int ldk, const int8_t* v, in
     const int ng = (n + W - 1) / W;
     const int nb = (n + 2 * W - 1) / (2 * W);  // blocks of 2W keys (one e pair per lane)
     // Whole Q K^T tiles are read: the groups past n are packed as zeros.
-    Isa::pack_k(k + static_cast<size_t>(t0) * ldk, ldk, n, hd, hp, (ng + G - 1) / G * G, L.kp);
+    Isa::pack_k(k + static_cast<size_t>(t0) * ldk, ldk, n, hd, hw, (ng + G - 1) / G * G, L.kp,
+                L.kc);
     Isa::pack_v(v + static_cast<size_t>(t0) * ldv, ldv, n, hd, hd16, nb, L.vp);
     const int next = tokens - t0 - n < kTileKeys ? tokens - t0 - n : kTileKeys;  // keys of t + 1
     const T* knext = k + static_cast<size_t>(t0 + n) * ldk;
@@ -228,7 +236,7 @@ void chunk(const T* q, int ldq, int rc, const T* k, int ldk, const int8_t* v, in
       prefetch_rows(vnext, ldv, next * rb / nrb, next * (rb + 1) / nrb, hd);
       int32_t* ts = L.ts + static_cast<size_t>(rb & 1) * kRowBlock * kTileKeys;
       int32_t tmax[4];
-      Isa::qk_rows4(L.qp + static_cast<size_t>(r0) * hp, hp, L.kp, n, ts, tmax,
+      Isa::template qk_rows4<T>(L.qp + static_cast<size_t>(r0) * hw, hw, L.kp, L.kc, n, ts, tmax,
                     rb > 0 ? &xr[(rb - 1) & 1] : nullptr);
       for (int r = r0; r < r0 + 4; ++r)
         if (quant::softmax_take_tile_max(tmax[r - r0], p.softmax, &L.rmax[r], &L.sum[r],
