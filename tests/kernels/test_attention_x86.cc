@@ -54,6 +54,10 @@ bool runs_avx2() {
   const CpuFeatures& f = cpu_features();
   return f.avx2 && f.fma;
 }
+bool runs_avxvnni() {
+  const CpuFeatures& f = cpu_features();
+  return f.avx2 && f.fma && f.avxvnni;
+}
 bool runs_avx512vnni() {
   const CpuFeatures& f = cpu_features();
   return f.avx512f && f.avx512bw && f.avx512dq && f.avx512vl && f.avx512vnni && f.avx2 && f.fma;
@@ -62,6 +66,8 @@ bool runs_avx512vnni() {
 const Backend kBackends[] = {
     {"avx2", runs_avx2, attention_s8_avx2, attention_s16_avx2, softmax_exp_avx2,
      attention_exp_threshold_avx2},
+    {"avxvnni", runs_avxvnni, attention_s8_avxvnni, attention_s16_avxvnni, softmax_exp_avxvnni,
+     attention_exp_threshold_avxvnni},
     {"avx512vnni", runs_avx512vnni, attention_s8_avx512vnni, attention_s16_avx512vnni,
      softmax_exp_avx512vnni, attention_exp_threshold_avx512vnni},
 };
@@ -574,7 +580,7 @@ TEST_P(AttentionX86, ResultDoesNotDependOnScratchContentOrAlignment) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Backends, AttentionX86, ::testing::Values(0, 1),
+INSTANTIATE_TEST_SUITE_P(Backends, AttentionX86, ::testing::Values(0, 1, 2),
                          [](const ::testing::TestParamInfo<int>& pi) {
                            return std::string(kBackends[pi.param].name);
                          });

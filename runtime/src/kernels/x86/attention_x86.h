@@ -2,6 +2,7 @@
 // the signature of its scalar reference and gives the same bytes on every input; only call one
 // on a CPU with its instructions (vedet::cpu_features()):
 //   *_avx2        avx2 fma
+//   *_avxvnni     avx2 fma avxvnni
 //   *_avx512vnni  avx512f avx512bw avx512dq avx512vl avx512vnni
 // The scratch contract is attention.h's: attention_scratch_bytes(rows, hd) bytes, 8-byte aligned
 // (64-byte alignment is faster, nothing more); nothing outside it or outside out's rows x hd is
@@ -9,7 +10,8 @@
 // 31, i.e. a scale below what prepare_softmax accepts, prob_one outside [1, 32767]) and hd < 1
 // are handed to the scalar kernel, so every input gives the scalar result.
 //
-// Method (both backends), per chunk of <= 64 query rows (padded to a multiple of 4):
+// Method (every backend; avxvnni is avx2's kernel with vpdpwssd for vpmaddwd + vpaddd), per
+// chunk of <= 64 query rows (padded to a multiple of 4):
 //   * Q is packed once as int16 pairs (q[2i], q[2i+1]) per int32; every key tile of
 //     kAttentionKeyTile keys is packed into the scratch as int16 pairs of 16 (AVX-512) or 8
 //     (AVX2) keys per register ("groups"), V as int16 pairs of two keys per dimension; K and V
@@ -49,6 +51,13 @@ void attention_s16_avx2(const int16_t* q, int ldq, int rows, const int16_t* k, i
                         const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
                         int16_t* out, int ldo, void* scratch);
 
+void attention_s8_avxvnni(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
+                          const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                          int16_t* out, int ldo, void* scratch);
+void attention_s16_avxvnni(const int16_t* q, int ldq, int rows, const int16_t* k, int ldk,
+                           const int8_t* v, int ldv, int tokens, int hd, const AttentionParams& p,
+                           int16_t* out, int ldo, void* scratch);
+
 void attention_s8_avx512vnni(const int8_t* q, int ldq, int rows, const int8_t* k, int ldk,
                              const int8_t* v, int ldv, int tokens, int hd,
                              const AttentionParams& p, int16_t* out, int ldo, void* scratch);
@@ -62,6 +71,8 @@ void attention_s16_avx512vnni(const int16_t* q, int ldq, int rows, const int16_t
 // when p is outside the vector path (then e is computed by the scalar function).
 bool softmax_exp_avx2(const int32_t* scores, int n, int32_t row_max,
                       const quant::SoftmaxParams& p, int32_t* e);
+bool softmax_exp_avxvnni(const int32_t* scores, int n, int32_t row_max,
+                         const quant::SoftmaxParams& p, int32_t* e);
 bool softmax_exp_avx512vnni(const int32_t* scores, int n, int32_t row_max,
                             const quant::SoftmaxParams& p, int32_t* e);
 
@@ -70,6 +81,7 @@ bool softmax_exp_avx512vnni(const int32_t* scores, int n, int32_t row_max,
 // vector path. Both give the same value (the same scalar code, compiled in each backend's
 // translation unit, so only call the one the CPU runs).
 bool attention_exp_threshold_avx2(const quant::SoftmaxParams& p, int32_t* d0);
+bool attention_exp_threshold_avxvnni(const quant::SoftmaxParams& p, int32_t* d0);
 bool attention_exp_threshold_avx512vnni(const quant::SoftmaxParams& p, int32_t* d0);
 
 }  // namespace kernels

@@ -14,7 +14,7 @@ const Int8Kernels& int8_kernels_avx2() {
 }
 
 // AVX-VNNI (VEX-encoded vpdpbusd / vpdpwssd on 256-bit registers, e.g. Alder Lake without
-// AVX-512): its own GEMMs, adds and LayerNorm; AVX2's attention.
+// AVX-512): its own GEMMs, adds, LayerNorm and attention; AVX2's other entries.
 const Int8Kernels& int8_kernels_avxvnni() {
   static const Int8Kernels t = [] {
     Int8Kernels k = int8_kernels_avx2();
@@ -31,6 +31,8 @@ const Int8Kernels& int8_kernels_avxvnni() {
     k.gemm_s16s8_s64 = gemm_s16s8_s64_avxvnni;
     k.add_s16s16_s16 = add_s16s16_s16_avxvnni;
     k.layernorm_s16s16 = layernorm_s16s16_avxvnni;
+    k.attention_s8 = attention_s8_avxvnni;
+    k.attention_s16 = attention_s16_avxvnni;
     return k;
   }();
   return t;
