@@ -52,7 +52,7 @@ PY
 
 echo "== vedet-bench (int8 backends, float path)" >&2
 build/bin/vedet-bench --config "$CFG" --rig "$RIG" --model "$OUT/model.vdet" \
-  --benchmark_filter='BM_Int8Peak|BM_Int8Gemm/[^s]|BM_Int8Attention/[^s]|BM_Int8DecoderFrame/[^s]|BM_Int8AddNorm|BM_Int8Conv/[^s]|BM_ImageBackbone|BM_Float' \
+  --benchmark_filter='BM_Int8Peak|BM_Int8Gemm/[^s]|BM_Int8Attention/[^s]|BM_Int8AttentionQk8/[^s]|BM_Int8DecoderFrame/[^s]|BM_Int8AddNorm|BM_Int8Conv/[^s]|BM_ImageBackbone|BM_Float' \
   --benchmark_repetitions=3 --benchmark_report_aggregates_only=true \
   --benchmark_out="$OUT/bench.json" --benchmark_out_format=json >/dev/null
 # The scalar reference once, on one GEMM and the smallest attention (it is 100x slower).

@@ -183,6 +183,11 @@ def main():
             if n.startswith("BM_Int8Attention/"):
                 _, be, shape = n.split("/")[:3]
                 att.setdefault(shape, {})[be] = b
+    att8 = {}  # the same with int8 Q and K (--qk-bits 8)
+    for n, b in B.items():
+        if n.startswith("BM_Int8AttentionQk8/"):
+            _, be, shape = n.split("/")[:3]
+            att8.setdefault(shape, {})[be] = b
     dec = {}  # (backend, threads) -> entry
     for n, b in B.items():
         if n.startswith("BM_Int8DecoderFrame/"):
@@ -304,8 +309,13 @@ def main():
         if best in att[big]:
             rows_, tokens_ = (int(v) for v in big.split("x")[:2])
             npp = ms_of(att[big][best]) * 1e6 / (rows_ * tokens_)
+            also = ""
+            if best in att8.get(big, {}):
+                npp8 = ms_of(att8[big][best]) * 1e6 / (rows_ * tokens_)
+                also = f" (with `--qk-bits 8`: {npp8:.2f} ns" + flag(f"BM_Int8AttentionQk8/{best}/{big}") + ")"
             rows.append((f"attention <= 0.40 ns per query-key pair and head ({big}), 1 thread",
-                         f"{npp:.2f} ns" + flag(f"BM_Int8Attention/{best}/{big}"), npp <= 0.40))
+                         f"{npp:.2f} ns" + flag(f"BM_Int8Attention/{best}/{big}") + also,
+                         npp <= 0.40))
         # The image backbone: its 1x1 and 3x3 convolutions with >= 128 input and output channels,
         # and the whole backbone against the float path.
         convs = []
@@ -465,7 +475,8 @@ def main():
     # ---- attention
     p("## Fused attention (one head, all query rows, one thread)")
     p("")
-    p("int16 13-bit queries and keys, int8 values, int16 probabilities; GOPS counts the useful "
+    p("int16 13-bit queries and keys (the default), or int8 ones (`--qk-bits 8`: on avx512vnni "
+      "`Q K^T` by `vpdpbusd`), int8 values, int16 probabilities; GOPS counts the useful "
       "work, 4 x rows x tokens x head dim (Q K^T and P V, each computed once: the softmax is one "
       "pass over tiles of 256 keys).")
     p("")
@@ -477,6 +488,13 @@ def main():
                 b = att[shape][be]
                 g = b["GOPS"] / 1e9
                 p(f"| {shape} | {be} | {ms_of(b):.1f} | {g:.1f} | "
+                  f"{pct(g / peaks[be]) if be in peaks else '-'} | {1e9 * b['ns_per_token']:.1f} |")
+    for shape in sorted(att8, key=lambda s: int(s.split("x")[1])):
+        for be in cols:
+            if be in att8[shape]:
+                b = att8[shape][be]
+                g = b["GOPS"] / 1e9
+                p(f"| {shape}, int8 Q and K (`--qk-bits 8`) | {be} | {ms_of(b):.1f} | {g:.1f} | "
                   f"{pct(g / peaks[be]) if be in peaks else '-'} | {1e9 * b['ns_per_token']:.1f} |")
     for n, b in B.items():
         if n.startswith("BM_FloatAttentionHead/"):

@@ -23,13 +23,17 @@ set_tests_properties(int8.make_model PROPERTIES FIXTURES_SETUP vedet_int8_model
   LABELS "int8" TIMEOUT 300)
 
 # Every backend the CPU runs against the scalar kernels on the whole model (1 and 2 threads):
-# the fixture with every int16 group and smoothing, and the one with the converter's defaults.
+# the fixture with every int16 group and smoothing, the one with the converter's defaults, and
+# the defaults with --qk-bits 8.
 add_test(NAME int8.backends_identical
   COMMAND ${VEDET_INT8_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/backends_identical.py
     --vedet-run $<TARGET_FILE:vedet-run> --work ${WORK})
 add_test(NAME int8.backends_identical_defaults
   COMMAND ${VEDET_INT8_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/backends_identical.py
     --vedet-run $<TARGET_FILE:vedet-run> --work ${WORK} --model tiny_defaults.vdet)
+add_test(NAME int8.backends_identical_qk8
+  COMMAND ${VEDET_INT8_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/backends_identical.py
+    --vedet-run $<TARGET_FILE:vedet-run> --work ${WORK} --model tiny_qk8.vdet)
 # The synthetic model from camera images (its int8 backbone and neck too): the dumps of the
 # decoder and the detections.
 add_test(NAME int8.backends_identical_images
@@ -37,7 +41,7 @@ add_test(NAME int8.backends_identical_images
     --vedet-run $<TARGET_FILE:vedet-run> --work ${WORK} --model images.vdet
     --images-dir ${WORK}/images_frame)
 set_tests_properties(int8.backends_identical int8.backends_identical_defaults
-  int8.backends_identical_images PROPERTIES
+  int8.backends_identical_qk8 int8.backends_identical_images PROPERTIES
   FIXTURES_REQUIRED vedet_int8_model LABELS "int8;kernels" TIMEOUT 300)
 
 # gtest_discover_tests with the prefix int8., the model fixture, the inputs' environment and

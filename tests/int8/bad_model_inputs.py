@@ -57,7 +57,7 @@ def make(a):
     # activations) and token-side smoothing, so that the loader tests and the ARM / x86
     # byte-identity checks cover both weight types and the smoothed entry; tiny_defaults.vdet with
     # vedet-convert's defaults (int8 token side: the dual K GEMM, unsmoothed entry) for the same
-    # byte-identity checks.
+    # byte-identity checks, and tiny_qk8.vdet (below).
     common = ["--checkpoint", os.path.join(case, "checkpoint.pth"), "--config", CONFIG, "--rig", RIG,
               "--calib"] + [os.path.join(calib, f"features_{i}.npy") for i in frames] + \
              ["--calib-prev"] + [os.path.join(calib, f"prev_features_{i}.npy") for i in frames] + \
@@ -66,6 +66,11 @@ def make(a):
     subprocess.run([a.vedet_convert, "--quiet"] + common + ["--out", defaults + ".tmp"], check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     os.replace(defaults + ".tmp", defaults)
+    # tiny_qk8.vdet: the defaults with 8-bit attention queries and keys (their own byte kernels).
+    qk8 = os.path.join(w, "tiny_qk8.vdet")
+    subprocess.run([a.vedet_convert, "--quiet", "--qk-bits", "8"] + common + ["--out", qk8 + ".tmp"],
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.replace(qk8 + ".tmp", qk8)
     subprocess.run([a.vedet_convert, "--quiet", "--int16",
                     "box-hidden,query-weights,token-weights,head-weights", "--smooth", "0.5"] + common +
                    ["--out", tmp], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
