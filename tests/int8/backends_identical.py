@@ -5,7 +5,8 @@ at 1 and 2 threads, on the fixture model (tests/int8/bad_model_inputs.py make).
     backends_identical.py --vedet-run EXE --work DIR [--model NAME] [--emulator targets/qemu-aarch64-run]
 
 NAME: the fixture model in DIR (tiny.vdet: every int16 group and smoothing; tiny_defaults.vdet:
-the converter's defaults).
+the converter's defaults; tiny_qk8.vdet: the defaults with --qk-bits 8; images.vdet: the
+synthetic model with its image network).
 
 Exit 1 on the first difference (naming the backend, thread count and file); prints which
 backends ran and which were skipped (not on this CPU). A backend the CPU lacks, and an unknown

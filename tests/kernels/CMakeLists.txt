@@ -8,3 +8,13 @@ vedet_discover_gtests(vedet_kernel_tests LABELS kernels arm)
 include(x86_gemm.cmake OPTIONAL)
 include(x86_attention.cmake OPTIONAL)
 include(arm.cmake OPTIONAL)
+
+# The instruction-set units export only their own entry points (no weak symbols a linker could
+# share between units compiled with different flags): isa_linkage.py on the static libraries.
+find_program(VEDET_KERNELS_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(VEDET_SIMD_KERNELS AND VEDET_KERNELS_PYTHON AND CMAKE_NM)
+  add_test(NAME kernels.isa_units_linkage
+    COMMAND ${VEDET_KERNELS_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/isa_linkage.py --nm ${CMAKE_NM}
+      $<TARGET_FILE:vedet_core> $<TARGET_FILE:vedet_image_int8>)
+  set_tests_properties(kernels.isa_units_linkage PROPERTIES LABELS "kernels;arm")
+endif()

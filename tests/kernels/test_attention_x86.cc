@@ -440,7 +440,8 @@ void randomized_suite(Fn fn, const char* name, uint64_t seed, ThrHook thr) {
   const int rows_list[] = {1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 63, 64};
   const int token_list[] = {1, 2, 15, 16, 17, 255, 256, 257, 511, 512, 513, 900, 1500};
   std::vector<int> hds = {1, 2, 3, 4, 7, 8, 16, 31, 32, 33, 64, 128};
-  if (sizeof(T) == 1) hds.push_back(256);
+  // int8: the byte-quad K packing (AVX-512) in 64-element blocks, the last one partial.
+  if (sizeof(T) == 1) hds.insert(hds.end(), {65, 100, 200, 255, 256});
   const double spreads[] = {0.02, 1.0, 4.0, 30.0, 400.0};  // flat ... most e_j = 0
   const int32_t probs[] = {32767, 255, 127, 32767, 4000};
   const double bases[] = {1.0, 0.7, 40.0, 300.0, 2.5};  // s_v / s_out (300: int16 saturates)
@@ -576,6 +577,18 @@ TEST_P(AttentionX86, ResultDoesNotDependOnScratchContentOrAlignment) {
         const RunResult r = run_kernel<int16_t>(b.s16, c, fill, mis);
         EXPECT_TRUE(r.guards_ok) << r.why;
         EXPECT_EQ(a.dense, r.dense) << "hd " << hd << " fill " << int(fill) << " misalign " << mis;
+      }
+  }
+  // int8 Q and K (their own packing and key offsets on AVX-512).
+  for (int hd : {7, 32, 100}) {
+    const Case<int8_t> c = make_case<int8_t>(g, 13, 777, hd, true, 3.0, 32767, 2.0, 1);
+    const RunResult a = run_kernel<int8_t>(b.s8, c, 0x00, 0);
+    for (uint8_t fill : {uint8_t(0xFF), uint8_t(0x5C), uint8_t(0x80)})
+      for (size_t mis : {size_t(8), size_t(24), size_t(56)}) {
+        const RunResult r = run_kernel<int8_t>(b.s8, c, fill, mis);
+        EXPECT_TRUE(r.guards_ok) << r.why;
+        EXPECT_EQ(a.dense, r.dense) << "s8 hd " << hd << " fill " << int(fill) << " misalign "
+                                    << mis;
       }
   }
 }

@@ -296,7 +296,7 @@ inline void exp_pair(ExpRows* x, int p) {
 }
 
 // qk4x4 of one step (into s) with the 8 exp_pair of x's current step (the previous row block,
-// same keys) spread over its loop, so that the exponentials overlap the vpdpwssd chains.
+// same keys) spread over its loop, so that the exponentials overlap the dot-product chains.
 template <bool kBytes>
 __attribute__((noinline)) void qk4x4_exp(const int32_t* qp, int hw, const int32_t* kp,
                                          const int32_t* kc, int32_t* s, ExpRows* x) {
@@ -412,27 +412,13 @@ struct Avx512Vnni {
     return qk_bytes<T>() ? (hd + 3) / 4 : (hd + 1) / 2;
   }
 
-  // Q rows -> qp[r][i]: int16 pairs (pack_q of attention_x86_impl.h), or for int8 the bytes
-  // q[r][4i + t] + 128 (t = 0..3, low byte first); elements past hd and rows rc..rows_p-1 are
-  // q = 0 (the keys there are 0 anyway, and padded rows are never stored).
+  // Q rows -> qp: int16 pairs or byte quads (attention_x86_impl.h).
   template <class T>
   static void pack_q(const T* q, int ldq, int rc, int rows_p, int hd, int hw, int32_t* qp) {
-    if constexpr (!qk_bytes<T>()) {
+    if constexpr (qk_bytes<T>())
+      pack_q_bytes(q, ldq, rc, rows_p, hd, hw, qp);
+    else
       ::vedet::kernels::pack_q(q, ldq, rc, rows_p, hd, hw, qp);
-    } else {
-      for (int r = 0; r < rows_p; ++r) {
-        const T* row = q + static_cast<size_t>(r) * ldq;
-        for (int i = 0; i < hw; ++i) {
-          uint32_t w = 0;
-          for (int t = 0; t < 4; ++t) {
-            const int e = 4 * i + t;
-            const int x = r < rc && e < hd ? int(row[e]) : 0;
-            w |= uint32_t(uint8_t(x + 128)) << (8 * t);
-          }
-          qp[static_cast<size_t>(r) * hw + i] = int32_t(w);
-        }
-      }
-    }
   }
 
   // K tile -> kp[g][i][16]: lane j of (g, i) = (k[16g + j][2i], k[16g + j][2i + 1]) as int16

@@ -15,12 +15,13 @@
 //   * Q is packed once as int16 pairs (q[2i], q[2i+1]) per int32; every key tile of
 //     kAttentionKeyTile keys is packed into the scratch as int16 pairs of 16 (AVX-512) or 8
 //     (AVX2) keys per register ("groups"), V as int16 pairs of two keys per dimension; K and V
-//     of the next tile are prefetched while the current one is used. On AVX-512 int8 Q and K
-//     (attention_s8) are packed as byte quads instead: q + 128 unsigned, k signed, with each
-//     key's offset -128 sum_i k_i, so that vpdpbusd multiplies 4 elements per lane (half the
-//     instructions of int16 pairs).
+//     of the next tile are prefetched while the current one is used. On AVX-512 and AVX-VNNI
+//     int8 Q and K (attention_s8) are packed as byte quads instead: q + 128 unsigned, k signed,
+//     with each key's offset -128 sum_i k_i, so that vpdpbusd multiplies 4 elements per lane
+//     (half the instructions of int16 pairs).
 //   * Q K^T is a register-blocked GEMM (4 rows x 4 groups with vpdpwssd or vpdpbusd, 4 rows x 2
-//     groups with vpmaddwd + vpaddd), exact in int32 like the reference's loop.
+//     groups with vpmaddwd + vpaddd, or vpdpwssd / vpdpbusd on AVX-VNNI), exact in int32 like
+//     the reference's loop.
 //   * one pass over the key tiles (quant/softmax.h): per block of 4 rows the tile's scores are
 //     kept in scratch with their maxima; where a row's running maximum grows, its sum and int64
 //     accumulators are rescaled (quant::softmax_rescale, scalar: rare); then quant::softmax_exp

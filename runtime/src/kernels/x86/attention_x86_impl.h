@@ -1,7 +1,7 @@
-// The instruction-set-independent part of the x86 fused attention (attention_avx2.cc,
-// attention_avx512vnni.cc; method in attention_x86.h): the exactness setup (scalar), Q packing,
-// the scratch layout and the one-pass chunk driver, templated on an ISA struct that the .cc
-// defines:
+// The instruction-set-independent part of the x86 fused attention (attention_ymm_impl.h, the
+// body of attention_avx2.cc and attention_avxvnni.cc, and attention_avx512vnni.cc; method in
+// attention_x86.h): the exactness setup (scalar), Q packing, the scratch layout and the
+// one-pass chunk driver, templated on an ISA struct that those files define:
 //   kLanes      int32 lanes per vector = keys per packed key group (8 or 16)
 //   kQkGroups   key groups per Q K^T register tile of 4 rows (qk4x2 / qk4x4)
 //   kPvRows8    P V may use 8-row register blocks (when hd16 <= 32)
@@ -128,6 +128,25 @@ void pack_q(const T* q, int ldq, int rc, int rows_p, int hd, int hp, int32_t* qp
       }
       qp[static_cast<size_t>(r) * hp + i] =
           int32_t(uint32_t(uint16_t(int16_t(lo))) | (uint32_t(uint16_t(int16_t(hi))) << 16));
+    }
+  }
+}
+
+// Q rows -> qp[r][i] = the bytes q[r][4i + t] + 128 (t = 0..3, low byte first) for the byte-quad
+// Q K^T (unsigned times the keys' signed bytes, see the ISA's qk_dp); elements past hd and rows
+// rc..rows_p-1 are q = 0 (the keys there are 0 anyway, and padded rows are never stored).
+inline void pack_q_bytes(const int8_t* q, int ldq, int rc, int rows_p, int hd, int hw,
+                         int32_t* qp) {
+  for (int r = 0; r < rows_p; ++r) {
+    const int8_t* row = r < rc ? q + static_cast<size_t>(r) * ldq : nullptr;
+    for (int i = 0; i < hw; ++i) {
+      uint32_t w = 0;
+      for (int t = 0; t < 4; ++t) {
+        const int e = 4 * i + t;
+        const int x = row != nullptr && e < hd ? int(row[e]) : 0;
+        w |= uint32_t(uint8_t(x + 128)) << (8 * t);
+      }
+      qp[static_cast<size_t>(r) * hw + i] = int32_t(w);
     }
   }
 }

@@ -25,7 +25,9 @@ using quant::SoftmaxParams;
 // =============================================================================================
 // softmax_exp on 8 lanes: the steps of exp16x4 in attention_avx512vnni.cc (see its comment):
 // u from the 64-bit products of the even and odd lanes, then quant::softmax_exp2 in 32-bit
-// lanes; the 32-entry table TP is read with a gather (AVX2 has no two-register permute).
+// lanes; the 32-entry table TP is read from four registers of 8 entries by vpermd (which reads
+// the low 3 bits of j) and two levels of blends on bits 3 and 4 of j (a gather is slower, much
+// slower on Intel cores with the gather data sampling mitigation).
 // =============================================================================================
 
 struct ExpConst256 {
@@ -34,8 +36,23 @@ struct ExpConst256 {
   __m256i shift_n;    // epi64: n
   __m256i shift_32n;  // epi64: 32 - n
   __m256i sb;         // epi32: 15 + b
-  alignas(32) int32_t tp[32];  // TP[j] of quant::softmax_exp2 for this P
+  __m256i tp[4];      // epi32: TP[8 i .. 8 i + 8) of quant::softmax_exp2 for this P
 };
+
+// TP[j] for j = bits 21..25 of u: bit 3 of j is bit 24 of u, moved to the sign bit that
+// vblendvps reads by << 7; bit 4 by << 6.
+inline __m256i tp_lookup(__m256i u, const ExpConst256& c) {
+  const __m256i j = _mm256_srli_epi32(u, 21);
+  const __m256 b3 = _mm256_castsi256_ps(_mm256_slli_epi32(u, 7));
+  const __m256 b4 = _mm256_castsi256_ps(_mm256_slli_epi32(u, 6));
+  const __m256 t01 = _mm256_blendv_ps(
+      _mm256_castsi256_ps(_mm256_permutevar8x32_epi32(c.tp[0], j)),
+      _mm256_castsi256_ps(_mm256_permutevar8x32_epi32(c.tp[1], j)), b3);
+  const __m256 t23 = _mm256_blendv_ps(
+      _mm256_castsi256_ps(_mm256_permutevar8x32_epi32(c.tp[2], j)),
+      _mm256_castsi256_ps(_mm256_permutevar8x32_epi32(c.tp[3], j)), b3);
+  return _mm256_castps_si256(_mm256_blendv_ps(t01, t23, b4));
+}
 
 #define VEDET_HI_TO_LO(x) _mm256_shuffle_epi32(x, 0xF5)  // dwords 1,1,3,3 per 128 bits
 #define VEDET_EXP_A(X)                                                                      \
@@ -46,8 +63,7 @@ struct ExpConst256 {
       _mm256_add_epi64(_mm256_mul_epu32(VEDET_HI_TO_LO(a##X), c.mult), c.round_n),          \
       c.shift_32n);                                                                         \
   const __m256i u##X = _mm256_blend_epi32(ue##X, uh##X, 0xAA);                              \
-  const __m256i tp##X = _mm256_i32gather_epi32(                                             \
-      c.tp, _mm256_and_si256(_mm256_srli_epi32(u##X, 21), mask5), 4);                       \
+  const __m256i tp##X = tp_lookup(u##X, c);                                                 \
   const __m256i r##X = _mm256_and_si256(_mm256_srli_epi32(u##X, 5), mask16);                \
   const __m256i lin##X = _mm256_srli_epi32(_mm256_mullo_epi32(r##X, ln2), 7);
 #define VEDET_EXP_B(X)                                                                      \
@@ -63,7 +79,6 @@ struct ExpConst256 {
           1),                                                                               \
       live##X);
 #define VEDET_EXP_CONSTS                                                                    \
-  const __m256i mask5 = _mm256_set1_epi32(31);                                              \
   const __m256i mask16 = _mm256_set1_epi32(0xffff);                                         \
   const __m256i ln2 = _mm256_set1_epi32(int32_t(quant::kSoftmaxLn2Q16));                    \
   const __m256i one30 = _mm256_set1_epi32(1 << 30);                                         \
@@ -116,6 +131,12 @@ inline __m256i load_elems16(const int8_t* row, int n) {
   for (int i = 0; i < n; ++i) buf[i] = row[i];
   return _mm256_cvtepi8_epi16(_mm_load_si128(reinterpret_cast<const __m128i*>(buf)));
 }
+inline __m256i load_bytes32(const int8_t* row, int n) {
+  if (n >= 32) return _mm256_loadu_si256(reinterpret_cast<const __m256i*>(row));
+  alignas(32) int8_t buf[32] = {};
+  for (int i = 0; i < n; ++i) buf[i] = row[i];
+  return _mm256_load_si256(reinterpret_cast<const __m256i*>(buf));
+}
 inline __m128i load_bytes16(const int8_t* row, int n) {
   if (n >= 16) return _mm_loadu_si128(reinterpret_cast<const __m128i*>(row));
   alignas(16) int8_t buf[16] = {};
@@ -156,27 +177,43 @@ inline void transpose8(__m256i (&r)[8]) {
 #define VEDET_MA(acc, a, b) acc = _mm256_add_epi32(acc, _mm256_madd_epi16(a, b))
 #endif
 
-// Scores of 4 query rows (qp, row stride hp) against 2 key groups of 8 (kp, group stride hp * 8):
+// Q K^T's multiply-add: int16 pairs (VEDET_MA), or on AVX-VNNI for int8 Q and K byte quads
+// (vpdpbusd) of q + 128 (unsigned, broadcast) times k (signed), whose accumulators start from
+// the keys' offsets kc = -128 sum_i k_i (as attention_avx512vnni.cc's qk_dp).
+template <bool kBytes>
+inline __m256i qk_dp(__m256i acc, __m256i k, __m256i q) {
+#if VEDET_YMM_VNNI
+  if constexpr (kBytes) return _mm256_dpbusd_avx_epi32(acc, q, k);
+#endif
+  VEDET_MA(acc, k, q);
+  return acc;
+}
+
+// Scores of 4 query rows (qp, row stride hw) against 2 key groups of 8 (kp, group stride hw * 8):
 // s[r * kTileKeys + g * 8 + lane] (s: the step's first key in row 0 of the tile's scores).
-__attribute__((noinline)) void qk4x2(const int32_t* qp, int hp, const int32_t* kp, int32_t* s) {
+template <bool kBytes>
+__attribute__((noinline)) void qk4x2(const int32_t* qp, int hw, const int32_t* kp,
+                                     const int32_t* kc, int32_t* s) {
   const __m256i z = _mm256_setzero_si256();
-  __m256i a00 = z, a01 = z, a10 = z, a11 = z, a20 = z, a21 = z, a30 = z, a31 = z;
-  const size_t gs = static_cast<size_t>(hp) * 8;
-  const int32_t* q1 = qp + hp;
-  const int32_t* q2 = qp + 2 * hp;
-  const int32_t* q3 = qp + 3 * hp;
-  for (int i = 0; i < hp; ++i) {
+  const __m256i c0 = kBytes ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(kc)) : z;
+  const __m256i c1 = kBytes ? _mm256_loadu_si256(reinterpret_cast<const __m256i*>(kc + 8)) : z;
+  __m256i a00 = c0, a01 = c1, a10 = c0, a11 = c1, a20 = c0, a21 = c1, a30 = c0, a31 = c1;
+  const size_t gs = static_cast<size_t>(hw) * 8;
+  const int32_t* q1 = qp + hw;
+  const int32_t* q2 = qp + 2 * hw;
+  const int32_t* q3 = qp + 3 * hw;
+  for (int i = 0; i < hw; ++i) {
     const int32_t* k = kp + static_cast<size_t>(i) * 8;
     const __m256i k0 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(k));
     const __m256i k1 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(k + gs));
     __m256i q = _mm256_set1_epi32(qp[i]);
-    VEDET_MA(a00, k0, q); VEDET_MA(a01, k1, q);
+    a00 = qk_dp<kBytes>(a00, k0, q); a01 = qk_dp<kBytes>(a01, k1, q);
     q = _mm256_set1_epi32(q1[i]);
-    VEDET_MA(a10, k0, q); VEDET_MA(a11, k1, q);
+    a10 = qk_dp<kBytes>(a10, k0, q); a11 = qk_dp<kBytes>(a11, k1, q);
     q = _mm256_set1_epi32(q2[i]);
-    VEDET_MA(a20, k0, q); VEDET_MA(a21, k1, q);
+    a20 = qk_dp<kBytes>(a20, k0, q); a21 = qk_dp<kBytes>(a21, k1, q);
     q = _mm256_set1_epi32(q3[i]);
-    VEDET_MA(a30, k0, q); VEDET_MA(a31, k1, q);
+    a30 = qk_dp<kBytes>(a30, k0, q); a31 = qk_dp<kBytes>(a31, k1, q);
   }
   auto st = [s](int r, int g, __m256i x) {
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(s + r * kTileKeys + 8 * g), x);
@@ -264,24 +301,64 @@ struct Avx2 {
     c.shift_n = _mm256_set1_epi64x(n);
     c.shift_32n = _mm256_set1_epi64x(32 - n);
     c.sb = _mm256_set1_epi32(15 + quant::softmax_table_shift(p.prob_one));
-    for (int j = 0; j < 32; ++j) c.tp[j] = int32_t(quant::softmax_table_entry(p.prob_one, j));
+    alignas(32) int32_t tp[32];
+    for (int j = 0; j < 32; ++j) tp[j] = int32_t(quant::softmax_table_entry(p.prob_one, j));
+    for (int i = 0; i < 4; ++i)
+      c.tp[i] = _mm256_load_si256(reinterpret_cast<const __m256i*>(tp + 8 * i));
     return c;
   }
 
-  // Q and K as int16 pairs for both types (AVX2 has no byte dot product).
+  // int8 Q and K as byte quads on AVX-VNNI (vpdpbusd); int16 pairs otherwise (AVX2 has no
+  // byte dot product that keeps the sum exact: vpmaddubsw saturates).
+  template <class T>
+  static constexpr bool qk_bytes() {
+    return VEDET_YMM_VNNI && sizeof(T) == 1;
+  }
   template <class T>
   static int qk_words(int hd) {
-    return (hd + 1) / 2;
+    return qk_bytes<T>() ? (hd + 3) / 4 : (hd + 1) / 2;
   }
   template <class T>
-  static void pack_q(const T* q, int ldq, int rc, int rows_p, int hd, int hp, int32_t* qp) {
-    ::vedet::kernels::pack_q(q, ldq, rc, rows_p, hd, hp, qp);
+  static void pack_q(const T* q, int ldq, int rc, int rows_p, int hd, int hw, int32_t* qp) {
+    if constexpr (qk_bytes<T>())
+      pack_q_bytes(q, ldq, rc, rows_p, hd, hw, qp);
+    else
+      ::vedet::kernels::pack_q(q, ldq, rc, rows_p, hd, hw, qp);
   }
 
-  // K tile -> kp[g][i][8]: lane j of (g, i) = (k[8g + j][2i], k[8g + j][2i + 1]); no offsets.
+  // K tile -> kp[g][i][8]: lane j of (g, i) = (k[8g + j][2i], k[8g + j][2i + 1]) as int16
+  // pairs, or for byte quads the 4 bytes k[8g + j][4i .. 4i + 3] and kc[8g + j] = -128 x the
+  // key's element sum; zero beyond the n keys and the hd elements.
   template <class T>
-  static void pack_k(const T* k, int ldk, int n, int hd, int hp, int ng, int32_t* kp,
-                     int32_t* /*kc*/) {
+  static void pack_k(const T* k, int ldk, int n, int hd, int hw, int ng, int32_t* kp,
+                     int32_t* kc) {
+    if constexpr (qk_bytes<T>()) {
+      const __m256i ones = _mm256_set1_epi8(1);
+      for (int g = 0; g < ng; ++g) {
+        __m256i ksum = _mm256_setzero_si256();
+        for (int e0 = 0; e0 < hd; e0 += 32) {
+          __m256i r[8];
+#pragma GCC unroll 8
+          for (int j = 0; j < 8; ++j) {
+            const int key = 8 * g + j;
+            r[j] = key < n ? load_bytes32(k + static_cast<size_t>(key) * ldk + e0, hd - e0)
+                           : _mm256_setzero_si256();
+          }
+          transpose8(r);
+          // As below: rows beyond hw land in the next group or in kp's slack.
+          int32_t* dst = kp + (static_cast<size_t>(g) * hw + e0 / 4) * 8;
+#pragma GCC unroll 8
+          for (int i = 0; i < 8; ++i) {
+            _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst + 8 * i), r[i]);
+            ksum = qk_dp<true>(ksum, r[i], ones);
+          }
+        }
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(kc + 8 * g),
+                            _mm256_sub_epi32(_mm256_setzero_si256(), _mm256_slli_epi32(ksum, 7)));
+      }
+      return;
+    }
+    const int hp = hw;
     for (int g = 0; g < ng; ++g) {
       for (int e0 = 0; e0 < hd; e0 += 16) {
         __m256i r[8];
@@ -325,14 +402,14 @@ struct Avx2 {
   // The scores of 4 query rows over one tile of n keys into ts[r][key] and their maxima
   // (tmax[r], over the n keys); then the exponentials of prev (the previous row block), if any.
   template <class T>
-  static void qk_rows4(const int32_t* qp, int hp, const int32_t* kp, const int32_t* /*kc*/,
+  static void qk_rows4(const int32_t* qp, int hw, const int32_t* kp, const int32_t* kc,
                        int n, int32_t* ts, int32_t* tmax, ExpRows* prev) {
     const int ng = (n + 7) / 8;
     const __m256i lowest = _mm256_set1_epi32(INT32_MIN);
     __m256i mx[4] = {lowest, lowest, lowest, lowest};
     for (int g0 = 0; g0 < ng; g0 += 2) {
       int32_t* s = ts + 8 * g0;
-      qk4x2(qp, hp, kp + static_cast<size_t>(g0) * hp * 8, s);
+      qk4x2<qk_bytes<T>()>(qp, hw, kp + static_cast<size_t>(g0) * hw * 8, kc + 8 * g0, s);
       for (int g = 0; g < 2; ++g) {
         const __m256i valid = prefix_lanes(n - 8 * (g0 + g));
         for (int r = 0; r < 4; ++r) {
