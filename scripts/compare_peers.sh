@@ -27,6 +27,12 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 bash scripts/build.sh
 mkdir -p "$OUT"
+# quiet LOG CMD...: runs a chatty step with its output in build/perf/LOG.log; on failure says
+# which step failed and shows the log's end (set -e would otherwise stop the script silently).
+quiet() {
+  local log="$OUT/$1.log"; shift
+  "$@" > "$log" 2>&1 || { echo "compare_peers: failed: $* (end of $log:)" >&2; tail -15 "$log" >&2; exit 1; }
+}
 
 # A converted model of the configuration (random weights; speed does not depend on them).
 echo "== model" >&2
@@ -134,13 +140,13 @@ cprev=(); [ -f "$OUT/case/prev_features.npy" ] && cprev=(--prev-features "$OUT/c
 # int8 as ONNX Runtime documents it (QDQ, per-channel int8 weights, MinMax), with only MatMul
 # and Gemm quantised: quantising every operator type takes the attention mask's -inf into a
 # quantised tensor (on the trained model below: mAP 0).
-"$PY" bench/peers/ort_quantize.py --model "$OUT/onnx/decoder.onnx" --calib "$OUT/onnx"/calib_*.npz \
-  --out "$OUT/onnx/decoder_int8.onnx" --ops MatMul Gemm >/dev/null 2>&1
+quiet ort_quantize "$PY" bench/peers/ort_quantize.py --model "$OUT/onnx/decoder.onnx" --calib "$OUT/onnx"/calib_*.npz \
+  --out "$OUT/onnx/decoder_int8.onnx" --ops MatMul Gemm
 "$PY" bench/peers/ort_decoder.py --dir "$OUT/onnx" --threads 1 2 --repeats 3 --label fp32 > "$OUT/peers.jsonl"
 "$PY" bench/peers/ort_decoder.py --dir "$OUT/onnx" --threads 1 2 --repeats 3 \
   --model decoder_int8.onnx --label "int8 (QDQ, MatMul/Gemm)" >> "$OUT/peers.jsonl"
 echo "== OpenVINO: the exported decoder, fp32 and NNCF int8" >&2
-"$PY" bench/peers/ov_decoder.py quantize --dir "$OUT/onnx" --out decoder_ov_int8.xml >/dev/null 2>&1
+quiet ov_quantize "$PY" bench/peers/ov_decoder.py quantize --dir "$OUT/onnx" --out decoder_ov_int8.xml
 "$PY" bench/peers/ov_decoder.py time --dir "$OUT/onnx" --model decoder.onnx --label fp32 \
   --threads 1 2 --repeats 3 >> "$OUT/peers.jsonl"
 "$PY" bench/peers/ov_decoder.py time --dir "$OUT/onnx" --model decoder_ov_int8.xml \
@@ -149,8 +155,8 @@ echo "== PyTorch 2: the reference decoder, fp32 (attention through SDPA) and dyn
 "$T2PY" bench/peers/torch2_decoder.py --dir "$OUT/onnx" --config "$CFG" \
   --checkpoint "$OUT/case/checkpoint.pth" --threads 1 2 --repeats 3 >> "$OUT/peers.jsonl"
 echo "== LiteRT: the reference decoder through litert-torch, fp32 and dynamic int8, XNNPACK" >&2
-"$T2PY" bench/peers/litert_decoder.py convert --dir "$OUT/onnx" --config "$CFG" \
-  --checkpoint "$OUT/case/checkpoint.pth" >/dev/null 2>&1
+quiet litert_convert "$T2PY" bench/peers/litert_decoder.py convert --dir "$OUT/onnx" --config "$CFG" \
+  --checkpoint "$OUT/case/checkpoint.pth"
 "$T2PY" bench/peers/litert_decoder.py time --dir "$OUT/onnx" --threads 1 2 --repeats 3 >> "$OUT/peers.jsonl"
 
 echo "== accuracy of the int8 paths on the trained synthetic model" >&2
@@ -163,22 +169,22 @@ S=models/synthetic
     $S $S/val/features/syn0001000.npy) \
   $(/usr/bin/python3 -c 'import sys; sys.path.insert(0, sys.argv[1]); import layout; print(" ".join(layout.calib_args(sys.argv[2])))' \
     $S $S/calib) --frames $S/val/features/*.npy --out "$OUT/onnx_syn" >/dev/null
-"$PY" bench/peers/ort_quantize.py --model "$OUT/onnx_syn/decoder.onnx" --calib "$OUT/onnx_syn"/calib_*.npz \
-  --out "$OUT/onnx_syn/decoder_int8_all.onnx" >/dev/null 2>&1
-"$PY" bench/peers/ort_quantize.py --model "$OUT/onnx_syn/decoder.onnx" --calib "$OUT/onnx_syn"/calib_*.npz \
-  --out "$OUT/onnx_syn/decoder_int8_matmul.onnx" --ops MatMul Gemm >/dev/null 2>&1
+quiet ort_quantize_syn_all "$PY" bench/peers/ort_quantize.py --model "$OUT/onnx_syn/decoder.onnx" --calib "$OUT/onnx_syn"/calib_*.npz \
+  --out "$OUT/onnx_syn/decoder_int8_all.onnx"
+quiet ort_quantize_syn_matmul "$PY" bench/peers/ort_quantize.py --model "$OUT/onnx_syn/decoder.onnx" --calib "$OUT/onnx_syn"/calib_*.npz \
+  --out "$OUT/onnx_syn/decoder_int8_matmul.onnx" --ops MatMul Gemm
 for v in "decoder.onnx fp32" "decoder_int8_all.onnx int8_all" "decoder_int8_matmul.onnx int8_matmul"; do
   set -- $v
   "$PY" bench/peers/ort_decoder.py --dir "$OUT/onnx_syn" --model "$1" --label "$2" --run-frames >/dev/null
 done
-"$PY" bench/peers/ov_decoder.py quantize --dir "$OUT/onnx_syn" --out decoder_ov_int8.xml >/dev/null 2>&1
+quiet ov_quantize_syn "$PY" bench/peers/ov_decoder.py quantize --dir "$OUT/onnx_syn" --out decoder_ov_int8.xml
 "$PY" bench/peers/ov_decoder.py run-frames --dir "$OUT/onnx_syn" --model decoder.onnx --label ov_fp32 >/dev/null
 "$PY" bench/peers/ov_decoder.py run-frames --dir "$OUT/onnx_syn" --model decoder_ov_int8.xml \
   --label ov_int8 >/dev/null
 "$T2PY" bench/peers/torch2_decoder.py --dir "$OUT/onnx_syn" --config $S/vedet_synthetic.json \
   --checkpoint $S/checkpoint.pth --variants int8 --run-frames --label torch2_int8 >/dev/null
-"$T2PY" bench/peers/litert_decoder.py convert --dir "$OUT/onnx_syn" --config $S/vedet_synthetic.json \
-  --checkpoint $S/checkpoint.pth >/dev/null 2>&1
+quiet litert_convert_syn "$T2PY" bench/peers/litert_decoder.py convert --dir "$OUT/onnx_syn" --config $S/vedet_synthetic.json \
+  --checkpoint $S/checkpoint.pth
 for v in fp32 int8; do
   "$T2PY" bench/peers/litert_decoder.py run-frames --dir "$OUT/onnx_syn" --variant $v --label litert_$v >/dev/null
 done

@@ -24,13 +24,17 @@ from onnxruntime.quantization.shape_inference import quant_pre_process
 
 
 class Frames(CalibrationDataReader):
-    def __init__(self, paths):
+    """The decoder's inputs of each calibration file (a 2-frame model's files also hold mean_dt,
+    which the graph does not take)."""
+    def __init__(self, paths, names):
         self.paths = list(paths)
+        self.names = names
 
     def get_next(self):
         if not self.paths:
             return None
-        return dict(np.load(self.paths.pop(0)))
+        x = np.load(self.paths.pop(0))
+        return {k: x[k] for k in self.names}
 
 
 def main(argv=None):
@@ -47,7 +51,9 @@ def main(argv=None):
         pre = os.path.join(tmp, "pre.onnx")
         quant_pre_process(a.model, pre, skip_symbolic_shape=True)  # static shapes
         q = os.path.join(tmp, "q.onnx")
-        quantize_static(pre, q, Frames(a.calib), quant_format=QuantFormat.QDQ, per_channel=True,
+        names = [i.name for i in onnxruntime.InferenceSession(
+            a.model, providers=["CPUExecutionProvider"]).get_inputs()]
+        quantize_static(pre, q, Frames(a.calib, names), quant_format=QuantFormat.QDQ, per_channel=True,
                         activation_type=QuantType.QInt8, weight_type=QuantType.QInt8,
                         calibrate_method=method, op_types_to_quantize=a.ops,
                         extra_options={"ActivationSymmetric": False, "WeightSymmetric": True})

@@ -55,7 +55,9 @@ def main(argv=None):
 
     if a.mode == "quantize":
         import nncf
-        calib = [dict(np.load(f)) for f in sorted(glob.glob(os.path.join(a.dir, "calib_*.npz")))]
+        # Only the decoder's inputs (a 2-frame model's files also hold mean_dt).
+        calib = [{k: x[k] for k in INPUTS} for x in
+                 (np.load(f) for f in sorted(glob.glob(os.path.join(a.dir, "calib_*.npz"))))]
         model = ov.Core().read_model(os.path.join(a.dir, a.model))
         q = nncf.quantize(model, nncf.Dataset(calib), model_type=nncf.ModelType.TRANSFORMER,
                           subset_size=len(calib))
