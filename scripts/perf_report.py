@@ -476,7 +476,7 @@ def main():
     p("## Fused attention (one head, all query rows, one thread)")
     p("")
     p("int16 13-bit queries and keys (the default), or int8 ones (`--qk-bits 8`: on avx512vnni "
-      "`Q K^T` by `vpdpbusd`), int8 values, int16 probabilities; GOPS counts the useful "
+      "and avxvnni `Q K^T` by `vpdpbusd`), int8 values, int16 probabilities; GOPS counts the useful "
       "work, 4 x rows x tokens x head dim (Q K^T and P V, each computed once: the softmax is one "
       "pass over tiles of 256 keys).")
     p("")
