@@ -482,20 +482,14 @@ def main():
     p("")
     p("| rows x tokens x hd | backend | ms | GOPS | of peak | ns per token |")
     p("|---|---|---|---|---|---|")
-    for shape in sorted(att, key=lambda s: int(s.split("x")[1])):
-        for be in cols:
-            if be in att[shape]:
-                b = att[shape][be]
-                g = b["GOPS"] / 1e9
-                p(f"| {shape} | {be} | {ms_of(b):.1f} | {g:.1f} | "
-                  f"{pct(g / peaks[be]) if be in peaks else '-'} | {1e9 * b['ns_per_token']:.1f} |")
-    for shape in sorted(att8, key=lambda s: int(s.split("x")[1])):
-        for be in cols:
-            if be in att8[shape]:
-                b = att8[shape][be]
-                g = b["GOPS"] / 1e9
-                p(f"| {shape}, int8 Q and K (`--qk-bits 8`) | {be} | {ms_of(b):.1f} | {g:.1f} | "
-                  f"{pct(g / peaks[be]) if be in peaks else '-'} | {1e9 * b['ns_per_token']:.1f} |")
+    for table, what in ((att, ""), (att8, ", int8 Q and K (`--qk-bits 8`)")):
+        for shape in sorted(table, key=lambda s: int(s.split("x")[1])):
+            for be in cols:
+                if be in table[shape]:
+                    b = table[shape][be]
+                    g = b["GOPS"] / 1e9
+                    p(f"| {shape}{what} | {be} | {ms_of(b):.1f} | {g:.1f} | "
+                      f"{pct(g / peaks[be]) if be in peaks else '-'} | {1e9 * b['ns_per_token']:.1f} |")
     for n, b in B.items():
         if n.startswith("BM_FloatAttentionHead/"):
             p(f"| float path {n.split('/', 1)[1]} | {b.get('label', '')} | {ms_of(b):.1f} | "

@@ -18,6 +18,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
+#include <initializer_list>
 #include <random>
 #include <string>
 #include <vector>
@@ -565,32 +566,30 @@ TEST_P(AttentionX86, ExtremeScoresAndDegenerateShapes) {
   }
 }
 
+// The kernel's result on the case with scratch filled with 0, against other fills and
+// misalignments of the scratch (8 bytes is the contract), guards intact.
+template <class T, class Fn>
+void scratch_independence(Fn fn, const char* what, std::mt19937_64& g, std::initializer_list<int> hds) {
+  for (int hd : hds) {
+    const Case<T> c = make_case<T>(g, 13, 777, hd, true, 3.0, 32767, 2.0, 1);
+    const RunResult a = run_kernel<T>(fn, c, 0x00, 0);
+    for (uint8_t fill : {uint8_t(0xFF), uint8_t(0x5C), uint8_t(0x80)})
+      for (size_t mis : {size_t(8), size_t(24), size_t(56)}) {
+        const RunResult r = run_kernel<T>(fn, c, fill, mis);
+        EXPECT_TRUE(r.guards_ok) << r.why;
+        EXPECT_EQ(a.dense, r.dense) << what << " hd " << hd << " fill " << int(fill)
+                                    << " misalign " << mis;
+      }
+  }
+}
+
 TEST_P(AttentionX86, ResultDoesNotDependOnScratchContentOrAlignment) {
   const Backend& b = backend();
   SKIP_IF_UNSUPPORTED(b);
   std::mt19937_64 g(1604);
-  for (int hd : {7, 32, 64}) {
-    const Case<int16_t> c = make_case<int16_t>(g, 13, 777, hd, true, 3.0, 32767, 2.0, 1);
-    const RunResult a = run_kernel<int16_t>(b.s16, c, 0x00, 0);
-    for (uint8_t fill : {uint8_t(0xFF), uint8_t(0x5C), uint8_t(0x80)})
-      for (size_t mis : {size_t(8), size_t(24), size_t(56)}) {
-        const RunResult r = run_kernel<int16_t>(b.s16, c, fill, mis);
-        EXPECT_TRUE(r.guards_ok) << r.why;
-        EXPECT_EQ(a.dense, r.dense) << "hd " << hd << " fill " << int(fill) << " misalign " << mis;
-      }
-  }
-  // int8 Q and K (their own packing and key offsets on AVX-512).
-  for (int hd : {7, 32, 100}) {
-    const Case<int8_t> c = make_case<int8_t>(g, 13, 777, hd, true, 3.0, 32767, 2.0, 1);
-    const RunResult a = run_kernel<int8_t>(b.s8, c, 0x00, 0);
-    for (uint8_t fill : {uint8_t(0xFF), uint8_t(0x5C), uint8_t(0x80)})
-      for (size_t mis : {size_t(8), size_t(24), size_t(56)}) {
-        const RunResult r = run_kernel<int8_t>(b.s8, c, fill, mis);
-        EXPECT_TRUE(r.guards_ok) << r.why;
-        EXPECT_EQ(a.dense, r.dense) << "s8 hd " << hd << " fill " << int(fill) << " misalign "
-                                    << mis;
-      }
-  }
+  scratch_independence<int16_t>(b.s16, "s16", g, {7, 32, 64});
+  // int8 Q and K (their own packing and key offsets on AVX-512 and AVX-VNNI).
+  scratch_independence<int8_t>(b.s8, "s8", g, {7, 32, 100});
 }
 
 INSTANTIATE_TEST_SUITE_P(Backends, AttentionX86, ::testing::Values(0, 1, 2),

@@ -177,83 +177,62 @@ void register_gemms(const Int8BenchShapes& s) {
 }
 
 // One head of attention over `tokens` keys for all query rows, in the runtime's 64-row blocks:
-// int16 13-bit Q and K, int8 V, P = 32767. Logits spread about one unit (few keys drop out:
-// the slow case).
+// int8 V, P = 32767, Q and K of type T drawn from [-qmax, qmax] with scale qscale (the same real
+// values, about +-1.4, for both types). Logits spread about one unit (few keys drop out: the
+// slow case).
+template <class T>
+void register_attention_case(const std::string& name, const Int8Kernels* k, int rows, int tokens,
+                             int hd, int qmax, double qscale,
+                             void (*Int8Kernels::*fn)(const T*, int, int, const T*, int,
+                                                      const int8_t*, int, int, int,
+                                                      const kernels::AttentionParams&, int16_t*,
+                                                      int, void*)) {
+  benchmark::RegisterBenchmark(name.c_str(), [=](benchmark::State& st) {
+    const std::vector<T> q = random_values<T>(static_cast<size_t>(rows) * hd, -qmax, qmax, 7);
+    const std::vector<T> kk = random_values<T>(static_cast<size_t>(tokens) * hd, -qmax, qmax, 8);
+    const std::vector<int8_t> v = random_values<int8_t>(static_cast<size_t>(tokens) * hd, -127, 127, 9);
+    kernels::AttentionParams p;
+    quant::prepare_softmax(qscale * qscale / std::sqrt(static_cast<double>(hd)), 32767, &p.softmax);
+    quant::prepare_softmax_output(1.0 / 16, 1.0 / 64, &p.out_base);
+    std::vector<int16_t> out(static_cast<size_t>(rows) * hd);
+    std::vector<unsigned char> scratch(kernels::attention_scratch_bytes(64, hd) + 64);
+    void* sp = scratch.data() + (64 - reinterpret_cast<uintptr_t>(scratch.data()) % 64) % 64;
+    auto once = [&] {
+      for (int r0 = 0; r0 < rows; r0 += 64) {
+        const int n = rows - r0 < 64 ? rows - r0 : 64;
+        (k->*fn)(q.data() + static_cast<size_t>(r0) * hd, hd, n, kk.data(), hd, v.data(), hd,
+                 tokens, hd, p, out.data() + static_cast<size_t>(r0) * hd, hd, sp);
+      }
+    };
+    once();
+    for (auto _ : st) {
+      once();
+      benchmark::ClobberMemory();
+    }
+    // Useful work: Q K^T and P V, each computed once.
+    set_gops(st, 4.0 * rows * tokens * hd);
+    st.counters["ns_per_token"] = benchmark::Counter(
+        static_cast<double>(tokens) * st.iterations(),
+        benchmark::Counter::kIsRate | benchmark::Counter::kInvert, benchmark::Counter::kIs1000);
+  })->Unit(benchmark::kMillisecond)->UseRealTime();
+}
+
+// BM_Int8Attention: 13-bit Q and K (the default) on every row length; BM_Int8AttentionQk8: int8
+// Q and K (`--qk-bits 8`) on the two long ones.
 void register_attention(const Int8BenchShapes& s) {
-  std::vector<int> token_counts = {s.queries, 6000, 12000, s.tokens_per_frame, s.tokens};
+  auto shape = [&](int tokens) {
+    return std::to_string(s.queries) + "x" + std::to_string(tokens) + "x" + std::to_string(s.hd);
+  };
   for (const Int8Kernels* k : backends_here())
-    for (int tokens : token_counts) {
-      const std::string name = std::string("BM_Int8Attention/") + k->name + "/" +
-                               std::to_string(s.queries) + "x" + std::to_string(tokens) + "x" +
-                               std::to_string(s.hd);
-      const int rows = s.queries, hd = s.hd;
-      benchmark::RegisterBenchmark(name.c_str(), [k, rows, tokens, hd](benchmark::State& st) {
-        const double qscale = 4.0 / 4095;
-        const std::vector<int16_t> q = random_values<int16_t>(static_cast<size_t>(rows) * hd, -1400, 1400, 7);
-        const std::vector<int16_t> kk = random_values<int16_t>(static_cast<size_t>(tokens) * hd, -1400, 1400, 8);
-        const std::vector<int8_t> v = random_values<int8_t>(static_cast<size_t>(tokens) * hd, -127, 127, 9);
-        kernels::AttentionParams p;
-        quant::prepare_softmax(qscale * qscale / std::sqrt(static_cast<double>(hd)), 32767, &p.softmax);
-        quant::prepare_softmax_output(1.0 / 16, 1.0 / 64, &p.out_base);
-        std::vector<int16_t> out(static_cast<size_t>(rows) * hd);
-        std::vector<unsigned char> scratch(kernels::attention_scratch_bytes(64, hd) + 64);
-        void* sp = scratch.data() + (64 - reinterpret_cast<uintptr_t>(scratch.data()) % 64) % 64;
-        auto once = [&] {
-          for (int r0 = 0; r0 < rows; r0 += 64) {
-            const int n = rows - r0 < 64 ? rows - r0 : 64;
-            k->attention_s16(q.data() + static_cast<size_t>(r0) * hd, hd, n, kk.data(), hd, v.data(),
-                             hd, tokens, hd, p, out.data() + static_cast<size_t>(r0) * hd, hd, sp);
-          }
-        };
-        once();
-        for (auto _ : st) {
-          once();
-          benchmark::ClobberMemory();
-        }
-        // Useful work: Q K^T and P V (the second pass's repeat of Q K^T not counted).
-        set_gops(st, 4.0 * rows * tokens * hd);
-        st.counters["ns_per_token"] = benchmark::Counter(
-            static_cast<double>(tokens) * st.iterations(),
-            benchmark::Counter::kIsRate | benchmark::Counter::kInvert, benchmark::Counter::kIs1000);
-      })->Unit(benchmark::kMillisecond)->UseRealTime();
-    }
-  // The same with int8 Q and K (`--qk-bits 8`), on the two long shapes: the same real values
-  // (about +-1.4) on the int8 grid.
+    for (int tokens : {s.queries, 6000, 12000, s.tokens_per_frame, s.tokens})
+      register_attention_case<int16_t>(std::string("BM_Int8Attention/") + k->name + "/" + shape(tokens),
+                                       k, s.queries, tokens, s.hd, 1400, 4.0 / 4095,
+                                       &Int8Kernels::attention_s16);
   for (const Int8Kernels* k : backends_here())
-    for (int tokens : {s.tokens_per_frame, s.tokens}) {
-      const std::string name = std::string("BM_Int8AttentionQk8/") + k->name + "/" +
-                               std::to_string(s.queries) + "x" + std::to_string(tokens) + "x" +
-                               std::to_string(s.hd);
-      const int rows = s.queries, hd = s.hd;
-      benchmark::RegisterBenchmark(name.c_str(), [k, rows, tokens, hd](benchmark::State& st) {
-        const double qscale = 4.0 / 127;
-        const std::vector<int8_t> q = random_values<int8_t>(static_cast<size_t>(rows) * hd, -44, 44, 7);
-        const std::vector<int8_t> kk = random_values<int8_t>(static_cast<size_t>(tokens) * hd, -44, 44, 8);
-        const std::vector<int8_t> v = random_values<int8_t>(static_cast<size_t>(tokens) * hd, -127, 127, 9);
-        kernels::AttentionParams p;
-        quant::prepare_softmax(qscale * qscale / std::sqrt(static_cast<double>(hd)), 32767, &p.softmax);
-        quant::prepare_softmax_output(1.0 / 16, 1.0 / 64, &p.out_base);
-        std::vector<int16_t> out(static_cast<size_t>(rows) * hd);
-        std::vector<unsigned char> scratch(kernels::attention_scratch_bytes(64, hd) + 64);
-        void* sp = scratch.data() + (64 - reinterpret_cast<uintptr_t>(scratch.data()) % 64) % 64;
-        auto once = [&] {
-          for (int r0 = 0; r0 < rows; r0 += 64) {
-            const int n = rows - r0 < 64 ? rows - r0 : 64;
-            k->attention_s8(q.data() + static_cast<size_t>(r0) * hd, hd, n, kk.data(), hd, v.data(),
-                            hd, tokens, hd, p, out.data() + static_cast<size_t>(r0) * hd, hd, sp);
-          }
-        };
-        once();
-        for (auto _ : st) {
-          once();
-          benchmark::ClobberMemory();
-        }
-        set_gops(st, 4.0 * rows * tokens * hd);
-        st.counters["ns_per_token"] = benchmark::Counter(
-            static_cast<double>(tokens) * st.iterations(),
-            benchmark::Counter::kIsRate | benchmark::Counter::kInvert, benchmark::Counter::kIs1000);
-      })->Unit(benchmark::kMillisecond)->UseRealTime();
-    }
+    for (int tokens : {s.tokens_per_frame, s.tokens})
+      register_attention_case<int8_t>(std::string("BM_Int8AttentionQk8/") + k->name + "/" + shape(tokens),
+                                      k, s.queries, tokens, s.hd, 44, 4.0 / 127,
+                                      &Int8Kernels::attention_s8);
 }
 
 // x = LN(x + sub) on the query side, the runtime's add_norm: the residual add and the LayerNorm

@@ -407,19 +407,6 @@ struct Avx512Vnni {
   static constexpr bool qk_bytes() {
     return sizeof(T) == 1;
   }
-  template <class T>
-  static int qk_words(int hd) {
-    return qk_bytes<T>() ? (hd + 3) / 4 : (hd + 1) / 2;
-  }
-
-  // Q rows -> qp: int16 pairs or byte quads (attention_x86_impl.h).
-  template <class T>
-  static void pack_q(const T* q, int ldq, int rc, int rows_p, int hd, int hw, int32_t* qp) {
-    if constexpr (qk_bytes<T>())
-      pack_q_bytes(q, ldq, rc, rows_p, hd, hw, qp);
-    else
-      ::vedet::kernels::pack_q(q, ldq, rc, rows_p, hd, hw, qp);
-  }
 
   // K tile -> kp[g][i][16]: lane j of (g, i) = (k[16g + j][2i], k[16g + j][2i + 1]) as int16
   // pairs, or for int8 the 4 bytes k[16g + j][4i .. 4i + 3] and kc[16g + j] = -128 x the key's

@@ -7,10 +7,8 @@
 //   kPvRows8    P V may use 8-row register blocks (when hd16 <= 32)
 //   ExpConst, make_exp_const(p)           the vector constants of softmax_exp
 //   ExpRows                               the exponential step of 4 rows over one tile
-//   qk_words<T>(hd)                       int32 words of one packed Q or K row (hw): int16
-//                                         pairs, or byte quads where the ISA multiplies int8
-//                                         Q and K as bytes
-//   pack_q<T>(q, ldq, rc, rows_p, hd, hw, qp)  Q rows -> qp (row stride hw)
+//   qk_bytes<T>()                         Q and K of type T are multiplied as byte quads (Q by
+//                                         pack_q_bytes, K with per-key offsets), not int16 pairs
 //   pack_k<T>(k, ldk, n, hd, hw, ng, kp, kc)   K tile -> ng groups of packed words (kp) and,
 //                                         for byte quads, each key's score offset (kc)
 //   pack_v(v, ldv, n, hd, hd16, nb, vp)   V tile -> nb blocks of 2 kLanes keys as int16 pairs
@@ -226,10 +224,14 @@ void chunk(const T* q, int ldq, int rc, const T* k, int ldk, const int8_t* v, in
   constexpr int W = Isa::kLanes, G = Isa::kQkGroups;
   constexpr int estride = kTileKeys / 2;  // int32 e pairs per row of ebuf
   const int hd16 = (hd + 15) / 16 * 16;
-  const int hw = Isa::template qk_words<T>(hd);
+  // int32 words of one packed Q or K row: byte quads or int16 pairs.
+  const int hw = Isa::template qk_bytes<T>() ? (hd + 3) / 4 : (hd + 1) / 2;
   const int rows_p = (rc + kRowBlock - 1) / kRowBlock * kRowBlock;
   const int nrb = rows_p / 4;
-  Isa::template pack_q<T>(q, ldq, rc, rows_p, hd, hw, L.qp);
+  if constexpr (Isa::template qk_bytes<T>())
+    pack_q_bytes(q, ldq, rc, rows_p, hd, hw, L.qp);
+  else
+    pack_q(q, ldq, rc, rows_p, hd, hw, L.qp);
   for (int r = 0; r < rows_p; ++r) {
     L.rmax[r] = INT32_MIN;
     L.thr[r] = row_threshold(INT32_MIN, d0);
