@@ -46,29 +46,46 @@ def dense(state_path, first_seed=1000, frames=16):
     if cw is not None:
         model.pts_bbox_head.code_weights = torch.zeros(cw.shape)
     model.load_state_dict(st["model"])
-    aux = T.AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), 8 if saved.get("aux_offset") else 6)
+    offset, ego = bool(saved.get("aux_offset")), bool(saved.get("aux_ego"))
+    aux = T.AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), T.aux_channels(offset, ego))
     aux.load_state_dict(st["aux"])
     model.eval()
     aux.eval()
     rig = ref.Rig(gen.DEFAULT_RIG)
     H, W = rig.feature_size(cfg)
-    yaw_err, depth_err = [], []
+    def angle_err(d):
+        return abs((d + math.pi) % (2 * math.pi) - math.pi)
+
+    yaw_err, ego_err, depth_err, ray_err = [], [], [], []
+    ray_t = T.ray_azimuth_map(rig, (H, W), cfg["feature_stride"])
+    camera_response = bool(saved.get("camera_response"))
     for seed in range(first_seed, first_seed + frames):
-        _, images, gt, _, _ = gen.render_frame(seed, rig)
+        _, images, gt, _, _ = gen.render_frame(seed, rig, camera_response=camera_response)
         with torch.no_grad():
             _, box = aux(model.image_features(T.prepare_images(images[None], rig)))
-        _, peaks = T.dense_targets(gt, rig, (H, W), cfg["feature_stride"])
+        _, peaks = T.dense_targets(gt, rig, (H, W), cfg["feature_stride"], offset, ego)
+        if ego:
+            r = box[:, -2:].numpy()
+            ray_err.append(np.abs((np.arctan2(r[:, 0], r[:, 1]) - np.arctan2(ray_t[:, 0], ray_t[:, 1]) + math.pi)
+                                  % (2 * math.pi) - math.pi).ravel())
         for row in peaks:
             if gen.CLASSES[int(row[3])] == "traffic_cone":
                 continue
             p = box[int(row[0]), :, int(row[1]), int(row[2])].numpy()
-            d = math.atan2(p[4], p[5]) - math.atan2(row[8], row[9])
-            yaw_err.append(abs((d + math.pi) % (2 * math.pi) - math.pi))
+            yaw_err.append(angle_err(math.atan2(p[4], p[5]) - math.atan2(row[8], row[9])))
+            if ego:
+                e0 = 6 + 2 * offset
+                ego_err.append(angle_err(math.atan2(p[e0], p[e0 + 1]) - math.atan2(row[-2], row[-1])))
             depth_err.append(abs(p[0] - row[4]))
     e = np.array(yaw_err)
     print(f"{len(e)} GT centre cells ({frames} frames from seed {first_seed}): relative yaw error median "
           f"{np.median(e):.3f} rad, within 0.5 rad {100 * (e < 0.5).mean():.1f}% (uniform: 15.9%), "
           f"log-depth error median {np.median(depth_err):.3f}")
+    if ego:
+        g, r = np.array(ego_err), np.concatenate(ray_err)
+        print(f"lidar-frame yaw error median {np.median(g):.3f} rad, within 0.5 rad {100 * (g < 0.5).mean():.1f}%; "
+              f"ray azimuth error over all cells median {np.median(r):.3f} rad, within 0.5 rad "
+              f"{100 * (r < 0.5).mean():.1f}% (one camera's field is about 1.1 rad wide)")
 
 
 def attributes(gt_path, dets_path, min_score=0.2, max_dist=2.0):

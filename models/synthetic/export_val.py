@@ -52,11 +52,11 @@ def default_paths():
 
 
 @torch.no_grad()
-def frame_features(model, rig, seeds, frames=1):
+def frame_features(model, rig, seeds, frames=1, camera_response=False):
     """(seed, features float32 [cams, C, H, W], gt, past features, motion) per seed, in eval
     mode; the last two None for a single-frame model."""
     for seed in seeds:
-        _, images, gt, prev, motion = gen.render_frame(seed, rig, past=frames == 2)
+        _, images, gt, prev, motion = gen.render_frame(seed, rig, past=frames == 2, camera_response=camera_response)
         feats = model.image_features(T.prepare_images(images[None], rig))
         prev_feats = None
         if frames == 2:
@@ -94,7 +94,8 @@ def export(a):
             clear(pdir, "*.npy")
             clear(mdir, "*.json")
         gt_frames, det_frames = [], []
-        for seed, feats, gt, prev, motion in frame_features(model, rig, range(base, base + a.frames), cfg["frames"]):
+        for seed, feats, gt, prev, motion in frame_features(model, rig, range(base, base + a.frames), cfg["frames"],
+                                                                   gen.camera_response_of(cfg)):
             fid = gen.frame_id(seed)
             path = os.path.join(fdir, fid + ".npy")
             np.save(path, feats)
@@ -119,7 +120,8 @@ def export(a):
         clear(cdir, "motion_*.json")
         cbase = T.SEEDS["calib"]
         for i, (seed, feats, _, prev, motion) in enumerate(
-                frame_features(model, rig, range(cbase, cbase + a.calib_frames), cfg["frames"])):
+                frame_features(model, rig, range(cbase, cbase + a.calib_frames), cfg["frames"],
+                               gen.camera_response_of(cfg))):
             np.save(os.path.join(cdir, f"features_{i}.npy"), feats)
             if two:
                 np.save(os.path.join(cdir, f"prev_features_{i}.npy"), prev)

@@ -76,6 +76,20 @@ MIN_VISIBLE_PIXELS = 6    # objects seen by fewer pixels (all cameras) are not i
 PAST_DT = 0.5             # seconds between the past and the current frame
 NEAR = 0.05               # near-plane distance for clipping (metres, camera z)
 SHIFT = 4                 # fixed-point bits of the polygon vertices for cv2.fillPoly
+# Per-camera colour response (--camera-response): each camera of a real rig has its own sensor
+# and white balance, so the six images differ in colour cast. The released decoder's query
+# content is a sum of image-feature values (its positions enter only the attention weights),
+# so the ego-frame heading (yaw relative to the viewing ray + the ray's azimuth) is decodable
+# only if the features say which camera they come from; with six identical cameras they cannot.
+# Gains (B, G, R) per camera index: a chroma shift of CAMERA_CAST at hue 60 degrees * index.
+CAMERA_CAST = 0.10
+
+
+def camera_gains(index):
+    h = math.radians(60.0 * index)
+    u = np.array([-0.5, -0.5, 1.0]) / math.sqrt(1.5)       # towards red (B, G, R)
+    v = np.array([-1.0, 1.0, 0.0]) / math.sqrt(2.0)        # towards green, away from blue
+    return 1.0 + CAMERA_CAST * (math.cos(h) * u + math.sin(h) * v)
 
 
 def frame_id(seed):
@@ -273,11 +287,12 @@ def _face_colour(o, kind, normal_lidar, scene):
     return col * scene["brightness"]
 
 
-def render(scene, rig, extrinsics=None, objects=None, with_ids=False):
+def render(scene, rig, extrinsics=None, objects=None, with_ids=False, camera_response=False):
     """Images of all cameras, uint8 [cameras, H_in, W_in, 3] BGR, at the network input size with
     the intrinsics as used (rig.K). extrinsics: cam2lidar per camera (default the rig's; the past
     frame passes its moved cameras); objects: default the scene's. With with_ids also the
-    number of visible pixels of every object (summed over the cameras)."""
+    number of visible pixels of every object (summed over the cameras); with camera_response
+    each camera's own colour gains (camera_gains)."""
     H, W = rig.input_size
     extrinsics = rig.E if extrinsics is None else extrinsics
     objects = scene["objects"] if objects is None else objects
@@ -318,25 +333,32 @@ def render(scene, rig, extrinsics=None, objects=None, with_ids=False):
         if with_ids:
             vis = ids[ids >= 0]
             visible += np.bincount(vis, minlength=len(objects))
+        if camera_response:
+            img *= camera_gains(ci)[None, None]
         img += 3.0 * noise_rng.standard_normal(img.shape, dtype=np.float32)
         images[ci] = np.clip(np.round(img), 0, 255).astype(np.uint8)
     return (images, visible) if with_ids else images
 
 
-def render_frame(seed, rig, past=False):
+def camera_response_of(cfg):
+    """Whether a model configuration was trained on images with per-camera colour gains."""
+    return bool((cfg.get("synthetic_scenes") or {}).get("camera_response", False))
+
+
+def render_frame(seed, rig, past=False, camera_response=False):
     """(scene, images, gt detections, prev_images, motion) of one seed; the last two None
     without past. The past frame is rendered in the current lidar frame with the moved cameras
     (cur_from_past * cam2lidar, what the model is told through the motion JSON) and the objects
     where they were PAST_DT earlier: ground texture and objects stay consistent in the world."""
     scene = make_scene(seed, past=past)
-    images, visible = render(scene, rig, with_ids=True)
+    images, visible = render(scene, rig, with_ids=True, camera_response=camera_response)
     gt = gt_detections(scene, visible)
     if not past:
         return scene, images, gt, None, None
     T = scene["cur_from_past"]
     past_E = [T @ E for E in rig.E]
     objs = [dict(o, xy=o["xy"] - o["velocity"] * scene["dt"]) for o in scene["objects"]]
-    prev = render(scene, rig, extrinsics=past_E, objects=objs)
+    prev = render(scene, rig, extrinsics=past_E, objects=objs, camera_response=camera_response)
     motion = {"cur_from_past": T.tolist(), "dt": scene["dt"]}
     return scene, images, gt, prev, motion
 
@@ -377,11 +399,11 @@ def write_past(prev, motion, names, directory):
     os.replace(tmp, os.path.join(directory, "motion.json"))
 
 
-def write_frame_dir(seed, rig, directory, past=False):
+def write_frame_dir(seed, rig, directory, past=False, camera_response=False):
     """One frame as the tools read it from camera images: DIR/<camera name>.png and, with past,
     the frame PAST_DT earlier as DIR/prev/<camera name>.png with DIR/motion.json. Files already
     there are kept (the rendering is deterministic). Returns the GT detections."""
-    _, images, gt, prev, motion = render_frame(seed, rig, past=past)
+    _, images, gt, prev, motion = render_frame(seed, rig, past=past, camera_response=camera_response)
     if not os.path.exists(os.path.join(directory, rig.names[-1] + ".png")):
         write_pngs(images, rig.names, directory, quiet=True)
     if past and not os.path.exists(os.path.join(directory, "motion.json")):
@@ -400,12 +422,15 @@ def main(argv=None):
     p.add_argument("--png", metavar="DIR",
                    help="the first frame's camera images as DIR/<CAMERA_NAME>.png (paths printed in rig order); "
                         "with --past also the past frame's as DIR/prev/<CAMERA_NAME>.png and DIR/motion.json")
+    p.add_argument("--camera-response", action="store_true",
+                   help="each camera its own colour gains (models trained with it have "
+                        "\"synthetic_scenes\": {\"camera_response\": true} in their configuration)")
     a = p.parse_args(argv)
     rig = ref.Rig(a.rig)
     frames = []
     for k in range(a.count):
         seed = a.seed + k
-        scene, images, gt, prev, motion = render_frame(seed, rig, past=a.past)
+        scene, images, gt, prev, motion = render_frame(seed, rig, past=a.past, camera_response=a.camera_response)
         frames.append({"id": frame_id(seed), "detections": gt})
         if a.out:
             d = os.path.join(a.out, frame_id(seed))

@@ -123,8 +123,9 @@ def write_config(path, cfg=CONFIG):
             '  "box_yaw": "heading",\n'
             f'  "backbone": {{"kind": "synthetic", "widths": {j(list(BACKBONE_WIDTHS))},\n'
             f'               "mean": {j([PIXEL_MEAN_INT] * 3)}, "std": {j([PIXEL_STD_INT] * 3)}, '
-            '"channel_order": "bgr"}\n'
-            "}\n")
+            '"channel_order": "bgr"}' +
+            (f',\n  "synthetic_scenes": {j(c["synthetic_scenes"])}' if "synthetic_scenes" in c else "") +
+            "\n}\n")
     parsed = json.loads(text)
     assert {k: parsed[k] for k in c} == json.loads(json.dumps(c))
     with open(path, "w") as f:
@@ -213,15 +214,38 @@ class AuxDenseHead(nn.Module):
         return self.heat(h), self.box(h)
 
 
-# Auxiliary box channels: log z, log w, log l, log h, sin a, cos a [, du, dv with --aux-offset].
-AUX_BOX_WEIGHTS = torch.tensor([1.0, 0.5, 0.5, 0.5, 0.5, 0.5, 1.0, 1.0])
+# Auxiliary box channels: log z, log w, log l, log h, sin a, cos a [, du, dv with --aux-offset]
+# [, sin yaw, cos yaw with --aux-ego]; with --aux-ego two more output channels, the ray map.
+AUX_BOX_WEIGHTS = torch.tensor([1.0, 0.5, 0.5, 0.5, 0.5, 0.5, 1.0, 1.0, 1.0, 1.0])
+AUX_RAY_WEIGHT = 0.5
 
 
-def dense_targets(gt, rig, feature_size, stride, offset=False):
+def aux_channels(offset=False, ego=False):
+    """Output channels of the auxiliary box branch: the peak channels, plus the ray map's 2."""
+    return 6 + 2 * offset + 4 * ego
+
+
+def ray_azimuth_map(rig, feature_size, stride):
+    """[cams, 2, H, W]: sin and cos of the lidar-frame azimuth of the ray through each feature
+    cell's centre (what a token must know to turn a camera-relative heading into the ego
+    frame's)."""
+    H, W = feature_size
+    out = np.zeros((rig.num_cameras, 2, H, W), np.float32)
+    v, u = np.meshgrid((np.arange(H) + 0.5) * stride, (np.arange(W) + 0.5) * stride, indexing="ij")
+    pix = np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3)
+    for ci, (Kc, E) in enumerate(zip(rig.K, rig.E)):
+        d = (pix @ np.linalg.inv(Kc).T) @ E[:3, :3].T
+        phi = np.arctan2(d[:, 1], d[:, 0]).reshape(H, W)
+        out[ci, 0], out[ci, 1] = np.sin(phi), np.cos(phi)
+    return out
+
+
+def dense_targets(gt, rig, feature_size, stride, offset=False, ego=False):
     """Per camera: heatmap [cams, K, H, W] (Gaussian around the cell of each projected box
-    centre, 1 at that cell); the centre cells as [n, 10 (12)] rows (cam, row, col, class,
-    log z, log w, log l, log h, sin a, cos a, du, dv), a = yaw - azimuth of the ray to the box,
-    (du, dv) (only with offset) the projected centre's offset from the cell centre in cells."""
+    centre, 1 at that cell); the centre cells as [n, 10 (+2 +2)] rows (cam, row, col, class,
+    log z, log w, log l, log h, sin a, cos a [, du, dv] [, sin yaw, cos yaw]), a = yaw - azimuth
+    of the ray to the box, (du, dv) (only with offset) the projected centre's offset from the
+    cell centre in cells, yaw (only with ego) the lidar-frame heading."""
     H, W = feature_size
     K = len(gen.CLASSES)
     heat = np.zeros((rig.num_cameras, K, H, W), np.float32)
@@ -248,13 +272,21 @@ def dense_targets(gt, rig, feature_size, stride, offset=False):
             alpha = d["yaw"] - math.atan2(p[1] - E[1, 3], p[0] - E[0, 3])
             row = (ci, r, c, k, math.log(pc[2]), math.log(w), math.log(l), math.log(h),
                    math.sin(alpha), math.cos(alpha))
-            peaks.append(row + ((u / stride - c - 0.5, v / stride - r - 0.5) if offset else ()))
-    return heat, np.array(peaks, np.float32).reshape(-1, 12 if offset else 10)
+            row = row + ((u / stride - c - 0.5, v / stride - r - 0.5) if offset else ())
+            peaks.append(row + ((math.sin(d["yaw"]), math.cos(d["yaw"])) if ego else ()))
+    return heat, np.array(peaks, np.float32).reshape(-1, 10 + 2 * offset + 2 * ego)
 
 
-def dense_loss(heat_logits, box, heat_t, peaks):
+def dense_loss(heat_logits, box, heat_t, peaks, ray_t=None):
     """CenterNet focal loss (alpha 2, beta 4) over all cells, normalised by the number of peaks,
-    plus the weighted L1 of the box channels at the peaks."""
+    plus the weighted L1 of the box channels at the peaks; with ray_t ([cams, 2, H, W], the
+    last two box channels) also the L1 of the ray map at every cell."""
+    ray_loss = 0.0
+    if ray_t is not None:
+        ray = box[:, -2:]
+        box = box[:, :-2]
+        reps = ray.shape[0] // ray_t.shape[0]
+        ray_loss = AUX_RAY_WEIGHT * (ray - ray_t.repeat(reps, 1, 1, 1)).abs().sum(1).mean()
     p = heat_logits.sigmoid().clamp(1e-4, 1 - 1e-4)
     pos = heat_t.eq(1).float()
     pos_loss = -(p.log() * (1 - p).pow(2) * pos).sum()
@@ -267,7 +299,7 @@ def dense_loss(heat_logits, box, heat_t, peaks):
         loss_box = ((pred - peaks[:, 4:]).abs() * AUX_BOX_WEIGHTS[:pred.shape[1]]).sum(1).mean()
     else:
         loss_box = box.sum() * 0
-    return loss_heat, loss_box
+    return loss_heat, loss_box + ray_loss
 
 
 class SyntheticVEDet(nn.Module):
@@ -590,10 +622,11 @@ class SceneStream(torch.utils.data.IterableDataset):
     With frames=2 the images are the current then the past cameras (12), and the motion JSON
     of the past frame comes along."""
 
-    def __init__(self, rig_path, start, feature_size, stride, offset=False, frames=1):
+    def __init__(self, rig_path, start, feature_size, stride, offset=False, frames=1, ego=False,
+                 camera_response=False):
         self.rig_path, self.start = rig_path, start
         self.feature_size, self.stride, self.offset = feature_size, stride, offset
-        self.frames = frames
+        self.frames, self.ego, self.camera_response = frames, ego, camera_response
 
     def __iter__(self):
         import cv2
@@ -602,11 +635,12 @@ class SceneStream(torch.utils.data.IterableDataset):
         rig = ref.Rig(self.rig_path)
         i = self.start
         while True:
-            _, images, gt, prev, motion = gen.render_frame(TRAIN_SEED_BASE + i, rig, past=self.frames == 2)
+            _, images, gt, prev, motion = gen.render_frame(TRAIN_SEED_BASE + i, rig, past=self.frames == 2,
+                                                           camera_response=self.camera_response)
             if self.frames == 2:
                 images = np.concatenate([images, prev])
             labels, code = gt_targets(gt)
-            heat, peaks = dense_targets(gt, rig, self.feature_size, self.stride, self.offset)
+            heat, peaks = dense_targets(gt, rig, self.feature_size, self.stride, self.offset, self.ego)
             yield images, labels, code, heat, peaks, motion
             i += 1
 
@@ -891,7 +925,8 @@ def build_feature_cache(model, rig, cfg, a, path):
     H, W = rig.feature_size(cfg)
     start = a.steps * a.batch
     loader = torch.utils.data.DataLoader(SceneStream(a.rig, start, (H, W), cfg["feature_stride"],
-                                                     frames=cfg["frames"]),
+                                                     frames=cfg["frames"],
+                                                     camera_response=a.camera_response),
                                          batch_size=4, collate_fn=collate, num_workers=a.workers,
                                          prefetch_factor=4 if a.workers else 2)
     feats, targets, motions = [], [], []
@@ -916,6 +951,8 @@ def build_feature_cache(model, rig, cfg, a, path):
 def train(a):
     torch.set_num_threads(a.threads)
     cfg = dict(CONFIG, frames=a.frames)
+    if a.camera_response:
+        cfg["synthetic_scenes"] = {"camera_response": True}
     rig = ref.Rig(a.rig)
     os.makedirs(a.work, exist_ok=True)
     os.makedirs(a.out, exist_ok=True)
@@ -925,7 +962,7 @@ def train(a):
     # The checkpoint keeps the code weights the loss used: 10 (V + 1) with V virtual views (the
     # released layout), 10 without.
     head.code_weights = code_weights_for(a.virtual_views)
-    aux = AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), 8 if a.aux_offset else 6)
+    aux = AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), aux_channels(a.aux_offset, a.aux_ego))
     opt1 = make_optimizer(list(model.named_parameters()) + list(aux.named_parameters()), a.lr, a.weight_decay)
     opt2 = make_optimizer(list(head.named_parameters()), a.decoder_lr, a.weight_decay)
     state_path = os.path.join(a.work, "train_state.pth")
@@ -989,7 +1026,9 @@ def train(a):
     if step < a.steps:
         model.train()
         aux.train()
-        stream = SceneStream(a.rig, step * a.batch, (H, W), cfg["feature_stride"], a.aux_offset, cfg["frames"])
+        stream = SceneStream(a.rig, step * a.batch, (H, W), cfg["feature_stride"], a.aux_offset, cfg["frames"],
+                             a.aux_ego, a.camera_response)
+        ray_t = torch.from_numpy(ray_azimuth_map(rig, (H, W), cfg["feature_stride"])) if a.aux_ego else None
         loader = torch.utils.data.DataLoader(stream, batch_size=a.batch, collate_fn=collate, num_workers=a.workers,
                                              prefetch_factor=4 if a.workers else 2)
         for images, targets, heat_t, peaks, motions in loader:
@@ -1001,7 +1040,7 @@ def train(a):
             # The dense head sees the current cameras (its targets are the current boxes).
             current = feats.view(len(targets), cfg["frames"], rig.num_cameras, *feats.shape[1:])[:, 0]
             heat, abox = aux(current.flatten(0, 1))
-            l_heat, l_abox = dense_loss(heat, abox, heat_t, peaks)
+            l_heat, l_abox = dense_loss(heat, abox, heat_t, peaks, ray_t)
             loss = loss + a.aux_weight * (l_heat + l_abox)
             opt1.zero_grad(set_to_none=True)
             loss.backward()
@@ -1153,6 +1192,12 @@ def main(argv=None):
                    help="stage 1: weight of the training-only dense loss on the image features")
     p.add_argument("--aux-offset", action="store_true",
                    help="auxiliary head also regresses the centre's offset within its cell")
+    p.add_argument("--aux-ego", action="store_true",
+                   help="stage 1: the dense head also regresses the lidar-frame heading at the box centres and "
+                        "the lidar-frame azimuth of every cell's ray")
+    p.add_argument("--camera-response", action="store_true",
+                   help="render every camera with its own colour gains (generate.py --camera-response); "
+                        "the configuration then says so")
     p.add_argument("--resume", action="store_true", help="continue from --work's train_state.pth")
     p.add_argument("--resume-stage2", action="store_true",
                    help="start stage 2 afresh from --work's train_state_stage1.pth (and its feature cache)")

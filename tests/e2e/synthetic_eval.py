@@ -93,10 +93,12 @@ def image_frames(a, cfg, rig, seeds, gt_frames):
     for seed in seeds:
         fid = gen.frame_id(seed)
         d = os.path.join(a.work, "frames", fid)
-        gt_frames.append({"id": fid, "detections": gen.write_frame_dir(seed, rig, d, cfg["frames"] == 2)})
+        gt_frames.append({"id": fid, "detections": gen.write_frame_dir(seed, rig, d, cfg["frames"] == 2,
+                                                                            gen.camera_response_of(cfg))})
 
         def inputs(seed=seed):
-            _, images, _, prev, motion = gen.render_frame(seed, rig, past=cfg["frames"] == 2)
+            _, images, _, prev, motion = gen.render_frame(seed, rig, past=cfg["frames"] == 2,
+                                                          camera_response=gen.camera_response_of(cfg))
             with torch.no_grad():
                 f = [net.image_features(T.prepare_images(x[None], rig)).numpy()
                      for x in ([images, prev] if prev is not None else [images])]
@@ -298,7 +300,7 @@ def main():
         write_json(a.gt, {"frames": gt_frames})
         calib_dirs = [os.path.join(a.work, "calib", gen.frame_id(s)) for s in calib_seeds]
         for s, d in zip(calib_seeds, calib_dirs):
-            gen.write_frame_dir(s, rig, d, cfg["frames"] == 2)
+            gen.write_frame_dir(s, rig, d, cfg["frames"] == 2, gen.camera_response_of(cfg))
         calib_args = layout.calib_dir_args(calib_dirs)
     else:
         frames = feature_frames(a, cfg, rig)
