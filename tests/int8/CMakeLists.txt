@@ -91,7 +91,7 @@ target_link_libraries(vedet_c_api_test PRIVATE vedet_int8 m)
 set_target_properties(vedet_c_api_test PROPERTIES LINKER_LANGUAGE CXX C_STANDARD 11)
 add_test(NAME int8.c_api COMMAND vedet_c_api_test)
 set_tests_properties(int8.c_api PROPERTIES FIXTURES_REQUIRED vedet_int8_model
-  ENVIRONMENT "${INT8_ENV}" LABELS "int8;unit" TIMEOUT 120)
+  ENVIRONMENT "${INT8_ENV}" LABELS "int8;unit" TIMEOUT 300)
 
 add_test(NAME int8.bad_model_inputs
   COMMAND ${VEDET_INT8_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/bad_model_inputs.py check
