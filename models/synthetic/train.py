@@ -837,6 +837,27 @@ def selftest(rig_path):
             vel = R.T @ np.array([d["velocity"][0], d["velocity"][1], 0.0])
             corner_err = max(corner_err, float(np.abs(vel[:2] - row[8:10]).max()))
     print(f"virtual-view targets: largest corner / velocity difference {corner_err:.2e} m")
+    # --aux-ego targets: the ray map at each box centre's cell points where the box centre is
+    # seen from that camera (within the cell's angular size), and the lidar-frame heading is the
+    # camera-relative one plus that azimuth.
+    H, W = rig.feature_size(dict(CONFIG, frames=1))
+    stride = CONFIG["feature_stride"]
+    ray_t = ray_azimuth_map(rig, (H, W), stride)
+    _, peaks = dense_targets(gt, rig, (H, W), stride, offset=True, ego=True)
+    ray_err = heading_err = 0.0
+    for row in peaks.astype(np.float64):
+        cam, r, c = int(row[0]), int(row[1]), int(row[2])
+        d = min(gt, key=lambda d: abs(math.sin(d["yaw"]) - row[12]) + abs(math.cos(d["yaw"]) - row[13]))
+        E = rig.E[cam]
+        seen = math.atan2(d["center"][1] - E[1, 3], d["center"][0] - E[0, 3])
+        diff = lambda x, y: abs((x - y + math.pi) % (2 * math.pi) - math.pi)  # noqa: E731
+        ray_err = max(ray_err, diff(math.atan2(ray_t[cam, 0, r, c], ray_t[cam, 1, r, c]), seen))
+        heading_err = max(heading_err, diff(math.atan2(row[8], row[9]) + seen, math.atan2(row[12], row[13])))
+    gains = np.array([gen.camera_gains(i) for i in range(rig.num_cameras)])
+    gains_distinct = min(np.abs(gains[i] - gains[j]).max() for i in range(len(gains)) for j in range(i))
+    print(f"dense targets: {len(peaks)} centre cells, ray map vs box azimuth {ray_err:.3f} rad (cell ~0.09), "
+          f"relative + azimuth vs lidar-frame heading {heading_err:.1e} rad; camera gains "
+          f"{gains.min():.3f}..{gains.max():.3f}, pairwise >= {gains_distinct:.3f}")
     cfg = dict(CONFIG, frames=2)
     model = init_model(cfg, 0)
     model.pts_bbox_head.code_weights = code_weights_for(2)
@@ -845,7 +866,8 @@ def selftest(rig_path):
     print("state_dict prefixes:", prefixes, len(sd), "keys,",
           sum(v.numel() for v in model.parameters()), "parameters; code_weights",
           tuple(sd["pts_bbox_head.code_weights"].shape))
-    ok = (worst < 1e-4 and corner_err < 1e-4 and prefixes == ["img_backbone", "img_neck", "pts_bbox_head"]
+    ok = (worst < 1e-4 and corner_err < 1e-4 and ray_err < 0.09 and heading_err < 1e-5 and len(peaks) > 10
+          and 0.85 < gains.min() and gains.max() < 1.15 and gains_distinct > 0.05 and prefixes == ["img_backbone", "img_neck", "pts_bbox_head"]
           and sd["pts_bbox_head.code_weights"].shape == (30,))
     print("selftest", "passed" if ok else "FAILED")
     return 0 if ok else 1
