@@ -47,7 +47,8 @@ def dense(state_path, first_seed=1000, frames=16):
         model.pts_bbox_head.code_weights = torch.zeros(cw.shape)
     model.load_state_dict(st["model"])
     offset, ego = bool(saved.get("aux_offset")), bool(saved.get("aux_ego"))
-    aux = T.AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), T.aux_channels(offset, ego))
+    aux = T.AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), T.aux_channels(offset, ego),
+                         linear_tail=4 if saved.get("aux_ego_linear") else 0)
     aux.load_state_dict(st["aux"])
     model.eval()
     aux.eval()
