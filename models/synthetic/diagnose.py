@@ -10,6 +10,8 @@ attributes GT.json DETS.json: detections (score >= 0.2) matched greedily to the 
   axis without its front) and relative to the ray to the centre, and the predicted against the GT
   velocity (mean speeds, correlation per axis, the error on moving objects).
 
+cells EVAL_DIR CONFIG: a linear probe of the image features at each GT box's centre cell (the
+  lidar-frame heading and the heading relative to the ray).
 probe EVAL_DIR CHECKPOINT CONFIG: a linear probe of the decoder's last-layer query features.
   EVAL_DIR is an export_val.py --out directory (val/features, prev_features, motion, gt.json).
   Each GT box (no traffic cones) takes the query of highest score for its class among those
@@ -21,6 +23,7 @@ usage:
   /usr/bin/python3 models/synthetic/diagnose.py dense /tmp/ve2/train_state_stage1.pth
   /usr/bin/python3 models/synthetic/diagnose.py attributes /tmp/eval_ve2/val/gt.json /tmp/eval_ve2/val/dets_torch.json
   /usr/bin/python3 models/synthetic/diagnose.py probe /tmp/eval_final CHECKPOINT.pth CONFIG.json
+  /usr/bin/python3 models/synthetic/diagnose.py cells /tmp/eval_final CONFIG.json
 """
 import json
 import math
@@ -47,8 +50,7 @@ def dense(state_path, first_seed=1000, frames=16):
         model.pts_bbox_head.code_weights = torch.zeros(cw.shape)
     model.load_state_dict(st["model"])
     offset, ego = bool(saved.get("aux_offset")), bool(saved.get("aux_ego"))
-    aux = T.AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), T.aux_channels(offset, ego),
-                         linear_tail=4 if saved.get("aux_ego_linear") else 0)
+    aux = T.AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), T.aux_channels(offset, ego))
     aux.load_state_dict(st["aux"])
     model.eval()
     aux.eval()
@@ -192,10 +194,51 @@ def probe(eval_dir, checkpoint, config, lam=1.0):
           f"predicting 0 {np.median(np.hypot(y[moving, 4], y[moving, 5])):.3f} m/s")
 
 
+def cells(eval_dir, config, lam=1.0):
+    """Linear probe of the image features themselves (export_val.py's val/features): at each GT
+    box's centre cell, ridge regressions (fitted on the first 70% of the frames) of the sin and
+    cos of its lidar-frame heading and of its heading relative to the ray. What the decoder can
+    take from one token by its linear value projection."""
+    import train as T
+    ref, gen = T.ref, T.gen
+    cfg = ref.load_config(config)
+    rig = ref.Rig(gen.DEFAULT_RIG)
+    H, W = rig.feature_size(cfg)
+    v = os.path.join(eval_dir, "val")
+    gt = {f["id"]: f["detections"] for f in json.load(open(os.path.join(v, "gt.json")))["frames"]}
+    ids = sorted(gt)
+    X, Y, F = [], [], []
+    for n, fid in enumerate(ids):
+        feats = np.load(os.path.join(v, "features", fid + ".npy"))
+        _, peaks = T.dense_targets(gt[fid], rig, (H, W), cfg["feature_stride"], ego=True)
+        for row in peaks:
+            if gen.CLASSES[int(row[3])] == "traffic_cone":
+                continue
+            X.append(feats[int(row[0]), :, int(row[1]), int(row[2])])
+            Y.append([row[10], row[11], row[8], row[9]])
+            F.append(n)
+    X, Y, F = np.array(X, np.float64), np.array(Y), np.array(F)
+    tr, te = F < 0.7 * len(ids), F >= 0.7 * len(ids)
+    Xb = np.hstack([X, np.ones((len(X), 1))])
+
+    def probe_error(cols):
+        A = Xb[tr]
+        w = np.linalg.solve(A.T @ A + lam * np.eye(A.shape[1]), A.T @ Y[tr][:, cols])
+        p = Xb[te] @ w
+        e = np.arctan2(p[:, 0], p[:, 1]) - np.arctan2(Y[te][:, cols[0]], Y[te][:, cols[1]])
+        return np.median(np.abs((e + np.pi) % (2 * np.pi) - np.pi))
+
+    print(f"{len(X)} GT centre cells ({int(tr.sum())} fit, {int(te.sum())} tested), image features of {X.shape[1]}: "
+          f"linear probe median error, lidar-frame heading {probe_error([0, 1]):.3f} rad, relative to the ray "
+          f"{probe_error([2, 3]):.3f} rad (uniform: 1.571)")
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) == 2 and argv[0] == "dense":
         dense(argv[1])
+    elif len(argv) == 3 and argv[0] == "cells":
+        cells(argv[1], argv[2])
     elif len(argv) == 3 and argv[0] == "attributes":
         attributes(argv[1], argv[2])
     elif len(argv) == 4 and argv[0] == "probe":

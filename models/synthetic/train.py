@@ -202,23 +202,16 @@ class AuxDenseHead(nn.Module):
     ray, offset of the centre within the cell). Gives the image backbone a direct signal from the first step on; the decoder never
     sees this head."""
 
-    def __init__(self, ch, num_classes, n_box, hidden=64, linear_tail=0):
+    def __init__(self, ch, num_classes, n_box, hidden=64):
         super().__init__()
         self.body = nn.Sequential(nn.Conv2d(ch, hidden, 3, 1, 1), nn.ReLU(inplace=True))
         self.heat = nn.Conv2d(hidden, num_classes, 1)
-        self.box = nn.Conv2d(hidden, n_box - linear_tail, 1)
-        # The last linear_tail box channels read the features through one 1x1 convolution: the
-        # decoder's attention averages value projections of the features, so what it is to
-        # carry must be linear in them.
-        self.linear = nn.Conv2d(ch, linear_tail, 1) if linear_tail else None
+        self.box = nn.Conv2d(hidden, n_box, 1)
         nn.init.constant_(self.heat.bias, -math.log((1 - 0.01) / 0.01))
 
     def forward(self, feats):
         h = self.body(feats)
-        box = self.box(h)
-        if self.linear is not None:
-            box = torch.cat([box, self.linear(feats)], 1)
-        return self.heat(h), box
+        return self.heat(h), self.box(h)
 
 
 # Auxiliary box channels: log z, log w, log l, log h, sin a, cos a [, du, dv with --aux-offset]
@@ -991,8 +984,7 @@ def train(a):
     # The checkpoint keeps the code weights the loss used: 10 (V + 1) with V virtual views (the
     # released layout), 10 without.
     head.code_weights = code_weights_for(a.virtual_views)
-    aux = AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), aux_channels(a.aux_offset, a.aux_ego),
-                       linear_tail=4 if a.aux_ego_linear else 0)
+    aux = AuxDenseHead(cfg["embed_dims"], len(cfg["classes"]), aux_channels(a.aux_offset, a.aux_ego))
     opt1 = make_optimizer(list(model.named_parameters()) + list(aux.named_parameters()), a.lr, a.weight_decay)
     opt2 = make_optimizer(list(head.named_parameters()), a.decoder_lr, a.weight_decay)
     state_path = os.path.join(a.work, "train_state.pth")
@@ -1225,8 +1217,6 @@ def main(argv=None):
     p.add_argument("--aux-ego", action="store_true",
                    help="stage 1: the dense head also regresses the lidar-frame heading at the box centres and "
                         "the lidar-frame azimuth of every cell's ray")
-    p.add_argument("--aux-ego-linear", action="store_true",
-                   help="with --aux-ego: those four channels are a 1x1 convolution of the features (linear in them)")
     p.add_argument("--camera-response", action="store_true",
                    help="render every camera with its own colour gains (generate.py --camera-response); "
                         "the configuration then says so")
@@ -1245,8 +1235,6 @@ def main(argv=None):
     p.add_argument("--bench-steps", type=int, default=0,
                    help="time this many training steps of each stage on fixed inputs (JSON line) and exit")
     a = p.parse_args(argv)
-    if a.aux_ego_linear and not a.aux_ego:
-        p.error("--aux-ego-linear needs --aux-ego")
     if a.selftest:
         torch.set_num_threads(a.threads)
         return selftest(a.rig)
