@@ -135,6 +135,26 @@ def attributes(gt_path, dets_path, min_score=0.2, max_dist=2.0):
           f"{np.median(np.hypot(r[moving, 0] - r[moving, 2], r[moving, 1] - r[moving, 3])):.3f} m/s")
 
 
+def ridge_fit(X, Y, frame, n_frames, lam):
+    """Ridge regressions on the samples of the first 70% of the frames: (fit(cols) -> predictions
+    of Y[:, cols] on the rest, the tested rows of Y)."""
+    X, Y, frame = np.array(X, np.float64), np.array(Y), np.array(frame)
+    tr, te = frame < 0.7 * n_frames, frame >= 0.7 * n_frames
+    Xb = np.hstack([X, np.ones((len(X), 1))])
+
+    def fit(cols):
+        A = Xb[tr]
+        w = np.linalg.solve(A.T @ A + lam * np.eye(A.shape[1]), A.T @ Y[tr][:, cols])
+        return Xb[te] @ w
+    return fit, Y[te], int(tr.sum())
+
+
+def angle_error(p, s, c):
+    """|angle of (sin, cos) predictions p - angle of (s, c)|, wrapped to [0, pi]."""
+    e = np.arctan2(p[:, 0], p[:, 1]) - np.arctan2(s, c)
+    return np.abs((e + np.pi) % (2 * np.pi) - np.pi)
+
+
 def probe(eval_dir, checkpoint, config, lam=1.0):
     import torch
     import train as T
@@ -169,23 +189,10 @@ def probe(eval_dir, checkpoint, config, lam=1.0):
             F.append(n)
             Y.append([math.sin(g["yaw"]), math.cos(g["yaw"]), math.sin(rel), math.cos(rel),
                       g["velocity"][0], g["velocity"][1], box[q, 6], box[q, 7]])
-    X, Y, F = np.array(X, np.float64), np.array(Y), np.array(F)
-    tr, te = F < 0.7 * len(ids), F >= 0.7 * len(ids)
-    Xb = np.hstack([X, np.ones((len(X), 1))])
-
-    def fit(cols):
-        A = Xb[tr]
-        w = np.linalg.solve(A.T @ A + lam * np.eye(A.shape[1]), A.T @ Y[tr][:, cols])
-        return Xb[te] @ w
-
-    def angle_error(p, s, c):
-        e = np.arctan2(p[:, 0], p[:, 1]) - np.arctan2(s, c)
-        return np.abs((e + np.pi) % (2 * np.pi) - np.pi)
-
-    y = Y[te]
+    fit, y, n_fit = ridge_fit(X, Y, F, len(ids), lam)
     moving = np.hypot(y[:, 4], y[:, 5]) > 1.0
     pv = fit([4, 5])
-    print(f"{len(X)} matched GT boxes ({int(tr.sum())} fit, {int(te.sum())} tested), features of {X.shape[1]}; "
+    print(f"{len(X)} matched GT boxes ({n_fit} fit, {len(y)} tested), features of {len(X[0])}; "
           f"median errors on the tested ones (uniform yaw: 1.571 rad):")
     print(f"  yaw from the head itself {np.median(angle_error(y[:, 6:8], y[:, 0], y[:, 1])):.3f} rad; "
           f"probe: yaw {np.median(angle_error(fit([0, 1]), y[:, 0], y[:, 1])):.3f} rad, relative to the ray "
@@ -217,18 +224,12 @@ def cells(eval_dir, config, lam=1.0):
             X.append(feats[int(row[0]), :, int(row[1]), int(row[2])])
             Y.append([row[10], row[11], row[8], row[9]])
             F.append(n)
-    X, Y, F = np.array(X, np.float64), np.array(Y), np.array(F)
-    tr, te = F < 0.7 * len(ids), F >= 0.7 * len(ids)
-    Xb = np.hstack([X, np.ones((len(X), 1))])
+    fit, y, n_fit = ridge_fit(X, Y, F, len(ids), lam)
 
     def probe_error(cols):
-        A = Xb[tr]
-        w = np.linalg.solve(A.T @ A + lam * np.eye(A.shape[1]), A.T @ Y[tr][:, cols])
-        p = Xb[te] @ w
-        e = np.arctan2(p[:, 0], p[:, 1]) - np.arctan2(Y[te][:, cols[0]], Y[te][:, cols[1]])
-        return np.median(np.abs((e + np.pi) % (2 * np.pi) - np.pi))
+        return np.median(angle_error(fit(cols), y[:, cols[0]], y[:, cols[1]]))
 
-    print(f"{len(X)} GT centre cells ({int(tr.sum())} fit, {int(te.sum())} tested), image features of {X.shape[1]}: "
+    print(f"{len(X)} GT centre cells ({n_fit} fit, {len(y)} tested), image features of {len(X[0])}: "
           f"linear probe median error, lidar-frame heading {probe_error([0, 1]):.3f} rad, relative to the ray "
           f"{probe_error([2, 3]):.3f} rad (uniform: 1.571)")
 
